@@ -1,0 +1,135 @@
+"""The agent API: what a solver plugin builds and what the simulator talks to.
+
+An agent sees only what a real operator would: it is asked for an action with :meth:`Agent.act` and then
+told the action's observation with :meth:`Agent.observe`. It never receives the true state. It may use the
+POMDP it was built with as a generative model for planning.
+
+A solver plugin offers :class:`SolverSpec` objects; ``spec.factory(pomdp, params, budget, rng)`` builds an
+agent for one episode.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from collections.abc import Callable, Hashable, Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ccsbench_core.pomdp import POMDP
+
+
+@dataclass(frozen=True)
+class Budget:
+    """Planning budget for one decision, set by the caller; ``None`` means the solver's own default.
+
+    ``tree_queries`` bounds the number of simulations a tree search may run per decision;
+    ``cpu_seconds`` bounds the process CPU time spent in one ``act()`` call (belief updates included).
+    An agent must respect both when given.
+    """
+
+    tree_queries: int | None = None
+    cpu_seconds: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.tree_queries is not None and (
+            not isinstance(self.tree_queries, int) or self.tree_queries < 1
+        ):
+            raise ValueError(f"tree_queries: expected an integer >= 1 or None, got {self.tree_queries!r}")
+        if self.cpu_seconds is not None and not (
+            isinstance(self.cpu_seconds, int | float) and self.cpu_seconds > 0
+        ):
+            raise ValueError(f"cpu_seconds: expected a number > 0 or None, got {self.cpu_seconds!r}")
+
+
+class Agent(ABC):
+    """One episode's decision maker."""
+
+    @abstractmethod
+    def act(self) -> Hashable:
+        """Choose the next action from the agent's current belief."""
+
+    @abstractmethod
+    def observe(self, action: Hashable, observation: Hashable) -> None:
+        """Update the belief with the observation that followed ``action``."""
+
+    @property
+    def info(self) -> dict[str, Any]:
+        """Diagnostics of the last decision (tree statistics, belief health, ...): JSON-serialisable."""
+        return {}
+
+
+#: Builds an agent: factory(pomdp, params, budget, rng) -> Agent.
+AgentFactory = Callable[[POMDP, Mapping[str, Any], Budget, np.random.Generator], Agent]
+
+
+@dataclass(frozen=True)
+class Parameter:
+    """Declared solver parameter: type, default, accepted range or choices, and a one-line meaning."""
+
+    kind: type
+    default: Any
+    doc: str
+    low: float | None = None
+    high: float | None = None
+    choices: tuple[Any, ...] | None = None
+
+    def validate(self, name: str, value: Any) -> Any:
+        """Return ``value`` coerced to ``kind``; raise ValueError naming ``name`` and the accepted range."""
+        if self.kind is bool:
+            if isinstance(value, bool):
+                return value
+            if isinstance(value, str) and value.lower() in ("true", "false", "1", "0"):
+                return value.lower() in ("true", "1")
+            raise ValueError(f"{name}: expected true or false, got {value!r}")
+        try:
+            coerced = self.kind(value)
+        except (TypeError, ValueError):
+            raise ValueError(f"{name}: expected {self.kind.__name__}, got {value!r}") from None
+        if self.kind is int and isinstance(value, float) and value != int(value):
+            raise ValueError(f"{name}: expected an integer, got {value!r}")
+        if self.kind in (int, float) and not np.isfinite(coerced):
+            raise ValueError(f"{name}: expected a finite number, got {value!r}")
+        if self.choices is not None and coerced not in self.choices:
+            raise ValueError(f"{name}: expected one of {list(self.choices)}, got {value!r}")
+        if self.low is not None and coerced < self.low:
+            raise ValueError(f"{name}: expected a value in [{self.low}, {self.high}], got {value!r}")
+        if self.high is not None and coerced > self.high:
+            raise ValueError(f"{name}: expected a value in [{self.low}, {self.high}], got {value!r}")
+        return coerced
+
+
+@dataclass(frozen=True)
+class SolverSpec:
+    """What a plugin declares about one solver."""
+
+    name: str
+    version: str
+    description: str
+    factory: AgentFactory
+    parameters: Mapping[str, Parameter] = field(default_factory=dict)
+
+    def defaults(self) -> dict[str, Any]:
+        """The default value of every declared parameter."""
+        return {name: p.default for name, p in self.parameters.items()}
+
+    def resolve(self, overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
+        """Defaults updated with validated ``overrides``; unknown names are a ValueError."""
+        params = self.defaults()
+        for name, value in (overrides or {}).items():
+            if name not in self.parameters:
+                known = ", ".join(sorted(self.parameters)) or "none"
+                raise ValueError(f"{self.name}: unknown parameter {name!r} (known: {known})")
+            params[name] = self.parameters[name].validate(name, value)
+        return params
+
+    def build(
+        self,
+        pomdp: POMDP,
+        overrides: Mapping[str, Any] | None,
+        budget: Budget,
+        rng: np.random.Generator,
+    ) -> Agent:
+        """Build an agent with validated parameters."""
+        return self.factory(pomdp, self.resolve(overrides), budget, rng)

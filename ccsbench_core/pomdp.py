@@ -1,0 +1,111 @@
+"""The generic POMDP interface every problem in ccsbench implements.
+
+A POMDP is the tuple (S, A, O, T, Z, R, γ, b0). ccsbench uses the generative form of POMDPs.jl:
+
+* ``initial_state(rng)`` draws s0 ~ b0;
+* ``actions(s)`` lists A(s), the actions legal in state s (``belief_actions`` for a belief);
+* ``gen(s, a, rng)`` draws (s', o, r) with s' ~ T(·|s, a), o ~ Z(·|a, s'), r = R(s, a, s');
+* ``obs_weight(s, a, s', o)`` evaluates Z(o | s, a, s'): a probability for discrete observations, a density
+  for continuous ones (possibly a product of both, consistently for the same (a, s'));
+* ``is_terminal(s)``: no action is taken from a terminal state and its value is zero;
+* ``discount`` is γ.
+
+States, actions and observations must be hashable by value (frozen dataclasses, tuples, numbers), so that
+search trees can merge equal nodes and a belief can count unique particles.
+
+Problems whose hidden part is a fixed parameter vector θ (the CCS surface and porosity, LightDark's start)
+can also implement :class:`ReplayModel`, which lets the SIR filter propose θ directly and weight it by the
+likelihood of the whole action-observation history.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from collections.abc import Hashable, Sequence
+from typing import Generic, NamedTuple, Protocol, TypeVar, runtime_checkable
+
+import numpy as np
+
+S = TypeVar("S", bound=Hashable)
+A = TypeVar("A", bound=Hashable)
+O = TypeVar("O", bound=Hashable)  # noqa: E741
+
+
+class Step(NamedTuple, Generic[S, O]):
+    """One generative transition: s' ~ T(·|s,a), o ~ Z(·|a,s'), r = R(s,a,s')."""
+
+    next_state: S
+    observation: O
+    reward: float
+
+
+class POMDP(ABC, Generic[S, A, O]):
+    """A partially observable Markov decision process in generative form."""
+
+    #: Discount factor γ in (0, 1].
+    discount: float
+
+    @abstractmethod
+    def initial_state(self, rng: np.random.Generator) -> S:
+        """Draw s0 from the initial state distribution b0."""
+
+    @abstractmethod
+    def actions(self, state: S) -> Sequence[A]:
+        """A(s): the actions legal in ``state`` (empty only for terminal states)."""
+
+    def belief_actions(self, particles: Sequence[S]) -> Sequence[A]:
+        """Actions legal for a belief, given some of its particles.
+
+        The default assumes that legality depends only on the observable part of the state, which all
+        particles of one belief share, and returns the actions of the first particle.
+        """
+        if not particles:
+            raise ValueError("particles: need at least one particle to list belief actions")
+        return self.actions(particles[0])
+
+    @abstractmethod
+    def gen(self, state: S, action: A, rng: np.random.Generator) -> Step[S, O]:
+        """Draw (s', o, r): s' ~ T(·|s, a), o ~ Z(·|a, s'), r = R(s, a, s')."""
+
+    @abstractmethod
+    def obs_weight(self, state: S, action: A, next_state: S, observation: O) -> float:
+        """Z(o | s, a, s'): probability (discrete) or density (continuous) of ``observation``."""
+
+    @abstractmethod
+    def is_terminal(self, state: S) -> bool:
+        """True when no further action can be taken from ``state``."""
+
+
+@runtime_checkable
+class ReplayModel(Protocol):
+    """A POMDP whose hidden state is a static parameter vector θ in R^d plus an observable part.
+
+    Given θ and the history ((a_1, o_1), ..., (a_t, o_t)) the state after the history is determined by
+    the actions alone (transitions are deterministic given θ), so the posterior over θ is
+    p(θ | h) ∝ p0(θ) · Π_k Z(o_k | a_k, s_k(θ)). The SIR filter uses exactly these functions.
+    """
+
+    #: Names of the components of θ, in order.
+    param_names: tuple[str, ...]
+
+    def sample_prior_params(self, rng: np.random.Generator, n: int) -> np.ndarray:
+        """Draw ``n`` parameter vectors θ ~ p0, shape (n, d)."""
+        ...
+
+    def prior_logpdf(self, params: np.ndarray) -> np.ndarray:
+        """log p0(θ) for each row of ``params`` (shape (n, d)); -inf outside the prior's support."""
+        ...
+
+    def history_loglik(self, params: np.ndarray, history: Sequence[tuple[Hashable, Hashable]]) -> np.ndarray:
+        """Σ_k log Z(o_k | a_k, s_k(θ)) for each row θ of ``params`` (shape (n,)), -inf if impossible."""
+        ...
+
+    def states_from_params(
+        self, params: np.ndarray, history: Sequence[tuple[Hashable, Hashable]]
+    ) -> list[Hashable]:
+        """The state reached by replaying the actions of ``history`` from θ, for each row of ``params``."""
+        ...
+
+    def state_params(self, state: Hashable) -> np.ndarray:
+        """θ of ``state`` (shape (d,))."""
+        ...
