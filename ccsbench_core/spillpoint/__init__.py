@@ -1,0 +1,441 @@
+"""Exact 2D spillpoint physics: fill-spill-merge of buoyant CO2 under a piecewise-linear top surface.
+
+Model (Corso et al. 2022, section 2 and appendix A; Møll Nilsen et al. 2015):
+
+* The top surface h is piecewise linear over strictly increasing nodes x. CO2 is buoyant and pools under
+  local maxima. Each node's upslope neighbour is its higher neighbour when strictly higher than itself;
+  spill regions are the basins of attraction of the maxima; between two neighbouring regions the saddle is
+  the lower node of the edge that connects them (the valley floor); a region spills over its highest saddle.
+* The domain ends are faults: a lake that spills over a domain end, and all CO2 after it, exits on that side.
+  Paper surfaces raise both end nodes to max(h), so the regions at the ends hold nothing and CO2 that
+  reaches them exits at once.
+* Fill-spill-merge of a cumulative CO2 volume V with porosity ρ (pore volume V/ρ): the injector's region
+  fills down to its spill level, then CO2 spills into the neighbouring region and fills it, and so on along
+  the chain. When the active lake spills back into the full lake that spilled into it, the two merge into one
+  lake that keeps filling below their shared saddle. Lakes that filled upstream stay full (the original code
+  forgot them after a merge and leaked early).
+* The area above a level d inside a lake is piecewise quadratic in d with breakpoints at node heights, so
+  the contact level of a given volume has a closed form (see ``_kernels``): no optimizer, no tolerance.
+
+Rules for ties and flats (documented choices, tested):
+
+* a node whose two neighbours are equally higher climbs to the left one;
+* k equal neighbouring maxima (a flat top) are k regions of zero capacity that spill into each other and
+  merge at once into one lake with a flat top;
+* a lake whose two saddles are equally high spills to the left;
+* injector: of the two nodes bracketing x_inj (the last node with x <= x_inj and the next) the higher
+  node's region; equal heights: the left node.
+
+Volumes are CO2 volumes (pore area × ρ); lake areas and levels are geometric.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ccsbench_core.spillpoint import _kernels as k
+
+__all__ = [
+    "DEFAULT_GRID",
+    "FillCurve",
+    "Lake",
+    "Plume",
+    "capacity",
+    "inject",
+    "inject_batch",
+    "max_capacity",
+    "observe_batch",
+    "paper_surface",
+    "paper_surfaces",
+    "region_peaks",
+    "validate_surface",
+]
+
+#: The paper's grid: x = 0, 0.02, ..., 1 (51 nodes).
+DEFAULT_GRID: np.ndarray = np.linspace(0.0, 1.0, 51)
+DEFAULT_GRID.setflags(write=False)
+
+LEFT = "left"
+RIGHT = "right"
+_SIDE = {k.EXIT_LEFT: LEFT, k.EXIT_RIGHT: RIGHT}
+
+
+# ---------------------------------------------------------------------------------------------------------
+# input validation
+
+
+def _finite_float(name: str, value: float) -> float:
+    try:
+        value = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name}: expected a finite number, got {value!r}") from None
+    if not math.isfinite(value):
+        raise ValueError(f"{name}: expected a finite number, got {value!r}")
+    return value
+
+
+def _grid(x: np.ndarray | None) -> np.ndarray:
+    if x is None:
+        return DEFAULT_GRID
+    x = np.ascontiguousarray(x, dtype=np.float64)
+    if x.ndim != 1 or x.shape[0] < 3:
+        raise ValueError(f"x: expected a 1-D array of at least 3 nodes, got shape {x.shape}")
+    if not np.all(np.isfinite(x)):
+        raise ValueError("x: expected finite values (no NaN or inf)")
+    if not np.all(np.diff(x) > 0):
+        raise ValueError("x: expected strictly increasing node positions")
+    return x
+
+
+def validate_surface(x: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Return (x, h) as contiguous float64 arrays or raise ValueError naming the bad argument.
+
+    Accepted: x 1-D, strictly increasing, finite, >= 3 nodes; h finite with the same length as x
+    (or a 2-D array of rows of that length for the batch functions).
+    """
+    x = _grid(x)
+    h = np.ascontiguousarray(h, dtype=np.float64)
+    if h.shape[-1:] != x.shape or h.ndim not in (1, 2):
+        raise ValueError(f"h: expected {x.shape[0]} heights per surface (like x), got shape {h.shape}")
+    if not np.all(np.isfinite(h)):
+        raise ValueError("h: expected finite values (no NaN or inf)")
+    return x, h
+
+
+def _injector(x: np.ndarray, x_inj: float) -> float:
+    x_inj = _finite_float("x_inj", x_inj)
+    if not x[0] < x_inj < x[-1]:
+        raise ValueError(f"x_inj: expected a value in the open interval ({x[0]}, {x[-1]}), got {x_inj}")
+    return x_inj
+
+
+def _volume(volume: float) -> float:
+    volume = _finite_float("volume", volume)
+    if volume < 0:
+        raise ValueError(f"volume: expected a value >= 0, got {volume}")
+    return volume
+
+
+def _porosity(porosity: float) -> float:
+    porosity = _finite_float("porosity", porosity)
+    if porosity <= 0:
+        raise ValueError(f"porosity: expected a value > 0, got {porosity}")
+    return porosity
+
+
+# ---------------------------------------------------------------------------------------------------------
+# surfaces
+
+
+def paper_surfaces(params: np.ndarray, x: np.ndarray | None = None) -> np.ndarray:
+    """Rows h = lobe·sin(5πx) + center·sin(πx) + elev·x for rows (lobe, center, elev, ...) of ``params``,
+    with both end nodes raised to the row's max(h) (the faults on the domain boundary)."""
+    x = _grid(x)
+    params = np.asarray(params, dtype=np.float64)
+    if params.ndim != 2 or params.shape[1] < 3:
+        raise ValueError(f"params: expected shape (n, >=3) of (lobe, center, elev), got {params.shape}")
+    if not np.all(np.isfinite(params[:, :3])):
+        raise ValueError("params: expected finite lobe, center and elev")
+    lobe, center, elev = params[:, 0:1], params[:, 1:2], params[:, 2:3]
+    H = lobe * np.sin(5 * np.pi * x) + center * np.sin(np.pi * x) + elev * x
+    top = H.max(axis=1)
+    H[:, 0] = top
+    H[:, -1] = top
+    return H
+
+
+def paper_surface(
+    lobe: float, center: float, elev: float, x: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """The paper's surface family on the grid ``x`` (default: 51 nodes on [0, 1]); returns (x, h)."""
+    values = [_finite_float(name, v) for name, v in (("lobe", lobe), ("center", center), ("elev", elev))]
+    x = _grid(x)
+    return x, paper_surfaces(np.array([values]), x)[0]
+
+
+def region_peaks(x: np.ndarray, h: np.ndarray) -> np.ndarray:
+    """x positions of the peaks of the interior spill regions (regions not touching a domain end)."""
+    x, h = validate_surface(x, h)
+    n = x.shape[0]
+    region_of_node = np.empty(n, np.int64)
+    peak = np.empty(n, np.int64)
+    left = np.empty(n, np.int64)
+    right = np.empty(n, np.int64)
+    count = k.spill_regions(h, region_of_node, peak, left, right)
+    inner = [p for r, p in enumerate(peak[:count]) if left[r] != 0 and right[r] != n - 1]
+    return x[np.array(inner, dtype=np.int64)]
+
+
+# ---------------------------------------------------------------------------------------------------------
+# results
+
+
+@dataclass(frozen=True)
+class Lake:
+    """One connected body of CO2: wetted interval [x_left, x_right], contact level, pore area."""
+
+    x_left: float
+    x_right: float
+    level: float
+    area: float
+    full: bool
+
+
+@dataclass(frozen=True)
+class Plume:
+    """CO2 distribution after a cumulative injection: volumes are CO2 volumes (area × porosity)."""
+
+    trapped: float
+    exited: float
+    leak_side: str | None
+    lakes: tuple[Lake, ...]
+    porosity: float
+    x: np.ndarray
+    h: np.ndarray
+
+    def observe(self, x_obs: float) -> tuple[float, float]:
+        """(top-surface height, CO2 column thickness) at x_obs; exactly (0.0, 0.0) where there is no CO2."""
+        x_obs = _finite_float("x_obs", x_obs)
+        if not self.x[0] <= x_obs <= self.x[-1]:
+            raise ValueError(f"x_obs: expected a value in [{self.x[0]}, {self.x[-1]}], got {x_obs}")
+        top = float(np.interp(x_obs, self.x, self.h))
+        for lake in self.lakes:
+            if lake.x_left <= x_obs <= lake.x_right and top > lake.level:
+                return top, top - lake.level
+        return 0.0, 0.0
+
+
+# ---------------------------------------------------------------------------------------------------------
+# fill curve: the precomputed fill-spill-merge sequence of one surface and injector
+
+
+def _wetted_interval(x: np.ndarray, h: np.ndarray, a: int, b: int, level: float) -> tuple[float, float]:
+    """Exact ends of {h > level} inside nodes a..b (one interval for a lake above its spill level)."""
+    seg = np.arange(a, b)
+    wet = np.maximum(h[seg], h[seg + 1]) > level
+    first, last = seg[wet][0], seg[wet][-1]
+
+    def crossing(i: int) -> float:
+        return x[i] + (level - h[i]) / (h[i + 1] - h[i]) * (x[i + 1] - x[i])
+
+    left = x[first] if h[first] >= level else crossing(first)
+    right = x[last + 1] if h[last + 1] >= level else crossing(last)
+    return float(left), float(right)
+
+
+class FillCurve:
+    """The fill-spill-merge sequence of one surface and injector, computed once.
+
+    Every later query (trapped/exited for a volume, the plume, thicknesses at sensors) is a lookup:
+    O(log n) to find the active lake and its contact level, plus O(#lakes) per thickness point.
+    """
+
+    __slots__ = (
+        "_tables",
+        "area0",
+        "cum0",
+        "cum1",
+        "end",
+        "exit_side",
+        "h",
+        "head",
+        "lake_a",
+        "lake_b",
+        "lake_level",
+        "lake_parent",
+        "n_segments",
+        "pore_capacity",
+        "seg_a",
+        "seg_b",
+        "top",
+        "x",
+        "x_inj",
+    )
+
+    def __init__(self, x: np.ndarray, h: np.ndarray, x_inj: float):
+        x, h = validate_surface(x, h)
+        if h.ndim != 1:
+            raise ValueError(f"h: expected one surface (1-D), got shape {h.shape}")
+        self.x, self.h = x, h
+        self.x_inj = _injector(x, x_inj)
+        (
+            self.seg_a, self.seg_b, self.top, self.end, self.area0, self.cum0, self.cum1, self.head,
+            self.lake_a, self.lake_b, self.lake_level, self.lake_parent, side,
+        ) = k.build(x, h, self.x_inj)  # fmt: skip
+        self.n_segments = int(self.seg_a.shape[0])
+        self.exit_side: str = _SIDE[side]
+        #: Pore area the injector can fill before any CO2 exits.
+        self.pore_capacity = float(self.cum1[-1])
+        self._tables = k.tabulate(x, h, self.n_segments, self.seg_a, self.seg_b, self.top, self.end)
+
+    def capacity(self, porosity: float) -> float:
+        """CO2 volume injectable before any exits: ρ × pore capacity."""
+        return _porosity(porosity) * self.pore_capacity
+
+    def split(self, volume: float, porosity: float) -> tuple[float, float]:
+        """(trapped, exited) CO2 volumes; trapped + exited == volume exactly."""
+        trapped = min(volume, porosity * self.pore_capacity)
+        return trapped, volume - trapped
+
+    def level(self, volume: float, porosity: float) -> tuple[int, float]:
+        """(segment index, contact level) of the active lake after ``volume`` of CO2."""
+        area = _volume(volume) / _porosity(porosity)
+        segment, level = k.level_tabulated(
+            area, self.n_segments, self.end, self.area0, self.cum0, self.cum1, *self._tables
+        )
+        return int(segment), float(level)
+
+    def thickness(self, volume: float, porosity: float, x_obs: np.ndarray) -> np.ndarray:
+        """CO2 column thickness at each point of ``x_obs`` (exactly 0.0 where dry)."""
+        x_obs = np.ascontiguousarray(x_obs, dtype=np.float64)
+        segment, level = self.level(volume, porosity)
+        out = np.empty(x_obs.shape[0])
+        k.thickness_at(
+            self.x, self.h, segment, level, self.seg_a, self.seg_b, self.head, self.lake_a,
+            self.lake_b, self.lake_level, self.lake_parent, x_obs, out,
+        )  # fmt: skip
+        return out
+
+    def top_height(self, x_obs: np.ndarray) -> np.ndarray:
+        """Top-surface height at each point of ``x_obs``."""
+        return np.interp(x_obs, self.x, self.h)
+
+    def plume(self, volume: float, porosity: float) -> Plume:
+        """The full plume after a cumulative injection of ``volume`` of CO2."""
+        porosity = _porosity(porosity)
+        segment, level = self.level(volume, porosity)
+        trapped, exited = self.split(volume, porosity)
+        full_active = exited > 0 or level <= self.end[segment]
+        lakes = [self._lake(self.seg_a[segment], self.seg_b[segment], level, bool(full_active))]
+        j = int(self.head[segment])
+        while j >= 0:
+            lakes.append(self._lake(self.lake_a[j], self.lake_b[j], self.lake_level[j], True))
+            j = int(self.lake_parent[j])
+        lakes = [lake for lake in lakes if lake is not None]
+        lakes.sort(key=lambda lake: lake.x_left)
+        return Plume(
+            trapped=trapped,
+            exited=exited,
+            leak_side=self.exit_side if exited > 0 else None,
+            lakes=tuple(lakes),
+            porosity=porosity,
+            x=self.x,
+            h=self.h,
+        )
+
+    def _lake(self, a: int, b: int, level: float, full: bool) -> Lake | None:
+        area = float(k.area_above(self.x, self.h, int(a), int(b), float(level)))
+        if area <= 0.0:
+            return None
+        x_left, x_right = _wetted_interval(self.x, self.h, int(a), int(b), float(level))
+        return Lake(x_left, x_right, float(level), area, full)
+
+
+# ---------------------------------------------------------------------------------------------------------
+# one-shot and batch functions
+
+
+def inject(x: np.ndarray, h: np.ndarray, x_inj: float, volume: float, porosity: float) -> Plume:
+    """Plume after injecting a cumulative CO2 ``volume`` at ``x_inj`` into a surface of ``porosity``."""
+    volume, porosity = _volume(volume), _porosity(porosity)
+    return FillCurve(x, h, x_inj).plume(volume, porosity)
+
+
+def capacity(x: np.ndarray, h: np.ndarray, x_inj: float, porosity: float) -> float:
+    """CO2 volume injectable at ``x_inj`` before any CO2 exits."""
+    porosity = _porosity(porosity)
+    x, h = validate_surface(x, h)
+    x_inj = _injector(x, x_inj)
+    cap = np.empty(1)
+    side = np.empty(1, np.int64)
+    k.capacity_batch(x, h[None, :], np.array([x_inj]), cap, side)
+    return porosity * float(cap[0])
+
+
+def max_capacity(x: np.ndarray, h: np.ndarray, porosity: float) -> float:
+    """Largest capacity over injectors at the peaks of the interior spill regions (0 if there are none).
+
+    The denominator of the paper's trap efficiency.
+    """
+    peaks = region_peaks(x, h)
+    if peaks.shape[0] == 0:
+        return 0.0
+    return max(capacity(x, h, float(p), porosity) for p in peaks)
+
+
+def _batch_args(x, H, x_inj, porosities):
+    x, H = validate_surface(x, H)
+    H = np.atleast_2d(H)
+    n = H.shape[0]
+    x_inj = np.broadcast_to(np.asarray(x_inj, dtype=np.float64), (n,)).copy()
+    if not np.all(np.isfinite(x_inj)) or not np.all((x_inj > x[0]) & (x_inj < x[-1])):
+        raise ValueError(f"x_inj: expected values in the open interval ({x[0]}, {x[-1]})")
+    porosities = np.broadcast_to(np.asarray(porosities, dtype=np.float64), (n,)).copy()
+    if not np.all(np.isfinite(porosities)) or not np.all(porosities > 0):
+        raise ValueError("porosities: expected finite values > 0")
+    return x, H, x_inj, porosities
+
+
+def inject_batch(
+    x: np.ndarray,
+    H: np.ndarray,
+    x_inj: float | np.ndarray,
+    volumes: float | np.ndarray,
+    porosities: float | np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """(trapped, exited) CO2 volumes for many surfaces (rows of H) at once.
+
+    ``x_inj``, ``volumes`` and ``porosities`` are scalars or one value per row.
+    """
+    x, H, x_inj, porosities = _batch_args(x, H, x_inj, porosities)
+    n = H.shape[0]
+    volumes = np.broadcast_to(np.asarray(volumes, dtype=np.float64), (n,))
+    if not np.all(np.isfinite(volumes)) or not np.all(volumes >= 0):
+        raise ValueError("volumes: expected finite values >= 0")
+    cap = np.empty(n)
+    side = np.empty(n, np.int64)
+    k.capacity_batch(x, H, x_inj, cap, side)
+    trapped = np.minimum(volumes, porosities * cap)
+    return trapped, volumes - trapped
+
+
+@dataclass(frozen=True)
+class BatchObservation:
+    """Result of :func:`observe_batch`: per surface capacity (CO2), exit side (-1 left, +1 right),
+    top heights at the points (n, q) and thicknesses (n, t, q) for each volume."""
+
+    capacity: np.ndarray
+    exit_side: np.ndarray
+    top: np.ndarray
+    thickness: np.ndarray
+
+
+def observe_batch(
+    x: np.ndarray,
+    H: np.ndarray,
+    x_inj: float | np.ndarray,
+    volumes: np.ndarray,
+    porosities: float | np.ndarray,
+    x_obs: np.ndarray,
+) -> BatchObservation:
+    """Thickness at the points ``x_obs`` for every surface (rows of H) and every CO2 volume in
+    ``volumes`` (shape (n, t) or (t,) shared), building each surface's fill sequence once."""
+    x, H, x_inj, porosities = _batch_args(x, H, x_inj, porosities)
+    n = H.shape[0]
+    volumes = np.asarray(volumes, dtype=np.float64)
+    volumes = np.broadcast_to(volumes if volumes.ndim == 2 else volumes[None, :], (n, volumes.shape[-1]))
+    if not np.all(np.isfinite(volumes)) or not np.all(volumes >= 0):
+        raise ValueError("volumes: expected finite values >= 0")
+    x_obs = np.ascontiguousarray(x_obs, dtype=np.float64)
+    if x_obs.ndim != 1 or not np.all((x_obs >= x[0]) & (x_obs <= x[-1])):
+        raise ValueError(f"x_obs: expected a 1-D array of points in [{x[0]}, {x[-1]}]")
+    areas = np.ascontiguousarray(volumes / porosities[:, None])
+    cap = np.empty(n)
+    side = np.empty(n, np.int64)
+    top = np.empty((n, x_obs.shape[0]))
+    thickness = np.empty((n, areas.shape[1], x_obs.shape[0]))
+    k.observe_batch(x, H, x_inj, areas, x_obs, cap, side, top, thickness)
+    return BatchObservation(porosities * cap, side, top, thickness)
