@@ -1,0 +1,33 @@
+"""Belief updaters usable by any solver: weighted particle beliefs, bootstrap and SIR particle filters.
+
+* :class:`ParticleBelief`: frozen weighted particle set plus the (action, observation) history.
+* :class:`BootstrapFilter`: propagate with ``gen``, weight with ``obs_weight``, low-variance resample;
+  depletion is recovered by a prior refill weighted by the whole history (ReplayModel) or by the
+  one-step prediction, and reported in ``belief.info``.
+* :class:`SIRFilter`: the paper's sequential importance resampling over θ of a ReplayModel.
+* :func:`low_variance_resample`: ParticleFilters.jl's low-variance (systematic) resampling.
+
+Both filters offer ``initial_belief(rng)`` and ``update(belief, action, observation, rng)``.
+"""
+
+from ccsbench_core.beliefs.bootstrap import BootstrapFilter
+from ccsbench_core.beliefs.kde import WeightedGaussianKDE
+from ccsbench_core.beliefs.particles import (
+    ParticleBelief,
+    effective_sample_size,
+    low_variance_resample,
+    normalised_log_weights,
+)
+from ccsbench_core.beliefs.recovery import prior_refill
+from ccsbench_core.beliefs.sir import SIRFilter
+
+__all__ = [
+    "BootstrapFilter",
+    "ParticleBelief",
+    "SIRFilter",
+    "WeightedGaussianKDE",
+    "effective_sample_size",
+    "low_variance_resample",
+    "normalised_log_weights",
+    "prior_refill",
+]
