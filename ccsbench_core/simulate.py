@@ -1,0 +1,265 @@
+"""Run one episode: the environment holds the true state, the agent sees only (action, observation).
+
+For t = 0, 1, ... while s_t is not terminal and t < ``max_steps``::
+
+    a_t = agent.act()                       # timed: wall clock and process CPU
+    check a_t ∈ A(s_t)                      # else IllegalActionError
+    s_{t+1}, o_t, r_t = pomdp.gen(s_t, a_t, rng)
+    agent.observe(a_t, o_t)                 # timed as well (belief updates often live here)
+
+The result is an :class:`Episode`: the trajectory (actions, observations, rewards), per-step
+records of the state when the POMDP offers ``state_record(state) -> dict[str, float]`` (one for
+s_0 and one after each step), decision times, the agent's ``info`` after each decision, and
+metrics: the POMDP's own ``episode_metrics(initial_state, episode)`` when it has one, else the
+generic
+{``return`` = Σ r_t, ``discounted_return`` = Σ γ^t r_t, ``steps``}.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+import math
+import time
+from collections.abc import Hashable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ccsbench_core.agent import Agent
+from ccsbench_core.pomdp import POMDP
+
+#: Default episode length cap (the paper's CCS episodes have at most 50 steps).
+MAX_STEPS = 50
+
+
+class IllegalActionError(RuntimeError):
+    """The agent chose an action that is not in A(s) of the true state."""
+
+    def __init__(self, action: Hashable, step: int, legal: Sequence[Hashable]) -> None:
+        self.action = action
+        self.step = step
+        self.legal = tuple(legal)
+        shown = ", ".join(repr(a) for a in self.legal[:10])
+        more = f", ... ({len(self.legal)} in all)" if len(self.legal) > 10 else ""
+        super().__init__(f"step {step}: illegal action {action!r}; legal actions: {shown}{more}")
+
+
+@dataclass(frozen=True)
+class Episode:
+    """One simulated episode.
+
+    ``actions[t]``, ``observations[t]``, ``rewards[t]`` belong to step t; ``state_records`` has one
+    entry more than there are steps (s_0 first) or is empty when the POMDP has no ``state_record``;
+    ``act_*_seconds[t]`` time ``agent.act()`` of step t and ``observe_*_seconds[t]`` the following
+    ``agent.observe``; ``agent_info[t]`` is ``agent.info`` right after ``act()`` of step t (already
+    converted by :func:`to_jsonable`). ``terminated``: the last state is terminal; ``truncated``:
+    the episode hit ``max_steps`` first.
+    """
+
+    actions: tuple[Hashable, ...]
+    observations: tuple[Hashable, ...]
+    rewards: tuple[float, ...]
+    state_records: tuple[dict[str, float], ...]
+    act_wall_seconds: tuple[float, ...]
+    act_cpu_seconds: tuple[float, ...]
+    observe_wall_seconds: tuple[float, ...]
+    observe_cpu_seconds: tuple[float, ...]
+    agent_info: tuple[dict[str, Any], ...]
+    terminated: bool
+    truncated: bool
+    discount: float
+    metrics: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def steps(self) -> int:
+        """Number of actions taken."""
+        return len(self.actions)
+
+    @property
+    def undiscounted_return(self) -> float:
+        """Σ_t r_t."""
+        return float(sum(self.rewards))
+
+    @property
+    def discounted_return(self) -> float:
+        """Σ_t γ^t r_t."""
+        return float(sum(r * self.discount**t for t, r in enumerate(self.rewards)))
+
+    def to_json_dict(self) -> dict[str, Any]:
+        """All fields as JSON-serialisable values (converted by :func:`to_jsonable`)."""
+        out = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+        out["steps"] = self.steps
+        return to_jsonable(out)
+
+
+def generic_metrics(episode: Episode) -> dict[str, float]:
+    """The metrics of any POMDP: undiscounted return, discounted return and number of steps."""
+    return {
+        "return": episode.undiscounted_return,
+        "discounted_return": episode.discounted_return,
+        "steps": episode.steps,
+    }
+
+
+def simulate(
+    pomdp: POMDP,
+    agent: Agent,
+    initial_state: Hashable,
+    rng: np.random.Generator,
+    max_steps: int = MAX_STEPS,
+) -> Episode:
+    """Play one episode of ``agent`` against the truth ``initial_state``; see the module docstring.
+
+    ``rng`` drives the environment only (the agent has its own generator). Raises
+    :class:`IllegalActionError` when the agent picks an action outside A(s_t); exceptions of the
+    agent propagate unchanged.
+    """
+    if not isinstance(rng, np.random.Generator):
+        raise ValueError(f"rng: expected a numpy.random.Generator, got {type(rng).__name__}")
+    if isinstance(max_steps, bool) or not isinstance(max_steps, int) or max_steps < 0:
+        raise ValueError(f"max_steps: expected an integer >= 0, got {max_steps!r}")
+    recorder = _Recorder(pomdp)
+    state = initial_state
+    recorder.record_state(state)
+    while not pomdp.is_terminal(state) and recorder.steps < max_steps:
+        action = recorder.timed_act(agent)
+        legal = pomdp.actions(state)
+        if action not in legal:
+            raise IllegalActionError(action, recorder.steps, legal)
+        state, observation, reward = pomdp.gen(state, action, rng)
+        recorder.timed_observe(agent, action, observation, float(reward))
+        recorder.record_state(state)
+    terminated = bool(pomdp.is_terminal(state))
+    episode = recorder.episode(terminated=terminated, truncated=not terminated)
+    return dataclasses.replace(episode, metrics=episode_metrics(pomdp, initial_state, episode))
+
+
+def episode_metrics(pomdp: POMDP, initial_state: Hashable, episode: Episode) -> dict[str, Any]:
+    """The POMDP's ``episode_metrics(initial_state, episode)`` if it has one, else the generic."""
+    own = getattr(pomdp, "episode_metrics", None)
+    if own is None:
+        return generic_metrics(episode)
+    return to_jsonable(dict(own(initial_state, episode)))
+
+
+class _Recorder:
+    """Accumulates the per-step lists of an episode while it runs."""
+
+    def __init__(self, pomdp: POMDP) -> None:
+        self.discount = float(pomdp.discount)
+        self.state_record = getattr(pomdp, "state_record", None)
+        self.actions: list[Hashable] = []
+        self.observations: list[Hashable] = []
+        self.rewards: list[float] = []
+        self.records: list[dict[str, float]] = []
+        self.times: dict[str, list[float]] = {
+            k: [] for k in ("act_wall", "act_cpu", "observe_wall", "observe_cpu")
+        }
+        self.infos: list[dict[str, Any]] = []
+
+    @property
+    def steps(self) -> int:
+        return len(self.actions)
+
+    def record_state(self, state: Hashable) -> None:
+        if self.state_record is not None:
+            self.records.append({k: float(v) for k, v in self.state_record(state).items()})
+
+    def timed_act(self, agent: Agent) -> Hashable:
+        wall, cpu = time.perf_counter(), time.process_time()
+        action = agent.act()
+        self.times["act_cpu"].append(time.process_time() - cpu)
+        self.times["act_wall"].append(time.perf_counter() - wall)
+        # Converted at once: info dicts are often reused and mutated by the agent.
+        self.infos.append(_info_snapshot(agent.info, self.steps))
+        self.actions.append(action)
+        return action
+
+    def timed_observe(
+        self, agent: Agent, action: Hashable, observation: Hashable, reward: float
+    ) -> None:
+        self.observations.append(observation)
+        self.rewards.append(reward)
+        wall, cpu = time.perf_counter(), time.process_time()
+        agent.observe(action, observation)
+        self.times["observe_cpu"].append(time.process_time() - cpu)
+        self.times["observe_wall"].append(time.perf_counter() - wall)
+
+    def episode(self, terminated: bool, truncated: bool) -> Episode:
+        return Episode(
+            actions=tuple(self.actions),
+            observations=tuple(self.observations),
+            rewards=tuple(self.rewards),
+            state_records=tuple(self.records),
+            act_wall_seconds=tuple(self.times["act_wall"]),
+            act_cpu_seconds=tuple(self.times["act_cpu"]),
+            observe_wall_seconds=tuple(self.times["observe_wall"]),
+            observe_cpu_seconds=tuple(self.times["observe_cpu"]),
+            agent_info=tuple(self.infos),
+            terminated=terminated,
+            truncated=truncated,
+            discount=self.discount,
+        )
+
+
+def _info_snapshot(info: Mapping[str, Any], step: int) -> dict[str, Any]:
+    if not isinstance(info, Mapping):
+        raise TypeError(f"agent.info at step {step}: expected a dict, got {type(info).__name__}")
+    try:
+        return to_jsonable(dict(info))
+    except TypeError as exc:
+        raise TypeError(f"agent.info at step {step} is not JSON-serialisable: {exc}") from None
+
+
+def to_jsonable(obj: Any) -> Any:
+    """A JSON-serialisable copy of ``obj``.
+
+    None, bool, int and str as-is; floats as-is when finite, else the strings ``"NaN"``,
+    ``"Infinity"``, ``"-Infinity"`` (strict JSON has no non-finite numbers); numpy scalars and
+    arrays as Python numbers and lists; tuples, lists and sets as lists (sets sorted by repr);
+    mappings as dicts with string keys; a dataclass instance as ``{"type": class name, field: value,
+    ...}``; an enum member as ``{"type": class name, "name": member name}``. Anything else is a
+    TypeError naming its type.
+    """
+    if obj is None or isinstance(obj, bool | str):
+        return obj
+    if isinstance(obj, enum.Enum):
+        return {"type": type(obj).__name__, "name": obj.name}
+    if isinstance(obj, int):
+        return int(obj)
+    if isinstance(obj, float):
+        return _json_float(obj)
+    if isinstance(obj, np.generic):
+        return to_jsonable(obj.item())
+    if isinstance(obj, np.ndarray):
+        return [to_jsonable(x) for x in obj.tolist()]
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        out: dict[str, Any] = {"type": type(obj).__name__}
+        for f in dataclasses.fields(obj):
+            out[f.name] = to_jsonable(getattr(obj, f.name))
+        return out
+    if isinstance(obj, Mapping):
+        return {_json_key(k): to_jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, tuple | list):
+        return [to_jsonable(x) for x in obj]
+    if isinstance(obj, set | frozenset):
+        return sorted((to_jsonable(x) for x in obj), key=repr)
+    raise TypeError(f"cannot convert {type(obj).__name__} to JSON: {obj!r}")
+
+
+def _json_float(x: float) -> float | str:
+    if math.isfinite(x):
+        return float(x)
+    if math.isnan(x):
+        return "NaN"
+    return "Infinity" if x > 0 else "-Infinity"
+
+
+def _json_key(key: Any) -> str:
+    if isinstance(key, str):
+        return key
+    if isinstance(key, bool | int | float | np.generic):
+        return str(to_jsonable(key))
+    raise TypeError(f"cannot use {type(key).__name__} as a JSON key: {key!r}")
