@@ -124,10 +124,11 @@ def simulate(
     state = initial_state
     recorder.record_state(state)
     while not pomdp.is_terminal(state) and recorder.steps < max_steps:
+        step = recorder.steps
         action = recorder.timed_act(agent)
         legal = pomdp.actions(state)
         if action not in legal:
-            raise IllegalActionError(action, recorder.steps, legal)
+            raise IllegalActionError(action, step, legal)
         state, observation, reward = pomdp.gen(state, action, rng)
         recorder.timed_observe(agent, action, observation, float(reward))
         recorder.record_state(state)
