@@ -100,9 +100,8 @@ class BootstrapFilter:
             depletion = "all-zero" if total == 0.0 else "non-finite"
             info |= {"depleted": True, "depletion": depletion, "ess": 0.0}
             particles = self._recover(belief, next_states, history, rng, info)
-        result = ParticleBelief.uniform(particles, history, info)
-        info["n_unique"] = result.n_unique
-        return result
+        info["n_unique"] = len(set(particles))
+        return ParticleBelief.uniform(particles, history, info)
 
     def _propagate(
         self,
