@@ -440,7 +440,7 @@ class SpillpointPOMDP(POMDP[CCSState, Action, CCSObservation]):
         """The paper's Table 1 metrics of one episode (see :mod:`ccsbench_core.metrics`)."""
         from ccsbench_core.metrics import episode_metrics
 
-        return episode_metrics(self, initial_state, episode.actions, episode.rewards, episode.records)
+        return episode_metrics(self, initial_state, episode.actions, episode.rewards, episode.state_records)
 
     # -- ReplayModel: θ-level interface for the SIR filter -----------------------------------------------
 
