@@ -221,8 +221,8 @@ def to_jsonable(obj: Any) -> Any:
     ``"Infinity"``, ``"-Infinity"`` (strict JSON has no non-finite numbers); numpy scalars and
     arrays as Python numbers and lists; tuples, lists and sets as lists (sets sorted by repr);
     mappings as dicts with string keys; a dataclass instance as ``{"type": class name, field: value,
-    ...}``; an enum member as ``{"type": class name, "name": member name}``. Anything else is a
-    TypeError naming its type.
+    ...}``, a NamedTuple likewise; an enum member as ``{"type": class name, "name": member name}``.
+    Anything else is a TypeError naming its type.
     """
     if obj is None or isinstance(obj, bool | str):
         return obj
@@ -243,6 +243,10 @@ def to_jsonable(obj: Any) -> Any:
         return out
     if isinstance(obj, Mapping):
         return {_json_key(k): to_jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, tuple) and hasattr(obj, "_fields"):  # a NamedTuple keeps its field names
+        return {"type": type(obj).__name__} | {
+            name: to_jsonable(value) for name, value in zip(obj._fields, obj, strict=True)
+        }
     if isinstance(obj, tuple | list):
         return [to_jsonable(x) for x in obj]
     if isinstance(obj, set | frozenset):
