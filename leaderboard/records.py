@@ -1,0 +1,67 @@
+"""The record of one evaluated episode, as the results store keeps it and the ranking reads it."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+#: Kinds of fault an episode can end with (``EpisodeRow.fault``); None means the episode completed.
+FAULT_KINDS = (
+    "factory-error",  # the solver's factory raised
+    "act-error",  # act() raised
+    "observe-error",  # observe() raised
+    "illegal-action",  # act() returned an action not legal in the true state
+    "malformed-action",  # act() returned something that is not an action of the POMDP
+    "deadline",  # a decision took longer than the per-decision deadline (agent process killed)
+    "crash",  # the agent process died (exit, signal, segfault)
+    "memory",  # the agent process exceeded its memory cap
+    "plugin-broken",  # the solver's plugin failed to load
+    "worker-lost",  # the environment worker died twice
+)
+
+
+@dataclass(frozen=True)
+class EpisodeKey:
+    """Identity of an episode in a run: the same key is never stored twice."""
+
+    solver: str  # the solver string with its parameter overrides, e.g. "pomcpow-sir[tree_queries=1000]"
+    scenario_set: str
+    scenario_set_hash: str
+    scenario_index: int
+    repetition: int
+
+
+@dataclass(frozen=True)
+class EpisodeRow:
+    """One stored episode with its provenance.
+
+    ``metrics`` holds the POMDP's episode metrics (see ``ccsbench_core.metrics``: return, discounted_return,
+    observations, observe_actions, leaked, trap_efficiency, trapped, exited, steps) and the decision-time
+    figures ``mean_decision_seconds`` / ``max_decision_seconds``; it is empty when ``fault`` is set.
+    ``trajectory`` holds the JSON form of the episode (actions, observations, rewards, state_records,
+    act/observe wall and CPU seconds, agent_info) as far as it got.
+    """
+
+    key: EpisodeKey
+    solver_name: str
+    solver_version: str
+    distribution: str
+    parameters: dict[str, Any]
+    budget: dict[str, Any]
+    ccsbench_version: str
+    pomdp_config: dict[str, Any]
+    config_hash: str
+    seed: list[int]
+    metrics: dict[str, float]
+    trajectory: dict[str, Any]
+    fault: str | None
+    fault_detail: str
+    machine: dict[str, Any]
+    started_at: str
+    finished_at: str
+    wall_seconds: float
+    scenario: dict[str, Any] = field(default_factory=dict)  # the realization (lobe, center, elev, porosity)
+
+    @property
+    def ok(self) -> bool:
+        return self.fault is None
