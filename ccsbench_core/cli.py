@@ -4,8 +4,8 @@ Adding a subcommand: append a :class:`Subcommand` to ``BUILTIN_SUBCOMMANDS`` (or
 :func:`register_subcommand` before :func:`main`). ``configure`` adds the subcommand's arguments to
 its ``argparse`` parser and ``run(args) -> int`` executes it; both may be given as
 ``"module:function"`` strings, imported only when that subcommand is used, so ``ccsbench --help``
-stays fast and one broken module cannot break the others. A ``ValueError`` raised by ``run`` is bad input: its message
-is printed and the exit code is 2, like argparse's own errors.
+stays fast and one broken module cannot break the others. A ``ValueError`` raised by ``run`` is
+bad input: its message is printed and the exit code is 2, like argparse's own errors.
 """
 
 from __future__ import annotations
