@@ -114,7 +114,8 @@ def simulate(
 
     ``rng`` drives the environment only (the agent has its own generator). Raises
     :class:`IllegalActionError` when the agent picks an action outside A(s_t); exceptions of the
-    agent propagate unchanged.
+    agent propagate unchanged, carrying the steps played so far as ``error.partial_episode`` (an
+    :class:`Episode` without metrics; the step in progress is dropped).
     """
     if not isinstance(rng, np.random.Generator):
         raise ValueError(f"rng: expected a numpy.random.Generator, got {type(rng).__name__}")
@@ -123,15 +124,20 @@ def simulate(
     recorder = _Recorder(pomdp)
     state = initial_state
     recorder.record_state(state)
-    while not pomdp.is_terminal(state) and recorder.steps < max_steps:
-        step = recorder.steps
-        action = recorder.timed_act(agent)
-        legal = pomdp.actions(state)
-        if action not in legal:
-            raise IllegalActionError(action, step, legal)
-        state, observation, reward = pomdp.gen(state, action, rng)
-        recorder.timed_observe(agent, action, observation, float(reward))
-        recorder.record_state(state)
+    try:
+        while not pomdp.is_terminal(state) and recorder.steps < max_steps:
+            step = recorder.steps
+            action = recorder.timed_act(agent)
+            legal = pomdp.actions(state)
+            if action not in legal:
+                raise IllegalActionError(action, step, legal)
+            state, observation, reward = pomdp.gen(state, action, rng)
+            recorder.timed_observe(agent, action, observation, float(reward))
+            recorder.record_state(state)
+    except Exception as error:
+        # keep what was played: a harness records the partial trajectory of a failed episode
+        error.partial_episode = recorder.partial_episode()  # type: ignore[attr-defined]
+        raise
     terminated = bool(pomdp.is_terminal(state))
     episode = recorder.episode(terminated=terminated, truncated=not terminated)
     return dataclasses.replace(episode, metrics=episode_metrics(pomdp, initial_state, episode))
@@ -187,6 +193,16 @@ class _Recorder:
         agent.observe(action, observation)
         self.times["observe_cpu"].append(time.process_time() - cpu)
         self.times["observe_wall"].append(time.perf_counter() - wall)
+
+    def partial_episode(self) -> Episode:
+        """The completed steps only (a step whose observe() failed is dropped)."""
+        steps = len(self.times["observe_wall"])
+        self.actions, self.infos = self.actions[:steps], self.infos[:steps]
+        self.observations, self.rewards = self.observations[:steps], self.rewards[:steps]
+        self.records = self.records[: steps + 1] if self.records else self.records
+        for name in ("act_wall", "act_cpu"):
+            self.times[name] = self.times[name][:steps]
+        return self.episode(terminated=False, truncated=False)
 
     def episode(self, terminated: bool, truncated: bool) -> Episode:
         return Episode(

@@ -1,0 +1,739 @@
+"""Ranking of leaderboard solvers with paired bootstrap statistics.
+
+Input: ``EpisodeRow`` records as the results store keeps them. Output: a frozen :class:`Ranking`.
+
+**Compatible rows only.** Rows of different scenario-set ids, scenario-set content hashes or POMDP config
+hashes are never mixed. :func:`rank` ranks one group (scenario set id, scenario_set_hash, config_hash):
+the requested scenario set (default: the set of the most recently finished row) and, when that set has rows
+under several hashes or configs, the group holding the most recently finished row. Every other group is
+listed in ``Ranking.excluded`` with its row count and the reason.
+
+**Faults.** A faulted episode (``row.fault`` set) is counted by kind in ``SolverStats.faults`` and takes no
+part in any metric statistic. Paired comparisons (difference to the solver above, probability of
+improvement) use only the scenarios where both solvers have at least one completed episode. A solver
+without any completed episode is ranked after every solver with data, with its faults shown.
+
+**Statistics per solver** (over its completed episodes; a missing or non-finite metric value is ignored):
+
+* per-scenario return m_s = mean return over the completed repetitions of scenario s;
+* ``return_mean`` = mean of m_s over the solver's scenarios (equal to the episode mean when every scenario
+  has the same number of completed repetitions), with a percentile bootstrap CI over scenarios;
+* ``return_std``, ``discounted_return``, ``trap_efficiency``, ``observations``: mean ± sample std
+  (ddof = 1, as in the paper's Table 1) over episodes; NaN std for a single episode;
+* ``leak_fraction`` = k / n (k episodes with ``leaked`` = 1 among n) with the Wilson score interval
+  ((p̂ + z²/2n) ± z·sqrt(p̂(1 − p̂)/n + z²/4n²)) / (1 + z²/n), z = Φ⁻¹(1 − (1 − confidence)/2);
+* ``mean_decision_seconds`` = Σ (episode mean decision time × steps) / Σ steps (the mean per decision).
+
+**Paired bootstrap.** B replicates resample the S scenario indices of the ranked group with replacement,
+jointly for every solver and pair: replicate b gives scenario s the multiplicity w_bs (a multinomial draw,
+the same distribution as resampling indices). For a per-scenario vector v (NaN where undefined) the
+replicate statistic is Σ_s w_bs v_s / Σ_s w_bs [v_s defined], and the CI is the (α/2, 1 − α/2) percentile
+of the replicates. Fewer than two defined scenarios give a NaN CI (a single scenario says nothing about
+spread). The draws come from ``numpy.random.default_rng(seed)`` with ``seed`` = :data:`BOOTSTRAP_SEED`
+by default, so the same rows always give the same report.
+
+**Rank and ties.** Solvers with data are sorted by ``return_mean`` (descending; equal means by solver
+string). A solver is *tied* with the solver directly above when the CI of the paired difference
+m_s(above) − m_s(solver) contains 0 (or cannot be computed: a rank is only claimed with evidence). Tied
+solvers share the rank number of the one above (ties chain down a run of tied solvers) and every member
+of a tie group gets the label ``"<rank>="``, e.g. ranks 1, 2=, 2=, 4. Solvers without completed episodes
+share one tie group after the others.
+
+**Probability of improvement.** P(X > Y) = mean over common scenarios of [m_s(X) > m_s(Y)] + ½[m_s(X) =
+m_s(Y)], with its paired bootstrap CI; NaN on the diagonal and for pairs without common scenarios.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter, defaultdict
+from collections.abc import Iterable, Sequence
+from dataclasses import asdict, dataclass, field
+from datetime import UTC, datetime
+from typing import Any
+
+import numpy as np
+from scipy.stats import norm
+
+from leaderboard.records import FAULT_KINDS, EpisodeRow
+
+__all__ = [
+    "BOOTSTRAP_SEED",
+    "COLUMNS",
+    "DEFAULT_BOOTSTRAP",
+    "Comparison",
+    "Exclusion",
+    "Improvement",
+    "Ranking",
+    "SolverStats",
+    "bootstrap_weights",
+    "mean_std",
+    "rank",
+    "wilson_interval",
+]
+
+#: Seed of the bootstrap Generator: fixed so that a report is reproducible from its rows.
+BOOTSTRAP_SEED = 20220401
+#: Number of bootstrap replicates by default.
+DEFAULT_BOOTSTRAP = 10_000
+
+#: Stable column names of one solver's row in the CSV and JSON outputs, in order.
+COLUMNS: tuple[str, ...] = (
+    "rank",
+    "rank_label",
+    "tied",
+    "solver",
+    "solver_names",
+    "versions",
+    "distributions",
+    "episodes",
+    "completed",
+    "faulted",
+    "scenarios",
+    "return_mean",
+    "return_ci_low",
+    "return_ci_high",
+    "return_std",
+    "diff_to_above_mean",
+    "diff_to_above_ci_low",
+    "diff_to_above_ci_high",
+    "diff_to_above_scenarios",
+    "discounted_return_mean",
+    "discounted_return_std",
+    "leaked_episodes",
+    "leak_fraction",
+    "leak_ci_low",
+    "leak_ci_high",
+    "trap_efficiency_mean",
+    "trap_efficiency_std",
+    "observations_mean",
+    "observations_std",
+    "observe_actions_mean",
+    "steps_mean",
+    "mean_decision_seconds",
+    "max_decision_seconds",
+    *(f"faults_{kind.replace('-', '_')}" for kind in FAULT_KINDS),
+    "faults_other",
+)
+
+
+# ---------------------------------------------------------------------------------------------------------
+# result types
+
+
+@dataclass(frozen=True)
+class Comparison:
+    """Paired difference of per-scenario mean returns, ``upper − lower``, over their common scenarios."""
+
+    upper: str
+    lower: str
+    mean: float
+    ci_low: float
+    ci_high: float
+    scenarios: int
+
+    @property
+    def significant(self) -> bool:
+        """True when the CI excludes 0 (a NaN CI is not significant)."""
+        return bool(self.ci_low > 0 or self.ci_high < 0)
+
+
+@dataclass(frozen=True)
+class SolverStats:
+    """Every figure of one leaderboard entry (see the module docstring for the definitions)."""
+
+    solver: str
+    rank: int
+    rank_label: str
+    tied: bool  # tied with the solver directly above
+    episodes: int
+    completed: int
+    scenarios: int
+    faults: dict[str, int]
+    return_mean: float
+    return_ci: tuple[float, float]
+    return_std: float
+    discounted_return_mean: float
+    discounted_return_std: float
+    leaked_episodes: int
+    leak_fraction: float
+    leak_ci: tuple[float, float]
+    trap_efficiency_mean: float
+    trap_efficiency_std: float
+    observations_mean: float
+    observations_std: float
+    observe_actions_mean: float
+    steps_mean: float
+    mean_decision_seconds: float
+    max_decision_seconds: float
+    diff_to_above: Comparison | None
+    solver_names: tuple[str, ...] = ()
+    versions: tuple[str, ...] = ()
+    distributions: tuple[str, ...] = ()
+
+    @property
+    def faulted(self) -> int:
+        return sum(self.faults.values())
+
+    def to_row(self) -> dict[str, Any]:
+        """One flat record with the keys of :data:`COLUMNS` (NaN kept as float NaN)."""
+        diff = self.diff_to_above
+        nan = math.nan
+        row: dict[str, Any] = {
+            "rank": self.rank,
+            "rank_label": self.rank_label,
+            "tied": self.tied,
+            "solver": self.solver,
+            "solver_names": ";".join(self.solver_names),
+            "versions": ";".join(self.versions),
+            "distributions": ";".join(self.distributions),
+            "episodes": self.episodes,
+            "completed": self.completed,
+            "faulted": self.faulted,
+            "scenarios": self.scenarios,
+            "return_mean": self.return_mean,
+            "return_ci_low": self.return_ci[0],
+            "return_ci_high": self.return_ci[1],
+            "return_std": self.return_std,
+            "diff_to_above_mean": diff.mean if diff else nan,
+            "diff_to_above_ci_low": diff.ci_low if diff else nan,
+            "diff_to_above_ci_high": diff.ci_high if diff else nan,
+            "diff_to_above_scenarios": diff.scenarios if diff else 0,
+            "discounted_return_mean": self.discounted_return_mean,
+            "discounted_return_std": self.discounted_return_std,
+            "leaked_episodes": self.leaked_episodes,
+            "leak_fraction": self.leak_fraction,
+            "leak_ci_low": self.leak_ci[0],
+            "leak_ci_high": self.leak_ci[1],
+            "trap_efficiency_mean": self.trap_efficiency_mean,
+            "trap_efficiency_std": self.trap_efficiency_std,
+            "observations_mean": self.observations_mean,
+            "observations_std": self.observations_std,
+            "observe_actions_mean": self.observe_actions_mean,
+            "steps_mean": self.steps_mean,
+            "mean_decision_seconds": self.mean_decision_seconds,
+            "max_decision_seconds": self.max_decision_seconds,
+        }
+        for kind in FAULT_KINDS:
+            row[f"faults_{kind.replace('-', '_')}"] = self.faults.get(kind, 0)
+        row["faults_other"] = sum(n for kind, n in self.faults.items() if kind not in FAULT_KINDS)
+        return row
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-safe record: the :data:`COLUMNS` (NaN as None) plus the fault counts by kind."""
+        out = {key: _json_safe(value) for key, value in self.to_row().items()}
+        out["faults"] = dict(sorted(self.faults.items()))
+        return out
+
+
+@dataclass(frozen=True)
+class Improvement:
+    """P(row solver > column solver) over common scenarios, with its paired bootstrap CI.
+
+    Indexing follows ``solvers`` (the ranking order): ``probability[i][j]`` = P(solvers[i] > solvers[j]).
+    """
+
+    solvers: tuple[str, ...]
+    probability: tuple[tuple[float, ...], ...]
+    ci_low: tuple[tuple[float, ...], ...]
+    ci_high: tuple[tuple[float, ...], ...]
+    scenarios: tuple[tuple[int, ...], ...]  # number of common scenarios of each pair
+
+    def get(self, better: str, worse: str) -> tuple[float, float, float]:
+        """(P(better > worse), CI low, CI high) for two solver strings."""
+        i, j = self.solvers.index(better), self.solvers.index(worse)
+        return self.probability[i][j], self.ci_low[i][j], self.ci_high[i][j]
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "solvers": list(self.solvers),
+            "probability": _json_safe(self.probability),
+            "ci_low": _json_safe(self.ci_low),
+            "ci_high": _json_safe(self.ci_high),
+            "scenarios": [list(r) for r in self.scenarios],
+        }
+
+
+@dataclass(frozen=True)
+class Exclusion:
+    """Rows left out of a ranking: one group of (scenario set, content hash, config hash)."""
+
+    scenario_set: str
+    scenario_set_hash: str
+    config_hash: str
+    rows: int
+    solvers: int
+    latest_finished_at: str
+    reason_code: str  # "scenario-set", "scenario-set-hash", "config-hash" or "scenario-set-hash+config-hash"
+    reason: str
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class Ranking:
+    """The ranked leaderboard of one compatible group of episode rows."""
+
+    scenario_set: str
+    scenario_set_hash: str
+    config_hash: str
+    n_scenarios: int  # distinct scenario indices among the ranked rows (completed or faulted)
+    n_rows: int
+    entries: tuple[SolverStats, ...]
+    improvement: Improvement
+    excluded: tuple[Exclusion, ...]
+    confidence: float
+    n_bootstrap: int
+    bootstrap_seed: int
+    latest_finished_at: str
+    pomdp_config: dict[str, Any] = field(default_factory=dict)
+
+    def selects(self, row: EpisodeRow) -> bool:
+        """True for a row of the ranked group (same scenario set, content hash and config hash)."""
+        return (row.key.scenario_set, row.key.scenario_set_hash, row.config_hash) == (
+            self.scenario_set,
+            self.scenario_set_hash,
+            self.config_hash,
+        )
+
+    def entry(self, solver: str) -> SolverStats:
+        """The entry of a solver string; ValueError if it is not ranked."""
+        for entry in self.entries:
+            if entry.solver == solver:
+                return entry
+        raise ValueError(f"solver: expected one of {[e.solver for e in self.entries]}, got {solver!r}")
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-safe dictionary of the whole ranking (NaN as None)."""
+        return {
+            "scenario_set": self.scenario_set,
+            "scenario_set_hash": self.scenario_set_hash,
+            "config_hash": self.config_hash,
+            "n_scenarios": self.n_scenarios,
+            "n_rows": self.n_rows,
+            "latest_finished_at": self.latest_finished_at,
+            "confidence": self.confidence,
+            "n_bootstrap": self.n_bootstrap,
+            "bootstrap_seed": self.bootstrap_seed,
+            "columns": list(COLUMNS),
+            "entries": [entry.to_dict() for entry in self.entries],
+            "improvement": self.improvement.to_dict(),
+            "excluded": [ex.to_dict() for ex in self.excluded],
+        }
+
+
+def _json_safe(value: Any) -> Any:
+    """NaN and ±inf become None; tuples become lists (strict JSON has no NaN)."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, tuple | list):
+        return [_json_safe(v) for v in value]
+    return value
+
+
+# ---------------------------------------------------------------------------------------------------------
+# elementary statistics
+
+
+def wilson_interval(successes: int, n: int, confidence: float = 0.95) -> tuple[float, float]:
+    """Wilson score interval of a binomial proportion k/n; (NaN, NaN) for n = 0.
+
+    ((p̂ + z²/2n) ± z·sqrt(p̂(1 − p̂)/n + z²/4n²)) / (1 + z²/n) with p̂ = k/n and z the
+    (1 − (1 − confidence)/2) standard normal quantile.
+    """
+    if not isinstance(n, int | np.integer) or n < 0:
+        raise ValueError(f"n: expected an integer >= 0, got {n!r}")
+    if not isinstance(successes, int | np.integer) or not 0 <= successes <= n:
+        raise ValueError(f"successes: expected an integer in [0, n={n}], got {successes!r}")
+    _check_confidence(confidence)
+    if n == 0:
+        return math.nan, math.nan
+    z = float(norm.ppf(0.5 + confidence / 2))
+    p = successes / n
+    denominator = 1 + z * z / n
+    center = (p + z * z / (2 * n)) / denominator
+    half = z / denominator * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
+    # the exact ends are 0 for k = 0 and 1 for k = n; elsewhere clamp rounding noise into [0, 1]
+    low = 0.0 if successes == 0 else max(0.0, center - half)
+    high = 1.0 if successes == n else min(1.0, center + half)
+    return low, high
+
+
+def mean_std(values: Iterable[float]) -> tuple[float, float]:
+    """Mean and sample std (ddof = 1) of the finite values; NaN mean for none, NaN std for one."""
+    a = np.asarray([v for v in values if math.isfinite(v)], dtype=float)
+    if a.size == 0:
+        return math.nan, math.nan
+    std = float(np.std(a, ddof=1)) if a.size > 1 else math.nan
+    return float(np.mean(a)), std
+
+
+def bootstrap_weights(n_scenarios: int, n_bootstrap: int, rng: np.random.Generator) -> np.ndarray:
+    """(n_bootstrap, n_scenarios) multiplicities of the scenarios in each resample with replacement.
+
+    Row b ~ Multinomial(S, (1/S, ..., 1/S)): the counts of S indices drawn uniformly with replacement.
+    """
+    if n_scenarios < 1:
+        raise ValueError(f"n_scenarios: expected an integer >= 1, got {n_scenarios}")
+    return rng.multinomial(n_scenarios, np.full(n_scenarios, 1.0 / n_scenarios), size=n_bootstrap).astype(
+        float
+    )
+
+
+def _bootstrap_ci(weights: np.ndarray, vectors: np.ndarray, confidence: float) -> np.ndarray:
+    """Percentile CIs, shape (2, K), of the mean of each column of ``vectors`` (S, K; NaN = undefined)."""
+    defined = np.isfinite(vectors)
+    totals = weights @ np.where(defined, vectors, 0.0)
+    counts = weights @ defined.astype(float)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        replicates = totals / counts  # NaN where a resample holds none of the column's scenarios
+    alpha = 1.0 - confidence
+    ci = np.full((2, vectors.shape[1]), math.nan)
+    for k in np.flatnonzero(defined.sum(axis=0) >= 2):
+        finite = replicates[:, k][np.isfinite(replicates[:, k])]
+        ci[:, k] = np.percentile(finite, [100 * alpha / 2, 100 * (1 - alpha / 2)])
+    return ci
+
+
+def _check_confidence(confidence: float) -> None:
+    if not (isinstance(confidence, float | int) and 0 < confidence < 1):
+        raise ValueError(f"confidence: expected a number in (0, 1), got {confidence!r}")
+
+
+# ---------------------------------------------------------------------------------------------------------
+# group selection
+
+
+def _timestamp(text: str) -> datetime:
+    """ISO timestamp as an aware datetime (naive means UTC); unparsable text sorts first."""
+    try:
+        stamp = datetime.fromisoformat(text)
+    except (TypeError, ValueError):
+        return datetime.min.replace(tzinfo=UTC)
+    return stamp if stamp.tzinfo else stamp.replace(tzinfo=UTC)
+
+
+GroupKey = tuple[str, str, str]  # (scenario set id, scenario set hash, config hash)
+
+
+def _group_key(row: EpisodeRow) -> GroupKey:
+    return row.key.scenario_set, row.key.scenario_set_hash, row.config_hash
+
+
+def _latest(rows: Sequence[EpisodeRow]) -> EpisodeRow:
+    return max(rows, key=lambda r: _timestamp(r.finished_at))
+
+
+def _select_group(
+    rows: Sequence[EpisodeRow], scenario_set: str | None
+) -> tuple[GroupKey, list[EpisodeRow], list[Exclusion]]:
+    """The group to rank, its rows, and one Exclusion per other group (see the module docstring)."""
+    if not rows:
+        raise ValueError("rows: expected at least one episode row")
+    groups: dict[GroupKey, list[EpisodeRow]] = defaultdict(list)
+    for row in rows:
+        groups[_group_key(row)].append(row)
+    if scenario_set is None:
+        scenario_set = _latest(rows).key.scenario_set
+    candidates = [key for key in groups if key[0] == scenario_set]
+    if not candidates:
+        available = sorted({key[0] for key in groups})
+        raise ValueError(f"scenario_set: no rows for {scenario_set!r}; rows exist for {available}")
+    chosen = max(
+        candidates,
+        key=lambda key: (_timestamp(_latest(groups[key]).finished_at), len(groups[key]), key),
+    )
+    excluded = [_exclusion(key, groups[key], chosen) for key in sorted(groups) if key != chosen]
+    return chosen, groups[chosen], excluded
+
+
+def _exclusion(key: GroupKey, rows: list[EpisodeRow], chosen: GroupKey) -> Exclusion:
+    name, set_hash, config_hash = key
+    if name != chosen[0]:
+        code, reason = "scenario-set", f"scenario set {name!r} is not the ranked set {chosen[0]!r}"
+    else:
+        codes, reasons = [], []
+        if set_hash != chosen[1]:
+            codes.append("scenario-set-hash")
+            reasons.append(
+                f"other content of scenario set {name!r} (hash {set_hash[:12]} ≠ ranked {chosen[1][:12]})"
+            )
+        if config_hash != chosen[2]:
+            codes.append("config-hash")
+            reasons.append(f"other POMDP config (hash {config_hash[:12]} ≠ ranked {chosen[2][:12]})")
+        code = "+".join(codes)
+        reason = "; ".join(reasons) + "; the ranked group holds the most recent episode"
+    return Exclusion(
+        scenario_set=name,
+        scenario_set_hash=set_hash,
+        config_hash=config_hash,
+        rows=len(rows),
+        solvers=len({r.key.solver for r in rows}),
+        latest_finished_at=_latest(rows).finished_at,
+        reason_code=code,
+        reason=reason,
+    )
+
+
+# ---------------------------------------------------------------------------------------------------------
+# per-solver figures
+
+
+def _metric(row: EpisodeRow, name: str) -> float:
+    """A metric of a completed row as float (NaN when absent or not a number)."""
+    try:
+        return float(row.metrics.get(name, math.nan))
+    except (TypeError, ValueError):
+        return math.nan
+
+
+def _per_scenario_means(rows: Sequence[EpisodeRow], scenarios: Sequence[int]) -> np.ndarray:
+    """m_s: the mean return of the completed episodes of each scenario (NaN where there is none)."""
+    sums, counts = Counter(), Counter()
+    for row in rows:
+        value = _metric(row, "return")
+        if row.ok and math.isfinite(value):
+            sums[row.key.scenario_index] += value
+            counts[row.key.scenario_index] += 1
+    return np.array([sums[s] / counts[s] if counts[s] else math.nan for s in scenarios])
+
+
+@dataclass
+class _Figures:
+    """Unranked figures of one solver (before rank, ties and comparisons are known)."""
+
+    solver: str
+    rows: list[EpisodeRow]
+    per_scenario: np.ndarray
+    return_ci: tuple[float, float] = (math.nan, math.nan)
+
+    @property
+    def completed(self) -> list[EpisodeRow]:
+        return [r for r in self.rows if r.ok]
+
+    @property
+    def has_data(self) -> bool:
+        return bool(np.isfinite(self.per_scenario).any())
+
+    @property
+    def return_mean(self) -> float:
+        return float(np.nanmean(self.per_scenario)) if self.has_data else math.nan
+
+
+def _decision_seconds(completed: Sequence[EpisodeRow]) -> tuple[float, float]:
+    """(mean seconds per decision weighted by steps, largest single decision) over completed episodes."""
+    total = steps = 0.0
+    largest = math.nan
+    for row in completed:
+        mean, n = _metric(row, "mean_decision_seconds"), _metric(row, "steps")
+        if math.isfinite(mean) and math.isfinite(n) and n > 0:
+            total += mean * n
+            steps += n
+        peak = _metric(row, "max_decision_seconds")
+        if math.isfinite(peak):
+            largest = peak if math.isnan(largest) else max(largest, peak)
+    return (total / steps if steps else math.nan), largest
+
+
+def _stats(
+    figures: _Figures,
+    rank: int,
+    label: str,
+    tied: bool,
+    diff: Comparison | None,
+    confidence: float,
+) -> SolverStats:
+    completed = figures.completed
+    metric = {name: [_metric(r, name) for r in completed] for name in _EPISODE_METRICS}
+    leaks = [v for v in metric["leaked"] if math.isfinite(v)]
+    leaked = sum(1 for v in leaks if v >= 0.5)
+    decision_mean, decision_max = _decision_seconds(completed)
+    faults = Counter(r.fault for r in figures.rows if not r.ok)
+    return SolverStats(
+        solver=figures.solver,
+        rank=rank,
+        rank_label=label,
+        tied=tied,
+        episodes=len(figures.rows),
+        completed=len(completed),
+        scenarios=int(np.isfinite(figures.per_scenario).sum()),
+        faults=dict(sorted(faults.items())),
+        return_mean=figures.return_mean,
+        return_ci=figures.return_ci,
+        return_std=mean_std(metric["return"])[1],
+        discounted_return_mean=mean_std(metric["discounted_return"])[0],
+        discounted_return_std=mean_std(metric["discounted_return"])[1],
+        leaked_episodes=leaked,
+        leak_fraction=leaked / len(leaks) if leaks else math.nan,
+        leak_ci=wilson_interval(leaked, len(leaks), confidence),
+        trap_efficiency_mean=mean_std(metric["trap_efficiency"])[0],
+        trap_efficiency_std=mean_std(metric["trap_efficiency"])[1],
+        observations_mean=mean_std(metric["observations"])[0],
+        observations_std=mean_std(metric["observations"])[1],
+        observe_actions_mean=mean_std(metric["observe_actions"])[0],
+        steps_mean=mean_std(metric["steps"])[0],
+        mean_decision_seconds=decision_mean,
+        max_decision_seconds=decision_max,
+        diff_to_above=diff,
+        solver_names=tuple(sorted({r.solver_name for r in figures.rows})),
+        versions=tuple(sorted({r.solver_version for r in figures.rows})),
+        distributions=tuple(sorted({r.distribution for r in figures.rows})),
+    )
+
+
+_EPISODE_METRICS = (
+    "return",
+    "discounted_return",
+    "leaked",
+    "trap_efficiency",
+    "observations",
+    "observe_actions",
+    "steps",
+)
+
+
+# ---------------------------------------------------------------------------------------------------------
+# paired comparisons
+
+
+def _paired(upper: np.ndarray, lower: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per-scenario difference upper − lower and win indicator (1, ½, 0); NaN off the common scenarios."""
+    diff = upper - lower
+    wins = np.where(diff > 0, 1.0, np.where(diff < 0, 0.0, 0.5))
+    wins[~np.isfinite(diff)] = math.nan
+    return diff, wins
+
+
+def _comparison_vectors(order: Sequence[_Figures]) -> tuple[np.ndarray, list[tuple[str, int, int]]]:
+    """Columns to bootstrap: each solver's m_s, the difference of each neighbour pair, each pair's wins."""
+    columns, labels = [], []
+    for i, figures in enumerate(order):
+        columns.append(figures.per_scenario)
+        labels.append(("mean", i, i))
+    for i in range(1, len(order)):
+        columns.append(_paired(order[i - 1].per_scenario, order[i].per_scenario)[0])
+        labels.append(("diff", i - 1, i))
+    for i, j in ((i, j) for i in range(len(order)) for j in range(len(order)) if i != j):
+        columns.append(_paired(order[i].per_scenario, order[j].per_scenario)[1])
+        labels.append(("wins", i, j))
+    return np.column_stack(columns), labels
+
+
+def _improvement(order: Sequence[_Figures], vectors: np.ndarray, ci: np.ndarray, labels) -> Improvement:
+    n = len(order)
+    p = np.full((n, n), math.nan)
+    low, high = p.copy(), p.copy()
+    common = np.zeros((n, n), dtype=int)
+    for k, (kind, i, j) in enumerate(labels):
+        if kind != "wins":
+            continue
+        defined = np.isfinite(vectors[:, k])
+        common[i, j] = int(defined.sum())
+        if common[i, j]:
+            p[i, j] = float(vectors[defined, k].mean())
+        low[i, j], high[i, j] = ci[0, k], ci[1, k]
+    return Improvement(
+        solvers=tuple(f.solver for f in order),
+        probability=_matrix(p),
+        ci_low=_matrix(low),
+        ci_high=_matrix(high),
+        scenarios=tuple(tuple(int(v) for v in row) for row in common),
+    )
+
+
+def _matrix(a: np.ndarray) -> tuple[tuple[float, ...], ...]:
+    return tuple(tuple(float(v) for v in row) for row in a)
+
+
+def _neighbour_comparisons(order, vectors, ci, labels) -> dict[int, Comparison]:
+    out = {}
+    for k, (kind, i, j) in enumerate(labels):
+        if kind != "diff":
+            continue
+        defined = np.isfinite(vectors[:, k])
+        out[j] = Comparison(
+            upper=order[i].solver,
+            lower=order[j].solver,
+            mean=float(vectors[defined, k].mean()) if defined.any() else math.nan,
+            ci_low=float(ci[0, k]),
+            ci_high=float(ci[1, k]),
+            scenarios=int(defined.sum()),
+        )
+    return out
+
+
+def _ranks(order: Sequence[_Figures], diffs: dict[int, Comparison]) -> list[tuple[int, str, bool]]:
+    """(rank, label, tied with the one above) per position; see "Rank and ties" in the module docstring."""
+    tied = [False] * len(order)
+    for i in range(1, len(order)):
+        if order[i].has_data:
+            tied[i] = not diffs[i].significant
+        else:  # no data: tied only with other solvers without data
+            tied[i] = not order[i - 1].has_data
+    ranks: list[int] = []
+    for i in range(len(order)):
+        ranks.append(ranks[-1] if tied[i] else i + 1)
+    sizes = Counter(ranks)
+    return [(r, f"{r}=" if sizes[r] > 1 else str(r), t) for r, t in zip(ranks, tied, strict=True)]
+
+
+# ---------------------------------------------------------------------------------------------------------
+# entry point
+
+
+def rank(
+    rows: Iterable[EpisodeRow],
+    scenario_set: str | None = None,
+    *,
+    n_bootstrap: int = DEFAULT_BOOTSTRAP,
+    confidence: float = 0.95,
+    seed: int = BOOTSTRAP_SEED,
+) -> Ranking:
+    """Rank the solvers of one compatible group of ``rows`` (see the module docstring).
+
+    ``scenario_set``: the set id to rank (default: the set of the most recently finished row);
+    ``n_bootstrap``: replicates B >= 2; ``confidence``: level of every interval, in (0, 1);
+    ``seed``: seed of the bootstrap Generator.
+    """
+    if not isinstance(n_bootstrap, int) or n_bootstrap < 2:
+        raise ValueError(f"n_bootstrap: expected an integer >= 2, got {n_bootstrap!r}")
+    _check_confidence(confidence)
+    (name, set_hash, config_hash), group, excluded = _select_group(list(rows), scenario_set)
+    # a canonical order of the rows makes every float sum, hence the report, independent of input order
+    group = sorted(group, key=lambda r: (r.key.solver, r.key.scenario_index, r.key.repetition, r.finished_at))
+    scenarios = sorted({r.key.scenario_index for r in group})
+    by_solver: dict[str, list[EpisodeRow]] = defaultdict(list)
+    for row in group:
+        by_solver[row.key.solver].append(row)
+    figures = [_Figures(s, rs, _per_scenario_means(rs, scenarios)) for s, rs in by_solver.items()]
+    with_data = sorted((f for f in figures if f.has_data), key=lambda f: (-f.return_mean, f.solver))
+    order = with_data + sorted((f for f in figures if not f.has_data), key=lambda f: f.solver)
+
+    weights = bootstrap_weights(len(scenarios), n_bootstrap, np.random.default_rng(seed))
+    vectors, labels = _comparison_vectors(order)
+    ci = _bootstrap_ci(weights, vectors, confidence)
+    for k, (kind, i, _) in enumerate(labels):
+        if kind == "mean":
+            order[i].return_ci = (float(ci[0, k]), float(ci[1, k]))
+    diffs = _neighbour_comparisons(order, vectors, ci, labels)
+    entries = tuple(
+        _stats(f, r, label, tied, diffs.get(i), confidence)
+        for i, (f, (r, label, tied)) in enumerate(zip(order, _ranks(order, diffs), strict=True))
+    )
+    latest = _latest(group)
+    return Ranking(
+        scenario_set=name,
+        scenario_set_hash=set_hash,
+        config_hash=config_hash,
+        n_scenarios=len(scenarios),
+        n_rows=len(group),
+        entries=entries,
+        improvement=_improvement(order, vectors, ci, labels),
+        excluded=tuple(excluded),
+        confidence=float(confidence),
+        n_bootstrap=n_bootstrap,
+        bootstrap_seed=seed,
+        latest_finished_at=latest.finished_at,
+        pomdp_config=dict(latest.pomdp_config),
+    )

@@ -1,0 +1,389 @@
+"""Running episodes: plan what is missing from the store, execute, store each episode as it finishes.
+
+Process layout (local executor)::
+
+    main process ── owns the store, plans, writes one row per finished episode
+      └─ W environment workers (spawned, long-lived; hold the true states)
+           └─ one agent process per episode (from the worker's fork server; sees only actions and
+              observations; killed at the per-decision deadline)
+
+With ``executor="dask"`` the environment workers are Dask workers (a LocalCluster when no scheduler
+address is given). Every episode's randomness comes from its scenario set's SeedSequence, so the results
+are identical whatever the executor or the number of workers. A worker that dies mid-episode costs that
+episode one retry; a second loss is recorded as the fault ``worker-lost``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import datetime as dt
+import multiprocessing
+import os
+import platform
+import time
+import traceback
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass, field
+from multiprocessing.connection import wait
+from typing import Any
+
+import numpy as np
+
+import ccsbench_core
+from ccsbench_core.ccs import CCSConfig, Drill, Inject, Observe, SpillpointPOMDP, Stop
+from ccsbench_core.plugins import Registry, format_solver, parse_solver
+from ccsbench_core.simulate import IllegalActionError, simulate
+from leaderboard.isolation import AgentFault, AgentSetup, RemoteAgent
+from leaderboard.records import EpisodeKey, EpisodeRow
+from leaderboard.scenarios import ScenarioSet
+from leaderboard.store import Store, config_hash
+
+DEFAULT_DEADLINE_SECONDS = 300.0
+DEFAULT_MEMORY_MB = 4096
+_ACTION_TYPES = (Drill, Inject, Observe, Stop)
+
+
+@dataclass(frozen=True)
+class SolverRun:
+    """A solver as the leaderboard runs it: the solver string, its resolved parameters and provenance."""
+
+    text: str  # canonical "name[k=v,...]": the identity of a leaderboard entry
+    name: str
+    overrides: dict[str, Any]
+    parameters: dict[str, Any]
+    version: str
+    distribution: str
+
+
+def resolve_solvers(texts: Sequence[str], registry: Registry) -> list[SolverRun]:
+    """Parse and validate solver strings against the installed plugins (ValueError on bad input)."""
+    runs = []
+    for text in texts:
+        name, overrides = parse_solver(text)
+        entry = registry.get(name)
+        parameters = entry.spec.resolve(overrides)
+        runs.append(
+            SolverRun(
+                text=format_solver(name, overrides),
+                name=name,
+                overrides=overrides,
+                parameters=parameters,
+                version=entry.spec.version,
+                distribution=entry.distribution or "unknown",
+            )
+        )
+    if len({r.text for r in runs}) != len(runs):
+        raise ValueError("--solver: the same solver string is given twice")
+    return runs
+
+
+@dataclass(frozen=True)
+class EpisodeTask:
+    """One episode to run; picklable, with everything the environment worker needs."""
+
+    key: EpisodeKey
+    solver: SolverRun
+    budget: dict[str, Any]
+    config_name: str
+    config_hash: str
+    realization: dict[str, Any]
+    seed_entropy: list[int]
+    deadline_seconds: float
+    memory_mb: int | None
+    extra_plugins: tuple[str, ...] = ()
+
+
+@dataclass
+class RunOptions:
+    """How to run: repetitions, budget, isolation limits, executor."""
+
+    repetitions: int = 1
+    budget: dict[str, Any] = field(default_factory=dict)
+    deadline_seconds: float = DEFAULT_DEADLINE_SECONDS
+    memory_mb: int | None = DEFAULT_MEMORY_MB
+    workers: int | None = None
+    executor: str = "local"
+    scheduler: str | None = None
+    extra_plugins: tuple[str, ...] = ()
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.repetitions, int) or self.repetitions < 1:
+            raise ValueError(f"--repetitions: expected an integer >= 1, got {self.repetitions!r}")
+        if not self.deadline_seconds > 0:
+            raise ValueError(f"--deadline: expected a number of seconds > 0, got {self.deadline_seconds!r}")
+        if self.memory_mb is not None and self.memory_mb < 64:
+            raise ValueError(f"--memory-mb: expected at least 64, got {self.memory_mb!r}")
+        if self.workers is not None and self.workers < 1:
+            raise ValueError(f"--workers: expected an integer >= 1, got {self.workers!r}")
+        if self.executor not in ("local", "dask"):
+            raise ValueError(f"--executor: expected 'local' or 'dask', got {self.executor!r}")
+
+
+def plan(
+    scenario_set: ScenarioSet, solvers: Sequence[SolverRun], options: RunOptions, store: Store
+) -> list[EpisodeTask]:
+    """The episodes of (solvers × scenarios × repetitions) not yet in the store, in a fixed order."""
+    chash = config_hash(scenario_set.config)
+    done = store.keys(scenario_set.hash, chash)
+    tasks = []
+    for solver in solvers:
+        for index, realization in enumerate(scenario_set.realizations):
+            for repetition in range(options.repetitions):
+                if (solver.text, index, repetition) in done:
+                    continue
+                key = EpisodeKey(solver.text, scenario_set.id, scenario_set.hash, index, repetition)
+                seed = scenario_set.seed_sequence(index, repetition)
+                tasks.append(
+                    EpisodeTask(
+                        key=key,
+                        solver=solver,
+                        budget=dict(options.budget),
+                        config_name=scenario_set.config_name,
+                        config_hash=chash,
+                        realization=realization.to_dict(),
+                        seed_entropy=[int(v) for v in seed.entropy],
+                        deadline_seconds=options.deadline_seconds,
+                        memory_mb=options.memory_mb,
+                        extra_plugins=options.extra_plugins,
+                    )
+                )
+    return tasks
+
+
+def _now() -> str:
+    return dt.datetime.now(dt.UTC).isoformat(timespec="milliseconds")
+
+
+def machine_info() -> dict[str, Any]:
+    """Where an episode ran."""
+    return {
+        "platform": platform.platform(),
+        "python": platform.python_version(),
+        "processor": platform.machine(),
+        "cpus": os.cpu_count(),
+        "numpy": np.__version__,
+    }
+
+
+def run_episode(task: EpisodeTask) -> EpisodeRow:
+    """Play one episode with the agent in its own process; any agent failure becomes the row's fault."""
+    started, wall = _now(), time.perf_counter()
+    env_seed, agent_seed = np.random.SeedSequence(task.seed_entropy).spawn(2)
+    config = CCSConfig.preset(task.config_name)
+    pomdp = SpillpointPOMDP(config)
+    fault, detail, metrics, trajectory = None, "", {}, {}
+    setup = AgentSetup(
+        task.solver.name, task.solver.overrides, task.budget, task.config_name, agent_seed,
+        task.memory_mb, task.extra_plugins,
+    )  # fmt: skip
+    try:
+        agent = RemoteAgent(setup, task.deadline_seconds, _ACTION_TYPES)  # started before the truth exists
+    except AgentFault as error:
+        fault, detail = error.kind, error.detail
+    else:
+        try:
+            r = task.realization
+            state = pomdp.state_from_realization(r["lobe"], r["center"], r["elev"], r["porosity"])
+            episode = simulate(pomdp, agent, state, np.random.default_rng(env_seed), config.max_steps)
+            trajectory = episode.to_json_dict()
+            metrics = dict(episode.metrics) | _decision_times(
+                episode.act_wall_seconds, agent.agent_cpu_seconds
+            )
+        except Exception as error:
+            fault, detail = _fault_of(error)
+            partial = getattr(error, "partial_episode", None)
+            trajectory = partial.to_json_dict() if partial is not None else {}
+        finally:
+            agent.close()
+    return EpisodeRow(
+        key=task.key,
+        solver_name=task.solver.name,
+        solver_version=task.solver.version,
+        distribution=task.solver.distribution,
+        parameters=task.solver.parameters,
+        budget=task.budget,
+        ccsbench_version=ccsbench_core.__version__,
+        pomdp_config=_jsonable_config(config),
+        config_hash=task.config_hash,
+        seed=task.seed_entropy,
+        metrics=metrics,
+        trajectory=trajectory,
+        fault=fault,
+        fault_detail=detail[-4000:],
+        machine=machine_info(),
+        started_at=started,
+        finished_at=_now(),
+        wall_seconds=time.perf_counter() - wall,
+        scenario=task.realization,
+    )
+
+
+def _fault_of(error: BaseException) -> tuple[str, str]:
+    if isinstance(error, AgentFault):
+        return error.kind, error.detail
+    if isinstance(error, IllegalActionError):
+        return "illegal-action", str(error)
+    return "environment-error", "".join(traceback.format_exception(error, limit=10))
+
+
+def _decision_times(act_wall: Sequence[float], act_cpu: Sequence[float]) -> dict[str, float]:
+    if not act_wall:
+        return {"mean_decision_seconds": 0.0, "max_decision_seconds": 0.0, "mean_decision_cpu_seconds": 0.0}
+    return {
+        "mean_decision_seconds": float(np.mean(act_wall)),
+        "max_decision_seconds": float(np.max(act_wall)),
+        "mean_decision_cpu_seconds": float(np.mean(act_cpu)) if act_cpu else 0.0,
+    }
+
+
+def _jsonable_config(config: CCSConfig) -> dict[str, Any]:
+    from ccsbench_core.simulate import to_jsonable
+
+    return to_jsonable(config.to_dict())
+
+
+def lost_worker_row(task: EpisodeTask, detail: str) -> EpisodeRow:
+    """The row of an episode whose environment worker died twice."""
+    now = _now()
+    return EpisodeRow(
+        key=task.key, solver_name=task.solver.name, solver_version=task.solver.version,
+        distribution=task.solver.distribution, parameters=task.solver.parameters, budget=task.budget,
+        ccsbench_version=ccsbench_core.__version__,
+        pomdp_config=_jsonable_config(CCSConfig.preset(task.config_name)), config_hash=task.config_hash,
+        seed=task.seed_entropy, metrics={}, trajectory={}, fault="worker-lost", fault_detail=detail,
+        machine=machine_info(), started_at=now, finished_at=now, wall_seconds=0.0, scenario=task.realization,
+    )  # fmt: skip
+
+
+# ---------------------------------------------------------------------------------------------------------
+# executors: each yields finished rows in completion order
+
+
+def _worker_main(conn: Any) -> None:
+    """A long-lived environment worker: run the tasks it is sent, answer with rows."""
+    while True:
+        try:
+            task = conn.recv()
+        except EOFError:
+            return
+        if task is None:
+            return
+        try:
+            conn.send(("row", run_episode(task)))
+        except Exception:
+            conn.send(("error", traceback.format_exc(limit=20)))
+
+
+class _Worker:
+    def __init__(self, ctx: multiprocessing.context.BaseContext):
+        self.conn, child = ctx.Pipe(duplex=True)
+        # not a daemon: daemonic processes may not start the agent processes
+        self.process = ctx.Process(target=_worker_main, args=(child,), daemon=False)
+        self.process.start()
+        child.close()
+        self.task: EpisodeTask | None = None
+
+    def stop(self) -> None:
+        with contextlib.suppress(OSError):
+            self.conn.send(None)
+        self.process.join(timeout=10)
+        if self.process.is_alive():
+            self.process.kill()
+            self.process.join()
+
+
+def run_local(tasks: Sequence[EpisodeTask], workers: int) -> Iterable[EpisodeRow]:
+    """Run tasks on ``workers`` spawned environment workers; retry an episode once if its worker dies."""
+    ctx = multiprocessing.get_context("spawn")
+    pending = list(reversed(tasks))
+    attempts: dict[EpisodeKey, int] = {}
+    pool = [_Worker(ctx) for _ in range(min(workers, len(tasks)))]
+    try:
+        while pending or any(w.task is not None for w in pool):
+            for worker in pool:
+                if worker.task is None and pending:
+                    worker.task = pending.pop()
+                    worker.conn.send(worker.task)
+            busy = [w for w in pool if w.task is not None]
+            ready = wait([w.conn for w in busy] + [w.process.sentinel for w in busy])
+            for i, worker in enumerate(pool):
+                if worker.task is None or (worker.conn not in ready and worker.process.sentinel not in ready):
+                    continue
+                task, worker.task = worker.task, None
+                message = _receive(worker)
+                if message is not None and message[0] == "row":
+                    yield message[1]
+                    continue
+                detail = message[1] if message is not None else f"worker exit code {worker.process.exitcode}"
+                attempts[task.key] = attempts.get(task.key, 0) + 1
+                if attempts[task.key] >= 2:
+                    yield lost_worker_row(task, detail)
+                else:
+                    pending.append(task)
+                if message is None:
+                    pool[i] = _Worker(ctx)
+    finally:
+        for worker in pool:
+            worker.stop()
+
+
+def _receive(worker: _Worker) -> tuple | None:
+    if worker.conn.poll():
+        try:
+            return worker.conn.recv()
+        except (EOFError, OSError):
+            return None
+    return None
+
+
+def run_dask(tasks: Sequence[EpisodeTask], workers: int, scheduler: str | None) -> Iterable[EpisodeRow]:
+    """Run tasks on a Dask cluster (a LocalCluster of ``workers`` processes when no address is given)."""
+    try:
+        from dask.distributed import Client, LocalCluster, as_completed
+    except ImportError:
+        raise ValueError("--executor dask: needs the 'dask' extra (pip install 'ccsbench[dask]')") from None
+    cluster = None
+    if scheduler is None:
+        cluster = LocalCluster(
+            n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None
+        )
+        client = Client(cluster)
+    else:
+        client = Client(scheduler)
+    try:
+        futures = [
+            client.submit(run_episode, t, key=f"episode-{i}", retries=1, pure=False)
+            for i, t in enumerate(tasks)
+        ]
+        task_of = {future.key: task for future, task in zip(futures, tasks, strict=True)}
+        for future in as_completed(futures):
+            try:
+                yield future.result()
+            except Exception as error:
+                yield lost_worker_row(task_of[future.key], repr(error))
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+def execute(
+    tasks: Sequence[EpisodeTask],
+    options: RunOptions,
+    store: Store,
+    on_row: Callable[[EpisodeRow], None] | None = None,
+) -> int:
+    """Run ``tasks`` and store each row as soon as it arrives; returns the number of rows stored."""
+    if not tasks:
+        return 0
+    workers = options.workers or os.cpu_count() or 1
+    if options.executor == "dask":
+        rows = run_dask(tasks, workers, options.scheduler)
+    else:
+        rows = run_local(tasks, workers)
+    stored = 0
+    for row in rows:
+        stored += store.add(row)
+        if on_row is not None:
+            on_row(row)
+    return stored

@@ -1,0 +1,24 @@
+"""Imported by the fork servers of agent processes: load the code and the installed plugins and run every
+numba kernel once, so each forked agent process starts with all of it ready."""
+
+import numpy as np
+
+import ccsbench_core.beliefs  # noqa: F401
+from ccsbench_core.ccs import CCSConfig, CCSObservation, Drill, Inject, Observe, SpillpointPOMDP
+from ccsbench_core.plugins import discover
+
+
+def _warm() -> None:
+    pomdp = SpillpointPOMDP(CCSConfig.paper())
+    rng = np.random.default_rng(0)
+    params = np.array([[0.1, 0.2, 0.2, 1.0]])
+    state = pomdp.gen(pomdp.state_from_realization(*params[0]), Drill(0.5), rng).next_state
+    state = pomdp.gen(state, Inject(0.07), rng).next_state
+    pomdp.gen(state, Observe(pomdp.config.observation_configurations[0]), rng)
+    history = [(Drill(0.5), CCSObservation(False, False, float(state.curve.h[25])))]
+    pomdp.history_loglik(params, history)
+    pomdp.max_capacity(state)
+
+
+_warm()
+discover()  # imports every installed plugin once (a broken one is only recorded, as everywhere)
