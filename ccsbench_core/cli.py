@@ -209,6 +209,18 @@ BUILTIN_SUBCOMMANDS: tuple[Subcommand, ...] = (
         run="ccsbench_core.demo:main",
         configure="ccsbench_core.demo:add_arguments",
     ),
+    Subcommand(
+        "run",
+        "evaluate solvers on a scenario set and store every episode",
+        run="leaderboard.cli:run_run",
+        configure="leaderboard.cli:configure_run",
+    ),
+    Subcommand(
+        "leaderboard",
+        "run what is missing, then rank every installed solver (default: paper-v1)",
+        run="leaderboard.cli:run_leaderboard",
+        configure="leaderboard.cli:configure_leaderboard",
+    ),
 )
 for _sub in BUILTIN_SUBCOMMANDS:
     register_subcommand(_sub)
