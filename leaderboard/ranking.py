@@ -4,8 +4,9 @@ Input: ``EpisodeRow`` records as the results store keeps them. Output: a frozen 
 
 **Compatible rows only.** Rows of different scenario-set ids, scenario-set content hashes or POMDP config
 hashes are never mixed. :func:`rank` ranks one group (scenario set id, scenario_set_hash, config_hash):
-the requested scenario set (default: the set of the most recently finished row) and, when that set has rows
-under several hashes or configs, the group holding the most recently finished row. Every other group is
+the requested scenario set (default: the set of the most recently finished row), restricted to the requested
+content hash when one is given, and, when several hashes or configs remain, the group holding the most
+recently finished row. Every other group is
 listed in ``Ranking.excluded`` with its row count and the reason.
 
 **Faults.** A faulted episode (``row.fault`` set) is counted by kind in ``SolverStats.faults`` and takes no
@@ -426,7 +427,7 @@ def _latest(rows: Sequence[EpisodeRow]) -> EpisodeRow:
 
 
 def _select_group(
-    rows: Sequence[EpisodeRow], scenario_set: str | None
+    rows: Sequence[EpisodeRow], scenario_set: str | None, scenario_set_hash: str | None
 ) -> tuple[GroupKey, list[EpisodeRow], list[Exclusion]]:
     """The group to rank, its rows, and one Exclusion per other group (see the module docstring)."""
     if not rows:
@@ -440,6 +441,14 @@ def _select_group(
     if not candidates:
         available = sorted({key[0] for key in groups})
         raise ValueError(f"scenario_set: no rows for {scenario_set!r}; rows exist for {available}")
+    if scenario_set_hash is not None:
+        stored = sorted({key[1] for key in candidates})
+        candidates = [key for key in candidates if key[1] == scenario_set_hash]
+        if not candidates:
+            raise ValueError(
+                f"scenario_set_hash: no rows of {scenario_set!r} with hash {scenario_set_hash!r}; "
+                f"stored hashes: {stored}"
+            )
     chosen = max(
         candidates,
         key=lambda key: (_timestamp(_latest(groups[key]).finished_at), len(groups[key]), key),
@@ -686,6 +695,7 @@ def rank(
     rows: Iterable[EpisodeRow],
     scenario_set: str | None = None,
     *,
+    scenario_set_hash: str | None = None,
     n_bootstrap: int = DEFAULT_BOOTSTRAP,
     confidence: float = 0.95,
     seed: int = BOOTSTRAP_SEED,
@@ -693,13 +703,17 @@ def rank(
     """Rank the solvers of one compatible group of ``rows`` (see the module docstring).
 
     ``scenario_set``: the set id to rank (default: the set of the most recently finished row);
+    ``scenario_set_hash``: rank only rows of this content hash of the set (default: the hash of the most
+    recent group of the set);
     ``n_bootstrap``: replicates B >= 2; ``confidence``: level of every interval, in (0, 1);
     ``seed``: seed of the bootstrap Generator.
     """
     if not isinstance(n_bootstrap, int) or n_bootstrap < 2:
         raise ValueError(f"n_bootstrap: expected an integer >= 2, got {n_bootstrap!r}")
     _check_confidence(confidence)
-    (name, set_hash, config_hash), group, excluded = _select_group(list(rows), scenario_set)
+    (name, set_hash, config_hash), group, excluded = _select_group(
+        list(rows), scenario_set, scenario_set_hash
+    )
     # a canonical order of the rows makes every float sum, hence the report, independent of input order
     group = sorted(group, key=lambda r: (r.key.solver, r.key.scenario_index, r.key.repetition, r.finished_at))
     scenarios = sorted({r.key.scenario_index for r in group})

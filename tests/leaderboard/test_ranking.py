@@ -371,6 +371,17 @@ def test_rows_of_other_hashes_configs_and_sets_are_excluded_with_reasons():
     )
 
 
+def test_requested_hash_wins_over_recency():
+    rows = rows_for("a", [1.0, 2.0], set_hash="old", finished_at="2024-01-01T00:00:00") + rows_for(
+        "a", [5.0], set_hash="new", finished_at="2024-05-01T00:00:00"
+    )
+    ranking = rank(rows, "paper-v1", scenario_set_hash="old", n_bootstrap=B)
+    assert ranking.scenario_set_hash == "old" and ranking.entries[0].return_mean == 1.5
+    assert [(x.scenario_set_hash, x.rows) for x in ranking.excluded] == [("new", 1)]
+    with pytest.raises(ValueError, match="scenario_set_hash"):
+        rank(rows, "paper-v1", scenario_set_hash="missing")
+
+
 def test_default_scenario_set_is_the_most_recent_one():
     rows = rows_for("a", [1.0], set_id="dev-v1", finished_at="2024-03-01T00:00:00") + rows_for(
         "a", [2.0], finished_at="2024-01-01T00:00:00+00:00"
