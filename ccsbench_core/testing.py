@@ -218,13 +218,15 @@ class KitOptions:
     budget of the deterministic runs. Budget bound: gen calls per decision
     <= ``gen_per_query · tree_queries + gen_allowance``. CPU bound: CPU seconds per decision
     <= ``cpu_seconds + cpu_slack``, measured over ``cpu_decisions`` decisions with
-    ``Budget(cpu_seconds=cpu_seconds)``. ``n_truths`` truths per problem; ``max_steps``
+    ``Budget(cpu_seconds=cpu_seconds)``. ``n_truths`` truths per problem (drawn by
+    ``Problem.truths``) and ``alarm_episodes`` more from ``Problem.alarm_truths``; ``max_steps``
     overrides the problems' step caps.
     """
 
     overrides: Mapping[str, Any] = field(default_factory=dict)
     seed: int = 20220101
     n_truths: int = 2
+    alarm_episodes: int = 4
     tree_queries: int = 20
     gen_per_query: float = 1.0
     gen_allowance: int = 0
@@ -235,6 +237,7 @@ class KitOptions:
 
     def __post_init__(self) -> None:
         _positive_int("n_truths", self.n_truths)
+        _positive_int("alarm_episodes", self.alarm_episodes)
         _positive_int("tree_queries", self.tree_queries)
         _positive_int("cpu_decisions", self.cpu_decisions)
         if self.max_steps is not None:
@@ -337,7 +340,7 @@ class ConformanceSuite:
         """Episodes end cleanly; after an alarm the agent keeps acting legally."""
         runs = [self._run(problem, "prior", i) for i in range(self.options.n_truths)]
         if problem.is_alarm is not None and problem.alarm_truths is not None:
-            runs += [self._run(problem, "alarm", i) for i in range(self.options.n_truths)]
+            runs += [self._run(problem, "alarm", i) for i in range(self.options.alarm_episodes)]
         for run in runs:
             if not (run.episode.terminated or run.episode.truncated):
                 raise ConformanceError(f"{problem.name}: an episode ended neither way")
@@ -411,7 +414,8 @@ class ConformanceSuite:
             sampler = problem.truths if kind == "prior" else problem.alarm_truths
             assert sampler is not None
             rng = np.random.default_rng([self.options.seed, 7 if kind == "prior" else 11])
-            self._truths[key] = list(sampler(problem.build(), rng, self.options.n_truths))
+            n = self.options.n_truths if kind == "prior" else self.options.alarm_episodes
+            self._truths[key] = list(sampler(problem.build(), rng, n))
         return self._truths[key][index]
 
     def _run(self, problem: Problem, kind: str, index: int) -> _Run:

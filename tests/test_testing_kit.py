@@ -260,7 +260,7 @@ def test_alarm_crash_fails_alarm_check():
 
 def test_no_alarm_is_a_skip_with_reason():
     options = KitOptions(tree_queries=2, overrides={"stop_prob": 1.0})
-    with pytest.raises(CheckSkipped, match="no alarm occurred in 4 episodes"):
+    with pytest.raises(CheckSkipped, match="no alarm occurred in 6 episodes"):
         suite(Planner, options=options).check_alarms_and_terminals(COIN)
 
 
