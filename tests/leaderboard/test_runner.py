@@ -1,0 +1,71 @@
+"""End-to-end runs through the isolation layer: faults cost only their own episodes."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from ccsbench_core.plugins import discover
+from leaderboard import runner
+from leaderboard.scenarios import generate, parse
+from leaderboard.store import Store
+
+FAKES = Path(__file__).parent / "fakes"
+MODULE = "ccsbench_fake_solvers"
+
+
+@pytest.fixture
+def fakes_importable(monkeypatch):
+    """Make the fake plugin importable in this process and in spawned workers and agent processes."""
+    monkeypatch.syspath_prepend(str(FAKES))
+    monkeypatch.setenv("PYTHONPATH", str(FAKES))
+
+
+def _run(tmp_path, solvers, workers=2, db="results.sqlite"):
+    import importlib
+
+    registry = discover({MODULE: importlib.import_module(MODULE)})
+    scenario_set = parse(generate("faults-v1", "fault tests", 2, seed=3))
+    options = runner.RunOptions(workers=workers, deadline_seconds=3.0, extra_plugins=(MODULE,))
+    with Store(tmp_path / db) as store:
+        tasks = runner.plan(scenario_set, runner.resolve_solvers(solvers, registry), options, store)
+        runner.execute(tasks, options, store)
+        return {(r.key.solver, r.key.scenario_index): r for r in store.rows()}
+
+
+def _comparable(row):
+    trajectory = {k: v for k, v in row.trajectory.items() if "seconds" not in k and k != "agent_info"}
+    metrics = {k: v for k, v in row.metrics.items() if "decision" not in k}
+    return metrics, trajectory, row.seed
+
+
+def test_faults_are_recorded_and_cost_only_their_episodes(tmp_path, fakes_importable):
+    faulty = ["fake-raise", "fake-hang", "fake-exit", "fake-illegal", "fake-malformed"]
+    rows = _run(tmp_path, ["fake-good", *faulty])
+    assert len(rows) == 12
+    expected = {
+        "fake-raise": "act-error",
+        "fake-hang": "deadline",
+        "fake-exit": "crash",
+        "fake-illegal": "illegal-action",
+        "fake-malformed": "malformed-action",
+    }
+    for (solver, _), row in rows.items():
+        assert row.fault == expected.get(solver), (solver, row.fault, row.fault_detail)
+        if row.fault:
+            assert row.metrics == {}
+            assert len(row.trajectory["actions"]) == 2  # the two decisions before the failure are kept
+    assert "deliberate failure" in rows["fake-raise", 0].fault_detail
+    assert "exit" in rows["fake-exit", 0].fault_detail
+    # the good solver's episodes are identical to a run without the faulty solvers, with 1 worker
+    alone = _run(tmp_path, ["fake-good"], workers=1, db="alone.sqlite")
+    for index in range(2):
+        assert _comparable(rows["fake-good", index]) == _comparable(alone["fake-good", index])
+        assert rows["fake-good", index].ok and rows["fake-good", index].metrics["steps"] > 3
+
+
+def test_rerun_skips_stored_episodes(tmp_path, fakes_importable):
+    first = _run(tmp_path, ["fake-good"])
+    second = _run(tmp_path, ["fake-good"])
+    assert first == second
