@@ -202,3 +202,18 @@ def test_to_jsonable_conversions():
         to_jsonable(object())
     with pytest.raises(TypeError, match="JSON key"):
         to_jsonable({(1, 2): 3})
+
+
+def test_agent_failure_keeps_the_partial_episode():
+    class Crashing(Scripted):
+        def observe(self, action, observation):
+            if len(self.seen) == 1:
+                raise RuntimeError("belief update failed")
+            super().observe(action, observation)
+
+    with pytest.raises(RuntimeError, match="belief update failed") as err:
+        simulate(Walk(goal=10), Crashing([Move(1)] * 5), 0, _rng())
+    partial = err.value.partial_episode
+    assert partial.actions == (Move(1),) and partial.rewards == (1.0,)
+    assert len(partial.state_records) == 2 and len(partial.act_cpu_seconds) == 1
+    assert not partial.terminated and not partial.truncated and partial.metrics == {}
