@@ -1,0 +1,123 @@
+"""ccsbench entry point: the ``best-guess-mdp`` solver (the paper's "Best Guess MDP").
+
+Defaults are the paper's experiment: drill at 0.5, SIR update (N = 200) with the drill observation,
+one posterior sample treated as the truth, UCT with 5000 iterations, depth 20, exploration 20 and the
+leaf value 0.1·λ_trapped·(capacity − trapped); Stop as soon as a leak sensor fires.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Hashable, Mapping
+from typing import Any
+
+import numpy as np
+
+from ccsbench_core.agent import Agent, Budget, Parameter, SolverSpec
+from ccsbench_core.plugins import hookimpl
+from ccsbench_core.pomdp import POMDP, ReplayModel
+from ccsbench_mcts import __version__
+
+LEAF_KINDS = ("auto", "zero", "capacity")
+
+PARAMETERS: dict[str, Parameter] = {
+    "iterations": Parameter(int, 5000, "UCT simulations per decision", low=1),
+    "depth": Parameter(int, 20, "UCT depth (steps per simulation)", low=1),
+    "exploration": Parameter(float, 20.0, "UCB exploration constant c", low=0.0),
+    "share_across_depths": Parameter(
+        bool, True, "key tree nodes by state alone (false: by state and steps to go)"
+    ),
+    "drill_location": Parameter(float, 0.5, "where to drill first (CCS)", low=0.0, high=1.0),
+    "leaf_estimate": Parameter(
+        str, "auto", "leaf value: auto (capacity on CCS, else zero)", choices=LEAF_KINDS
+    ),
+    "leaf_scale": Parameter(float, 0.1, "factor of the capacity leaf estimate", low=0.0),
+    "n_particles": Parameter(int, 200, "particles of the belief the guess is drawn from", low=1),
+    "samples_per_iteration": Parameter(int, 100, "SIR samples per iteration", low=1),
+    "max_cpu_seconds": Parameter(float, 60.0, "SIR CPU cap per update", low=1e-3),
+}
+
+
+def leaf_estimator(kind: str, pomdp: POMDP, scale: float = 0.1) -> Callable[[Any], float] | None:
+    """V̂(s) = scale · λ_trapped · remaining_capacity(s) (``capacity``), or ``None`` for zero.
+
+    ``auto`` is the capacity bound when the POMDP offers it (the CCS POMDP) and zero otherwise.
+    """
+    if kind not in LEAF_KINDS:
+        raise ValueError(f"leaf_estimate: expected one of {list(LEAF_KINDS)}, got {kind!r}")
+    remaining = getattr(pomdp, "remaining_capacity", None)
+    lam = getattr(getattr(pomdp, "config", None), "lambda_trapped", None)
+    available = callable(remaining) and lam is not None
+    if kind == "zero" or (kind == "auto" and not available):
+        return None
+    if not available:
+        raise ValueError(
+            "leaf_estimate: 'capacity' needs a POMDP with remaining_capacity(state) and "
+            f"config.lambda_trapped (such as the CCS POMDP); got {type(pomdp).__name__}"
+        )
+    factor = scale * lam
+
+    def estimate(state: Any) -> float:
+        return factor * remaining(state)
+
+    return estimate
+
+
+def _ccs_actions(pomdp: POMDP, drill_location: float) -> tuple[Hashable | None, Hashable | None]:
+    """(first action, stop action): Drill(x) and Stop() on the CCS POMDP, else (None, None)."""
+    try:
+        from ccsbench_core.ccs import Drill, SpillpointPOMDP, Stop
+    except ImportError:  # pragma: no cover - the core always ships the CCS POMDP
+        return None, None
+    if not isinstance(pomdp, SpillpointPOMDP):
+        return None, None
+    if drill_location not in pomdp.config.drill_locations:
+        raise ValueError(
+            f"drill_location: expected one of {list(pomdp.config.drill_locations)}, got {drill_location!r}"
+        )
+    return Drill(drill_location), Stop()
+
+
+def build_best_guess(
+    pomdp: POMDP, params: Mapping[str, Any], budget: Budget, rng: np.random.Generator
+) -> Agent:
+    """The best-guess MDP agent (SIR belief on a ReplayModel, bootstrap filter otherwise)."""
+    from ccsbench_core.beliefs import BootstrapFilter, SIRFilter
+    from ccsbench_mcts.agent import BestGuessMDPAgent
+    from ccsbench_mcts.uct import UCT, UCTConfig
+
+    first, stop = _ccs_actions(pomdp, params["drill_location"])
+    if isinstance(pomdp, ReplayModel):
+        cap = params["max_cpu_seconds"]
+        if budget.cpu_seconds is not None:
+            cap = min(cap, 0.5 * budget.cpu_seconds)
+        updater: Any = SIRFilter(
+            pomdp,
+            n_particles=params["n_particles"],
+            samples_per_iteration=params["samples_per_iteration"],
+            max_cpu_seconds=cap,
+        )
+    else:
+        updater = BootstrapFilter(pomdp, params["n_particles"])
+    config = UCTConfig(
+        iterations=params["iterations"],
+        depth=params["depth"],
+        c=params["exploration"],
+        share_across_depths=params["share_across_depths"],
+    )
+    planner = UCT(pomdp, config, leaf_estimator(params["leaf_estimate"], pomdp, params["leaf_scale"]))
+    return BestGuessMDPAgent(pomdp, planner, updater, budget, rng, first, stop)
+
+
+SPEC = SolverSpec(
+    name="best-guess-mdp",
+    version=__version__,
+    description="Drill, SIR update, one posterior sample as the truth, UCT on that MDP (paper)",
+    factory=build_best_guess,
+    parameters=PARAMETERS,
+)
+
+
+@hookimpl
+def ccsbench_solvers() -> list[SolverSpec]:
+    """The MCTS solvers of this distribution."""
+    return [SPEC]
