@@ -1,0 +1,399 @@
+"""Plots of the HTML report, rendered headless to PNG bytes with matplotlib's Agg canvas.
+
+Figures are built with ``matplotlib.figure.Figure`` (no pyplot, so no global figure state and no
+backend selection). Every function returns :class:`Image` values (PNG bytes and the alt text that
+describes them). Solvers keep one colour across plots, in rank order.
+
+* :func:`return_distribution`: per-episode returns per solver (box plot with the episodes as points,
+  the mean and its bootstrap CI); a symmetric-log axis when returns span several orders of magnitude.
+* :func:`leak_vs_trap`: leak fraction (with its Wilson interval) against mean trap efficiency.
+* :func:`co2_over_steps`: trapped and exited CO2 volume over the steps of each scenario, one panel per
+  scenario, one colour per solver (like Fig. 1b of the paper).
+* :func:`episode_pictures`: the top solver's final state per scenario: top surface, CO2 lakes (from
+  ``ccsbench_core.spillpoint.inject`` with the final injected volume), injector and sensor locations.
+"""
+
+from __future__ import annotations
+
+import io
+import math
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from matplotlib.axes import Axes
+from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
+from matplotlib.ticker import MaxNLocator
+
+from ccsbench_core import spillpoint
+from leaderboard.ranking import Ranking
+from leaderboard.records import EpisodeRow
+
+__all__ = [
+    "Image",
+    "co2_over_steps",
+    "episode_pictures",
+    "episode_rows",
+    "leak_vs_trap",
+    "return_distribution",
+]
+
+PANELS_PER_IMAGE = 12  # small multiples per image: readable on a laptop, still legible zoomed on a phone
+_COLUMNS = 4
+_DPI = 100
+_MARGIN_TOP, _MARGIN_BOTTOM = 0.9, 0.5  # inches for the legend / suptitle and the shared axis label
+_JITTER_SEED = 0  # fixed so the strip plot is the same picture for the same rows
+
+
+@dataclass(frozen=True)
+class Image:
+    """One rendered PNG with its alt text and a caption."""
+
+    png: bytes
+    alt: str
+    caption: str = ""
+
+
+def _png(fig: Figure) -> bytes:
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=_DPI, metadata={"Software": None})
+    return buffer.getvalue()
+
+
+def _colors(ranking: Ranking) -> dict[str, Any]:
+    from matplotlib import colormaps
+
+    palette = colormaps["tab10"].colors
+    return {e.solver: palette[i % len(palette)] for i, e in enumerate(ranking.entries)}
+
+
+def _chunks(items: Sequence[Any], size: int) -> list[Sequence[Any]]:
+    return [items[i : i + size] for i in range(0, len(items), size)]
+
+
+def _grid(n_panels: int, panel_size: tuple[float, float]) -> tuple[Figure, list[Axes]]:
+    """A figure of ``n_panels`` axes in rows of at most 4 with room for a legend above and a label below.
+
+    Fixed margins instead of constrained layout: layout solving dominated the rendering time of
+    small multiples. Unused cells are hidden; at most 4 ticks per axis keep the panels legible.
+    """
+    cols = min(_COLUMNS, n_panels)
+    rows = math.ceil(n_panels / cols)
+    width, height = panel_size[0] * cols, panel_size[1] * rows + _MARGIN_TOP + _MARGIN_BOTTOM
+    fig = Figure(figsize=(width, height))
+    fig.subplots_adjust(
+        left=0.9 / width,
+        right=1 - 0.15 / width,
+        top=1 - _MARGIN_TOP / height,
+        bottom=_MARGIN_BOTTOM / height,
+        wspace=0.35,
+        hspace=0.55,
+    )
+    axes = fig.subplots(rows, cols, squeeze=False).ravel().tolist()
+    for ax in axes[n_panels:]:
+        ax.set_visible(False)
+    for ax in axes[:n_panels]:
+        ax.xaxis.set_major_locator(MaxNLocator(4))
+        ax.yaxis.set_major_locator(MaxNLocator(4))
+    return fig, axes[:n_panels]
+
+
+# ---------------------------------------------------------------------------------------------------------
+# selecting episodes
+
+
+def episode_rows(ranking: Ranking, rows: Iterable[EpisodeRow]) -> dict[str, dict[int, EpisodeRow]]:
+    """For each ranked solver, its completed episode of lowest repetition in each scenario.
+
+    Only rows of the ranked group (``ranking.selects``) are used.
+    """
+    chosen: dict[str, dict[int, EpisodeRow]] = {e.solver: {} for e in ranking.entries}
+    for row in rows:
+        if not (row.ok and ranking.selects(row)) or row.key.solver not in chosen:
+            continue
+        per_solver = chosen[row.key.solver]
+        current = per_solver.get(row.key.scenario_index)
+        if current is None or row.key.repetition < current.key.repetition:
+            per_solver[row.key.scenario_index] = row
+    return chosen
+
+
+def _returns(ranking: Ranking, rows: Iterable[EpisodeRow]) -> dict[str, list[float]]:
+    out: dict[str, list[float]] = {e.solver: [] for e in ranking.entries}
+    for row in rows:
+        if row.ok and ranking.selects(row) and row.key.solver in out:
+            value = float(row.metrics.get("return", math.nan))
+            if math.isfinite(value):
+                out[row.key.solver].append(value)
+    return out
+
+
+# ---------------------------------------------------------------------------------------------------------
+# return distribution
+
+
+def _wide_range(values: Sequence[float]) -> bool:
+    """True when the returns span more than two orders of magnitude beyond their typical size."""
+    a = np.abs(np.asarray(values, dtype=float))
+    return a.size > 0 and a.max() > 100 * (np.median(a) + 1.0)
+
+
+def return_distribution(ranking: Ranking, rows: Iterable[EpisodeRow]) -> Image:
+    """Box plot of the per-episode returns of each solver, with points, the mean and its CI."""
+    returns = _returns(ranking, rows)
+    solvers = [e.solver for e in ranking.entries]
+    colors = _colors(ranking)
+    fig = Figure(figsize=(8, 1.2 + 0.55 * len(solvers)), layout="constrained")
+    ax = fig.subplots()
+    positions = np.arange(len(solvers))[::-1]  # rank 1 at the top
+    data = [returns[s] if returns[s] else [math.nan] for s in solvers]
+    ax.boxplot(data, positions=positions, orientation="horizontal", widths=0.6, showfliers=False)
+    jitter = np.random.default_rng(_JITTER_SEED)
+    for pos, solver in zip(positions, solvers, strict=True):
+        values = np.asarray(returns[solver])
+        offsets = jitter.uniform(-0.18, 0.18, values.size)
+        ax.scatter(values, pos + offsets, s=12, alpha=0.6, color=colors[solver], zorder=3)
+        entry = ranking.entry(solver)
+        if not values.size:
+            ax.text(
+                0.5,
+                pos,
+                "no completed episode",
+                transform=ax.get_yaxis_transform(),
+                ha="center",
+                va="center",
+                color="#b00020",
+                fontsize=9,
+            )
+        if math.isfinite(entry.return_mean):
+            low, high = entry.return_ci
+            err = None if math.isnan(low) else [[entry.return_mean - low], [high - entry.return_mean]]
+            ax.errorbar(entry.return_mean, pos + 0.36, xerr=err, fmt="D", color="black", ms=4, capsize=3)
+    ax.set_yticks(positions, [f"{ranking.entry(s).rank_label}  {s}" for s in solvers])
+    all_values = [v for s in solvers for v in returns[s]]
+    if _wide_range(all_values):
+        ax.set_xscale("symlog", linthresh=max(1.0, float(np.median(np.abs(all_values)))))
+    ax.set_xlabel("return (undiscounted sum of rewards)")
+    ax.set_title(f"Return per episode · {ranking.scenario_set} (◆ mean with {ranking.confidence:.0%} CI)")
+    ax.grid(axis="x", alpha=0.3)
+    alt = (
+        f"Box plot of the return per episode for {len(solvers)} solvers on {ranking.scenario_set}, "
+        "with every episode as a point and the mean with its bootstrap confidence interval; "
+        + "; ".join(f"{s}: mean {ranking.entry(s).return_mean:.2f}" for s in solvers)
+    )
+    return Image(_png(fig), alt, "Return distribution per solver")
+
+
+# ---------------------------------------------------------------------------------------------------------
+# leak fraction vs trap efficiency
+
+
+def leak_vs_trap(ranking: Ranking) -> Image:
+    """Leak fraction (Wilson interval as error bars) against mean trap efficiency, one point per solver."""
+    colors = _colors(ranking)
+    fig = Figure(figsize=(7, 5), layout="constrained")
+    ax = fig.subplots()
+    shown = [e for e in ranking.entries if math.isfinite(e.leak_fraction)]
+    for e in shown:
+        low, high = e.leak_ci
+        trap = e.trap_efficiency_mean if math.isfinite(e.trap_efficiency_mean) else 0.0
+        ax.errorbar(
+            trap,
+            e.leak_fraction,
+            yerr=[[e.leak_fraction - low], [high - e.leak_fraction]],
+            fmt="o",
+            color=colors[e.solver],
+            capsize=4,
+            label=f"{e.rank_label} {e.solver}",
+        )
+    ax.set_xlim(-0.05, 1.05)
+    ax.set_ylim(-0.05, 1.05)
+    ax.set_xlabel("trap efficiency (mean)")
+    ax.set_ylabel(f"leak fraction ({ranking.confidence:.0%} Wilson interval)")
+    ax.set_title("Safety vs storage: bottom right is best")
+    ax.grid(alpha=0.3)
+    if shown:
+        ax.legend(fontsize=8, loc="upper left")
+    alt = "Scatter plot of leak fraction against trap efficiency per solver: " + "; ".join(
+        f"{e.solver}: leak fraction {e.leak_fraction:.2f}, trap efficiency {e.trap_efficiency_mean:.2f}"
+        for e in shown
+    )
+    return Image(_png(fig), alt, "Leak fraction vs trap efficiency")
+
+
+# ---------------------------------------------------------------------------------------------------------
+# trapped and exited CO2 over the steps
+
+
+def _records(row: EpisodeRow) -> list[dict[str, float]]:
+    return list(row.trajectory.get("state_records") or [])
+
+
+def _series(records: Sequence[dict[str, float]], name: str) -> np.ndarray:
+    return np.array([float(r.get(name, math.nan)) for r in records])
+
+
+def _co2_panel(ax: Axes, scenario: int, episodes: dict[str, EpisodeRow], colors: dict[str, Any]) -> None:
+    for solver, row in episodes.items():
+        records = _records(row)
+        if not records:
+            continue
+        steps = np.arange(len(records))
+        ax.plot(steps, _series(records, "trapped"), color=colors[solver], lw=1.4)
+        ax.plot(steps, _series(records, "exited"), color=colors[solver], lw=1.2, ls="--")
+    ax.set_title(f"scenario {scenario}", fontsize=9)
+    ax.tick_params(labelsize=7)
+    ax.grid(alpha=0.3)
+
+
+def co2_over_steps(
+    ranking: Ranking, rows: Iterable[EpisodeRow], panels_per_image: int = PANELS_PER_IMAGE
+) -> list[Image]:
+    """Trapped (solid) and exited (dashed) CO2 volume over the steps, a panel per scenario.
+
+    Each solver's episode of lowest completed repetition is drawn; scenarios are split into images of
+    ``panels_per_image`` panels.
+    """
+    if panels_per_image < 1:
+        raise ValueError(f"panels_per_image: expected an integer >= 1, got {panels_per_image}")
+    chosen = episode_rows(ranking, rows)
+    scenarios = sorted({s for per in chosen.values() for s in per})
+    colors = _colors(ranking)
+    legend = [
+        Line2D([], [], color=colors[e.solver], label=e.solver) for e in ranking.entries if chosen[e.solver]
+    ]
+    legend += [
+        Line2D([], [], color="gray", label="trapped"),
+        Line2D([], [], color="gray", ls="--", label="exited"),
+    ]
+    images = []
+    for part in _chunks(scenarios, panels_per_image):
+        fig, axes = _grid(len(part), (3.0, 2.2))
+        for ax, scenario in zip(axes, part, strict=True):
+            episodes = {s: per[scenario] for s, per in chosen.items() if scenario in per}
+            _co2_panel(ax, scenario, episodes, colors)
+        fig.supxlabel("step", fontsize=9, y=0.15 / fig.get_figheight())
+        fig.supylabel("CO2 volume", fontsize=9, x=0.1 / fig.get_figwidth())
+        fig.legend(handles=legend, loc="upper center", ncols=min(4, len(legend)), fontsize=8, frameon=False)
+        names = ", ".join(str(s) for s in part)
+        alt = (
+            f"Small multiples of trapped (solid) and exited (dashed) CO2 volume over the steps of scenarios "
+            f"{names}, one colour per solver"
+        )
+        images.append(Image(_png(fig), alt, f"Trapped and exited CO2 over the steps: scenarios {names}"))
+    return images
+
+
+# ---------------------------------------------------------------------------------------------------------
+# episode pictures
+
+
+@dataclass(frozen=True)
+class EpisodePicture:
+    """What one episode picture shows, computed from a row (no plotting here)."""
+
+    scenario: int
+    x: np.ndarray
+    h: np.ndarray
+    x_inj: float | None
+    plume: spillpoint.Plume | None
+    sensors: tuple[float, ...]
+
+
+def picture_of(row: EpisodeRow) -> EpisodePicture:
+    """Surface, final plume, injector and sensor locations of a completed episode.
+
+    The surface is ``paper_surface(lobe, center, elev)`` on the config's grid (``grid_nodes``, default
+    51), the plume ``inject(x, h, x_inj, V, porosity)`` with V the final injected volume of the trajectory.
+    """
+    params = row.scenario
+    nodes = int(row.pomdp_config.get("grid_nodes", spillpoint.DEFAULT_GRID.shape[0]))
+    x, h = spillpoint.paper_surface(
+        params["lobe"], params["center"], params["elev"], np.linspace(0.0, 1.0, nodes)
+    )
+    actions = row.trajectory.get("actions") or []
+    drills = [a["x"] for a in actions if isinstance(a, dict) and a.get("type") == "Drill"]
+    x_inj = float(drills[0]) if drills else None
+    sensors = sorted(
+        {
+            float(v)
+            for a in actions
+            if isinstance(a, dict) and a.get("type") == "Observe"
+            for v in a.get("locations", ())
+        }
+    )
+    records = _records(row)
+    volume = float(records[-1].get("injected", 0.0)) if records else 0.0
+    plume = None
+    if x_inj is not None:
+        plume = spillpoint.inject(x, h, x_inj, volume, float(params["porosity"]))
+    return EpisodePicture(row.key.scenario_index, x, h, x_inj, plume, tuple(sensors))
+
+
+def _picture_panel(ax: Axes, picture: EpisodePicture) -> None:
+    x, h = picture.x, picture.h
+    ax.plot(x, h, color="#444444", lw=1.2)
+    top = float(h.max())
+    span = top - float(h.min()) or 1.0
+    if picture.plume is not None:
+        for lake in picture.plume.lakes:
+            inside = x[(x > lake.x_left) & (x < lake.x_right)]
+            xs = np.concatenate(([lake.x_left], inside, [lake.x_right]))
+            hs = np.interp(xs, x, h)
+            ax.fill_between(xs, lake.level, hs, where=hs >= lake.level, color="#2a9d8f", alpha=0.8, lw=0)
+    if picture.x_inj is not None:
+        surface = float(np.interp(picture.x_inj, x, h))
+        ax.vlines(picture.x_inj, surface, top + 0.15 * span, color="black", lw=1.5)
+        ax.plot(picture.x_inj, surface, marker="v", color="black", ms=6)
+    if picture.sensors:
+        sensors = np.asarray(picture.sensors)
+        ax.plot(sensors, np.interp(sensors, x, h), "o", mfc="none", color="#e76f51", ms=5)
+    ax.set_ylim(float(h.min()) - 0.05 * span, top + 0.2 * span)
+    ax.set_xlim(0.0, 1.0)
+    title = f"scenario {picture.scenario}"
+    if picture.plume is not None:
+        title += f": trapped {picture.plume.trapped:.3f}, exited {picture.plume.exited:.3f}"
+    ax.set_title(
+        title, fontsize=8, color="#b00020" if picture.plume and picture.plume.exited > 0 else "black"
+    )
+    ax.tick_params(labelsize=7)
+
+
+_PICTURE_LEGEND = (
+    ("top surface", {"color": "#444444"}),
+    ("CO2", {"color": "#2a9d8f", "lw": 6}),
+    ("injector", {"color": "black", "marker": "v", "ls": "none"}),
+    ("sensors", {"color": "#e76f51", "marker": "o", "mfc": "none", "ls": "none"}),
+)
+
+
+def episode_pictures(
+    ranking: Ranking, rows: Iterable[EpisodeRow], panels_per_image: int = PANELS_PER_IMAGE
+) -> list[Image]:
+    """The top solver's final state in each scenario (its lowest completed repetition), in panels."""
+    if panels_per_image < 1:
+        raise ValueError(f"panels_per_image: expected an integer >= 1, got {panels_per_image}")
+    if not ranking.entries:
+        return []
+    top = ranking.entries[0].solver
+    episodes = episode_rows(ranking, rows)[top]
+    pictures = [picture_of(episodes[s]) for s in sorted(episodes)]
+    legend = [Line2D([], [], label=label, **style) for label, style in _PICTURE_LEGEND]
+    images = []
+    for part in _chunks(pictures, panels_per_image):
+        fig, axes = _grid(len(part), (3.0, 2.2))
+        for ax, picture in zip(axes, part, strict=True):
+            _picture_panel(ax, picture)
+        fig.suptitle(f"Final state of every episode of {top}", fontsize=10)
+        fig.legend(
+            handles=legend, loc="upper center", bbox_to_anchor=(0.5, 0.97), ncols=4, fontsize=8, frameon=False
+        )
+        names = ", ".join(str(p.scenario) for p in part)
+        alt = (
+            f"Episode pictures of {top} for scenarios {names}: top surface, CO2 lakes at the end of the "
+            "episode, injector position and sensor locations"
+        )
+        images.append(Image(_png(fig), alt, f"Episodes of the top solver {top}: scenarios {names}"))
+    return images
