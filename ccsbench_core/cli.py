@@ -221,6 +221,18 @@ BUILTIN_SUBCOMMANDS: tuple[Subcommand, ...] = (
         run="leaderboard.cli:run_leaderboard",
         configure="leaderboard.cli:configure_leaderboard",
     ),
+    Subcommand(
+        "render",
+        "play one leaderboard episode in-process and draw it (PNG frames or a GIF, curves, beliefs)",
+        run="ccsbench_core.render:main",
+        configure="ccsbench_core.render:add_arguments",
+    ),
+    Subcommand(
+        "new-solver",
+        "write a pip-installable solver plugin skeleton (agent, entry point, conformance tests)",
+        run="ccsbench_core.newsolver:main",
+        configure="ccsbench_core.newsolver:add_arguments",
+    ),
 )
 for _sub in BUILTIN_SUBCOMMANDS:
     register_subcommand(_sub)
