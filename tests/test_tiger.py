@@ -62,14 +62,15 @@ def test_gen_frequencies_match_the_model():
         assert np.mean((left == a) & (hear_left == b)) == pytest.approx(0.25, abs=0.01)
 
 
-def test_same_seed_same_draws():
+def _draws(seed: int) -> list:
     t = Tiger()
-    draw = lambda seed: [  # noqa: E731
-        t.gen(t.initial_state(rng), a, rng)
-        for rng in [np.random.default_rng(seed)]
-        for a in ACTIONS * 5
-    ]
-    assert draw(7) == draw(7)
+    rng = np.random.default_rng(seed)
+    return [t.gen(t.initial_state(rng), a, rng) for a in ACTIONS * 5]
+
+
+def test_same_seed_same_draws():
+    assert _draws(7) == _draws(7)
+    assert _draws(7) != _draws(8)
 
 
 def test_bad_input_is_rejected():

@@ -11,6 +11,7 @@ from typing import Any
 import numpy as np
 
 from ccsbench_core.pomdp import POMDP
+from ccsbench_pomcpow.search import uniform_stream
 
 #: Leaf estimate kinds accepted by :func:`make_estimator`.
 ESTIMATOR_KINDS = ("auto", "zero", "capacity", "rollout")
@@ -51,6 +52,7 @@ def rollout_estimator(pomdp: POMDP, rng: np.random.Generator, depth: int) -> Cal
     if not isinstance(depth, int) or depth < 1:
         raise ValueError(f"rollout_depth: expected an integer >= 1, got {depth!r}")
     gen, actions, is_terminal, gamma = pomdp.gen, pomdp.actions, pomdp.is_terminal, pomdp.discount
+    uniform = uniform_stream(rng)  # block draws: one numpy call per 4096 action picks
 
     def estimate(state: Any) -> float:
         total, scale, s = 0.0, 1.0, state
@@ -58,7 +60,7 @@ def rollout_estimator(pomdp: POMDP, rng: np.random.Generator, depth: int) -> Cal
             if is_terminal(s):
                 break
             legal = actions(s)
-            a = legal[int(rng.random() * len(legal))]
+            a = legal[int(uniform() * len(legal))]
             s, _, r = gen(s, a, rng)
             total += scale * r
             scale *= gamma

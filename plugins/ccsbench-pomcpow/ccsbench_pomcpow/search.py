@@ -328,7 +328,10 @@ class POMCPOW:
                 if action_pw:
                     pool = untried[h]
                     # pool == [] once every legal action is in the tree: skip the widening test
-                    if (pool is None or pool) and len(children) <= k_a * total_n[h] ** alpha_a:
+                    # (an empty node always widens: k = inf would give inf · 0^α = nan)
+                    if (pool is None or pool) and (
+                        not children or len(children) <= k_a * total_n[h] ** alpha_a
+                    ):
                         if pool is None:
                             pool = list(tree.root_actions if h == 0 else belief_actions(b_states[h]))
                             untried[h] = pool
@@ -359,7 +362,7 @@ class POMCPOW:
                 a = a_labels[ha]
                 # --- observation widening
                 sp, o, r = gen(s, a, rng)
-                if n_children[ha] <= k_o * n[ha] ** alpha_o:
+                if not n_children[ha] or n_children[ha] <= k_o * n[ha] ** alpha_o:
                     table = lookup[ha]
                     child = table.get(o) if table is not None and repeat_obs else None
                     if child is None:

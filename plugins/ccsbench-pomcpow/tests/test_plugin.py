@@ -6,6 +6,7 @@ import json
 
 import numpy as np
 import pytest
+from ccsbench_pomcpow.plugin import SPECS
 
 from ccsbench_core.agent import Budget
 from ccsbench_core.ccs import Drill, SpillpointPOMDP
@@ -13,7 +14,6 @@ from ccsbench_core.models import Tiger
 from ccsbench_core.plugins import discover, parse_solver
 from ccsbench_core.simulate import simulate
 from ccsbench_core.testing import conformance_tests
-from ccsbench_pomcpow.plugin import SPECS
 
 BASIC, SIR = SPECS
 SMALL = {"n_particles": 50, "tree_queries": 50}

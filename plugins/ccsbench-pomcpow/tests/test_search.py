@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 from functools import cache
 
 import numpy as np
@@ -233,3 +234,11 @@ def test_bad_input_is_rejected():
         search(POMCPOWConfig(), weights=[0.5])
     with pytest.raises(ValueError, match="pomdp"):
         POMCPOW(object(), POMCPOWConfig())  # type: ignore[arg-type]
+
+
+def test_unbounded_widening_is_pomcp_like():
+    """k = inf: every query generates a fresh (s', o, r) and all actions are tried."""
+    config = POMCPOWConfig(tree_queries=300, k_action=math.inf, k_observation=math.inf, max_depth=4)
+    result = search(config)
+    assert len(result.tree.tried[0]) == 3
+    assert result.stats["tree_queries"] == 300

@@ -1,0 +1,161 @@
+"""Speed of the tree searches (pytest-benchmark; numbers, never pass/fail gates).
+
+Run: ``.venv/bin/pytest benchmarks/bench_search.py --benchmark-only --benchmark-timer time.process_time -s``
+(CPU time, so that other load on the machine counts less; ``-s`` shows the summary lines).
+
+* **CCS**: POMCPOW with the paper's settings (5000 tree queries, c = 20, k_obs 10, α_obs 0.3, k_act 10,
+  α_act 0.5, capacity leaf estimate) from the 200-particle SIR posterior after Drill(0.5) on
+  θ = (0.15, 0.3, 0.25, 1.0). Target: >= 10,000 tree queries per second on one core.
+* **Tiger** at depth 10 with 5000 simulations from the uniform belief, c = 50, γ = 0.95:
+  our POMCPOW (action widening, zero leaf value), a POMCP-equivalent configuration of it (all actions,
+  observation widening unbounded, random-rollout leaf value of 10 steps) and pomdp-py's POMCP (random
+  rollouts, 100 particles, its own Tiger model). Target: >= 1.5x pomdp-py's simulations per second.
+  ``test_tiger_speed_ratio`` times the three interleaved in one run and reports the ratios.
+
+pomdp-py is a benchmark-only dependency; its cases are skipped when it is not installed.
+"""
+
+from __future__ import annotations
+
+import math
+import random
+import statistics
+import time
+
+import numpy as np
+import pytest
+from ccsbench_pomcpow import POMCPOW, POMCPOWConfig
+from ccsbench_pomcpow.estimators import capacity_estimator, rollout_estimator
+
+from ccsbench_core.beliefs import SIRFilter
+from ccsbench_core.ccs import Drill, SpillpointPOMDP
+from ccsbench_core.models import Tiger
+from ccsbench_core.models.tiger import STATES
+
+TRUTH = (0.15, 0.3, 0.25, 1.0)
+TIGER_SIMS = 5000
+TIGER_DEPTH = 10
+TIGER_C = 50.0
+
+
+@pytest.fixture(scope="module")
+def ccs_belief():
+    """The paper's POMDP and the 200-particle SIR posterior after drilling at 0.5."""
+    pomdp = SpillpointPOMDP()
+    rng = np.random.default_rng(0)
+    truth = pomdp.state_from_realization(*TRUTH)
+    step = pomdp.gen(truth, Drill(0.5), rng)
+    sir = SIRFilter(pomdp, n_particles=200)
+    belief = sir.update(sir.initial_belief(rng), Drill(0.5), step.observation, rng)
+    return pomdp, belief
+
+
+def test_pomcpow_ccs_tree_queries_per_second(benchmark, ccs_belief):
+    pomdp, belief = ccs_belief
+    config = POMCPOWConfig(
+        tree_queries=5000, c=20.0, k_observation=10.0, alpha_observation=0.3, k_action=10.0
+    )
+    planner = POMCPOW(pomdp, config, capacity_estimator(pomdp))
+    seeds = iter(range(1000))
+
+    def run():
+        return planner.search(belief.particles, belief.weights, np.random.default_rng(next(seeds))).stats
+
+    stats = benchmark.pedantic(run, rounds=5, iterations=1, warmup_rounds=1)
+    benchmark.extra_info.update(_summary(stats, "tree_queries"))
+    print(f"\nCCS POMCPOW: {stats['queries_per_second']:.0f} tree queries/s (CPU)")
+
+
+def _pomcpow_tiger(pomcp_like: bool):
+    tiger = Tiger()
+    rng = np.random.default_rng(1)
+    if pomcp_like:
+        config = POMCPOWConfig(
+            tree_queries=TIGER_SIMS,
+            c=TIGER_C,
+            max_depth=TIGER_DEPTH,
+            enable_action_pw=False,
+            k_observation=math.inf,
+        )
+        planner = POMCPOW(tiger, config, rollout_estimator(tiger, rng, TIGER_DEPTH))
+    else:
+        config = POMCPOWConfig(tree_queries=TIGER_SIMS, c=TIGER_C, max_depth=TIGER_DEPTH)
+        planner = POMCPOW(tiger, config)
+
+    def run() -> float:
+        start = time.process_time()
+        planner.search(list(STATES), None, rng)
+        return TIGER_SIMS / (time.process_time() - start)
+
+    return run
+
+
+def _pomdp_py_tiger():
+    pomdp_py = pytest.importorskip("pomdp_py")
+    from pomdp_py.problems.tiger.tiger_problem import make_tiger
+
+    random.seed(0)  # pomdp-py draws from the random module's global generator
+
+    def run() -> float:
+        tiger = make_tiger(init_state="tiger-left")
+        belief = pomdp_py.Particles.from_histogram(tiger.agent.belief, num_particles=100)
+        tiger.agent.set_belief(belief, prior=True)
+        planner = pomdp_py.POMCP(
+            max_depth=TIGER_DEPTH,
+            discount_factor=0.95,
+            num_sims=TIGER_SIMS,
+            exploration_const=TIGER_C,
+            rollout_policy=tiger.agent.policy_model,
+        )
+        start = time.process_time()
+        planner.plan(tiger.agent)
+        return planner.last_num_sims / (time.process_time() - start)
+
+    return run
+
+
+def test_tiger_pomcpow(benchmark):
+    rates = benchmark.pedantic(_pomcpow_tiger(False), rounds=5, iterations=1, warmup_rounds=1)
+    benchmark.extra_info["simulations_per_second"] = rates
+
+
+def test_tiger_pomcpow_pomcp_equivalent(benchmark):
+    rates = benchmark.pedantic(_pomcpow_tiger(True), rounds=5, iterations=1, warmup_rounds=1)
+    benchmark.extra_info["simulations_per_second"] = rates
+
+
+def test_tiger_pomdp_py_pomcp(benchmark):
+    rates = benchmark.pedantic(_pomdp_py_tiger(), rounds=5, iterations=1, warmup_rounds=1)
+    benchmark.extra_info["simulations_per_second"] = rates
+
+
+def test_tiger_speed_ratio(benchmark):
+    """All three interleaved, 5 rounds each; median simulations/s (CPU) and the ratios."""
+    runs = {
+        "pomcpow": _pomcpow_tiger(False),
+        "pomcpow_pomcp_equivalent": _pomcpow_tiger(True),
+        "pomdp_py_pomcp": _pomdp_py_tiger(),
+    }
+    rates: dict[str, list[float]] = {name: [] for name in runs}
+
+    def interleaved() -> None:
+        for name, run in runs.items():
+            rates[name].append(run())
+
+    benchmark.pedantic(interleaved, rounds=5, iterations=1, warmup_rounds=1)
+    median = {name: statistics.median(values[1:] or values) for name, values in rates.items()}
+    ratios = {
+        "pomcpow_over_pomdp_py": median["pomcpow"] / median["pomdp_py_pomcp"],
+        "pomcp_equivalent_over_pomdp_py": median["pomcpow_pomcp_equivalent"] / median["pomdp_py_pomcp"],
+    }
+    benchmark.extra_info.update({"median_simulations_per_second": median, **ratios})
+    print("\nTiger depth 10, 5000 simulations, median simulations/s (CPU):")
+    for name, value in median.items():
+        print(f"  {name:28s} {value:9.0f}")
+    for name, value in ratios.items():
+        print(f"  {name:34s} {value:5.2f}x")
+
+
+def _summary(stats: dict, count_key: str) -> dict:
+    """The scalar tree statistics of a search, for extra_info."""
+    return {k: v for k, v in stats.items() if k != "root"} | {"count": stats[count_key]}
