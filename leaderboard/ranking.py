@@ -321,6 +321,7 @@ class Ranking:
             "entries": [entry.to_dict() for entry in self.entries],
             "improvement": self.improvement.to_dict(),
             "excluded": [ex.to_dict() for ex in self.excluded],
+            "pomdp_config": _json_safe(dict(self.pomdp_config)),
         }
 
 
@@ -330,6 +331,8 @@ def _json_safe(value: Any) -> Any:
         return value if math.isfinite(value) else None
     if isinstance(value, tuple | list):
         return [_json_safe(v) for v in value]
+    if isinstance(value, dict):
+        return {k: _json_safe(v) for k, v in value.items()}
     return value
 
 

@@ -299,6 +299,16 @@ def test_solvers_without_data_tie_among_themselves():
     assert labels == [("good", "1", False), ("x", "2=", False), ("y", "2=", True)]
 
 
+def test_a_ranking_of_only_faulted_episodes_still_reports_the_faults():
+    ranking = rank([make_row("a", 0, fault="crash"), make_row("b", 1, fault="deadline")], n_bootstrap=B)
+    assert [(e.solver, e.rank_label, e.faults) for e in ranking.entries] == [
+        ("a", "1=", {"crash": 1}),
+        ("b", "1=", {"deadline": 1}),
+    ]
+    assert math.isnan(ranking.improvement.get("a", "b")[0])
+    json.dumps(ranking.to_dict(), allow_nan=False)
+
+
 def test_paired_comparison_uses_only_common_scenarios():
     # "a" scores 1000 on scenario 0, where "b" faulted: the paired difference must not see it
     rows = rows_for("a", [1000.0, 5.0, 6.0, 7.0, 8.0])
