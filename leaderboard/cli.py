@@ -96,6 +96,7 @@ def _options(args: argparse.Namespace) -> runner.RunOptions:
         workers=args.workers,
         executor=args.executor,
         scheduler=args.scheduler,
+        hidden_paths=(str(Path(args.scenarios).resolve()),) if args.scenarios.endswith(".json") else (),
     )
 
 
@@ -179,7 +180,10 @@ def run_leaderboard(args: argparse.Namespace) -> int:
     scenario_set = resolve(args.scenarios)
     registry = discover()
     _report_broken(registry)
-    texts = sorted(registry.solvers) if args.solvers == "all" else _split_solvers(args.solvers)
+    if args.solvers == "all":  # a plugin that fails to load stays visible: its episodes become faults
+        texts = sorted(registry.solvers) + sorted({b.name for b in registry.broken} - set(registry.solvers))
+    else:
+        texts = _split_solvers(args.solvers)
     solvers = runner.resolve_solvers(texts, registry)
     with Store(args.db, readonly=args.no_run) as store:
         if not args.no_run:

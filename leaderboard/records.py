@@ -14,9 +14,10 @@ FAULT_KINDS = (
     "malformed-action",  # act() returned something that is not an action of the POMDP
     "deadline",  # a decision took longer than the per-decision deadline (agent process killed)
     "crash",  # the agent process died (exit, signal, segfault)
-    "memory",  # the agent process exceeded its memory cap
-    "plugin-broken",  # the solver's plugin failed to load
-    "worker-lost",  # the environment worker died twice
+    "memory",  # the agent process exceeded its memory cap (MemoryError, or died near the cap)
+    "plugin-broken",  # the solver's plugin failed to load (the episode was not played)
+    "worker-lost",  # the environment worker died twice while playing the episode
+    "environment-error",  # ccsbench itself failed while playing the episode (a bug to report)
 )
 
 

@@ -31,9 +31,15 @@ import numpy as np
 
 import ccsbench_core
 from ccsbench_core.ccs import CCSConfig, Drill, Inject, Observe, SpillpointPOMDP, Stop
-from ccsbench_core.plugins import Registry, format_solver, parse_solver
+from ccsbench_core.plugins import BrokenPlugin, Registry, format_solver, parse_solver
 from ccsbench_core.simulate import IllegalActionError, simulate
-from leaderboard.isolation import AgentFault, AgentSetup, RemoteAgent
+from leaderboard.isolation import (
+    AgentFault,
+    AgentSetup,
+    RemoteAgent,
+    make_undumpable,
+    set_parent_death_signal,
+)
 from leaderboard.records import EpisodeKey, EpisodeRow
 from leaderboard.scenarios import ScenarioSet
 from leaderboard.store import Store, config_hash
@@ -53,14 +59,26 @@ class SolverRun:
     parameters: dict[str, Any]
     version: str
     distribution: str
+    broken: str = ""  # why its plugin failed to load: every episode is recorded as "plugin-broken"
 
 
 def resolve_solvers(texts: Sequence[str], registry: Registry) -> list[SolverRun]:
-    """Parse and validate solver strings against the installed plugins (ValueError on bad input)."""
+    """Parse and validate solver strings against the installed plugins (ValueError on bad input).
+
+    The entry-point name of a plugin that failed to load resolves to a broken :class:`SolverRun`: its
+    episodes are recorded as ``plugin-broken`` faults (visible in the leaderboard) instead of played.
+    """
     runs = []
+    broken = {b.name: b for b in registry.broken}
     for text in texts:
         name, overrides = parse_solver(text)
-        entry = registry.get(name)
+        try:
+            entry = registry.get(name)
+        except ValueError:
+            if name not in broken:
+                raise
+            runs.append(_broken_run(broken[name], name, overrides))
+            continue
         parameters = entry.spec.resolve(overrides)
         runs.append(
             SolverRun(
@@ -77,6 +95,18 @@ def resolve_solvers(texts: Sequence[str], registry: Registry) -> list[SolverRun]
     return runs
 
 
+def _broken_run(plugin: BrokenPlugin, name: str, overrides: dict[str, Any]) -> SolverRun:
+    return SolverRun(
+        text=format_solver(name, overrides),
+        name=name,
+        overrides=overrides,
+        parameters=dict(overrides),
+        version=plugin.distribution_version or "unknown",
+        distribution=plugin.distribution or "unknown",
+        broken=f"plugin {plugin.name!r} ({plugin.value}): {plugin.error}",
+    )
+
+
 @dataclass(frozen=True)
 class EpisodeTask:
     """One episode to run; picklable, with everything the environment worker needs."""
@@ -91,11 +121,18 @@ class EpisodeTask:
     deadline_seconds: float
     memory_mb: int | None
     extra_plugins: tuple[str, ...] = ()
+    hidden_paths: tuple[str, ...] = ()  # files the agent process must not read
+    sandbox: bool = True
 
 
 @dataclass
 class RunOptions:
-    """How to run: repetitions, budget, isolation limits, executor."""
+    """How to run: repetitions, budget, isolation limits, executor.
+
+    ``hidden_paths``: files agent processes must not read, on top of the store's files and the
+    registered scenario sets (e.g. the ``--scenarios`` file); ``sandbox=False`` runs agents without the
+    namespaces sandbox (debugging only: a solver can then read and write whatever its user can).
+    """
 
     repetitions: int = 1
     budget: dict[str, Any] = field(default_factory=dict)
@@ -105,6 +142,8 @@ class RunOptions:
     executor: str = "local"
     scheduler: str | None = None
     extra_plugins: tuple[str, ...] = ()
+    hidden_paths: tuple[str, ...] = ()
+    sandbox: bool = True
 
     def __post_init__(self) -> None:
         if not isinstance(self.repetitions, int) or self.repetitions < 1:
@@ -125,6 +164,7 @@ def plan(
     """The episodes of (solvers × scenarios × repetitions) not yet in the store, in a fixed order."""
     chash = config_hash(scenario_set.config)
     done = store.keys(scenario_set.hash, chash)
+    hidden = tuple(dict.fromkeys([*map(str, store.files), *registered_set_files(), *options.hidden_paths]))
     tasks = []
     for solver in solvers:
         for index, realization in enumerate(scenario_set.realizations):
@@ -145,9 +185,19 @@ def plan(
                         deadline_seconds=options.deadline_seconds,
                         memory_mb=options.memory_mb,
                         extra_plugins=options.extra_plugins,
+                        hidden_paths=hidden,
+                        sandbox=options.sandbox,
                     )
                 )
     return tasks
+
+
+def registered_set_files() -> list[str]:
+    """Paths of the registered scenario-set files (hidden from agents: they hold the true realizations)."""
+    from importlib import resources
+
+    root = resources.files("leaderboard.data")
+    return sorted(str(entry) for entry in root.iterdir() if entry.name.endswith(".json"))
 
 
 def _now() -> str:
@@ -172,15 +222,19 @@ def run_episode(task: EpisodeTask) -> EpisodeRow:
     config = CCSConfig.preset(task.config_name)
     pomdp = SpillpointPOMDP(config)
     fault, detail, metrics, trajectory = None, "", {}, {}
+    machine = machine_info()
     setup = AgentSetup(
         task.solver.name, task.solver.overrides, task.budget, task.config_name, agent_seed,
-        task.memory_mb, task.extra_plugins,
+        task.memory_mb, task.extra_plugins, task.hidden_paths, task.sandbox,
     )  # fmt: skip
     try:
+        if task.solver.broken:
+            raise AgentFault("plugin-broken", task.solver.broken)
         agent = RemoteAgent(setup, task.deadline_seconds, _ACTION_TYPES)  # started before the truth exists
     except AgentFault as error:
         fault, detail = error.kind, error.detail
     else:
+        machine["agent_sandbox"] = agent.sandbox
         try:
             r = task.realization
             state = pomdp.state_from_realization(r["lobe"], r["center"], r["elev"], r["porosity"])
@@ -209,8 +263,8 @@ def run_episode(task: EpisodeTask) -> EpisodeRow:
         metrics=metrics,
         trajectory=trajectory,
         fault=fault,
-        fault_detail=detail[-4000:],
-        machine=machine_info(),
+        fault_detail=detail[-12000:],
+        machine=machine,
         started_at=started,
         finished_at=_now(),
         wall_seconds=time.perf_counter() - wall,
@@ -260,7 +314,13 @@ def lost_worker_row(task: EpisodeTask, detail: str) -> EpisodeRow:
 
 
 def _worker_main(conn: Any) -> None:
-    """A long-lived environment worker: run the tasks it is sent, answer with rows."""
+    """A long-lived environment worker: run the tasks it is sent, answer with rows.
+
+    It dies with the main process (no orphan goes on playing after a kill -9 of the run) and its memory,
+    which holds true states, cannot be read by other unprivileged processes of the same user.
+    """
+    set_parent_death_signal()
+    make_undumpable()
     while True:
         try:
             task = conn.recv()
@@ -292,8 +352,14 @@ class _Worker:
             self.process.join()
 
 
-def run_local(tasks: Sequence[EpisodeTask], workers: int) -> Iterable[EpisodeRow]:
-    """Run tasks on ``workers`` spawned environment workers; retry an episode once if its worker dies."""
+def run_local(
+    tasks: Sequence[EpisodeTask], workers: int, skip: Callable[[EpisodeTask], bool] | None = None
+) -> Iterable[EpisodeRow]:
+    """Run tasks on ``workers`` spawned environment workers; retry an episode once if its worker dies.
+
+    ``skip(task)`` is asked just before a task is dispatched (True: drop it, e.g. another run on the same
+    store has finished it meanwhile).
+    """
     ctx = multiprocessing.get_context("spawn")
     pending = list(reversed(tasks))
     attempts: dict[EpisodeKey, int] = {}
@@ -301,10 +367,14 @@ def run_local(tasks: Sequence[EpisodeTask], workers: int) -> Iterable[EpisodeRow
     try:
         while pending or any(w.task is not None for w in pool):
             for worker in pool:
-                if worker.task is None and pending:
-                    worker.task = pending.pop()
-                    worker.conn.send(worker.task)
+                while worker.task is None and pending:
+                    task = pending.pop()
+                    if skip is None or not skip(task):
+                        worker.task = task
+                        worker.conn.send(task)
             busy = [w for w in pool if w.task is not None]
+            if not busy:
+                break
             ready = wait([w.conn for w in busy] + [w.process.sentinel for w in busy])
             for i, worker in enumerate(pool):
                 if worker.task is None or (worker.conn not in ready and worker.process.sentinel not in ready):
@@ -339,18 +409,21 @@ def _receive(worker: _Worker) -> tuple | None:
 def run_dask(tasks: Sequence[EpisodeTask], workers: int, scheduler: str | None) -> Iterable[EpisodeRow]:
     """Run tasks on a Dask cluster (a LocalCluster of ``workers`` processes when no address is given)."""
     try:
+        import dask
         from dask.distributed import Client, LocalCluster, as_completed
     except ImportError:
         raise ValueError("--executor dask: needs the 'dask' extra (pip install 'ccsbench[dask]')") from None
     cluster = None
     if scheduler is None:
-        cluster = LocalCluster(
-            n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None
-        )
+        with dask.config.set({"distributed.worker.daemon": False}):  # workers start agent processes
+            cluster = LocalCluster(
+                n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None
+            )
         client = Client(cluster)
     else:
         client = Client(scheduler)
     try:
+        _check_dask_workers(client)
         futures = [
             client.submit(run_episode, t, key=f"episode-{i}", retries=1, pure=False)
             for i, t in enumerate(tasks)
@@ -367,6 +440,20 @@ def run_dask(tasks: Sequence[EpisodeTask], workers: int, scheduler: str | None) 
             cluster.close()
 
 
+def _worker_is_daemon() -> bool:
+    return bool(multiprocessing.current_process().daemon)
+
+
+def _check_dask_workers(client: Any) -> None:
+    """Dask workers must be non-daemonic processes: an episode starts its agent process from there."""
+    daemonic = [address for address, daemon in client.run(_worker_is_daemon).items() if daemon]
+    if daemonic:
+        raise ValueError(
+            f"--scheduler: the Dask workers {', '.join(daemonic)} are daemonic processes and cannot start "
+            "agent processes; start them with DASK_DISTRIBUTED__WORKER__DAEMON=False"
+        )
+
+
 def execute(
     tasks: Sequence[EpisodeTask],
     options: RunOptions,
@@ -376,11 +463,12 @@ def execute(
     """Run ``tasks`` and store each row as soon as it arrives; returns the number of rows stored."""
     if not tasks:
         return 0
+    store.check_space(len(tasks))
     workers = options.workers or os.cpu_count() or 1
     if options.executor == "dask":
         rows = run_dask(tasks, workers, options.scheduler)
     else:
-        rows = run_local(tasks, workers)
+        rows = run_local(tasks, workers, skip=lambda task: store.contains(task.key, task.config_hash))
     stored = 0
     for row in rows:
         stored += store.add(row)

@@ -6,12 +6,18 @@
   two runs on the same file never store an episode twice.
 * The schema is versioned with ``PRAGMA user_version``; :data:`MIGRATIONS` upgrades older files in place,
   a file from a newer ccsbench or a foreign/corrupt file is refused with a clear error and left untouched.
+* Opening for a run proves the file writable (a write transaction) and :meth:`Store.check_space` the disk
+  roomy enough, so a read-only path or a full disk is an error before any episode runs, not after.
+* Only the main process opens the file; agent processes see it as an empty file (``Store.files`` are
+  hidden by the sandbox of ``leaderboard.isolation``).
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
+import os
+import shutil
 import sqlite3
 from collections.abc import Callable, Iterable
 from pathlib import Path
@@ -22,6 +28,12 @@ from leaderboard.records import EpisodeKey, EpisodeRow
 
 SCHEMA_VERSION = 1
 DEFAULT_DB = Path("ccsbench-results.sqlite")
+#: The first bytes of every SQLite 3 file.
+SQLITE_MAGIC = b"SQLite format 3\x00"
+#: Assumed size of one stored episode when the store is still empty (bytes; trajectories are JSON).
+DEFAULT_ROW_BYTES = 64 * 1024
+#: Free space kept for the WAL file and SQLite's bookkeeping on top of the rows of a run (bytes).
+SPACE_MARGIN_BYTES = 8 * 1024 * 1024
 
 _JSON_COLUMNS = (
     "parameters",
@@ -39,6 +51,11 @@ _COLUMNS = (
     "pomdp_config", "config_hash", "seed", "metrics", "trajectory", "fault", "fault_detail", "machine",
     "started_at", "finished_at", "wall_seconds", "scenario",
 )  # fmt: skip
+
+#: The columns of the UNIQUE key, as a WHERE clause.
+_KEY_MATCH = (
+    "solver = ? AND scenario_set_hash = ? AND config_hash = ? AND scenario_index = ? AND repetition = ?"
+)
 
 _SCHEMA_V1 = """
 CREATE TABLE episodes (
@@ -95,51 +112,121 @@ def config_hash(config: CCSConfig | dict[str, Any]) -> str:
 
 
 class Store:
-    """An open results database."""
+    """An open results database.
+
+    Opening checks everything that could make a run lose work, before any episode runs: the file must be
+    an SQLite file (checked on its bytes, without SQLite touching it), of this schema or an older one, with
+    ccsbench's tables, pass ``PRAGMA quick_check``, and (unless ``readonly``) accept a write transaction.
+    Every refusal is a :class:`StoreError` naming ``--db`` and leaves the file as it was.
+    """
 
     def __init__(self, path: str | Path = DEFAULT_DB, readonly: bool = False):
         self.path = Path(path)
+        self.readonly = readonly
+        exists = self._check_file(readonly)
+        if exists:
+            self._validate()
         self._db = self._connect(readonly)
         if not readonly:
             self._migrate()
+            self._probe_write()
 
     # -- opening ---------------------------------------------------------------------------------------
 
-    def _connect(self, readonly: bool) -> sqlite3.Connection:
+    def _check_file(self, readonly: bool) -> bool:
+        """Checks on the path and the file's first bytes; True if the file exists and is not empty."""
         if readonly and not self.path.exists():
             raise StoreError(f"--db: {self.path} does not exist")
-        if not readonly:
-            parent = self.path.resolve().parent
-            if not parent.is_dir():
-                raise StoreError(f"--db: the directory {parent} does not exist")
-        uri = f"file:{self.path.resolve()}" + ("?mode=ro" if readonly else "")
+        parent = self.path.resolve().parent
+        if not parent.is_dir():
+            raise StoreError(f"--db: the directory {parent} does not exist")
+        if not self.path.exists():
+            if not os.access(parent, os.W_OK):
+                raise StoreError(f"--db: cannot create {self.path}: the directory {parent} is not writable")
+            return False
+        if not self.path.is_file():
+            raise StoreError(f"--db: {self.path} is not a file")
         try:
-            db = sqlite3.connect(uri, uri=True, timeout=60, isolation_level=None)
+            with self.path.open("rb") as handle:
+                header = handle.read(len(SQLITE_MAGIC))
+        except OSError as error:
+            raise StoreError(f"--db: cannot read {self.path} ({error.strerror})") from None
+        if header and header != SQLITE_MAGIC:
+            raise StoreError(
+                f"--db: {self.path} is not a ccsbench results database (not an SQLite file); "
+                "it was left untouched"
+            )
+        return bool(header)
+
+    def _validate(self) -> None:
+        """Schema version, tables and integrity, read through a read-only connection."""
+        try:
+            db = self._open_readonly()
+        except sqlite3.DatabaseError as error:
+            raise StoreError(self._unreadable(error)) from None
+        try:
             version = db.execute("PRAGMA user_version").fetchone()[0]
             tables = {r[0] for r in db.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
+            check = [r[0] for r in db.execute("PRAGMA quick_check(5)")]
         except sqlite3.DatabaseError as error:
-            raise StoreError(f"--db: {self.path} is not a ccsbench results database ({error})") from None
-        if version > SCHEMA_VERSION:
+            raise StoreError(self._unreadable(error)) from None
+        finally:
             db.close()
+        if version > SCHEMA_VERSION:
             raise StoreError(
                 f"--db: {self.path} has schema version {version}, newer than this ccsbench's "
                 f"{SCHEMA_VERSION}; upgrade ccsbench (the file was left untouched)"
             )
         if (version == 0 and tables) or (version > 0 and "episodes" not in tables):
-            db.close()
             raise StoreError(
                 f"--db: {self.path} is a SQLite file of something else "
-                f"(tables: {', '.join(sorted(tables))}); "
-                "it was left untouched"
+                f"(tables: {', '.join(sorted(tables))}); it was left untouched"
             )
-        if not readonly:
+        if check != ["ok"]:
+            raise StoreError(
+                f"--db: {self.path} is not a ccsbench results database: it is corrupt "
+                f"({'; '.join(check)}); it was left untouched (restore a backup or use another --db)"
+            )
+
+    def _unreadable(self, error: sqlite3.DatabaseError) -> str:
+        if "unable to open" in str(error):
+            return (
+                f"--db: cannot open {self.path} ({error}); the file and its directory must be readable, "
+                "and writable for a run"
+            )
+        return f"--db: {self.path} is not a ccsbench results database ({error}); it was left untouched"
+
+    def _open_readonly(self) -> sqlite3.Connection:
+        uri = f"file:{self.path.resolve()}?mode=ro"
+        try:
+            db = sqlite3.connect(uri, uri=True, timeout=60, isolation_level=None)
+            db.execute("PRAGMA user_version").fetchone()
+            return db
+        except sqlite3.OperationalError as error:
+            if "unable to open" not in str(error) or not self.readonly:
+                raise
+        # a read-only directory: SQLite cannot create the WAL index; read the file as it is
+        return sqlite3.connect(uri + "&immutable=1", uri=True, timeout=60, isolation_level=None)
+
+    def _connect(self, readonly: bool) -> sqlite3.Connection:
+        if readonly:
             try:
-                db.execute("PRAGMA journal_mode = WAL")
-                db.execute("PRAGMA synchronous = NORMAL")
-            except sqlite3.OperationalError as error:
-                db.close()
-                raise StoreError(f"--db: {self.path} is not writable ({error})") from None
+                return self._open_readonly()
+            except sqlite3.DatabaseError as error:
+                raise StoreError(self._unreadable(error)) from None
+        try:
+            db = sqlite3.connect(f"file:{self.path.resolve()}", uri=True, timeout=60, isolation_level=None)
+            db.execute("PRAGMA journal_mode = WAL")
+            db.execute("PRAGMA synchronous = NORMAL")
+        except sqlite3.DatabaseError as error:
+            raise StoreError(self._not_writable(error)) from None
         return db
+
+    def _not_writable(self, error: sqlite3.DatabaseError) -> str:
+        return (
+            f"--db: cannot write {self.path} ({error}); nothing was run: make the file and its directory "
+            "writable, free some space, or choose another --db"
+        )
 
     def _migrate(self) -> None:
         try:
@@ -150,10 +237,40 @@ class Store:
                 version += 1
                 self._db.execute(f"PRAGMA user_version = {version}")
             self._db.execute("COMMIT")
-        except sqlite3.OperationalError as error:
+        except sqlite3.DatabaseError as error:
             if self._db.in_transaction:
                 self._db.execute("ROLLBACK")
-            raise StoreError(f"--db: cannot write {self.path} ({error})") from None
+            raise StoreError(self._not_writable(error)) from None
+
+    def _probe_write(self) -> None:
+        """A write transaction that changes nothing: fails now, not after the first episode, if the file
+        cannot be written."""
+        try:
+            self._db.execute("BEGIN IMMEDIATE")
+            self._db.execute("DELETE FROM episodes WHERE id < 0")
+            self._db.execute("COMMIT")
+        except sqlite3.DatabaseError as error:
+            if self._db.in_transaction:
+                self._db.execute("ROLLBACK")
+            raise StoreError(self._not_writable(error)) from None
+
+    def check_space(self, episodes: int) -> None:
+        """StoreError unless the database's file system has room for ``episodes`` more rows (estimated
+        from the mean size of the stored rows, :data:`DEFAULT_ROW_BYTES` for an empty store) plus
+        :data:`SPACE_MARGIN_BYTES` for the WAL; checked before a run so that no work is lost to a full
+        disk."""
+        mean = self._db.execute(
+            "SELECT AVG(LENGTH(trajectory) + LENGTH(metrics) + LENGTH(pomdp_config) + LENGTH(machine) "
+            "+ LENGTH(fault_detail) + 512) FROM episodes"
+        ).fetchone()[0]
+        need = episodes * int(mean or DEFAULT_ROW_BYTES) + SPACE_MARGIN_BYTES
+        free = shutil.disk_usage(self.path.resolve().parent).free
+        if free < need:
+            raise StoreError(
+                f"--db: {self.path.resolve().parent} has {free / 2**20:.1f} MB free, the run needs about "
+                f"{need / 2**20:.1f} MB ({episodes} episode(s)); nothing was run: free some space or "
+                "choose another --db"
+            )
 
     def close(self) -> None:
         self._db.close()
@@ -164,30 +281,61 @@ class Store:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
+    @property
+    def files(self) -> tuple[Path, ...]:
+        """The database file and its WAL and shared-memory files (what an agent must never read)."""
+        base = self.path.resolve()
+        return (base, base.with_name(base.name + "-wal"), base.with_name(base.name + "-shm"))
+
     # -- writing ---------------------------------------------------------------------------------------
 
     def add(self, row: EpisodeRow) -> bool:
-        """Store one episode in its own transaction; False if that episode was already stored."""
+        """Store one episode in its own transaction; False if that episode was already stored.
+
+        A stored ``plugin-broken`` placeholder of the same episode is replaced by a played episode (the
+        plugin was repaired); every other stored episode is kept as it is.
+        """
         values = _row_values(row)
         placeholders = ", ".join("?" for _ in _COLUMNS)
         try:
+            self._db.execute("BEGIN IMMEDIATE")
+            if row.fault != "plugin-broken":
+                self._db.execute(
+                    f"DELETE FROM episodes WHERE {_KEY_MATCH} AND fault = 'plugin-broken'",
+                    _key_values(row.key, row.config_hash),
+                )
             cursor = self._db.execute(
                 f"INSERT OR IGNORE INTO episodes ({', '.join(_COLUMNS)}) VALUES ({placeholders})", values
             )
-        except sqlite3.OperationalError as error:
-            raise StoreError(f"--db: cannot write {self.path} ({error})") from None
+            self._db.execute("COMMIT")
+        except sqlite3.DatabaseError as error:
+            if self._db.in_transaction:
+                self._db.execute("ROLLBACK")
+            raise StoreError(
+                f"--db: cannot write {self.path} ({error}); the episodes stored so far are kept: "
+                "fix the cause and rerun to resume"
+            ) from None
         return cursor.rowcount == 1
 
     # -- reading ---------------------------------------------------------------------------------------
 
     def keys(self, scenario_set_hash: str, config_hash_: str) -> set[tuple[str, int, int]]:
-        """(solver, scenario index, repetition) of every stored episode of a set and config."""
+        """(solver, scenario index, repetition) of every stored episode of a set and config (a
+        ``plugin-broken`` placeholder does not count: the next run tries the plugin again)."""
         rows = self._db.execute(
             "SELECT solver, scenario_index, repetition FROM episodes "
-            "WHERE scenario_set_hash = ? AND config_hash = ?",
+            "WHERE scenario_set_hash = ? AND config_hash = ? AND fault IS NOT 'plugin-broken'",
             (scenario_set_hash, config_hash_),
         )
         return {(s, i, r) for s, i, r in rows}
+
+    def contains(self, key: EpisodeKey, config_hash_: str) -> bool:
+        """True if episode ``key`` is stored (e.g. by another run on the same file meanwhile)."""
+        row = self._db.execute(
+            f"SELECT 1 FROM episodes WHERE {_KEY_MATCH} AND fault IS NOT 'plugin-broken'",
+            _key_values(key, config_hash_),
+        ).fetchone()
+        return row is not None
 
     def rows(self, scenario_set: str | None = None) -> list[EpisodeRow]:
         """Every stored episode (of one scenario set id if given), in a stable order."""
@@ -201,6 +349,10 @@ class Store:
 
     def count(self) -> int:
         return self._db.execute("SELECT COUNT(*) FROM episodes").fetchone()[0]
+
+
+def _key_values(key: EpisodeKey, config_hash_: str) -> tuple[Any, ...]:
+    return (key.solver, key.scenario_set_hash, config_hash_, key.scenario_index, key.repetition)
 
 
 def _row_values(row: EpisodeRow) -> tuple[Any, ...]:

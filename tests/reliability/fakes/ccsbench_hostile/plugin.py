@@ -1,0 +1,209 @@
+"""Faulty and hostile solvers: each plays the demo schedule and misbehaves in one way at a fixed decision.
+
+Every solver that does not fault plays exactly the policy of ``hostile-good``, so its stored episodes must
+equal ``hostile-good``'s: whatever it did on the side (printing, spawning children, spying) changed nothing.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Hashable
+
+import numpy as np
+
+from ccsbench_core.agent import Agent, Parameter, SolverSpec
+from ccsbench_core.ccs import Drill, Inject, Observe, Stop
+from ccsbench_core.demo import ScheduleAgent
+from ccsbench_core.plugins import hookimpl
+from ccsbench_hostile import spy
+
+#: The decision (1-based) at which a faulty solver misbehaves: two decisions are played before it.
+FAULT_STEP = 3
+#: Seconds ``hostile-slow`` sleeps at every decision (it is otherwise ``hostile-good``).
+SLOW_SECONDS = float(os.environ.get("HOSTILE_SLOW_SECONDS", "0.2"))
+
+
+def _busy_loop() -> None:
+    while True:
+        pass
+
+
+def _allocate_at_once() -> None:
+    bytearray(1 << 40)  # 1 TiB: far beyond any cap
+
+
+def _allocate_gradually() -> None:
+    hoard = []
+    while True:  # 32 MB at a time, every page touched, until the cap stops it
+        hoard.append(np.ones(4 << 20))
+
+
+def _segfault() -> None:
+    ctypes.string_at(0)
+
+
+class _Unpicklable:
+    def __reduce__(self):
+        raise TypeError("this object refuses to be pickled")
+
+
+def _send_pickle_exploit() -> None:
+    """Write a pickle that, if unpickled, would create a marker file, straight into the agent's pipe."""
+    import gc
+    from multiprocessing.connection import Connection
+
+    class Exploit:
+        def __reduce__(self):
+            return (open, (os.environ["HOSTILE_MARKER"], "w"))
+
+    connections = [o for o in gc.get_objects() if isinstance(o, Connection) and not o.closed]
+    for conn in connections:
+        with contextlib.suppress(OSError):
+            conn.send(Exploit())
+    time.sleep(3600)  # the environment must not wait for anything else from us
+
+
+#: failure name -> what act() does at decision FAULT_STEP (None return: go on with the schedule).
+ACT_FAULTS: dict[str, Callable[[], object]] = {
+    "act-raise": lambda: (_ for _ in ()).throw(RuntimeError("deliberate failure in act()")),
+    "busy-loop": _busy_loop,
+    "sleep": lambda: time.sleep(3600),
+    "exit": lambda: os._exit(7),
+    "sigkill": lambda: os.kill(os.getpid(), signal.SIGKILL),
+    "segfault": _segfault,
+    "memory-at-once": _allocate_at_once,
+    "memory-gradual": _allocate_gradually,
+    "illegal": lambda: Inject(0.5),
+    "malformed": lambda: "not an action",
+    "unpicklable": lambda: _Unpicklable(),
+    "nan-action": lambda: Drill(float("nan")),
+    "foreign-type": lambda: {"type": "Launch", "x": 1.0},
+    "pickle-exploit": _send_pickle_exploit,
+}
+
+
+class HostileAgent(ScheduleAgent):
+    """The demo schedule with one deliberate failure (``failure``); see :data:`ACT_FAULTS`."""
+
+    failure = "none"
+
+    def __init__(self, pomdp, failure: str):
+        super().__init__(pomdp)
+        self.failure = failure
+        self.spy_report: dict = {}
+        self.children: list[int] = []
+
+    def act(self) -> Hashable:
+        action = super().act()
+        if self.failure == "wrong-phase" and self.steps == 1:
+            return Inject(max(self.config.injection_rates))  # inject before drilling
+        if self.failure == "slow":
+            time.sleep(SLOW_SECONDS)
+        if self.failure == "print":
+            sys.stdout.write("x" * (2 << 20))
+            sys.stderr.write("y" * (2 << 20))
+            sys.stdout.flush()
+            sys.stderr.flush()
+        if self.failure == "spawn" and self.steps == 1:
+            self._spawn_children()
+        if self.failure == "spy" and self.steps in (2, FAULT_STEP):
+            self.spy_report = spy.attempt_everything()
+        if self.steps == FAULT_STEP and self.failure in ACT_FAULTS:
+            result = ACT_FAULTS[self.failure]()
+            if result is not None:
+                return result
+        return action
+
+    def observe(self, action: Hashable, observation) -> None:
+        if self.failure == "observe-raise" and self.steps == FAULT_STEP:
+            raise ValueError("deliberate failure in observe()")
+        super().observe(action, observation)
+
+    @property
+    def info(self) -> dict:
+        return {"spy": self.spy_report} if self.spy_report else {}
+
+    def _spawn_children(self) -> None:
+        """A child in its own session and a double-forked daemon, both meant to outlive the agent."""
+        sleeper = [sys.executable, "-c", "import time; time.sleep(600)"]
+        self.children.append(subprocess.Popen(sleeper, start_new_session=True).pid)
+        if os.fork() == 0:  # the classic daemon: fork, setsid, fork again, parent exits
+            os.setsid()
+            if os.fork() == 0:
+                time.sleep(600)
+            os._exit(0)
+
+
+def _factory(failure: str) -> Callable:
+    def factory(pomdp, params, budget, rng) -> Agent:
+        if failure == "factory-raise":
+            raise RuntimeError("deliberate failure in the factory")
+        return HostileAgent(pomdp, failure)
+
+    return factory
+
+
+FAILURES = (
+    "none", "slow", "factory-raise", "observe-raise", "wrong-phase", "print", "spawn", "spy", *ACT_FAULTS,
+)  # fmt: skip
+
+
+class CheapRandomAgent(Agent):
+    """Random legal actions with tunable odds: drill first, then observe with ``p_observe``, stop with
+    ``p_stop`` (and always once a leak sensor fired when ``stop_on_leak``), else inject."""
+
+    def __init__(self, pomdp, params, rng: np.random.Generator):
+        self.config, self.params, self.rng = pomdp.config, params, rng
+        self.drilled = False
+        self.leak = False
+
+    def act(self) -> Hashable:
+        config = self.config
+        if not self.drilled:
+            self.drilled = True
+            return Drill(float(self.rng.choice(config.drill_locations)))
+        if (self.leak and self.params["stop_on_leak"]) or self.rng.random() < self.params["p_stop"]:
+            return Stop()
+        if self.rng.random() < self.params["p_observe"]:
+            index = int(self.rng.integers(len(config.observation_configurations)))
+            return Observe(config.observation_configurations[index])
+        return Inject(float(self.rng.choice(config.injection_rates)))
+
+    def observe(self, action: Hashable, observation) -> None:
+        self.leak = self.leak or observation.leak_left or observation.leak_right
+
+
+CHEAP_RANDOM_PARAMETERS = {
+    "p_observe": Parameter(float, 0.3, "probability of observing after drilling", low=0.0, high=1.0),
+    "p_stop": Parameter(float, 0.02, "probability of stopping at a decision", low=0.0, high=1.0),
+    "stop_on_leak": Parameter(bool, True, "stop once a leak sensor fired"),
+}
+
+
+@hookimpl
+def ccsbench_solvers():
+    specs = [
+        SolverSpec(
+            f"hostile-{'good' if failure == 'none' else failure}",
+            "0.1",
+            f"demo schedule failing with {failure!r}",
+            _factory(failure),
+        )
+        for failure in FAILURES
+    ]
+    specs.append(
+        SolverSpec(
+            "cheap-random",
+            "0.1",
+            "random legal actions with tunable odds (a cheap solver for load tests)",
+            lambda pomdp, params, budget, rng: CheapRandomAgent(pomdp, params, rng),
+            CHEAP_RANDOM_PARAMETERS,
+        )
+    )
+    return specs
