@@ -307,21 +307,26 @@ class SpillpointEnv(gymnasium.Env):
         return self.pomdp.state_from_realization(r.lobe, r.center, r.elev, r.porosity)
 
 
-def _realization(value: Any) -> tuple[float, float, float, float]:
+def _realization(value: Any) -> tuple[float, ...]:
     names = SpillpointPOMDP.param_names
     if isinstance(value, Mapping):
         missing = [n for n in names if n not in value]
         if missing:
             raise ValueError(f"options['realization']: missing {missing} (expected {list(names)})")
-        return tuple(float(value[n]) for n in names)  # type: ignore[return-value]
-    if all(hasattr(value, n) for n in names):
-        return tuple(float(getattr(value, n)) for n in names)  # type: ignore[return-value]
-    if isinstance(value, Sequence | np.ndarray) and len(value) == 4:
-        return tuple(float(v) for v in value)  # type: ignore[return-value]
-    raise ValueError(
-        f"options['realization']: expected a mapping or object with {list(names)} or a sequence of 4 "
-        f"numbers, got {value!r}"
-    )
+        values = [value[n] for n in names]
+    elif all(hasattr(value, n) for n in names):
+        values = [getattr(value, n) for n in names]
+    elif isinstance(value, Sequence | np.ndarray) and not isinstance(value, str | bytes) and len(value) == 4:
+        values = list(value)
+    else:
+        values = None
+    try:
+        return tuple(float(v) for v in values)  # type: ignore[union-attr]
+    except (TypeError, ValueError):
+        raise ValueError(
+            f"options['realization']: expected a mapping or object with {list(names)} or a sequence of 4 "
+            f"numbers, got {value!r}"
+        ) from None
 
 
 def register() -> None:
