@@ -34,11 +34,11 @@ def num(value: float, digits: int = 2) -> str:
     return f"{value:.{digits}f}" if math.isfinite(value) else DASH
 
 
-def pm(mean: float, std: float, digits: int = 2) -> str:
+def pm(mean: float, std: float, digits: int = 2, sep: str = " ± ") -> str:
     """ "mean ± std" as in the paper's Table 1 (the std part left out when it is undefined)."""
     if not math.isfinite(mean):
         return DASH
-    return f"{mean:.{digits}f} ± {std:.{digits}f}" if math.isfinite(std) else f"{mean:.{digits}f}"
+    return f"{mean:.{digits}f}{sep}{std:.{digits}f}" if math.isfinite(std) else f"{mean:.{digits}f}"
 
 
 def interval(bounds: tuple[float, float], digits: int = 2) -> str:
@@ -119,14 +119,14 @@ _WIDE: tuple[_Column, ...] = (
     ("Faults", lambda e: faults(e.faults)),
 )
 
-# narrow terminals: the paper's Table 1 columns, the CI under the mean
+# narrow terminals: the paper's Table 1 columns, the CI under the mean, "±" without spaces
 _COMPACT: tuple[_Column, ...] = (
     ("Rank", lambda e: e.rank_label),
     ("Solver", lambda e: e.solver),
     ("Return\n[{pct} CI]", lambda e: f"{pm(e.return_mean, e.return_std, 1)}\n{interval(e.return_ci, 1)}"),
-    ("Obs.", lambda e: pm(e.observations_mean, e.observations_std, 1)),
+    ("Obs.", lambda e: pm(e.observations_mean, e.observations_std, 1, "±")),
     ("Leak\n[{pct}]", lambda e: f"{num(e.leak_fraction)}\n{interval(e.leak_ci)}"),
-    ("Trap eff.", lambda e: pm(e.trap_efficiency_mean, e.trap_efficiency_std)),
+    ("Trap eff.", lambda e: pm(e.trap_efficiency_mean, e.trap_efficiency_std, 2, "±")),
     ("Faults", lambda e: faults(e.faults)),
 )
 
@@ -155,7 +155,7 @@ def rich_table(ranking: Ranking, compact: bool = False) -> Table:
             justify="left" if left else "right",
             overflow="fold",
             no_wrap=not left,
-            min_width={"Solver": 12, "Faults": 7}.get(header),
+            min_width={"Solver": 14, "Faults": 7}.get(header),
         )
     for e in ranking.entries:
         table.add_row(*(Text(cell(e)) for _, cell in columns), style="red" if e.completed == 0 else None)

@@ -91,8 +91,8 @@ def test_terminal_table_shows_every_solver_in_wide_and_narrow_consoles(ranking):
         report.print_table(ranking, Console(file=buffer, width=width, color_system=None))
         text = buffer.getvalue()
         for entry in ranking.entries:
-            # brackets survive (cells are never read as markup); narrow tables fold after 12 characters
-            assert (entry.solver if width == 200 else entry.solver[:12]) in text
+            # brackets survive (cells are never read as markup); narrow tables fold after 14 characters
+            assert (entry.solver if width == 200 else entry.solver[:14]) in text
         assert "incompatible" in text
         assert max(len(line) for line in text.splitlines()) <= width
 
