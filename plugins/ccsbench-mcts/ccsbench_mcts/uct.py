@@ -156,7 +156,8 @@ class UCT:
             "max_depth_reached": deepest,
             "depth": self.config.depth,
             "cpu_seconds": elapsed,
-            "iterations_per_second": done / elapsed if elapsed > 0 else math.inf,
+            # None when too fast to time: JSON has no inf
+            "iterations_per_second": done / elapsed if elapsed > 0 else None,
             "root": tree.root_stats(),
         }
         return UCTResult(_best_root_action(tree), tree, stats)

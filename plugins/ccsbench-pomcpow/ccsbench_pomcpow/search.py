@@ -265,7 +265,8 @@ class POMCPOW:
             "max_depth_reached": depth,
             "max_depth": self.max_depth,
             "cpu_seconds": elapsed,
-            "queries_per_second": done / elapsed if elapsed > 0 else math.inf,
+            # None when too fast to time: JSON has no inf
+            "queries_per_second": done / elapsed if elapsed > 0 else None,
             "root": tree.root_stats(),
         }
         return SearchResult(_best_root_action(tree), tree, stats)
