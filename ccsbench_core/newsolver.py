@@ -99,27 +99,27 @@ except PackageNotFoundError:  # running from a source tree without installation
 '''
 
 _AGENT = '''\
-"""The $solver agent: a one-step greedy lookahead on a bootstrap particle belief.
+"""The $solver agent: a one-step greedy lookahead on a particle belief.
 
 A starting point: replace :meth:`GreedyAgent.act` with your planner; keep the rules it follows.
 
-* The agent never sees the true state: it is built with a POMDP it may *simulate* (``pomdp.gen``), then
-  asked for actions (``act``) and told the observations (``observe``).
-* Belief: ``particles`` particles, updated in ``observe``. On a POMDP with hidden static parameters
-  (a :class:`~ccsbench_core.pomdp.ReplayModel`, such as the CCS POMDP) the paper's SIR filter over the
-  parameters (:class:`ccsbench_core.beliefs.SIRFilter`: every observation so far weighs each sample), else
-  the bootstrap filter (:class:`ccsbench_core.beliefs.BootstrapFilter`: propagate each particle with
-  ``gen``, weight it by ``obs_weight``, resample). An SIR update may use at most half of
-  ``Budget.cpu_seconds`` (else ``belief_cpu_seconds``).
-* Decision: for every legal action a, Q(a) = mean of r over belief samples s with (s', o, r) = gen(s, a);
-  the action of highest Q wins (ties: the first in order). ``samples`` samples per action, in rounds over
-  the actions, at most ``Budget.tree_queries`` simulations in all and no more CPU time than
-  ``Budget.cpu_seconds`` when the caller gives them.
+* The agent never sees the true state: it is built with a POMDP it may *simulate*
+  (``pomdp.gen``), then asked for actions (``act``) and told the observations (``observe``).
+* Belief: ``particles`` particles, updated in ``observe``. On a POMDP with hidden static
+  parameters (a :class:`~ccsbench_core.pomdp.ReplayModel`, such as the CCS POMDP) the paper's
+  SIR filter over the parameters (:class:`ccsbench_core.beliefs.SIRFilter`: every observation so
+  far weighs each sample), else the bootstrap filter (:class:`ccsbench_core.beliefs.
+  BootstrapFilter`: propagate each particle with ``gen``, weight it by ``obs_weight``, resample).
+  An SIR update may use at most half of ``Budget.cpu_seconds`` (else ``belief_cpu_seconds``).
+* Decision: for every legal action a, Q(a) = mean of r over belief samples s with
+  (s', o, r) = gen(s, a); the action of highest Q wins (ties: the first in order). ``samples``
+  samples per action, in rounds over the actions, at most ``Budget.tree_queries`` simulations in
+  all and no more CPU time than ``Budget.cpu_seconds`` when the caller gives them.
 * Randomness only from ``rng`` (same seed, same actions: the conformance kit checks it).
 
-On the CCS POMDP this drills where the belief expects nothing worse, injects while no sampled reservoir
-predicts a leak and stops once every rate looks dangerous; it never observes (observations cost reward now
-and pay off only later, which a one-step lookahead cannot see).
+On the CCS POMDP this drills where the belief expects nothing worse, injects while no sampled
+reservoir predicts a leak and stops once every rate looks dangerous; it never observes
+(observations cost reward now and pay off only later, which a one-step lookahead cannot see).
 """
 
 from __future__ import annotations
@@ -155,7 +155,9 @@ def make_filter(pomdp: POMDP, params: Mapping[str, Any], budget: Budget) -> Any:
 class GreedyAgent(Agent):
     """One-step greedy lookahead on a particle belief (see the module docstring)."""
 
-    def __init__(self, pomdp: POMDP, params: Mapping[str, Any], budget: Budget, rng: np.random.Generator):
+    def __init__(
+        self, pomdp: POMDP, params: Mapping[str, Any], budget: Budget, rng: np.random.Generator
+    ):
         self.pomdp = pomdp
         self.budget = budget
         self.rng = rng
@@ -173,7 +175,8 @@ class GreedyAgent(Agent):
             limit = min(limit, self.budget.tree_queries)
         totals, counts = np.zeros(len(legal)), np.zeros(len(legal))
         for sim in range(limit):
-            i = sim % len(legal)  # rounds over the actions: every action gets a sample before any gets two
+            # rounds over the actions: every action gets a sample before any gets two
+            i = sim % len(legal)
             state = self.belief.sample(self.rng)
             totals[i] += self.pomdp.gen(state, legal[i], self.rng).reward
             counts[i] += 1
@@ -198,7 +201,9 @@ class GreedyAgent(Agent):
         return dict(self._info)
 
 
-def build(pomdp: POMDP, params: Mapping[str, Any], budget: Budget, rng: np.random.Generator) -> GreedyAgent:
+def build(
+    pomdp: POMDP, params: Mapping[str, Any], budget: Budget, rng: np.random.Generator
+) -> GreedyAgent:
     """The solver's factory: one agent per episode."""
     return GreedyAgent(pomdp, params, budget, rng)
 '''
@@ -239,10 +244,10 @@ from ccsbench_core.testing import conformance_tests
 
 from $package.plugin import SOLVER
 
-# Every check of the kit (spec, legal actions, determinism, budget, alarms, no true state) on Tiger and
-# the CCS POMDP. The budget check counts gen calls per decision (the observe before an act plus the act):
-# at most tree_queries simulations in act() plus, on Tiger, one per particle of the bootstrap update
-# (the SIR filter of the CCS POMDP replays histories without gen), declared here.
+# Every check of the kit (spec, legal actions, determinism, budget, alarms, no true state) on
+# Tiger and the CCS POMDP. The budget check counts gen calls per decision (the observe before an
+# act plus the act): at most tree_queries simulations in act() plus, on Tiger, one per particle of
+# the bootstrap update (the SIR filter of the CCS POMDP replays histories without gen).
 TestConformance = conformance_tests(
     "$solver",
     overrides={"particles": 20, "samples": 2},
@@ -253,7 +258,8 @@ TestConformance = conformance_tests(
 
 def test_first_ccs_action_is_a_drill():
     pomdp = SpillpointPOMDP()
-    agent = SOLVER.build(pomdp, {"particles": 20}, Budget(tree_queries=18), np.random.default_rng(0))
+    rng = np.random.default_rng(0)
+    agent = SOLVER.build(pomdp, {"particles": 20}, Budget(tree_queries=18), rng)
     assert isinstance(agent.act(), Drill)
     assert agent.info["simulations"] == 18
 '''
