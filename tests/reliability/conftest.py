@@ -1,0 +1,62 @@
+"""Fixtures of the reliability tests (helpers in ``tools.py``).
+
+Tests marked ``slow`` (the dev-v1 load run) run only with ``CCSBENCH_SLOW=1``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import pytest
+
+from leaderboard.scenarios import generate
+
+from .tools import BASELINE_SOLVERS, SET_SIZE, Cli, run_args, stored_rows
+
+
+def pytest_collection_modifyitems(config, items):
+    if os.environ.get("CCSBENCH_SLOW") == "1":
+        return
+    skip = pytest.mark.skip(reason="slow: set CCSBENCH_SLOW=1 to run")
+    for item in items:
+        if "slow" in item.keywords:
+            item.add_marker(skip)
+
+
+@pytest.fixture(scope="session")
+def hostile_site(tmp_path_factory) -> Path:
+    """A directory with the dist-info of the hostile distribution (its code is in ``fakes/``)."""
+    site = tmp_path_factory.mktemp("site")
+    info = site / "ccsbench_hostile-0.1.dist-info"
+    info.mkdir()
+    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: ccsbench-hostile\nVersion: 0.1\n")
+    (info / "entry_points.txt").write_text(
+        "[ccsbench]\nhostile = ccsbench_hostile.plugin\nhostile-broken = ccsbench_hostile.broken\n"
+    )
+    return site
+
+
+@pytest.fixture(scope="session")
+def cli(hostile_site, tmp_path_factory) -> Cli:
+    return Cli(hostile_site, tmp_path_factory.mktemp("cwd"))
+
+
+@pytest.fixture(scope="session")
+def scenario_file(tmp_path_factory) -> Path:
+    """The scenario set of the fault and baseline runs, as a file (``--scenarios PATH``)."""
+    path = tmp_path_factory.mktemp("sets") / "reliability-v1.json"
+    path.write_text(json.dumps(generate("reliability-v1", "reliability tests", SET_SIZE, seed=11)))
+    return path
+
+
+@pytest.fixture(scope="session")
+def baseline(cli, scenario_file, tmp_path_factory) -> dict[tuple[str, int, int], object]:
+    """Rows of an uninterrupted run of :data:`BASELINE_SOLVERS` with 2 workers, by episode key."""
+    db = tmp_path_factory.mktemp("baseline") / "baseline.sqlite"
+    result = cli.run(*run_args(scenario_file, db, BASELINE_SOLVERS, "--workers", "2"))
+    assert result.returncode == 0, result.stderr
+    rows = stored_rows(db)
+    assert len(rows) == len(BASELINE_SOLVERS) * SET_SIZE and all(r.ok for r in rows.values())
+    return rows

@@ -1,0 +1,215 @@
+"""Helpers of the reliability tests: the real CLI in a subprocess, reading stores, finding processes.
+
+Every fault is exercised through the real command line (``python -m ccsbench_core.cli``) in a subprocess
+whose ``PYTHONPATH`` holds a generated ``ccsbench_hostile-0.1.dist-info`` (entry points ``hostile`` and the
+broken ``hostile-broken``) and the package ``fakes/ccsbench_hostile``. Each subprocess carries a unique
+environment token, so the tests can find every process a run left behind (:func:`assert_no_leftovers`).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import sqlite3
+import subprocess
+import sys
+import time
+import uuid
+from collections.abc import Iterable
+from dataclasses import dataclass
+from pathlib import Path
+
+from leaderboard.store import Store
+
+FAKES = Path(__file__).parent / "fakes"
+#: Solvers of the shared baseline run (no faults): the reference every other run is compared with.
+BASELINE_SOLVERS = ("hostile-good", "cheap-random[p_observe=0.5]")
+#: Scenario set of the fault and baseline runs: two realizations keep every run short.
+SET_SIZE = 2
+
+
+@dataclass(frozen=True)
+class Cli:
+    """Runs ``ccsbench`` in a subprocess with the hostile distribution installed."""
+
+    site: Path
+    workdir: Path
+
+    def env(self, token: str, **extra: str) -> dict[str, str]:
+        env = {k: v for k, v in os.environ.items() if not k.startswith(("HOSTILE_", "CCSBENCH_TEST"))}
+        env["PYTHONPATH"] = os.pathsep.join([str(self.site), str(FAKES), env.get("PYTHONPATH", "")])
+        env["CCSBENCH_TEST_TOKEN"] = token
+        env.update(extra)
+        return env
+
+    def start(self, *args: str, token: str | None = None, **extra: str) -> tuple[subprocess.Popen, str]:
+        """Start ``ccsbench ARGS`` and return (process, token)."""
+        token = token or uuid.uuid4().hex
+        process = subprocess.Popen(
+            [sys.executable, "-m", "ccsbench_core.cli", *args],
+            cwd=self.workdir,
+            env=self.env(token, **extra),
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        return process, token
+
+    def run(self, *args: str, timeout: float = 900, **extra: str) -> subprocess.CompletedProcess:
+        """Run ``ccsbench ARGS`` to completion; afterwards no process of it may be left."""
+        process, token = self.start(*args, **extra)
+        try:
+            out, err = process.communicate(timeout=timeout)
+        finally:
+            if process.poll() is None:
+                process.kill()
+        assert_no_leftovers(token)
+        return subprocess.CompletedProcess(process.args, process.returncode, out, err)
+
+
+def run_args(scenarios: Path, db: Path, solvers: Iterable[str], *extra: str) -> list[str]:
+    args = ["run", "--scenarios", str(scenarios), "--db", str(db), "--quiet"]
+    for solver in solvers:
+        args += ["--solver", solver]
+    return args + list(extra)
+
+
+# ---------------------------------------------------------------------------------------------------------
+# reading stores
+
+
+def stored_rows(db: Path) -> dict[tuple[str, int, int], object]:
+    """Every stored episode by (solver, scenario index, repetition); fails on a duplicate key."""
+    with Store(db, readonly=True) as store:
+        rows = store.rows()
+    keyed = {(r.key.solver, r.key.scenario_index, r.key.repetition): r for r in rows}
+    assert len(keyed) == len(rows), "an episode is stored twice"
+    return keyed
+
+
+def comparable(row) -> tuple:
+    """What must be bit-identical between runs: metrics and trajectory without timing, and the seed."""
+    trajectory = {k: v for k, v in row.trajectory.items() if "seconds" not in k and k != "agent_info"}
+    metrics = {k: v for k, v in row.metrics.items() if "decision" not in k}
+    return row.fault, metrics, trajectory, row.seed, row.scenario
+
+
+def integrity(db: Path) -> str:
+    connection = sqlite3.connect(f"file:{db}?mode=ro", uri=True)
+    try:
+        return connection.execute("PRAGMA integrity_check").fetchone()[0]
+    finally:
+        connection.close()
+
+
+def count_rows(db: Path) -> int:
+    """Rows stored so far, read while a run may be writing (0 before the file exists)."""
+    if not db.exists():
+        return 0
+    try:
+        connection = sqlite3.connect(f"file:{db}?mode=ro", uri=True, timeout=10)
+        try:
+            return connection.execute("SELECT COUNT(*) FROM episodes").fetchone()[0]
+        finally:
+            connection.close()
+    except sqlite3.DatabaseError:
+        return 0
+
+
+# ---------------------------------------------------------------------------------------------------------
+# processes
+
+
+def _environ(pid: str) -> bytes:
+    try:
+        with open(f"/proc/{pid}/environ", "rb") as handle:
+            return handle.read()
+    except OSError:
+        return b""
+
+
+def processes_with_token(token: str) -> list[int]:
+    """Live processes (not zombies) whose environment carries ``token``."""
+    marker = f"CCSBENCH_TEST_TOKEN={token}".encode()
+    found = []
+    for pid in filter(str.isdigit, os.listdir("/proc")):
+        if marker in _environ(pid) and _state(int(pid)) not in ("Z", "X", ""):
+            found.append(int(pid))
+    return found
+
+
+def assert_no_leftovers(token: str, grace: float = 15.0) -> None:
+    """Every process of a run is gone within ``grace`` seconds (dying processes need a moment)."""
+    deadline = time.monotonic() + grace
+    while (left := processes_with_token(token)) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    for pid in left:  # clean up before failing, so that one failure does not slow the others down
+        with_suppressed_kill(pid)
+    assert not left, f"processes left behind: {[cmdline(p) for p in left]}"
+
+
+def with_suppressed_kill(pid: int) -> None:
+    with contextlib.suppress(OSError):
+        os.kill(pid, signal.SIGKILL)
+
+
+def _stat(pid: int) -> list[str]:
+    try:
+        with open(f"/proc/{pid}/stat") as handle:
+            text = handle.read()
+    except OSError:
+        return []
+    return text[text.rindex(")") + 2 :].split()
+
+
+def _state(pid: int) -> str:
+    fields = _stat(pid)
+    return fields[0] if fields else ""
+
+
+def children(pid: int) -> list[int]:
+    """Live child processes of ``pid``."""
+    found = []
+    for other in filter(str.isdigit, os.listdir("/proc")):
+        fields = _stat(int(other))
+        if fields and int(fields[1]) == pid and fields[0] not in ("Z", "X"):
+            found.append(int(other))
+    return found
+
+
+def descendants(pid: int) -> list[int]:
+    out, todo = [], [pid]
+    while todo:
+        kids = children(todo.pop())
+        out += kids
+        todo += kids
+    return out
+
+
+def cmdline(pid: int) -> str:
+    try:
+        with open(f"/proc/{pid}/cmdline", "rb") as handle:
+            return handle.read().replace(b"\0", b" ").decode(errors="replace")
+    except OSError:
+        return ""
+
+
+def environment_workers(main_pid: int) -> list[int]:
+    """The spawned environment workers (or Dask workers) of a ``ccsbench run`` process."""
+    return [p for p in children(main_pid) if "spawn_main" in cmdline(p)]
+
+
+def busy(worker: int) -> bool:
+    """True while ``worker`` plays an episode: an agent process (supervisor, init, agent) exists below it."""
+    return len(descendants(worker)) >= 4  # fork server + agent supervisor + namespace init + agent
+
+
+def wait_for(predicate, timeout: float, what: str, interval: float = 0.1):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        value = predicate()
+        if value:
+            return value
+        time.sleep(interval)
+    raise AssertionError(f"timed out after {timeout:g} s waiting for {what}")
