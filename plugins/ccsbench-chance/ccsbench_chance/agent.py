@@ -1,0 +1,288 @@
+"""``chance-constrained``: plan the injection as a risk-constrained LP over the SIR belief's particles (CCS only).
+
+Decision t (b_t the SIR belief after the first t observations, particles s_i with weights w_i):
+
+* before drilling: for each drill location x, r_i(x) = capacity of particle i's surface at x (exact physics,
+  one batch over the particles); solve the injection program (:mod:`ccsbench_chance.program`) for (r(x), w);
+  ``Drill`` where its optimal value is largest;
+* once a leak sensor has fired: ``Stop`` (nothing is injected after a leak);
+* otherwise r_i = remaining capacity of particle i (capacity at the injector minus what is trapped); solve the
+  program for the next min(T, remaining steps) steps; compute the VOI of every observation configuration
+  (:mod:`ccsbench_chance.voi`); observe with the configuration of the largest positive VOI; else inject u_0 as
+  the largest rate whose step volume rate·Δt <= u_0 + ``rate_tolerance``; else (u_0 below the smallest rate's
+  volume) ``Stop``.
+
+Robustness: an empty belief, every particle at zero remaining capacity, a failed belief update, or a program
+that no solver solved to optimality all end in ``Stop`` (before drilling, where Stop is illegal: the drill
+location with the largest CVaR-safe volume) with the reason in ``info``; exceptions of the planner are caught
+and reported the same way.
+
+Budget: the agent makes no tree search; each VOI outcome is one generative simulation, so with
+``Budget(tree_queries=q)`` the VOI uses at most q simulations per decision. With ``Budget(cpu_seconds=c)`` the
+SIR update gets ``belief_share``·c, and planning stops drawing VOI outcomes (and evaluating drill locations,
+best mean capacity first) once the decision's CPU time reaches c.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+import traceback
+from collections.abc import Hashable, Mapping
+from typing import Any
+
+import numpy as np
+from ccsbench_core.agent import Agent, Budget, Parameter
+from ccsbench_core.pomdp import POMDP
+
+from ccsbench_chance.program import FORMS, InjectionProgram, ProgramResult, cvar_safe_volume
+from ccsbench_chance.voi import VOIResult, value_of_information
+
+PARAMETERS: dict[str, Parameter] = {
+    "eps": Parameter(float, 0.05, "risk level ε of the chance constraint P(leak) <= ε", low=1e-4, high=0.5),
+    "horizon": Parameter(int, 20, "planning horizon T of the injection program (steps)", low=1, high=200),
+    "form": Parameter(str, "cvar", "chance constraint: cvar (Rockafellar-Uryasev) or scenario", choices=FORMS),
+    "voi_samples": Parameter(int, 6, "simulated outcomes K per observation configuration (0: never observe)",
+                             low=0, high=1000),
+    "belief_particles": Parameter(int, 200, "particles N of the SIR belief", low=2, high=100_000),
+    "samples_per_iteration": Parameter(int, 500, "SIR samples per iteration", low=1, high=100_000),
+    "belief_cpu_seconds": Parameter(float, 60.0, "CPU seconds cap of one SIR update", low=1e-3),
+    "segments": Parameter(int, 32, "segments kept in the compressed LP (exactness is certified)", low=2),
+    "rate_tolerance": Parameter(float, 1e-6, "slack when mapping u_0 to a discrete rate's step volume",
+                                low=0.0, high=1e-2),
+    "belief_share": Parameter(float, 0.5, "share of a cpu_seconds budget given to the belief update",
+                              low=0.05, high=0.95),
+}
+
+#: Zero remaining capacity: below this volume a particle is treated as full.
+_ZERO_CAPACITY = 1e-12
+#: Volume passed to the batch physics to read off a capacity (any volume above every capacity works).
+_OVERFLOW_VOLUME = 1e6
+
+
+def leak_fired(observation: Hashable) -> bool:
+    """True when a leak sensor of a CCS observation is on."""
+    return bool(getattr(observation, "leak_left", False) or getattr(observation, "leak_right", False))
+
+
+class ChanceConstrainedAgent(Agent):
+    """The chance-constrained convex injection planner; see the module docstring."""
+
+    def __init__(self, pomdp: POMDP, params: Mapping[str, Any], budget: Budget, rng: np.random.Generator):
+        from ccsbench_core.beliefs import SIRFilter
+        from ccsbench_core.ccs import Drill, Inject, Observe, SpillpointPOMDP, Stop
+
+        if not isinstance(pomdp, SpillpointPOMDP):
+            raise ValueError(
+                f"pomdp: chance-constrained needs the CCS POMDP (SpillpointPOMDP), got {type(pomdp).__name__}"
+            )
+        self.pomdp, self.rng, self.budget = pomdp, rng, budget
+        config = pomdp.config
+        self._Drill, self._Inject, self._Observe, self._Stop = Drill, Inject, Observe, Stop
+        self.rates = sorted(config.injection_rates)
+        self.step_volumes = np.array([rate * config.dt for rate in self.rates])
+        self.configurations = [tuple(c) for c in config.observation_configurations]
+        self.voi_samples = int(params["voi_samples"])
+        self.rate_tolerance = float(params["rate_tolerance"])
+        share = float(params["belief_share"])
+        belief_cpu = float(params["belief_cpu_seconds"])
+        self.planning_cpu: float | None = None
+        if budget.cpu_seconds is not None:
+            belief_cpu = min(belief_cpu, share * float(budget.cpu_seconds))
+            self.planning_cpu = float(budget.cpu_seconds)
+        self.filter = SIRFilter(
+            pomdp,
+            n_particles=int(params["belief_particles"]),
+            samples_per_iteration=int(params["samples_per_iteration"]),
+            max_cpu_seconds=belief_cpu,
+        )
+        self.program = InjectionProgram(
+            n=int(params["belief_particles"]),
+            horizon=int(params["horizon"]),
+            eps=float(params["eps"]),
+            lambda_trapped=config.lambda_trapped,
+            lambda_exited=config.lambda_exited,
+            discount=pomdp.discount,
+            form=str(params["form"]),
+            segments=int(params["segments"]),
+        )
+        self.program.warm_up()
+        self.belief = self.filter.initial_belief(rng)
+        self.decisions = 0
+        self.drilled = False
+        self.leak_seen = False
+        self.failure: str | None = None
+        self.belief_cpu_seconds = 0.0  # of the latest observe()
+        self._info: dict[str, Any] = {}
+
+    # -- the Agent API ---------------------------------------------------------------------------------
+
+    def act(self) -> Hashable:
+        start = time.process_time()
+        deadline = None if self.planning_cpu is None else start + self.planning_cpu
+        t = self.decisions
+        self.decisions += 1
+        self._info = {"decision": t}
+        drilled = self.drilled
+        try:
+            action = self._choose(drilled, deadline)
+        except Exception as exc:  # never crash an episode: fall back to the safe action and report
+            action = self._safe_action(drilled)
+            self._note(reason=f"planner error: {type(exc).__name__}: {exc}",
+                       traceback=traceback.format_exc(limit=3))
+        self._info["action"] = type(action).__name__
+        self._info["planning_cpu_seconds"] = time.process_time() - start
+        self._info["belief_cpu_seconds"] = self.belief_cpu_seconds
+        self._info["belief_unique"] = self.belief.n_unique
+        return action
+
+    def observe(self, action: Hashable, observation: Hashable) -> None:
+        self.leak_seen = self.leak_seen or leak_fired(observation)
+        self.drilled = self.drilled or isinstance(action, self._Drill)
+        if self.leak_seen or isinstance(action, self._Stop):
+            return  # the next action is Stop (or there is none): no belief is needed any more
+        start = time.process_time()
+        try:
+            self.belief = self.filter.update(self.belief, action, observation, self.rng)
+        except Exception as exc:  # the planner then stops safely instead of planning on a stale belief
+            self.failure = f"belief update failed: {type(exc).__name__}: {exc}"
+        self.belief_cpu_seconds = time.process_time() - start
+
+    @property
+    def info(self) -> dict[str, Any]:
+        return dict(self._info)
+
+    # -- decisions -------------------------------------------------------------------------------------
+
+    def _choose(self, drilled: bool, deadline: float | None) -> Hashable:
+        if not drilled:
+            return self._drill(deadline)
+        if self.leak_seen:
+            return self._stop("leak sensor fired")
+        if self.failure is not None:
+            return self._stop(self.failure)
+        if len(self.belief) == 0:
+            return self._stop("empty belief")
+        return self._inject_or_observe(deadline)
+
+    def _note(self, **items: Any) -> None:
+        self._info.update(items)
+
+    def _stop(self, reason: str) -> Hashable:
+        self._note(reason=reason)
+        return self._Stop()
+
+    def _safe_action(self, drilled: bool) -> Hashable:
+        if drilled:
+            return self._Stop()
+        return self._Drill(self._safest_location())
+
+    def _step_bounds(self, first_step: int) -> np.ndarray:
+        """ū_t: the largest step volume for the steps left in the episode, 0 after its end."""
+        steps = first_step + np.arange(self.program.horizon)
+        return np.where(steps < self.pomdp.config.max_steps, self.step_volumes[-1], 0.0)
+
+    # -- drill ---------------------------------------------------------------------------------------------
+
+    def drill_capacities(self) -> np.ndarray:
+        """(locations, N) capacities r_i(x) of the belief's particles at every drill location (batched)."""
+        from ccsbench_core import spillpoint
+
+        pomdp = self.pomdp
+        theta = np.stack([pomdp.state_params(s) for s in self.belief.particles])
+        H = spillpoint.paper_surfaces(theta[:, :3], pomdp.x)
+        return np.stack(
+            [
+                spillpoint.inject_batch(pomdp.x, H, x, _OVERFLOW_VOLUME, theta[:, 3])[0]
+                for x in pomdp.config.drill_locations
+            ]
+        )
+
+    def _safest_location(self) -> float:
+        locations = self.pomdp.config.drill_locations
+        try:
+            caps = self.drill_capacities()
+            w = self.belief.weights
+            safe = [cvar_safe_volume(c, w, self.program.eps) for c in caps]
+            return locations[int(np.argmax(safe))]
+        except Exception:
+            return locations[len(locations) // 2]
+
+    def _drill(self, deadline: float | None) -> Hashable:
+        locations = self.pomdp.config.drill_locations
+        caps = self.drill_capacities()
+        w = self.belief.weights
+        bounds = self._step_bounds(1)
+        order = np.argsort(-(caps @ w), kind="stable")  # best mean capacity first, for a binding deadline
+        values: dict[str, float] = {}
+        results: dict[int, ProgramResult] = {}
+        for rank, j in enumerate(order):
+            if deadline is not None and rank > 0 and time.process_time() >= deadline:
+                self._note(budget_stopped=True)
+                break
+            results[int(j)] = result = self.program.solve(caps[j], w, bounds)
+            values[str(locations[j])] = result.value if result.ok else -math.inf
+        solved = {j: r for j, r in results.items() if r.ok}
+        self._note(drill_values=values, drill_safe_volumes={
+            str(locations[j]): r.safe_volume for j, r in results.items()})
+        if not solved:
+            errors = "; ".join(r.reason for r in results.values())
+            self._note(reason=f"no drill program solved ({errors}); drilling at the largest CVaR-safe volume")
+            return self._Drill(self._safest_location())
+        best = max(solved, key=lambda j: (solved[j].value, -j))
+        self._note(reason="largest program value", program=solved[best].summary())
+        return self._Drill(locations[best])
+
+    # -- inject, observe or stop -------------------------------------------------------------------------
+
+    def remaining_capacities(self) -> np.ndarray:
+        """r_i = capacity at the injector minus the trapped volume, per particle (exact physics)."""
+        return np.array([self.pomdp.remaining_capacity(s) for s in self.belief.particles])
+
+    def _inject_or_observe(self, deadline: float | None) -> Hashable:
+        r = self.remaining_capacities()
+        w = np.asarray(self.belief.weights)
+        self._note(capacity_mean=float(r @ w), capacity_min=float(r.min()))
+        if not np.any(r[w > 0] > _ZERO_CAPACITY):
+            return self._stop("all particles at zero remaining capacity")
+        t = self.decisions - 1
+        now = self.program.solve(r, w, self._step_bounds(t))
+        self._note(program=now.summary())
+        if not now.ok:
+            return self._stop(f"program not solved: {now.reason}")
+        voi = self._voi(r, w, now, t, deadline)
+        index, best = voi.best()
+        if index is not None and best > 0.0:
+            self._note(reason="positive value of information")
+            return self._Observe(self.configurations[index])
+        rate = self._rate(now.first)
+        if rate is not None:
+            self._note(reason="program's first volume")
+            return self._Inject(rate)
+        return self._stop("program's first volume below the smallest rate; no observation pays")
+
+    def _voi(self, r: np.ndarray, w: np.ndarray, now: ProgramResult, t: int, deadline: float | None):
+        samples = self.voi_samples
+        if self.budget.tree_queries is not None:
+            samples = min(samples, self.budget.tree_queries // max(1, len(self.configurations)))
+        if samples < 1:
+            self._note(voi={"skipped": "no VOI samples (voi_samples or tree_queries budget)"})
+            return VOIResult()
+        result = value_of_information(
+            self.pomdp, self.program, self.belief.particles, r, w, self.configurations, samples,
+            now.value, self._step_bounds(t + 1), self.rng, deadline,
+        )  # fmt: skip
+        self._note(voi=result.summary())
+        return result
+
+    def _rate(self, u0: float) -> float | None:
+        """The largest rate with rate·Δt <= u0 + tolerance, None when even the smallest is too large."""
+        fits = np.flatnonzero(self.step_volumes <= u0 + self.rate_tolerance)
+        return self.rates[int(fits[-1])] if fits.size else None
+
+
+def build_chance_constrained(
+    pomdp: POMDP, params: Mapping[str, Any], budget: Budget, rng: np.random.Generator
+) -> ChanceConstrainedAgent:
+    """Factory of the ``chance-constrained`` solver."""
+    return ChanceConstrainedAgent(pomdp, params, budget, rng)

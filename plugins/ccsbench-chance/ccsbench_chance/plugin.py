@@ -1,0 +1,26 @@
+"""Hook implementation: the ``chance-constrained`` solver of ccsbench-chance."""
+
+from __future__ import annotations
+
+from ccsbench_core.agent import SolverSpec
+from ccsbench_core.plugins import hookimpl
+
+from ccsbench_chance import __version__
+from ccsbench_chance.agent import PARAMETERS, build_chance_constrained  # cvxpy loads in the factory only
+
+CHANCE_CONSTRAINED = SolverSpec(
+    name="chance-constrained",
+    version=__version__,
+    description=(
+        "Chance-constrained LP over SIR particles: inject the CVaR-safe optimum (P(leak) <= eps), "
+        "drill at the best program value, observe when the value of information is positive."
+    ),
+    factory=build_chance_constrained,
+    parameters=PARAMETERS,
+)
+
+
+@hookimpl
+def ccsbench_solvers() -> list[SolverSpec]:
+    """The solvers of this distribution."""
+    return [CHANCE_CONSTRAINED]
