@@ -260,6 +260,7 @@ class SpillpointPOMDP(POMDP[CCSState, Action, CCSObservation]):
             True: frozenset(self._postdrill_actions),
         }
         self._legal_all = self._legal[False] | self._legal[True]
+        self._points = {c: np.array(c) for c in self.config.observation_configurations}
         self._curves: dict[tuple[float, float, float, float], spillpoint.FillCurve] = {}
         self._max_cached_curves = max_cached_curves
         self._log_prior_density = -float(np.sum(np.log(np.diff(self.config.prior_bounds, axis=1))))
@@ -366,16 +367,12 @@ class SpillpointPOMDP(POMDP[CCSState, Action, CCSObservation]):
     def _sensor_readings(
         self, state: CCSState, locations: tuple[float, ...], rng: np.random.Generator
     ) -> tuple[tuple[float, float], ...]:
-        x_obs = np.asarray(locations)
-        thickness = state.curve.thickness(state.injected, state.params[3], x_obs)
-        top = state.curve.top_height(x_obs)
-        noise = rng.standard_normal((len(locations), 2))
+        top, thickness = state.curve.observe(state.injected, state.params[3], self._points[locations])
+        noise = rng.standard_normal((len(locations), 2)).tolist()
         sh, st = self.config.sigma_height, self.config.sigma_thickness
         return tuple(
-            (float(top[i] + sh * noise[i, 0]), float(thickness[i] + st * noise[i, 1]))
-            if thickness[i] > 0.0
-            else (0.0, 0.0)
-            for i in range(len(locations))
+            (t + sh * n[0], d + st * n[1]) if d > 0.0 else (0.0, 0.0)
+            for t, d, n in zip(top.tolist(), thickness.tolist(), noise, strict=True)
         )
 
     def obs_weight(
@@ -399,11 +396,13 @@ class SpillpointPOMDP(POMDP[CCSState, Action, CCSObservation]):
         if cls is Observe:
             if len(observation.sensors) != len(action.locations):
                 return -math.inf
-            x_obs = np.asarray(action.locations)
-            thickness = next_state.curve.thickness(next_state.injected, next_state.params[3], x_obs)
-            top = next_state.curve.top_height(x_obs)
+            top, thickness = next_state.curve.observe(
+                next_state.injected, next_state.params[3], self._points[action.locations]
+            )
             total = 0.0
-            for (height, thick), t_pred, h_pred in zip(observation.sensors, thickness, top, strict=True):
+            for (height, thick), t_pred, h_pred in zip(
+                observation.sensors, thickness.tolist(), top.tolist(), strict=True
+            ):
                 dry = height == 0.0 and thick == 0.0
                 if t_pred <= 0.0:
                     if not dry:

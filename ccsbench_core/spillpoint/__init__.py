@@ -288,16 +288,23 @@ class FillCurve:
         )
         return int(segment), float(level)
 
+    def observe(self, volume: float, porosity: float, x_obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(top-surface height, CO2 column thickness) at each point of ``x_obs`` after ``volume`` of CO2,
+        in one compiled call; the thickness is exactly 0.0 where dry."""
+        area = _volume(volume) / _porosity(porosity)
+        x_obs = np.ascontiguousarray(x_obs, dtype=np.float64)
+        top = np.empty(x_obs.shape[0])
+        thickness = np.empty(x_obs.shape[0])
+        k.observe_points(
+            self.x, self.h, area, self.seg_a, self.seg_b, self.end, self.area0, self.cum0, self.cum1,
+            self.head, self.lake_a, self.lake_b, self.lake_level, self.lake_parent, *self._tables, x_obs,
+            top, thickness,
+        )  # fmt: skip
+        return top, thickness
+
     def thickness(self, volume: float, porosity: float, x_obs: np.ndarray) -> np.ndarray:
         """CO2 column thickness at each point of ``x_obs`` (exactly 0.0 where dry)."""
-        x_obs = np.ascontiguousarray(x_obs, dtype=np.float64)
-        segment, level = self.level(volume, porosity)
-        out = np.empty(x_obs.shape[0])
-        k.thickness_at(
-            self.x, self.h, segment, level, self.seg_a, self.seg_b, self.head, self.lake_a,
-            self.lake_b, self.lake_level, self.lake_parent, x_obs, out,
-        )  # fmt: skip
-        return out
+        return self.observe(volume, porosity, x_obs)[1]
 
     def top_height(self, x_obs: np.ndarray) -> np.ndarray:
         """Top-surface height at each point of ``x_obs``."""

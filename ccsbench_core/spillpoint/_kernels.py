@@ -532,3 +532,21 @@ def build(x, h, x_inj):
         lake_parent[:n_lakes].copy(),
         side,
     )
+
+
+@njit(cache=True)
+def observe_points(
+    x, h, area, seg_a, seg_b, seg_end, seg_area0, seg_cum0, seg_cum1, seg_head, lake_a, lake_b, lake_level,
+    lake_parent, offsets, levels, areas, widths, curvatures, xq, out_top, out_thickness,
+):  # fmt: skip
+    """Top height and CO2 thickness at the points xq after a cumulative pore volume ``area``, in one call
+    (the sensor model of the CCS POMDP: O(log n) for the level, O(#lakes) per point)."""
+    nseg = seg_a.shape[0]
+    k, level = level_tabulated(
+        area, nseg, seg_end, seg_area0, seg_cum0, seg_cum1, offsets, levels, areas, widths, curvatures
+    )
+    thickness_at(
+        x, h, k, level, seg_a, seg_b, seg_head, lake_a, lake_b, lake_level, lake_parent, xq, out_thickness
+    )
+    for q in range(xq.shape[0]):
+        out_top[q] = interpolate(x, h, xq[q])
