@@ -1,4 +1,6 @@
-"""``chance-constrained``: plan the injection as a risk-constrained LP over the SIR belief's particles (CCS only).
+"""``chance-constrained``: plan the injection as a risk-constrained LP over the SIR belief's particles.
+
+CCS only.
 
 Decision t (b_t the SIR belief after the first t observations, particles s_i with weights w_i):
 
@@ -6,11 +8,19 @@ Decision t (b_t the SIR belief after the first t observations, particles s_i wit
   one batch over the particles); solve the injection program (:mod:`ccsbench_chance.program`) for (r(x), w);
   ``Drill`` where its optimal value is largest;
 * once a leak sensor has fired: ``Stop`` (nothing is injected after a leak);
-* otherwise r_i = remaining capacity of particle i (capacity at the injector minus what is trapped); solve the
-  program for the next min(T, remaining steps) steps; compute the VOI of every observation configuration
-  (:mod:`ccsbench_chance.voi`); observe with the configuration of the largest positive VOI; else inject u_0 as
-  the largest rate whose step volume rate·Δt <= u_0 + ``rate_tolerance``; else (u_0 below the smallest rate's
-  volume) ``Stop``.
+* otherwise r_i = remaining capacity of particle i (capacity at the injector minus what is trapped);
+  solve the program for the next min(T, remaining steps) steps at risk level ε_t; compute the VOI of every
+  observation configuration (:mod:`ccsbench_chance.voi`); observe with the configuration of the largest
+  positive VOI; else inject u_0 as the largest rate whose step volume rate·Δt <= u_0 + ``rate_tolerance``;
+  else (u_0 below the smallest rate's volume) ``Stop``.
+
+Risk allocation (``risk_allocation="episode"``, the default): re-planning every step with the same ε would
+let the risk add up over the episode (each small last injection is "safe" for a belief that has just been
+conditioned on no leak so far). So ε is a budget for the whole episode: an Inject of volume v has the
+belief probability δ_t = P_b(v > r) of leaking; after it, the budget becomes ε_{t+1} = (ε_t - δ_t)/(1 - δ_t),
+since P(leak ever) = δ_t + (1 - δ_t)·P(leak later | no leak now). Under the belief model the episode's leak
+probability is then at most ε. The program is solved at level max(ε_t, 1e-4). ``"decision"`` uses ε at
+every decision.
 
 Robustness: an empty belief, every particle at zero remaining capacity, a failed belief update, or a program
 that no solver solved to optimality all end in ``Stop`` (before drilling, where Stop is illegal: the drill
@@ -41,18 +51,32 @@ from ccsbench_chance.voi import VOIResult, value_of_information
 PARAMETERS: dict[str, Parameter] = {
     "eps": Parameter(float, 0.05, "risk level ε of the chance constraint P(leak) <= ε", low=1e-4, high=0.5),
     "horizon": Parameter(int, 20, "planning horizon T of the injection program (steps)", low=1, high=200),
-    "form": Parameter(str, "cvar", "chance constraint: cvar (Rockafellar-Uryasev) or scenario", choices=FORMS),
-    "voi_samples": Parameter(int, 6, "simulated outcomes K per observation configuration (0: never observe)",
-                             low=0, high=1000),
+    "form": Parameter(
+        str, "cvar", "chance constraint: cvar (Rockafellar-Uryasev) or scenario", choices=FORMS
+    ),
+    "voi_samples": Parameter(
+        int, 6, "simulated outcomes K per observation configuration (0: never observe)", low=0, high=1000
+    ),
     "belief_particles": Parameter(int, 200, "particles N of the SIR belief", low=2, high=100_000),
     "samples_per_iteration": Parameter(int, 500, "SIR samples per iteration", low=1, high=100_000),
     "belief_cpu_seconds": Parameter(float, 60.0, "CPU seconds cap of one SIR update", low=1e-3),
     "segments": Parameter(int, 32, "segments kept in the compressed LP (exactness is certified)", low=2),
-    "rate_tolerance": Parameter(float, 1e-6, "slack when mapping u_0 to a discrete rate's step volume",
-                                low=0.0, high=1e-2),
-    "belief_share": Parameter(float, 0.5, "share of a cpu_seconds budget given to the belief update",
-                              low=0.05, high=0.95),
+    "rate_tolerance": Parameter(
+        float, 1e-6, "slack when mapping u_0 to a discrete rate's step volume", low=0.0, high=1e-2
+    ),
+    "belief_share": Parameter(
+        float, 0.5, "share of a cpu_seconds budget given to the belief update", low=0.05, high=0.95
+    ),
+    "risk_allocation": Parameter(
+        str,
+        "episode",
+        "ε bounds the whole episode's leak risk (episode) or each decision's plan (decision)",
+        choices=("episode", "decision"),
+    ),
 }
+
+#: Smallest risk level of a solve: once the episode's budget is spent the program is (almost) the robust one.
+MIN_RISK_LEVEL = 1e-4
 
 #: Zero remaining capacity: below this volume a particle is treated as full.
 _ZERO_CAPACITY = 1e-12
@@ -83,6 +107,9 @@ class ChanceConstrainedAgent(Agent):
         self.step_volumes = np.array([rate * config.dt for rate in self.rates])
         self.configurations = [tuple(c) for c in config.observation_configurations]
         self.voi_samples = int(params["voi_samples"])
+        self.risk_allocation = str(params["risk_allocation"])
+        self.risk_budget = float(params["eps"])
+        self._step_risk = 0.0  # belief probability that the pending Inject leaks
         self.rate_tolerance = float(params["rate_tolerance"])
         share = float(params["belief_share"])
         belief_cpu = float(params["belief_cpu_seconds"])
@@ -119,7 +146,10 @@ class ChanceConstrainedAgent(Agent):
 
     def act(self) -> Hashable:
         start = time.process_time()
-        deadline = None if self.planning_cpu is None else start + self.planning_cpu
+        # A cpu_seconds budget covers the whole decision: the belief update before this act() included.
+        deadline = None
+        if self.planning_cpu is not None:
+            deadline = start + max(0.0, self.planning_cpu - self.belief_cpu_seconds)
         t = self.decisions
         self.decisions += 1
         self._info = {"decision": t}
@@ -128,8 +158,9 @@ class ChanceConstrainedAgent(Agent):
             action = self._choose(drilled, deadline)
         except Exception as exc:  # never crash an episode: fall back to the safe action and report
             action = self._safe_action(drilled)
-            self._note(reason=f"planner error: {type(exc).__name__}: {exc}",
-                       traceback=traceback.format_exc(limit=3))
+            self._note(
+                reason=f"planner error: {type(exc).__name__}: {exc}", traceback=traceback.format_exc(limit=3)
+            )
         self._info["action"] = type(action).__name__
         self._info["planning_cpu_seconds"] = time.process_time() - start
         self._info["belief_cpu_seconds"] = self.belief_cpu_seconds
@@ -139,6 +170,11 @@ class ChanceConstrainedAgent(Agent):
     def observe(self, action: Hashable, observation: Hashable) -> None:
         self.leak_seen = self.leak_seen or leak_fired(observation)
         self.drilled = self.drilled or isinstance(action, self._Drill)
+        if isinstance(action, self._Inject) and not self.leak_seen and self.risk_allocation == "episode":
+            # P(leak ever) = δ + (1 - δ)·P(leak later | no leak now) <= ε  =>  ε' = (ε - δ) / (1 - δ)
+            delta = self._step_risk
+            self.risk_budget = (self.risk_budget - delta) / (1.0 - delta) if delta < 1.0 else 0.0
+        self._step_risk = 0.0
         if self.leak_seen or isinstance(action, self._Stop):
             return  # the next action is Stop (or there is none): no belief is needed any more
         start = time.process_time()
@@ -223,8 +259,10 @@ class ChanceConstrainedAgent(Agent):
             results[int(j)] = result = self.program.solve(caps[j], w, bounds)
             values[str(locations[j])] = result.value if result.ok else -math.inf
         solved = {j: r for j, r in results.items() if r.ok}
-        self._note(drill_values=values, drill_safe_volumes={
-            str(locations[j]): r.safe_volume for j, r in results.items()})
+        self._note(
+            drill_values=values,
+            drill_safe_volumes={str(locations[j]): r.safe_volume for j, r in results.items()},
+        )
         if not solved:
             errors = "; ".join(r.reason for r in results.values())
             self._note(reason=f"no drill program solved ({errors}); drilling at the largest CVaR-safe volume")
@@ -246,22 +284,31 @@ class ChanceConstrainedAgent(Agent):
         if not np.any(r[w > 0] > _ZERO_CAPACITY):
             return self._stop("all particles at zero remaining capacity")
         t = self.decisions - 1
-        now = self.program.solve(r, w, self._step_bounds(t))
-        self._note(program=now.summary())
+        level = self._risk_level()
+        now = self.program.solve(r, w, self._step_bounds(t), level)
+        self._note(program=now.summary(), risk_budget=self.risk_budget)
         if not now.ok:
             return self._stop(f"program not solved: {now.reason}")
-        voi = self._voi(r, w, now, t, deadline)
+        voi = self._voi(r, w, now, t, deadline, level)
         index, best = voi.best()
         if index is not None and best > 0.0:
             self._note(reason="positive value of information")
             return self._Observe(self.configurations[index])
         rate = self._rate(now.first)
         if rate is not None:
-            self._note(reason="program's first volume")
+            volume = rate * self.pomdp.config.dt
+            self._step_risk = float(w[volume > r].sum())  # P_b(this step leaks)
+            self._note(reason="program's first volume", step_risk=self._step_risk)
             return self._Inject(rate)
         return self._stop("program's first volume below the smallest rate; no observation pays")
 
-    def _voi(self, r: np.ndarray, w: np.ndarray, now: ProgramResult, t: int, deadline: float | None):
+    def _risk_level(self) -> float:
+        """ε_t: the episode's remaining risk budget (or ε itself per decision), at least MIN_RISK_LEVEL."""
+        if self.risk_allocation == "decision":
+            return self.program.eps
+        return max(self.risk_budget, MIN_RISK_LEVEL)
+
+    def _voi(self, r, w, now: ProgramResult, t: int, deadline: float | None, level: float) -> VOIResult:
         samples = self.voi_samples
         if self.budget.tree_queries is not None:
             samples = min(samples, self.budget.tree_queries // max(1, len(self.configurations)))
@@ -270,7 +317,7 @@ class ChanceConstrainedAgent(Agent):
             return VOIResult()
         result = value_of_information(
             self.pomdp, self.program, self.belief.particles, r, w, self.configurations, samples,
-            now.value, self._step_bounds(t + 1), self.rng, deadline,
+            now.value, self._step_bounds(t + 1), self.rng, deadline, eps=level,
         )  # fmt: skip
         self._note(voi=result.summary())
         return result

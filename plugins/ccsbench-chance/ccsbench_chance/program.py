@@ -128,6 +128,7 @@ class ProgramResult:
     leak_probability: float = 0.0
     safe_volume: float = 0.0
     errors: tuple[str, ...] = ()
+    eps: float | None = None
 
     @property
     def first(self) -> float:
@@ -146,6 +147,7 @@ class ProgramResult:
             "reason": self.reason,
             "leak_probability": self.leak_probability,
             "safe_volume": self.safe_volume,
+            "eps": self.eps,
             "errors": list(self.errors),
         }
 
@@ -159,7 +161,7 @@ _MAX_COMPILED = 16
 class _LP:
     """One compiled cvxpy problem with P segments (see the module docstring)."""
 
-    def __init__(self, n: int, horizon: int, segments: int, eps: float, form: str, c: np.ndarray) -> None:
+    def __init__(self, n: int, horizon: int, segments: int, form: str, c: np.ndarray) -> None:
         import cvxpy as cp
 
         self.cp = cp
@@ -179,23 +181,23 @@ class _LP:
             constraints.append(self.U[1:] == self.U[:-1] + self.u[1:])
         if form == "cvar":
             self.r = cp.Parameter(n, name="capacity")
-            self.w = cp.Parameter(n, nonneg=True, name="weight")
+            self.w = cp.Parameter(n, nonneg=True, name="weight_over_eps")  # w_i / ε: ε is data, not structure
             z = cp.Variable(n, nonneg=True, name="shortfall")
             tau = cp.Variable(name="tau")
-            constraints += [z >= self.U[T - 1] - self.r - tau, tau + (self.w @ z) / eps <= 0]
+            constraints += [z >= self.U[T - 1] - self.r - tau, tau + self.w @ z <= 0]
         else:
             self.r = cp.Parameter(n, name="capacity_of_possible_particles")
             self.w = None
             constraints.append(self.U[T - 1] <= self.r)
         self.problem = cp.Problem(cp.Maximize(self.slope_len @ x @ c), constraints)
 
-    def set(self, slope_len: np.ndarray, length: np.ndarray, ubar: np.ndarray, r: np.ndarray, w: np.ndarray):
+    def set(self, slope_len, length, ubar, r, w, eps: float) -> None:
         self.slope_len.value = slope_len
         self.length.value = length
         self.ubar.value = ubar
         if self.w is not None:
             self.r.value = r
-            self.w.value = w
+            self.w.value = w / eps
         else:  # scenario form: only particles of positive weight constrain
             self.r.value = np.where(w > 0, r, r.max() + ubar.sum() + 1.0)
 
@@ -253,12 +255,12 @@ class InjectionProgram:
         self.c = discount_weights(self.discount, self.horizon)
 
     def _lp(self, segments: int) -> _LP:
-        key = (self.n, self.horizon, segments, self.eps, self.form, tuple(self.c))
+        key = (self.n, self.horizon, segments, self.form, tuple(self.c))
         lp = _COMPILED.get(key)
         if lp is None:
             if len(_COMPILED) >= _MAX_COMPILED:
                 _COMPILED.pop(next(iter(_COMPILED)))
-            lp = _LP(self.n, self.horizon, segments, self.eps, self.form, self.c)
+            lp = _LP(self.n, self.horizon, segments, self.form, self.c)
             _COMPILED[key] = lp
         return lp
 
@@ -270,7 +272,7 @@ class InjectionProgram:
         ubar = np.ones(self.horizon)
         for segments in sorted({self.segments, self.n + 1}):
             lp = self._lp(segments)
-            lp.set(*self.segment_data(r, w, segments, float(ubar.sum()) + 1.0)[:2], ubar, r, w)
+            lp.set(*self.segment_data(r, w, segments, float(ubar.sum()) + 1.0)[:2], ubar, r, w, self.eps)
             self._run(lp)
 
     def segment_data(self, r: np.ndarray, w: np.ndarray, segments: int, total: float):
@@ -284,31 +286,41 @@ class InjectionProgram:
         ends = np.append(rs[: P - 1], np.inf)
         length = ends - starts
         length[-1] = total
-        horizon_end = float(rs[P - 1]) if P - 1 < rs.size else math.inf
+        horizon_end = float(rs[P - 1]) if rs.size > P - 1 else math.inf
         return slope * length, length, horizon_end
 
-    def solve(self, capacities: np.ndarray, weights: np.ndarray, step_bounds: np.ndarray) -> ProgramResult:
-        """Solve for particles (r_i, w_i) and per-step bounds ū_t; never raises for solver trouble."""
+    def solve(
+        self, capacities: np.ndarray, weights: np.ndarray, step_bounds: np.ndarray, eps: float | None = None
+    ) -> ProgramResult:
+        """Solve for particles (r_i, w_i) and per-step bounds ū_t; never raises for solver trouble.
+
+        ``eps`` overrides the program's risk level for this solve (it is data of the compiled program).
+        """
+        eps = self.eps if eps is None else check_fraction("eps", eps)
         r, w = check_weights(capacities, weights)
         if r.size != self.n:
             raise ValueError(f"capacities: expected {self.n} particles (the program's N), got {r.size}")
         ubar = np.asarray(step_bounds, dtype=float)
         if ubar.shape != (self.horizon,) or not np.all(np.isfinite(ubar)) or np.any(ubar < 0):
             raise ValueError(f"step_bounds: expected {self.horizon} finite values >= 0, got {ubar!r}")
-        safe = cvar_safe_volume(r, w, self.eps) if self.form == "cvar" else float(r[w > 0].min())
+        safe = cvar_safe_volume(r, w, eps) if self.form == "cvar" else float(r[w > 0].min())
         scale = float(ubar.max())
         if scale <= 0.0:
-            return ProgramResult(True, "optimal", 0.0, np.zeros(self.horizon), None, "no step left", True, 0.0, safe)
+            return ProgramResult(
+                True, "optimal", 0.0, np.zeros(self.horizon), None, "no step left", True, 0.0, safe, (), eps
+            )
         rs, us = r / scale, ubar / scale
         segments = self.segments
         while True:
             slope_len, length, exact_up_to = self.segment_data(rs, w, segments, float(us.sum()) + 1.0)
             lp = self._lp(segments)
-            lp.set(slope_len, length, us, rs, w)
+            lp.set(slope_len, length, us, rs, w, eps)
             status, u, solver, errors = self._run(lp)
             if u is None:
                 reason = "; ".join(errors) or f"no solution (status {status})"
-                return ProgramResult(False, status, solver=solver, reason=reason, safe_volume=safe, errors=errors)
+                return ProgramResult(
+                    False, status, solver=solver, reason=reason, safe_volume=safe, errors=errors, eps=eps
+                )
             if u.sum() <= exact_up_to + 1e-9 or segments == self.n + 1:
                 break
             segments = self.n + 1  # the compressed F̃ was active beyond r_(P): solve the full program
@@ -316,7 +328,7 @@ class InjectionProgram:
         value = program_value(u, r, w, self.lambda_trapped, self.lambda_exited, self.discount)
         leak = float(w[u.sum() > r + 1e-9 * max(1.0, scale)].sum())
         return ProgramResult(
-            True, status, value, u, solver, "", segments < self.n + 1, leak, safe, tuple(errors)
+            True, status, value, u, solver, "", segments < self.n + 1, leak, safe, tuple(errors), eps
         )
 
     def _run(self, lp: _LP) -> tuple[str, np.ndarray | None, str | None, tuple[str, ...]]:

@@ -1,8 +1,9 @@
 """Value of information of an observation, computed with the injection program itself.
 
-For the current weighted particles (s_i, w_i) with remaining capacities r_i, let V(w, ū) be the optimal value
-of the injection program (:mod:`ccsbench_chance.program`). Observing with configuration c takes one step, costs
-λ_obs·|c| and changes the weights; the capacities do not change (an observation moves no CO2). Its value is
+For the current weighted particles (s_i, w_i) with remaining capacities r_i, let V(w, ū) be the optimal
+value of the injection program (:mod:`ccsbench_chance.program`). Observing with configuration c takes one
+step, costs λ_obs·|c| and changes the weights; the capacities do not change (an observation moves no
+CO2). Its value is
 
     VOI(c) = γ·E_o[V(w'(o), ū')] + λ_obs·|c| - V(w, ū),
 
@@ -100,11 +101,13 @@ def value_of_information(
     rng: np.random.Generator,
     deadline: float | None = None,
     weight_floor: float = 1e-12,
+    eps: float | None = None,
 ) -> VOIResult:
     """VOI(c) for every configuration (see the module docstring).
 
     ``deadline`` (process CPU time) ends the sampling early: configurations then use the outcomes simulated
-    so far, and one without any outcome gets VOI −inf.
+    so far, and one without any outcome gets VOI −inf. ``eps`` is the risk level of every solve (default:
+    the program's).
     """
     from ccsbench_core.ccs import Observe
 
@@ -123,7 +126,9 @@ def value_of_information(
             action = Observe(tuple(locations))
             observation = pomdp.gen(particles[draws[k]], action, rng).observation
             posterior = posterior_weights(pomdp, action, observation, groups, weights, weight_floor)
-            value = _posterior_value(program, capacities, weights, posterior, next_bounds, waiting, result)
+            value = _posterior_value(
+                program, capacities, weights, posterior, next_bounds, waiting, result, eps
+            )
             if value is not None:
                 totals[c].append(value)
         result.samples = k + 1
@@ -146,6 +151,7 @@ def _posterior_value(
     next_bounds: np.ndarray,
     waiting: list[float],
     result: VOIResult,
+    eps: float | None,
 ) -> float | None:
     """V(w', ū'), reusing the value of waiting when the outcome left the weights unchanged."""
     if not posterior.any():
@@ -154,7 +160,7 @@ def _posterior_value(
     unchanged = np.allclose(posterior, weights, rtol=1e-9, atol=1e-15)
     if unchanged and waiting:
         return waiting[0]
-    solved = program.solve(capacities, weights if unchanged else posterior, next_bounds)
+    solved = program.solve(capacities, weights if unchanged else posterior, next_bounds, eps)
     result.solves += 1
     if not solved.ok:
         result.errors.append(solved.reason)

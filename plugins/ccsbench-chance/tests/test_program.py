@@ -5,6 +5,7 @@ import math
 
 import numpy as np
 import pytest
+
 from ccsbench_chance import program as program_module
 from ccsbench_chance.program import (
     InjectionProgram,

@@ -1,0 +1,230 @@
+"""The chance-constrained agent: its decisions, VOI, risk budget and safe stops."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+from ccsbench_core.agent import Budget
+from ccsbench_core.ccs import CCSObservation, Drill, Inject, Observe, SpillpointPOMDP, Stop
+from ccsbench_core.models import Tiger
+
+from ccsbench_chance import agent as agent_module
+from ccsbench_chance.plugin import CHANCE_CONSTRAINED
+from ccsbench_chance.program import ProgramResult
+from ccsbench_chance.voi import group_particles, posterior_weights, value_of_information
+
+SMALL = {"belief_particles": 40, "samples_per_iteration": 60, "voi_samples": 3, "horizon": 10}
+NO_LEAK = CCSObservation(False, False)
+
+
+def build(overrides=None, budget=None, seed=0):
+    pomdp = SpillpointPOMDP()
+    params = SMALL | (overrides or {})
+    return CHANCE_CONSTRAINED.build(pomdp, params, budget or Budget(), np.random.default_rng(seed))
+
+
+def drilled(agent, x=None, height=None):
+    """Drill where the agent wants (or at x) and feed it a drill observation."""
+    action = agent.act() if x is None else Drill(x)
+    reading = 0.1 if height is None else height
+    agent.observe(action, CCSObservation(False, False, reading))
+    return action
+
+
+def test_factory_rejects_other_problems():
+    with pytest.raises(ValueError, match="pomdp: chance-constrained needs the CCS POMDP"):
+        CHANCE_CONSTRAINED.build(Tiger(), SMALL, Budget(), np.random.default_rng(0))
+
+
+def test_parameters_are_validated():
+    with pytest.raises(ValueError, match="eps"):
+        CHANCE_CONSTRAINED.resolve({"eps": 0.9})
+    with pytest.raises(ValueError, match="form"):
+        CHANCE_CONSTRAINED.resolve({"form": "exact"})
+
+
+def test_drill_goes_where_the_program_value_is_largest():
+    agent = build()
+    action = agent.act()
+    info = agent.info
+    values = {float(x): v for x, v in info["drill_values"].items()}
+    assert isinstance(action, Drill)
+    assert values[action.x] == max(values.values())
+    caps = agent.drill_capacities()
+    w = np.asarray(agent.belief.weights)
+    bounds = agent._step_bounds(1)
+    j = agent.pomdp.config.drill_locations.index(action.x)
+    assert agent.program.solve(caps[j], w, bounds).value == pytest.approx(values[action.x])
+    json.dumps(info)
+
+
+def test_drill_capacities_are_the_exact_physics():
+    agent = build()
+    caps = agent.drill_capacities()
+    pomdp = agent.pomdp
+    for i in (0, 7, 19):
+        state = agent.belief.particles[i]
+        for j, x in enumerate(pomdp.config.drill_locations):
+            expected = pomdp.fill_curve(state.params, x).capacity(state.params[3])
+            assert caps[j, i] == pytest.approx(expected, rel=1e-12)
+
+
+def test_without_voi_the_action_is_the_programs_first_volume():
+    agent = build({"voi_samples": 0})
+    drilled(agent, 0.5)
+    r = agent.remaining_capacities()
+    u0 = agent.program.solve(r, agent.belief.weights, agent._step_bounds(1)).first
+    rate = agent._rate(u0)
+    assert agent.act() == (Inject(rate) if rate is not None else Stop())
+    assert agent.info["program"]["u0"] == pytest.approx(u0)
+
+
+def test_rate_mapping_takes_the_largest_rate_that_fits():
+    agent = build()
+    assert agent._rate(0.007) == 0.07
+    assert agent._rate(0.007 - 1e-7) == 0.07  # within the tolerance
+    assert agent._rate(0.0069) == 0.01
+    assert agent._rate(0.001) == 0.01
+    assert agent._rate(0.0009) is None
+
+
+def test_stops_after_a_leak_sensor_fired():
+    agent = build()
+    drilled(agent)
+    agent.observe(Inject(0.07), CCSObservation(True, False))
+    assert agent.act() == Stop()
+    assert agent.info["reason"] == "leak sensor fired"
+
+
+def test_all_particles_full_stops_safely(monkeypatch):
+    agent = build()
+    drilled(agent)
+    monkeypatch.setattr(agent, "remaining_capacities", lambda: np.zeros(len(agent.belief)))
+    assert agent.act() == Stop()
+    assert agent.info["reason"] == "all particles at zero remaining capacity"
+
+
+def test_a_program_without_optimum_stops_safely(monkeypatch):
+    agent = build()
+    drilled(agent)
+    failed = ProgramResult(
+        False, "infeasible", reason="HIGHS: status infeasible; CLARABEL: status infeasible"
+    )
+    monkeypatch.setattr(agent.program, "solve", lambda *args, **kwargs: failed)
+    assert agent.act() == Stop()
+    assert "program not solved" in agent.info["reason"] and "infeasible" in agent.info["reason"]
+
+
+def test_no_drill_program_solved_still_drills(monkeypatch):
+    agent = build()
+    failed = ProgramResult(False, "solver_error", reason="HIGHS: RuntimeError: boom")
+    monkeypatch.setattr(agent.program, "solve", lambda *args, **kwargs: failed)
+    action = agent.act()
+    assert isinstance(action, Drill)
+    assert "no drill program solved" in agent.info["reason"]
+
+
+def test_planner_exceptions_become_safe_actions(monkeypatch):
+    agent = build()
+
+    def boom(*args, **kwargs):
+        raise RuntimeError("solver exploded")
+
+    monkeypatch.setattr(agent.program, "solve", boom)
+    assert isinstance(agent.act(), Drill)  # Stop is illegal before drilling
+    assert "planner error: RuntimeError: solver exploded" in agent.info["reason"]
+    agent.observe(Drill(0.5), CCSObservation(False, False, 0.1))
+    assert agent.act() == Stop()
+    assert "solver exploded" in agent.info["reason"]
+    json.dumps(agent.info)
+
+
+def test_failed_belief_update_stops_safely(monkeypatch):
+    agent = build()
+    drilled(agent)
+
+    def broken(*args, **kwargs):
+        raise FloatingPointError("all weights NaN")
+
+    monkeypatch.setattr(agent.filter, "update", broken)
+    agent.observe(Inject(0.07), NO_LEAK)
+    assert agent.act() == Stop()
+    assert agent.info["reason"] == "belief update failed: FloatingPointError: all weights NaN"
+
+
+def test_risk_budget_is_spent_by_risky_injections():
+    agent = build()
+    drilled(agent)
+    agent.act()
+    agent._step_risk = 0.02
+    agent.observe(Inject(0.01), NO_LEAK)
+    assert agent.risk_budget == pytest.approx((0.05 - 0.02) / 0.98)
+    agent._step_risk = 0.5
+    agent.observe(Inject(0.01), NO_LEAK)
+    assert agent.risk_budget < 0
+    assert agent._risk_level() == agent_module.MIN_RISK_LEVEL
+
+
+def test_decision_risk_allocation_keeps_eps():
+    agent = build({"risk_allocation": "decision"})
+    drilled(agent)
+    agent._step_risk = 0.04
+    agent.observe(Inject(0.01), NO_LEAK)
+    assert agent._risk_level() == pytest.approx(0.05)
+
+
+def test_posterior_weights_follow_the_observation_model():
+    agent = build()
+    drilled(agent, 0.5)
+    pomdp, particles = agent.pomdp, agent.belief.particles
+    state = pomdp.states_from_params(np.array([pomdp.state_params(particles[0])]), agent.belief.history)[0]
+    injected = state._replace(injected=0.01, trapped=0.01)
+    action = Observe(pomdp.config.observation_configurations[-1])
+    observation = pomdp.gen(injected, action, np.random.default_rng(3)).observation
+    moved = [p._replace(injected=0.01, trapped=min(0.01, pomdp.remaining_capacity(p))) for p in particles]
+    w = np.full(len(moved), 1.0 / len(moved))
+    got = posterior_weights(pomdp, action, observation, group_particles(moved), w, 0.0)
+    expected = np.array([math.exp(pomdp.obs_logweight(action, p, observation)) for p in moved])
+    np.testing.assert_allclose(got, expected / expected.sum(), rtol=1e-9, atol=1e-300)
+
+
+def test_voi_without_co2_is_the_cost_of_waiting():
+    """Nothing injected: every sensor reads dry in every particle, the weights do not move, and
+    VOI(c) = γ·V(w, ū') + λ_obs·|c| - V(w, ū) exactly."""
+    agent = build()
+    drilled(agent)
+    pomdp = agent.pomdp
+    r, w = agent.remaining_capacities(), np.asarray(agent.belief.weights)
+    now = agent.program.solve(r, w, agent._step_bounds(1))
+    wait = agent.program.solve(r, w, agent._step_bounds(2))
+    configs = [tuple(c) for c in pomdp.config.observation_configurations]
+    result = value_of_information(
+        pomdp, agent.program, agent.belief.particles, r, w, configs, 4, now.value,
+        agent._step_bounds(2), np.random.default_rng(1),
+    )  # fmt: skip
+    for c, locations in enumerate(configs):
+        expected = pomdp.discount * wait.value + pomdp.config.lambda_obs * len(locations) - now.value
+        assert result.voi[c] == pytest.approx(expected)
+    assert result.solves == 1  # the value of waiting, solved once and reused
+    assert result.best()[1] < 0
+
+
+def test_voi_respects_the_tree_query_budget():
+    agent = build({"voi_samples": 50}, budget=Budget(tree_queries=6))
+    drilled(agent)
+    agent.act()
+    assert agent.info["voi"]["samples"] <= 3  # 6 simulations over 2 configurations
+
+
+def test_same_seed_same_decisions():
+    def run(seed):
+        agent = build(seed=seed)
+        actions = [drilled(agent)]
+        for _ in range(3):
+            action = agent.act()
+            actions.append(action)
+            agent.observe(action, NO_LEAK)
+        return actions
+
+    assert run(4) == run(4)
