@@ -22,6 +22,11 @@ since P(leak ever) = δ_t + (1 - δ_t)·P(leak later | no leak now). Under the b
 probability is then at most ε. The program is solved at level max(ε_t, 1e-4). ``"decision"`` uses ε at
 every decision.
 
+Capacity margin μ (``capacity_margin``): every particle's capacity is planned as (1 - μ)·capacity. The SIR
+posterior is often too narrow in its lower tail: on dev-v1 without a margin, every leak happened at a step
+where no particle predicted one (the true remaining capacity lay below every particle's), which no risk
+level ε can prevent. The margin trades a fraction μ of the storage for robustness to that misspecification.
+
 Robustness: an empty belief, every particle at zero remaining capacity, a failed belief update, or a program
 that no solver solved to optimality all end in ``Stop`` (before drilling, where Stop is illegal: the drill
 location with the largest CVaR-safe volume) with the reason in ``info``; exceptions of the planner are caught
@@ -67,6 +72,9 @@ PARAMETERS: dict[str, Parameter] = {
     "belief_share": Parameter(
         float, 0.5, "share of a cpu_seconds budget given to the belief update", low=0.05, high=0.95
     ),
+    "capacity_margin": Parameter(
+        float, 0.1, "fraction μ of every particle's capacity kept in reserve", low=0.0, high=0.9
+    ),
     "risk_allocation": Parameter(
         str,
         "episode",
@@ -107,6 +115,7 @@ class ChanceConstrainedAgent(Agent):
         self.step_volumes = np.array([rate * config.dt for rate in self.rates])
         self.configurations = [tuple(c) for c in config.observation_configurations]
         self.voi_samples = int(params["voi_samples"])
+        self.margin = float(params["capacity_margin"])
         self.risk_allocation = str(params["risk_allocation"])
         self.risk_budget = float(params["eps"])
         self._step_risk = 0.0  # belief probability that the pending Inject leaks
@@ -221,18 +230,19 @@ class ChanceConstrainedAgent(Agent):
     # -- drill ---------------------------------------------------------------------------------------------
 
     def drill_capacities(self) -> np.ndarray:
-        """(locations, N) capacities r_i(x) of the belief's particles at every drill location (batched)."""
+        """(locations, N): (1 - μ)·capacity_i(x) of the particles at every drill location (batched)."""
         from ccsbench_core import spillpoint
 
         pomdp = self.pomdp
         theta = np.stack([pomdp.state_params(s) for s in self.belief.particles])
         H = spillpoint.paper_surfaces(theta[:, :3], pomdp.x)
-        return np.stack(
+        capacity = np.stack(
             [
                 spillpoint.inject_batch(pomdp.x, H, x, _OVERFLOW_VOLUME, theta[:, 3])[0]
                 for x in pomdp.config.drill_locations
             ]
         )
+        return (1.0 - self.margin) * capacity
 
     def _safest_location(self) -> float:
         locations = self.pomdp.config.drill_locations
@@ -274,8 +284,11 @@ class ChanceConstrainedAgent(Agent):
     # -- inject, observe or stop -------------------------------------------------------------------------
 
     def remaining_capacities(self) -> np.ndarray:
-        """r_i = capacity at the injector minus the trapped volume, per particle (exact physics)."""
-        return np.array([self.pomdp.remaining_capacity(s) for s in self.belief.particles])
+        """r_i = (1 - μ)·capacity_i(x_inj) - trapped_i, clipped at 0, per particle (exact physics)."""
+        pomdp = self.pomdp
+        left = np.array([pomdp.remaining_capacity(s) for s in self.belief.particles])
+        capacity = left + np.array([s.trapped for s in self.belief.particles])
+        return np.maximum(left - self.margin * capacity, 0.0)
 
     def _inject_or_observe(self, deadline: float | None) -> Hashable:
         r = self.remaining_capacities()

@@ -60,7 +60,7 @@ def test_drill_goes_where_the_program_value_is_largest():
 
 
 def test_drill_capacities_are_the_exact_physics():
-    agent = build()
+    agent = build({"capacity_margin": 0.0})
     caps = agent.drill_capacities()
     pomdp = agent.pomdp
     for i in (0, 7, 19):
@@ -68,6 +68,20 @@ def test_drill_capacities_are_the_exact_physics():
         for j, x in enumerate(pomdp.config.drill_locations):
             expected = pomdp.fill_curve(state.params, x).capacity(state.params[3])
             assert caps[j, i] == pytest.approx(expected, rel=1e-12)
+    margin = build({"capacity_margin": 0.25})
+    np.testing.assert_allclose(margin.drill_capacities(), 0.75 * caps, rtol=1e-12)
+
+
+def test_remaining_capacities_keep_the_margin_in_reserve():
+    agent = build({"capacity_margin": 0.2})
+    drilled(agent, 0.5)
+    moved = [
+        p._replace(injected=0.004, trapped=min(0.004, agent.pomdp.remaining_capacity(p)))
+        for p in agent.belief.particles
+    ]
+    agent.belief = type(agent.belief).uniform(moved, agent.belief.history)
+    caps = np.array([agent.pomdp.fill_curve(p.params, 0.5).capacity(p.params[3]) for p in moved])
+    np.testing.assert_allclose(agent.remaining_capacities(), np.maximum(0.8 * caps - 0.004, 0.0), atol=1e-15)
 
 
 def test_without_voi_the_action_is_the_programs_first_volume():
