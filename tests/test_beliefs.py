@@ -303,6 +303,28 @@ def test_sir_extreme_prior_fractions(model: LightDark1D, episode, prior_fraction
     assert 0.5 * exact_std < std < 2.0 * exact_std
 
 
+def test_sir_all_proposals_weighting_converges(model: LightDark1D, episode) -> None:
+    _, history = episode
+    beliefs = _run(SIRFilter(model, n_particles=200, weighting="all-proposals"), model, history, seed=1)
+    _check_converged(model, beliefs, history)
+    assert all(b.info["weighting"] == "all-proposals" for b in beliefs[1:])
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [{"max_iterations": 1}, {"prior_fraction": 1.0, "n_particles": 2000, "max_iterations": 4}],
+)
+def test_sir_weightings_agree_where_they_must(model: LightDark1D, episode, kwargs: dict) -> None:
+    """With one iteration K̄ = K_1 in both weightings; with f = 1 the KDE plays no part (w = L)."""
+    _, history = episode
+    a, b = (
+        _run(SIRFilter(model, weighting=w, **kwargs), model, history[:2], seed=5)
+        for w in ("per-iteration", "all-proposals")
+    )
+    for x, y in zip(a, b, strict=True):
+        assert x.particles == y.particles
+
+
 def test_sir_uses_the_whole_history(model: LightDark1D, episode) -> None:
     """A belief that carries the history but is told only the newest observation still gets it all."""
     _, history = episode
@@ -441,6 +463,7 @@ def test_sir_elite_refit_when_diversity_is_low(model: LightDark1D, episode) -> N
         ({"bandwidth_scale": -1.0}, "bandwidth_scale"),
         ({"bandwidth_floor": 0.0}, "bandwidth_floor"),
         ({"max_iterations": 0}, "max_iterations"),
+        ({"weighting": "mixture"}, "weighting"),
     ],
 )
 def test_sir_bad_arguments(model: LightDark1D, kwargs: dict, name: str) -> None:

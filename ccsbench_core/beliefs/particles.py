@@ -55,7 +55,8 @@ def effective_sample_size(weights: np.ndarray) -> float:
     total = float(w.sum())
     if total <= 0.0:
         return 0.0
-    return total * total / float(np.dot(w, w))
+    # an elementwise sum, not BLAS ddot: large BLAS calls spawn threads that contend on a busy machine
+    return total * total / float(np.square(w).sum())
 
 
 def normalised_log_weights(log_weights: np.ndarray) -> np.ndarray:

@@ -10,18 +10,27 @@ observation so far is weighted, not only the newest (the paper's second design d
 2. Iteration k draws ``samples_per_iteration`` = N_k samples: n_p = round(f·N_k) from the prior p0 and
    N_k - n_p from K_k, f = ``prior_fraction``. As a whole they are a stratified sample of the mixture
    q_k = f·p0 + (1 - f)·K_k, and every sample gets the importance weight of that mixture
-   (deterministic-mixture weights), in log space:
-       log w = log p0(θ) + log L(θ; h') - log(f·p0(θ) + (1 - f)·K_k(θ)).
-   Samples outside the prior support (log p0 = -inf) get w = 0 without evaluating L. log L is computed
-   with one batched ``history_loglik`` call per iteration.
+   (deterministic-mixture weights, whichever component drew it), in log space:
+       log w = log p0(θ) + log L(θ; h') - log(f·p0(θ) + (1 - f)·K̄(θ)),
+   with K̄ = K_k for ``weighting="per-iteration"`` (the default: the paper's algorithm, each sample
+   weighted against the proposal of its own iteration), or K̄ = (1/k)·Σ_{j≤k} K_j for
+   ``weighting="all-proposals"`` (the balance heuristic over all iterations, as in adaptive multiple
+   importance sampling: every stored weight is recomputed each iteration). "all-proposals" avoids that
+   a lucky sample of a broad proposal outweighs better samples of a narrow one, and needs far fewer
+   iterations; on CCS histories it stops earlier with a narrower (over-confident) posterior, so it is
+   not the default. Samples outside the prior support (log p0 = -inf) get w = 0 without evaluating L.
+   log L is computed with one batched ``history_loglik`` call per iteration.
 3. All samples and weights of all iterations are stored. A low-variance resample of N = ``n_particles``
    from all stored samples (self-normalised weights) is drawn; the update stops when it has >= N/2
-   distinct samples, when ``max_iterations`` iterations are done, or when the process CPU time of the
-   update (``time.process_time``) reaches ``max_cpu_seconds``.
-4. Otherwise K_{k+1} is fitted to the stored samples: with their weights when the stored weights have
-   an effective sample size of at least n_e = ceil(``elite_fraction`` · N_k) ("enough diversity"), and
-   else, equally weighted, to the elite samples, the n_e stored samples of highest weight among those of
-   positive weight (the paper's third design decision). With no positive weight yet, K_k is kept.
+   distinct samples, when ``max_iterations`` iterations are done (default 200: 20,000 samples, the
+   sample cap of the paper's code), or when the process CPU time of the update
+   (``time.process_time``) reaches ``max_cpu_seconds``.
+4. Otherwise K_{k+1} is fitted: when the stored weights have an effective sample size of at least
+   n_e = ceil(``elite_fraction`` · N_k) ("enough diversity") to the resample of step 3 (its distinct
+   samples weighted by their counts, at most N kernels); else, equally weighted, to the elite samples,
+   the n_e stored samples of highest weight among those of positive weight (the paper's third design
+   decision; fewer when fewer have positive weight, and the floor spreads them). With no positive
+   weight yet, K_k is kept.
 5. The final belief is the last resample, equally weighted, with states ``states_from_params(θ, h')``.
 
 If no stored sample has positive weight when the update stops (the history is impossible under every
@@ -40,6 +49,7 @@ from collections.abc import Hashable
 from typing import Any
 
 import numpy as np
+from scipy.special import logsumexp
 
 from ccsbench_core.beliefs.kde import WeightedGaussianKDE
 from ccsbench_core.beliefs.particles import (
@@ -56,6 +66,9 @@ from ccsbench_core.pomdp import ReplayModel
 # They come from a fixed seed: the floor is a constant of the model, not a random quantity of a run.
 _PRIOR_SCALE_SAMPLES = 4096
 _PRIOR_SCALE_SEED = 20220101
+
+#: Importance weightings: against the mixture of every proposal so far, or the paper's own iteration's.
+WEIGHTINGS = ("all-proposals", "per-iteration")
 
 
 def _check_fraction(name: str, value: Any, low_open: bool, high_open: bool) -> float:
@@ -75,7 +88,13 @@ def _check_positive(name: str, value: Any) -> float:
 
 
 class SIRFilter:
-    """SIR particle filter over the parameters θ of a ReplayModel (see the module docstring)."""
+    """SIR particle filter over the parameters θ of a ReplayModel (see the module docstring).
+
+    Defaults are the paper's: N = ``n_particles`` = 200, ``samples_per_iteration`` = 100, a 60 s CPU cap,
+    elite fraction 0.3, 50% prior samples per iteration, bandwidth 0.5 × Silverman. ``bandwidth_floor``
+    is the kernel's minimum standard deviation per dimension as a fraction of the prior's standard
+    deviation (estimated once from a fixed-seed batch of prior draws).
+    """
 
     def __init__(
         self,
@@ -88,6 +107,7 @@ class SIRFilter:
         bandwidth_scale: float = 0.5,
         bandwidth_floor: float = 1e-3,
         max_iterations: int = 200,
+        weighting: str = "per-iteration",
     ) -> None:
         if not isinstance(pomdp, ReplayModel):
             raise ValueError(
@@ -104,6 +124,9 @@ class SIRFilter:
         self.bandwidth_scale = _check_positive("bandwidth_scale", bandwidth_scale)
         self.bandwidth_floor = _check_positive("bandwidth_floor", bandwidth_floor)
         self.max_iterations = _check_count("max_iterations", max_iterations)
+        if weighting not in WEIGHTINGS:
+            raise ValueError(f"weighting: expected one of {list(WEIGHTINGS)}, got {weighting!r}")
+        self.weighting = weighting
         self.n_elite = max(1, math.ceil(self.elite_fraction * self.samples_per_iteration))
         self.n_prior = round(self.prior_fraction * self.samples_per_iteration)
         self.floor_std = self.bandwidth_floor * self._prior_std()
@@ -163,7 +186,11 @@ class SIRFilter:
 
 
 class _SIRRun:
-    """The growing sample store of one SIR update."""
+    """The growing sample store of one SIR update.
+
+    Per stored sample: θ, log p0(θ), log L(θ; h') and the log proposal density of its weight. Samples
+    outside the prior support or with L = 0 are "dead": weight 0, never evaluated again.
+    """
 
     def __init__(
         self, sir: SIRFilter, history: tuple[tuple[Hashable, Hashable], ...], kde: WeightedGaussianKDE
@@ -171,35 +198,67 @@ class _SIRRun:
         self.sir = sir
         self.history = history
         self.kde = kde
-        d = kde.dim
-        self.params = np.empty((0, d))
+        self.params = np.empty((0, kde.dim))
+        self.log_target = np.empty(0)  # log p0 + log L, -inf for dead samples
+        self.log_proposal = np.empty(0)  # per-iteration: log q_k(θ); all-proposals: log Σ_j c_j K_j(θ)
         self.log_weights = np.empty(0)
+        self.proposals: list[list[Any]] = []  # [K_j, c_j]: proposal and the iterations it served
         self.iterations = 0
         self.elite_refits = 0
         self.indices: np.ndarray | None = None
         self.n_unique = 0
 
     def iterate(self, rng: np.random.Generator) -> None:
-        """Draw one iteration's samples from q_k = f·p0 + (1-f)·K_k and store them with log weights."""
+        """Draw one iteration's samples from q_k = f·p0 + (1-f)·K_k; store them; update all weights."""
         sir, model = self.sir, self.sir.pomdp
-        n_kde = sir.samples_per_iteration - sir.n_prior
         theta = np.concatenate(
             [
                 np.asarray(model.sample_prior_params(rng, sir.n_prior), dtype=float),
-                self.kde.sample(rng, n_kde),
+                self.kde.sample(rng, sir.samples_per_iteration - sir.n_prior),
             ]
         )
-        log_prior = np.asarray(model.prior_logpdf(theta), dtype=float)
-        log_w = np.full(theta.shape[0], -np.inf)
-        inside = np.isfinite(log_prior)
+        log_target = np.asarray(model.prior_logpdf(theta), dtype=float)
+        inside = np.isfinite(log_target)
         if inside.any():
-            log_q = self._log_mixture(log_prior[inside], self.kde.logpdf(theta[inside]))
-            loglik = np.asarray(model.history_loglik(theta[inside], self.history), dtype=float)
-            log_w[inside] = log_prior[inside] + loglik - log_q
-        log_w[~np.isfinite(log_w)] = -np.inf  # NaN from an impossible history counts as weight 0
+            log_target[inside] += np.asarray(model.history_loglik(theta[inside], self.history), float)
+        log_target[~np.isfinite(log_target)] = -np.inf  # NaN from an impossible history: weight 0
+        alive = np.isfinite(log_target)
+        log_proposal = np.full(theta.shape[0], -np.inf)
+        if sir.weighting == "all-proposals":
+            self._add_proposal(self.kde)
+            log_proposal[alive] = self._log_proposal_sum(theta[alive])
+        else:
+            log_proposal[alive] = self.kde.logpdf(theta[alive])
         self.params = np.concatenate([self.params, theta])
-        self.log_weights = np.concatenate([self.log_weights, log_w])
+        self.log_target = np.concatenate([self.log_target, log_target])
+        self.log_proposal = np.concatenate([self.log_proposal, log_proposal])
         self.iterations += 1
+        self._update_weights()
+
+    def _add_proposal(self, kde: WeightedGaussianKDE) -> None:
+        """Count K_k as the proposal of one more iteration and add it to every stored sample's sum."""
+        if self.proposals and self.proposals[-1][0] is kde:
+            self.proposals[-1][1] += 1
+        else:
+            self.proposals.append([kde, 1])
+        alive = np.flatnonzero(np.isfinite(self.log_target))
+        if alive.size:
+            self.log_proposal[alive] = np.logaddexp(self.log_proposal[alive], kde.logpdf(self.params[alive]))
+
+    def _log_proposal_sum(self, theta: np.ndarray) -> np.ndarray:
+        """log Σ_j c_j K_j(θ) over every proposal used so far."""
+        terms = [math.log(count) + kde.logpdf(theta) for kde, count in self.proposals]
+        return logsumexp(np.stack(terms), axis=0)
+
+    def _update_weights(self) -> None:
+        """log w = log p0 + log L - log(f·p0 + (1-f)·K̄), K̄ = K_k or (1/k)·Σ_j c_j K_j."""
+        alive = np.isfinite(self.log_target)
+        log_kde = self.log_proposal[alive]
+        if self.sir.weighting == "all-proposals":
+            log_kde = log_kde - math.log(self.iterations)
+        log_prior = np.asarray(self.sir.pomdp.prior_logpdf(self.params[alive]), dtype=float)
+        self.log_weights = np.full(self.log_target.shape, -np.inf)
+        self.log_weights[alive] = self.log_target[alive] - self._log_mixture(log_prior, log_kde)
 
     def _log_mixture(self, log_prior: np.ndarray, log_kde: np.ndarray) -> np.ndarray:
         """log(f·p0 + (1-f)·K), exact also for f = 0 and f = 1."""
@@ -220,15 +279,17 @@ class _SIRRun:
         self.n_unique = int(np.unique(self.indices).size)
 
     def refit(self) -> None:
-        """K_{k+1}: weighted fit to all stored samples, or to the elite when the ESS is too low."""
+        """K_{k+1}: fit to the resample (distinct samples weighted by their counts), or to the elite
+        when the stored weights' ESS is below n_e; kept as is while no sample has positive weight."""
+        if self.indices is None:
+            return
         weights = normalised_log_weights(self.log_weights)
-        positive = np.flatnonzero(weights > 0.0)
-        if positive.size == 0:
-            return  # nothing learned yet: keep the current proposal
         sir = self.sir
         if effective_sample_size(weights) >= sir.n_elite:
-            points, point_weights = self.params[positive], weights[positive]
+            distinct, counts = np.unique(self.indices, return_counts=True)
+            points, point_weights = self.params[distinct], counts.astype(float)
         else:
+            positive = np.flatnonzero(weights > 0.0)
             order = positive[np.argsort(weights[positive])[::-1]]
             points, point_weights = self.params[order[: sir.n_elite]], None
             self.elite_refits += 1
@@ -239,6 +300,7 @@ class _SIRRun:
         weights = normalised_log_weights(self.log_weights)
         return {
             "filter": "sir",
+            "weighting": self.sir.weighting,
             "n_particles": self.sir.n_particles,
             "iterations": self.iterations,
             "samples": int(self.params.shape[0]),
