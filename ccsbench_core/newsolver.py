@@ -51,6 +51,7 @@ class Skeleton:
         return cls(name, distribution, package)
 
     def substitutions(self) -> dict[str, str]:
+        """The template placeholders: ``$solver``, ``$distribution``, ``$package``."""
         return {"solver": self.solver, "distribution": self.distribution, "package": self.package}
 
 

@@ -50,10 +50,14 @@ from ccsbench_core.ccs import (
 
 __all__ = [
     "BeliefPanel",
+    "BeliefRecorder",
     "Frame",
+    "RenderedEpisode",
+    "add_arguments",
     "belief_comparison",
     "belief_comparison_figure",
     "co2_curves_figure",
+    "comparison_program",
     "describe_action",
     "draw_frame",
     "episode_frames",
@@ -61,7 +65,11 @@ __all__ = [
     "figure_rgb",
     "frame_figure",
     "frame_rgb",
+    "main",
+    "observer_beliefs",
+    "play",
     "trajectory_frames",
+    "write_pictures",
     "write_gif",
     "write_png_frames",
 ]
@@ -304,8 +312,9 @@ def _limits(h: np.ndarray) -> tuple[float, float, float]:
     return low - 0.08 * span, top + 0.25 * span, top + 0.18 * span
 
 
-def draw_frame(ax: Axes, frame: Frame, title: bool = True) -> None:
-    """Draw ``frame`` into ``ax``: belief surfaces, top surface, CO2, injector, sensors, a title."""
+def draw_frame(ax: Axes, frame: Frame, title: bool = True, note: bool = True) -> None:
+    """Draw ``frame`` into ``ax``: belief surfaces, top surface, CO2, injector, sensors, a title and
+    (``note``) the count of distinct belief particles."""
     x, h = frame.x, frame.h
     ymin, ymax, well_top = _limits(h)
     drawn = _draw_surfaces(ax, x, frame.belief) if frame.belief is not None else 0
@@ -327,7 +336,7 @@ def draw_frame(ax: Axes, frame: Frame, title: bool = True) -> None:
         ax.set_title(
             f"trapped {frame.trapped:.4f}  exited {frame.exited:.4f}", fontsize=8, loc="right", color=color
         )
-    if drawn:
+    if drawn and note:
         ax.text(
             0.01, 0.02, f"{frame.belief_label}: {drawn} distinct particles", transform=ax.transAxes,
             fontsize=7, color=BELIEF_COLOR,
@@ -351,8 +360,8 @@ def frame_figure(frame: Frame, size: tuple[float, float] = (7.0, 3.6)) -> Figure
     fig = Figure(figsize=size, layout="constrained")
     ax = fig.subplots()
     draw_frame(ax, frame)
-    ax.legend(handles=_legend_handles(frame.belief is not None), loc="upper center", ncols=5, fontsize=7,
-              frameon=False, bbox_to_anchor=(0.5, 1.0))  # fmt: skip
+    handles = _legend_handles(frame.belief is not None)
+    fig.legend(handles=handles, loc="outside lower center", ncols=len(handles), fontsize=7, frameon=False)
     return fig
 
 
@@ -562,7 +571,7 @@ def belief_comparison_figure(
     axes = fig.subplots(len(rows), len(filters), squeeze=False, sharex=True)
     for panel in panels:
         ax = axes[rows.index(panel.observations), list(filters).index(panel.filter_name)]
-        draw_frame(ax, panel.frame, title=False)
+        draw_frame(ax, panel.frame, title=False, note=False)
         noun = "observation" if panel.observations == 1 else "observations"
         ax.set_title(
             f"{panel.filter_name}: after {panel.observations} {noun} "
