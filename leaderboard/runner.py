@@ -20,6 +20,7 @@ import datetime as dt
 import multiprocessing
 import os
 import platform
+import signal
 import time
 import traceback
 from collections.abc import Callable, Iterable, Sequence
@@ -296,15 +297,15 @@ def _jsonable_config(config: CCSConfig) -> dict[str, Any]:
     return to_jsonable(config.to_dict())
 
 
-def lost_worker_row(task: EpisodeTask, detail: str) -> EpisodeRow:
-    """The row of an episode whose environment worker died twice."""
+def lost_worker_row(task: EpisodeTask, detail: str, fault: str = "worker-lost") -> EpisodeRow:
+    """The row of an episode whose environment worker died twice (or that failed outside ``run_episode``)."""
     now = _now()
     return EpisodeRow(
         key=task.key, solver_name=task.solver.name, solver_version=task.solver.version,
         distribution=task.solver.distribution, parameters=task.solver.parameters, budget=task.budget,
         ccsbench_version=ccsbench_core.__version__,
         pomdp_config=_jsonable_config(CCSConfig.preset(task.config_name)), config_hash=task.config_hash,
-        seed=task.seed_entropy, metrics={}, trajectory={}, fault="worker-lost", fault_detail=detail,
+        seed=task.seed_entropy, metrics={}, trajectory={}, fault=fault, fault_detail=detail,
         machine=machine_info(), started_at=now, finished_at=now, wall_seconds=0.0, scenario=task.realization,
     )  # fmt: skip
 
@@ -384,7 +385,7 @@ def run_local(
                 if message is not None and message[0] == "row":
                     yield message[1]
                     continue
-                detail = message[1] if message is not None else f"worker exit code {worker.process.exitcode}"
+                detail = message[1] if message is not None else _death_of(worker)
                 attempts[task.key] = attempts.get(task.key, 0) + 1
                 if attempts[task.key] >= 2:
                     yield lost_worker_row(task, detail)
@@ -397,6 +398,13 @@ def run_local(
             worker.stop()
 
 
+def _death_of(worker: _Worker) -> str:
+    worker.process.join(timeout=10)
+    code = worker.process.exitcode
+    how = f" (signal {signal.Signals(-code).name})" if code is not None and code < 0 else ""
+    return f"the environment worker died while playing the episode: exit code {code}{how}"
+
+
 def _receive(worker: _Worker) -> tuple | None:
     if worker.conn.poll():
         try:
@@ -407,37 +415,44 @@ def _receive(worker: _Worker) -> tuple | None:
 
 
 def run_dask(tasks: Sequence[EpisodeTask], workers: int, scheduler: str | None) -> Iterable[EpisodeRow]:
-    """Run tasks on a Dask cluster (a LocalCluster of ``workers`` processes when no address is given)."""
+    """Run tasks on a Dask cluster (a LocalCluster of ``workers`` processes when no address is given).
+
+    A task whose worker dies is rescheduled by Dask (and retried once more if it raised); an episode
+    whose workers keep dying ends as ``worker-lost``, any other failure as ``environment-error``.
+    """
     try:
         import dask
-        from dask.distributed import Client, LocalCluster, as_completed
+        from dask.distributed import Client, KilledWorker, LocalCluster, as_completed
     except ImportError:
         raise ValueError("--executor dask: needs the 'dask' extra (pip install 'ccsbench[dask]')") from None
-    cluster = None
-    if scheduler is None:
-        with dask.config.set({"distributed.worker.daemon": False}):  # workers start agent processes
+    # Workers start agent processes, so they must not be daemonic; the setting must hold for the whole
+    # run: the nanny reads it again whenever it restarts a worker that died.
+    with dask.config.set({"distributed.worker.daemon": False}):
+        cluster = None
+        if scheduler is None:
             cluster = LocalCluster(
                 n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None
             )
-        client = Client(cluster)
-    else:
-        client = Client(scheduler)
-    try:
-        _check_dask_workers(client)
-        futures = [
-            client.submit(run_episode, t, key=f"episode-{i}", retries=1, pure=False)
-            for i, t in enumerate(tasks)
-        ]
-        task_of = {future.key: task for future, task in zip(futures, tasks, strict=True)}
-        for future in as_completed(futures):
-            try:
-                yield future.result()
-            except Exception as error:
-                yield lost_worker_row(task_of[future.key], repr(error))
-    finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()
+        client = Client(cluster if cluster is not None else scheduler)
+        try:
+            _check_dask_workers(client)
+            futures = [
+                client.submit(run_episode, t, key=f"episode-{i}", retries=1, pure=False)
+                for i, t in enumerate(tasks)
+            ]
+            task_of = {future.key: task for future, task in zip(futures, tasks, strict=True)}
+            for future in as_completed(futures):
+                try:
+                    yield future.result()
+                except KilledWorker as error:
+                    yield lost_worker_row(task_of[future.key], repr(error))
+                except Exception as error:
+                    detail = "".join(traceback.format_exception(error, limit=10))
+                    yield lost_worker_row(task_of[future.key], detail, fault="environment-error")
+        finally:
+            client.close()
+            if cluster is not None:
+                cluster.close()
 
 
 def _worker_is_daemon() -> bool:
