@@ -242,3 +242,56 @@ def test_same_seed_same_decisions():
         return actions
 
     assert run(4) == run(4)
+
+
+def test_empty_belief_stops_safely():
+    agent = build()
+    drilled(agent)
+
+    class Empty:
+        particles, weights, history, info, n_unique = (), np.zeros(0), (), {}, 0
+
+        def __len__(self):
+            return 0
+
+    agent.belief = Empty()
+    assert agent.act() == Stop()
+    assert agent.info["reason"] == "empty belief"
+
+
+class _RevealingPOMDP:
+    """A stand-in POMDP whose observation reveals the particle's type (0: small, 1: large capacity)."""
+
+    discount = 0.9
+
+    class config:  # noqa: N801 -- mirrors SpillpointPOMDP.config
+        lambda_obs = -0.1
+
+    def gen(self, state, action, rng):
+        return type("Step", (), {"observation": state % 2})()
+
+    def obs_logweight(self, action, state, observation):
+        return 0.0 if state % 2 == observation else -math.inf
+
+
+def test_voi_of_a_revealing_observation_is_the_expected_gain():
+    """VOI(c) = γ·mean_k V(w'_k) + λ_obs·|c| - V(w), with w'_k uniform on the drawn particle's type."""
+    from ccsbench_chance.program import InjectionProgram
+
+    n, horizon = 20, 10
+    program = InjectionProgram(n, horizon, eps=0.05)
+    particles = list(range(n))
+    r = np.where(np.arange(n) % 2 == 0, 0.01, 0.06)
+    w = np.full(n, 1.0 / n)
+    bounds, later = np.full(horizon, 0.007), np.r_[np.full(horizon - 1, 0.007), 0.0]
+    now = program.solve(r, w, bounds)
+    configs = [(0.25, 0.5, 0.75)]
+    result = value_of_information(
+        _RevealingPOMDP(), program, particles, r, w, configs, 8, now.value, later, np.random.default_rng(3)
+    )
+    draws = np.random.default_rng(3).choice(n, size=8, p=w)
+    typed = {t: program.solve(r, np.where(np.arange(n) % 2 == t, 2.0 / n, 0.0), later).value for t in (0, 1)}
+    expected = 0.9 * np.mean([typed[d % 2] for d in draws]) - 0.1 * 3 - now.value
+    assert result.voi[0] == pytest.approx(expected, rel=1e-9)
+    assert result.voi[0] > 0  # knowing the type lets the large half be filled
+    assert result.best() == (0, result.voi[0])
