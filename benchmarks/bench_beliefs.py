@@ -79,6 +79,16 @@ def test_bootstrap_update_after_10_observations(benchmark, ccs) -> None:
     _record(benchmark, result)
 
 
+def test_bootstrap_update_first_observe(benchmark, ccs) -> None:
+    """The fourth update (first Observe, 7 sensors) with 2000 particles: the plain path, no depletion;
+    copies of a particle share one propagation (ReplayModel transitions are deterministic)."""
+    pomdp, history = ccs
+    bf = BootstrapFilter(pomdp, n_particles=2000)
+    belief = _prefix_belief(bf, history[:3], seed=1)
+    result = benchmark(lambda: bf.update(belief, *history[3], np.random.default_rng(2)))
+    _record(benchmark, result)
+
+
 def test_bootstrap_drill_update_2000_cold(benchmark) -> None:
     """The first update (Drill) builds a fill curve per distinct particle: 2000 surfaces, cold cache."""
     probe = SpillpointPOMDP()
@@ -108,4 +118,13 @@ def test_sir_update_lightdark(benchmark) -> None:
     sir = SIRFilter(model, n_particles=200)
     belief = _prefix_belief(sir, history[:9], seed=1)
     result = benchmark(lambda: sir.update(belief, *history[9], np.random.default_rng(2)))
+    _record(benchmark, result)
+
+
+def test_bootstrap_update_lightdark_2000(benchmark) -> None:
+    """2000 distinct continuous particles: one gen and one obs_weight call per particle."""
+    model = LightDark1D()
+    bf = BootstrapFilter(model, n_particles=2000)
+    belief = bf.initial_belief(np.random.default_rng(1))
+    result = benchmark(lambda: bf.update(belief, 5, 3.2, np.random.default_rng(2)))
     _record(benchmark, result)
