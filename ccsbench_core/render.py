@@ -69,8 +69,8 @@ __all__ = [
     "observer_beliefs",
     "play",
     "trajectory_frames",
-    "write_pictures",
     "write_gif",
+    "write_pictures",
     "write_png_frames",
 ]
 

@@ -130,7 +130,7 @@ def installed_selftest(tmp_path):
         )
 
 
-@pytest.mark.slow
+# Not marked slow: about 30 s on an idle 2-core machine (pip's isolated build, 10 episodes, the kit).
 def test_generated_plugin_installs_lists_runs_and_passes_its_tests(installed_selftest, tmp_path):
     cli = [sys.executable, "-m", "ccsbench_core.cli"]
     listed = json.loads(_run([*cli, "solvers", "--json"], tmp_path).stdout)
