@@ -130,7 +130,8 @@ def installed_selftest(tmp_path):
         )
 
 
-# Not marked slow: about 30 s on an idle 2-core machine (pip's isolated build, 10 episodes, the kit).
+# Not marked slow (slow tests do not run by default): pip's isolated build, 10 short episodes and the
+# kit took 65 s on a 2-core machine busy with other jobs, mostly waiting for a core.
 def test_generated_plugin_installs_lists_runs_and_passes_its_tests(installed_selftest, tmp_path):
     cli = [sys.executable, "-m", "ccsbench_core.cli"]
     listed = json.loads(_run([*cli, "solvers", "--json"], tmp_path).stdout)
