@@ -149,8 +149,10 @@ class RunOptions:
     def __post_init__(self) -> None:
         if not isinstance(self.repetitions, int) or self.repetitions < 1:
             raise ValueError(f"--repetitions: expected an integer >= 1, got {self.repetitions!r}")
-        if not self.deadline_seconds > 0:
-            raise ValueError(f"--deadline: expected a number of seconds > 0, got {self.deadline_seconds!r}")
+        if not 0 < self.deadline_seconds < 1e7:  # also refuses NaN and inf (poll() needs a finite timeout)
+            raise ValueError(
+                f"--deadline: expected a number of seconds in (0, 1e7), got {self.deadline_seconds!r}"
+            )
         if self.memory_mb is not None and self.memory_mb < 64:
             raise ValueError(f"--memory-mb: expected at least 64, got {self.memory_mb!r}")
         if self.workers is not None and self.workers < 1:

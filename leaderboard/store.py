@@ -198,6 +198,10 @@ class Store:
 
     def _open_readonly(self) -> sqlite3.Connection:
         uri = f"file:{self.path.resolve()}?mode=ro"
+        if not self.files[1].exists():
+            # No WAL to read: open the file as immutable, so that SQLite creates no -wal/-shm files next
+            # to it (a refused file is left exactly as it was found).
+            return sqlite3.connect(uri + "&immutable=1", uri=True, timeout=60, isolation_level=None)
         try:
             db = sqlite3.connect(uri, uri=True, timeout=60, isolation_level=None)
             db.execute("PRAGMA user_version").fetchone()
