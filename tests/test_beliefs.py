@@ -144,6 +144,12 @@ def test_low_variance_is_deterministic_and_unbiased() -> None:
     np.testing.assert_allclose(mean_counts, 7 * w, atol=0.05)
 
 
+@pytest.mark.parametrize("scale", [5e-324, 1e-300, 1e300])
+def test_low_variance_handles_extreme_weight_scales(scale: float) -> None:
+    counts = np.bincount(low_variance_resample(np.array([scale, scale, 0.0]), 4, np.random.default_rng(0)))
+    assert counts.tolist() == [2, 2]
+
+
 def test_low_variance_accepts_unnormalised_weights() -> None:
     rng = np.random.default_rng(1)
     np.testing.assert_array_equal(

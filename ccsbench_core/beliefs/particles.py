@@ -37,10 +37,12 @@ def low_variance_resample(weights: np.ndarray, n: int, rng: np.random.Generator)
         raise ValueError(f"weights: expected a non-empty 1-d array, got shape {w.shape}")
     if not np.all(np.isfinite(w)) or np.any(w < 0.0):
         raise ValueError("weights: expected finite values >= 0")
-    cumulative = np.cumsum(w)
-    total = cumulative[-1]
-    if not total > 0.0:
+    peak = w.max()
+    if not peak > 0.0:
         raise ValueError("weights: expected at least one weight > 0")
+    # Scaling by the largest weight keeps subnormal weights resolvable and huge ones from overflowing.
+    cumulative = np.cumsum(w / peak)
+    total = cumulative[-1]
     step = total / n
     pointers = rng.uniform(0.0, step) + step * np.arange(n)
     indices = np.searchsorted(cumulative, pointers, side="right")
