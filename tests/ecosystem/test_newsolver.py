@@ -130,8 +130,9 @@ def installed_selftest(tmp_path):
         )
 
 
-# Not marked slow (slow tests do not run by default): pip's isolated build, 10 short episodes and the
-# kit took 65 s on a 2-core machine busy with other jobs, mostly waiting for a core.
+# Not marked slow (slow tests do not run by default, and this is the acceptance test): pip's
+# isolated build, 10 short episodes and the kit took 65-160 s on a 2-core machine busy with other jobs
+# (load average 8), mostly waiting for a core.
 def test_generated_plugin_installs_lists_runs_and_passes_its_tests(installed_selftest, tmp_path):
     cli = [sys.executable, "-m", "ccsbench_core.cli"]
     listed = json.loads(_run([*cli, "solvers", "--json"], tmp_path).stdout)
