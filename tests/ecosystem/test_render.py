@@ -134,28 +134,19 @@ def test_belief_comparison_panels_are_reproducible():
         render.belief_comparison(pomdp, truth, np.random.default_rng(0), {}, after=(-1,))
 
 
-def test_play_matches_the_leaderboard_episode():
+def test_play_matches_the_leaderboard_episode(tmp_path):
     """In-process play with the scenario set's seeds gives the leaderboard's actions and observations."""
-    from leaderboard.records import EpisodeKey
-    from leaderboard.runner import EpisodeTask, SolverRun, run_episode
+    from ccsbench_core.plugins import discover
+    from leaderboard import runner
     from leaderboard.scenarios import resolve
-    from leaderboard.store import config_hash
+    from leaderboard.store import Store
 
     played = render.play("random", "paper-v1", 4, belief="none")
-    scenario_set = resolve("paper-v1")
-    solver = SolverRun("random", "random", {}, {"stop_on_leak": True}, "0", "ccsbench-baselines")
-    task = EpisodeTask(
-        key=EpisodeKey("random", "paper-v1", scenario_set.hash, 4, 0),
-        solver=solver,
-        budget={},
-        config_name=scenario_set.config_name,
-        config_hash=config_hash(scenario_set.config),
-        realization=scenario_set.realizations[4].to_dict(),
-        seed_entropy=[int(v) for v in scenario_set.seed_sequence(4, 0).entropy],
-        deadline_seconds=120.0,
-        memory_mb=None,
-    )
-    row = run_episode(task)
+    solvers = runner.resolve_solvers(["random"], discover())
+    with Store(tmp_path / "results.sqlite") as store:
+        tasks = runner.plan(resolve("paper-v1"), solvers, runner.RunOptions(), store)
+    (task,) = [t for t in tasks if t.key.scenario_index == 4]
+    row = runner.run_episode(task)
     assert row.fault is None, row.fault_detail
     mine = played.episode.to_json_dict()
     assert row.trajectory["actions"] == mine["actions"]
