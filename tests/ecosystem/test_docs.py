@@ -87,3 +87,30 @@ def test_public_functions_have_docstrings(module):
                 if not m.startswith("_") and inspect.isfunction(member) and not inspect.getdoc(member)
             ]
     assert missing == []
+
+
+def _python_blocks(markdown: str) -> list[str]:
+    return re.findall(r"```python\n(.*?)```", markdown, flags=re.DOTALL)
+
+
+def test_tutorial_edit_applies_to_the_skeleton_and_passes_the_kit(tmp_path, monkeypatch):
+    """Step 4 of the tutorial, done by a program: the skeleton plus the two snippets passes the kit."""
+    from ccsbench_core.newsolver import write_skeleton
+    from ccsbench_core.testing import run_conformance
+
+    imports, body = _python_blocks((DOCS / "tutorial.md").read_text(encoding="utf-8"))[:2]
+    write_skeleton("tutorial-check", tmp_path / "plugin")
+    agent = tmp_path / "plugin" / "ccsbench_tutorial_check" / "agent.py"
+    text = agent.read_text(encoding="utf-8")
+    anchor_import = "from ccsbench_core.beliefs import BootstrapFilter, SIRFilter\n"
+    anchor_body = "        legal = list(self.pomdp.belief_actions(self.belief.particles))\n"
+    assert anchor_import in text and anchor_body in text, "the tutorial's anchors left the skeleton"
+    text = text.replace(anchor_import, anchor_import + imports).replace(anchor_body, anchor_body + body)
+    agent.write_text(text, encoding="utf-8")
+    monkeypatch.syspath_prepend(str(tmp_path / "plugin"))
+    plugin = importlib.import_module("ccsbench_tutorial_check.plugin")
+    results = run_conformance(
+        plugin.SOLVER, overrides={"particles": 20, "samples": 2}, gen_per_query=1, gen_allowance=20
+    )
+    assert [(r.check, r.status) for r in results if r.status == "failed"] == []
+    assert any(r.check.startswith("alarms") and r.status == "passed" for r in results)
