@@ -512,3 +512,11 @@ def test_bootstrap_rejects_an_all_terminal_belief(model: LightDark1D) -> None:
     assert all(model.is_terminal(p) for p in stopped.particles)
     with pytest.raises(ValueError, match="terminal"):
         bf.update(stopped, 1, 0.0, rng)
+
+
+def test_effective_sample_size_of_tiny_weights_does_not_underflow():
+    from ccsbench_core.beliefs.particles import effective_sample_size
+
+    assert effective_sample_size(np.full(20, 1e-170)) == pytest.approx(20.0)
+    assert effective_sample_size(np.array([1e-300, 0.0, 1e-300])) == pytest.approx(2.0)
+    assert effective_sample_size(np.zeros(5)) == 0.0

@@ -54,9 +54,11 @@ def low_variance_resample(weights: np.ndarray, n: int, rng: np.random.Generator)
 def effective_sample_size(weights: np.ndarray) -> float:
     """ESS = (Σ w_i)² / Σ w_i² (Kish); 0 when every weight is 0."""
     w = np.asarray(weights, dtype=float)
-    total = float(w.sum())
-    if total <= 0.0:
+    largest = float(w.max()) if w.size else 0.0
+    if largest <= 0.0:
         return 0.0
+    w = w / largest  # scale-free: tiny weights (1e-170) must not underflow in the squares
+    total = float(w.sum())
     # an elementwise sum, not BLAS ddot: large BLAS calls spawn threads that contend on a busy machine
     return total * total / float(np.square(w).sum())
 
