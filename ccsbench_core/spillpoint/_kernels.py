@@ -379,40 +379,24 @@ def level_tabulated(
 
 
 @njit(cache=True)
+def _workspace(n):
+    """Output arrays of :func:`fill_sequence` for a surface of n nodes (room for 2·n segments and lakes)."""
+    m = 2 * n
+    ints, floats = np.int64, np.float64
+    return (
+        np.empty(m, ints), np.empty(m, ints), np.empty(m, floats), np.empty(m, floats), np.empty(m, floats),
+        np.empty(m, floats), np.empty(m, floats), np.empty(m, ints), np.empty(m, ints), np.empty(m, ints),
+        np.empty(m, floats), np.empty(m, ints),
+    )  # fmt: skip
+
+
+@njit(cache=True)
 def capacity_batch(x, H, x_inj, out_capacity, out_side):
     """Pore capacity (area before any exit) and exit side of each surface (rows of H)."""
-    n = x.shape[0]
-    m = 2 * n
-    seg_a = np.empty(m, np.int64)
-    seg_b = np.empty(m, np.int64)
-    seg_top = np.empty(m)
-    seg_end = np.empty(m)
-    seg_area0 = np.empty(m)
-    seg_cum0 = np.empty(m)
-    seg_cum1 = np.empty(m)
-    seg_head = np.empty(m, np.int64)
-    lake_a = np.empty(m, np.int64)
-    lake_b = np.empty(m, np.int64)
-    lake_level = np.empty(m)
-    lake_parent = np.empty(m, np.int64)
+    workspace = _workspace(x.shape[0])
+    seg_cum1 = workspace[6]
     for row in range(H.shape[0]):
-        nseg, side = fill_sequence(
-            x,
-            H[row],
-            x_inj[row],
-            seg_a,
-            seg_b,
-            seg_top,
-            seg_end,
-            seg_area0,
-            seg_cum0,
-            seg_cum1,
-            seg_head,
-            lake_a,
-            lake_b,
-            lake_level,
-            lake_parent,
-        )
+        nseg, side = fill_sequence(x, H[row], x_inj[row], *workspace)
         out_capacity[row] = seg_cum1[nseg - 1]
         out_side[row] = side
 
@@ -423,39 +407,12 @@ def observe_batch(x, H, x_inj, areas, xq, out_capacity, out_side, out_top, out_t
 
     Fills out_capacity[row], out_side[row], out_top[row, q] (h at xq) and out_thickness[row, t, q].
     """
-    n = x.shape[0]
-    m = 2 * n
-    seg_a = np.empty(m, np.int64)
-    seg_b = np.empty(m, np.int64)
-    seg_top = np.empty(m)
-    seg_end = np.empty(m)
-    seg_area0 = np.empty(m)
-    seg_cum0 = np.empty(m)
-    seg_cum1 = np.empty(m)
-    seg_head = np.empty(m, np.int64)
-    lake_a = np.empty(m, np.int64)
-    lake_b = np.empty(m, np.int64)
-    lake_level = np.empty(m)
-    lake_parent = np.empty(m, np.int64)
+    workspace = _workspace(x.shape[0])
+    (seg_a, seg_b, seg_top, seg_end, seg_area0, seg_cum0, seg_cum1, seg_head,
+     lake_a, lake_b, lake_level, lake_parent) = workspace  # fmt: skip
     for row in range(H.shape[0]):
         h = H[row]
-        nseg, side = fill_sequence(
-            x,
-            h,
-            x_inj[row],
-            seg_a,
-            seg_b,
-            seg_top,
-            seg_end,
-            seg_area0,
-            seg_cum0,
-            seg_cum1,
-            seg_head,
-            lake_a,
-            lake_b,
-            lake_level,
-            lake_parent,
-        )
+        nseg, side = fill_sequence(x, h, x_inj[row], *workspace)
         out_capacity[row] = seg_cum1[nseg - 1]
         out_side[row] = side
         for q in range(xq.shape[0]):
@@ -484,36 +441,10 @@ def observe_batch(x, H, x_inj, areas, xq, out_capacity, out_side, out_top, out_t
 @njit(cache=True)
 def build(x, h, x_inj):
     """Fill sequence of one surface and injector, trimmed: (segment arrays..., lake arrays..., side)."""
-    m = 2 * x.shape[0]
-    seg_a = np.empty(m, np.int64)
-    seg_b = np.empty(m, np.int64)
-    seg_top = np.empty(m)
-    seg_end = np.empty(m)
-    seg_area0 = np.empty(m)
-    seg_cum0 = np.empty(m)
-    seg_cum1 = np.empty(m)
-    seg_head = np.empty(m, np.int64)
-    lake_a = np.empty(m, np.int64)
-    lake_b = np.empty(m, np.int64)
-    lake_level = np.empty(m)
-    lake_parent = np.empty(m, np.int64)
-    nseg, side = fill_sequence(
-        x,
-        h,
-        x_inj,
-        seg_a,
-        seg_b,
-        seg_top,
-        seg_end,
-        seg_area0,
-        seg_cum0,
-        seg_cum1,
-        seg_head,
-        lake_a,
-        lake_b,
-        lake_level,
-        lake_parent,
-    )
+    workspace = _workspace(x.shape[0])
+    (seg_a, seg_b, seg_top, seg_end, seg_area0, seg_cum0, seg_cum1, seg_head,
+     lake_a, lake_b, lake_level, lake_parent) = workspace  # fmt: skip
+    nseg, side = fill_sequence(x, h, x_inj, *workspace)
     n_lakes = 0
     for k in range(nseg):
         n_lakes = max(n_lakes, seg_head[k] + 1)
