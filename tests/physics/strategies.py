@@ -51,6 +51,13 @@ class Case:
     def height_scale(self) -> float:
         return float(max(np.abs(self.h).max(), 1e-300))
 
+    @property
+    def thickness_tol(self) -> float:
+        """Tolerance of a thickness at a point: 1e-12 of the heights plus what an ulp of x shifts on the
+        steepest segment (a point or lake end rounded by one ulp moves h by slope × ulp)."""
+        slope = float(np.max(np.abs(np.diff(self.h) / np.diff(self.x))))
+        return 1e-12 * self.height_scale + 8 * np.finfo(float).eps * float(np.abs(self.x).max()) * slope
+
 
 def _uniform(lo: float, hi: float) -> st.SearchStrategy[float]:
     return st.floats(lo, hi, allow_nan=False, allow_infinity=False)

@@ -115,7 +115,7 @@ def test_thickness_at_capacity_matches_the_reference_model(family, data):
     points = probe_points(data, case)
     got = fc.thickness(fc.pore_capacity, 1.0, points)
     want = ref.thickness_at_exit(case.x, case.h, case.x_inj, points)
-    np.testing.assert_allclose(got, want, rtol=0, atol=REL * case.height_scale)
+    np.testing.assert_allclose(got, want, rtol=0, atol=case.thickness_tol)
 
 
 @over_families
@@ -137,7 +137,7 @@ def test_porosity_scaling(family, data):
     np.testing.assert_allclose(
         fc.thickness(volume, rho, points),
         fc.thickness(volume / rho, 1.0, points),
-        atol=REL * case.height_scale,
+        atol=case.thickness_tol,
     )
 
 
@@ -164,13 +164,19 @@ def at_capacity(volume: float, fc: FillCurve, case: Case) -> bool:
     return abs(volume - fc.capacity(case.porosity)) <= 1e-9 * case.porosity * case.area_scale
 
 
+def visible(lakes: tuple[Lake, ...], area_scale: float) -> list[Lake]:
+    """Lakes larger than rounding: a lake of area ~1e-38 may vanish when h is perturbed by an ulp."""
+    return [lake for lake in lakes if lake.area > REL * area_scale]
+
+
 def _same_plume(
     a: Plume, b: Plume, area_scale: float, height_scale: float, shift: float = 0.0, boundary: bool = False
 ) -> None:
     assert close(a.trapped, b.trapped, area_scale) and close(a.exited, b.exited, area_scale)
     assert a.leak_side == b.leak_side or boundary
-    assert len(a.lakes) == len(b.lakes)
-    for la, lb in zip(a.lakes, b.lakes, strict=True):
+    lakes_a, lakes_b = visible(a.lakes, area_scale), visible(b.lakes, area_scale)
+    assert len(lakes_a) == len(lakes_b)
+    for la, lb in zip(lakes_a, lakes_b, strict=True):
         assert close(la.area, lb.area, area_scale)
         assert close(la.level + shift, lb.level, height_scale)
         assert la.full == lb.full or boundary
@@ -192,7 +198,7 @@ def test_adding_a_constant_to_h(family, data):
     a = fc.plume(volume, case.porosity)
     b = inject(case.x, shifted, case.x_inj, volume, case.porosity)
     _same_plume(a, b, case.porosity * area_scale, height_scale, shift, at_capacity(volume, fc, case))
-    for la, lb in zip(a.lakes, b.lakes, strict=True):
+    for la, lb in zip(visible(a.lakes, area_scale), visible(b.lakes, area_scale), strict=True):
         assert close(la.x_left, lb.x_left, case.x[-1] - case.x[0], 1e-9)
         assert close(la.x_right, lb.x_right, case.x[-1] - case.x[0], 1e-9)
     points = probe_points(data, case)
@@ -200,7 +206,7 @@ def test_adding_a_constant_to_h(family, data):
     np.testing.assert_allclose(
         fc.thickness(volume, case.porosity, points),
         moved.thickness(volume, case.porosity, points),
-        atol=REL * height_scale,
+        atol=case.thickness_tol + REL * abs(shift),
     )
 
 
@@ -246,8 +252,9 @@ def test_mirror_symmetry(family, data):
         assert (a.leak_side is None) == (b.leak_side is None)
     if a.leak_side is not None and b.leak_side is not None:
         assert {a.leak_side, b.leak_side} == {"left", "right"}
-    assert len(a.lakes) == len(b.lakes)
-    for la, lb in zip(a.lakes, reversed(b.lakes), strict=True):
+    lakes_a, lakes_b = visible(a.lakes, case.area_scale), visible(b.lakes, case.area_scale)
+    assert len(lakes_a) == len(lakes_b)
+    for la, lb in zip(lakes_a, reversed(lakes_b), strict=True):
         assert close(la.x_left, -lb.x_right, np.abs(case.x).max()) and close(
             la.x_right, -lb.x_left, np.abs(case.x).max()
         )
@@ -256,7 +263,7 @@ def test_mirror_symmetry(family, data):
     np.testing.assert_allclose(
         fc.thickness(volume, case.porosity, points),
         mirrored.thickness(volume, case.porosity, -points),
-        atol=REL * case.height_scale,
+        atol=case.thickness_tol,
     )
 
 
@@ -282,7 +289,7 @@ def test_refinement_invariance(family, data):
     np.testing.assert_allclose(
         fc.thickness(volume, case.porosity, points),
         fine.thickness(volume, case.porosity, points),
-        atol=REL * case.height_scale,
+        atol=case.thickness_tol,
     )
 
 
@@ -342,11 +349,11 @@ def test_observe_is_consistent_with_lakes(family, data):
         if wet:
             assert len(wet) == 1
             assert close(top, surface, case.height_scale)
-            assert close(thickness, top - wet[0].level, case.height_scale) and thickness > 0
+            assert close(thickness, top - wet[0].level, case.thickness_tol, 1.0) and thickness > 0
         else:
             assert (top, thickness) == (0.0, 0.0)
             assert type(top) is float and type(thickness) is float
-        assert close(float(t_kernel), thickness, case.height_scale)
+        assert close(float(t_kernel), thickness, case.thickness_tol, 1.0)
 
 
 @over_families
@@ -380,7 +387,7 @@ def test_monotone_in_volume(family, data):
         trapped, _ = fc.split(volume, case.porosity)
         thickness = fc.thickness(volume, case.porosity, points)
         assert trapped >= previous_trapped
-        assert np.all(thickness >= previous - REL * case.height_scale)
+        assert np.all(thickness >= previous - case.thickness_tol)
         previous_trapped, previous = trapped, thickness
 
 
@@ -482,7 +489,7 @@ def test_observe_batch_agrees_exactly_with_fill_curves(family, data):
         assert result.capacity[i] == fc.capacity(c.porosity)
         assert result.exit_side[i] == (-1 if fc.exit_side == "left" else 1)
         np.testing.assert_allclose(
-            result.top[i], fc.top_height(points), rtol=0, atol=4e-16 * rows[0].height_scale
+            result.top[i], fc.top_height(points), rtol=0, atol=4 * np.finfo(float).eps * rows[0].height_scale
         )
         for t, v in enumerate(volumes[i]):
             assert np.array_equal(result.thickness[i, t], fc.thickness(v, c.porosity, points))
