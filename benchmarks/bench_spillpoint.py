@@ -1,0 +1,124 @@
+"""Speed of the exact spillpoint physics, next to a baseline of the paper's optimizer-based method.
+
+pytest-benchmark numbers, never pass/fail gates; see ``benchmarks/README.md`` for how to run them.
+
+Workload: surfaces from the paper's prior (lobe ~ U(0.05, 0.25), center ~ U(0.05, 0.5), elev ~ U(0.05, 0.5),
+ρ ~ U(0.5, 1.5)) on the 51-node grid, injectors at the drill locations 0.1, ..., 0.9, seeded.
+
+* ``inject`` on a new surface: each call takes the next surface of a pool, so nothing is reused;
+* ``capacity`` on a new surface (the volumes-only path of the same segmentation and fill sequence);
+* a query on a known surface: ``FillCurve.split`` and ``FillCurve.thickness`` at the 7 sensors;
+* ``inject_batch`` over 10,000 surfaces (target >= 100,000 surfaces/s on one core);
+* the paper's method (``baseline_optimizer``) on a new surface (target: ``inject`` >= 500x faster).
+
+The derived figures (surfaces/s, speed-up over the baseline) are printed at the end of the run and stored in
+each benchmark's ``extra_info``.
+"""
+
+from __future__ import annotations
+
+import itertools
+
+import baseline_optimizer as baseline
+import numpy as np
+import pytest
+
+from ccsbench_core.spillpoint import DEFAULT_GRID, FillCurve, capacity, inject, inject_batch, paper_surfaces
+
+DRILL_LOCATIONS = np.arange(1, 10) / 10
+SENSORS = np.linspace(0.125, 0.875, 7)
+VOLUME = 0.05  # a mid-range cumulative volume: most paper surfaces are partly full at it
+BATCH = 10_000
+
+
+def prior_draws(n: int, seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(H, x_inj, porosity) for n surfaces of the paper's prior."""
+    rng = np.random.default_rng(seed)
+    params = np.column_stack(
+        [rng.uniform(0.05, 0.25, n), rng.uniform(0.05, 0.5, n), rng.uniform(0.05, 0.5, n)]
+    )
+    return paper_surfaces(params), rng.choice(DRILL_LOCATIONS, n), rng.uniform(0.5, 1.5, n)
+
+
+@pytest.fixture(scope="module")
+def pool():
+    """An endless supply of new (h, x_inj, porosity) triples, cycling over 2,000 distinct surfaces."""
+    H, x_inj, porosity = prior_draws(2_000, seed=1)
+    return itertools.cycle(list(zip(H, x_inj.tolist(), porosity.tolist(), strict=True)))
+
+
+def test_inject_new_surface(benchmark, pool, derived):
+    inject(DEFAULT_GRID, *next(pool)[:2], VOLUME, 1.0)  # warm up the compiled kernels
+
+    def new_surface():
+        h, x_inj, rho = next(pool)
+        return inject(DEFAULT_GRID, h, x_inj, VOLUME, rho)
+
+    benchmark(new_surface)
+    derived.record("inject", benchmark)
+
+
+def test_capacity_new_surface(benchmark, pool, derived):
+    capacity(DEFAULT_GRID, *next(pool))
+
+    def new_surface():
+        return capacity(DEFAULT_GRID, *next(pool))
+
+    benchmark(new_surface)
+    derived.record("capacity", benchmark)
+
+
+def test_fill_curve_query_known_surface(benchmark, derived):
+    H, x_inj, porosity = prior_draws(1, seed=2)
+    fc = FillCurve(DEFAULT_GRID, H[0], float(x_inj[0]))
+    rho = float(porosity[0])
+
+    def query():
+        return fc.split(VOLUME, rho), fc.thickness(VOLUME, rho, SENSORS)
+
+    query()
+    benchmark(query)
+    derived.record("query", benchmark)
+
+
+def test_inject_batch_10000_surfaces(benchmark, derived):
+    H, x_inj, porosity = prior_draws(BATCH, seed=3)
+    inject_batch(DEFAULT_GRID, H[:2], x_inj[:2], VOLUME, porosity[:2])
+    benchmark(inject_batch, DEFAULT_GRID, H, x_inj, VOLUME, porosity)
+    derived.record("inject_batch", benchmark, items=BATCH)
+
+
+def test_baseline_inject_new_surface(benchmark, pool, derived):
+    """The paper's method; before timing, check that it is the method we mean to compare against."""
+    derived.note(benchmark, _baseline_accuracy())
+
+    def new_surface():
+        h, x_inj, rho = next(pool)
+        return baseline.inject(DEFAULT_GRID, h, x_inj, VOLUME, rho)
+
+    new_surface()
+    benchmark(new_surface)
+    derived.record("baseline_inject", benchmark)
+
+
+def _baseline_accuracy(n: int = 60) -> dict[str, float]:
+    """How the paper's method differs from the exact physics on n surfaces × 9 drill locations: the
+    fraction of wrong capacities (its merge forgets upstream lakes) and the median relative error of its
+    polygon volume at half the capacity (its optimizer tolerance)."""
+    H, _, _ = prior_draws(n, seed=4)
+    wrong, errors = 0, []
+    for h in H:
+        for x_inj in DRILL_LOCATIONS:
+            exact = capacity(DEFAULT_GRID, h, x_inj, 1.0)
+            if abs(baseline.capacity(DEFAULT_GRID, h, x_inj, 1.0) - exact) > 1e-9 * max(exact, 1e-12):
+                wrong += 1
+            if exact > 0:
+                plume = baseline.inject(DEFAULT_GRID, h, x_inj, 0.5 * exact, 1.0)
+                errors.append(abs(plume.polygon_volume(1.0) - 0.5 * exact) / (0.5 * exact))
+    chain = paper_surfaces(np.array([[0.11, 0.24, 0.063]]))[0]
+    return {
+        "baseline_wrong_capacity_fraction": wrong / (n * len(DRILL_LOCATIONS)),
+        "baseline_median_polygon_volume_error": float(np.median(errors)),
+        "baseline_chain_capacity": baseline.capacity(DEFAULT_GRID, chain, 0.1, 1.0),
+        "exact_chain_capacity": capacity(DEFAULT_GRID, chain, 0.1, 1.0),
+    }
