@@ -322,12 +322,13 @@ def _agent_process(conn: Connection, setup: AgentSetup, sandbox: str) -> None:
     """A: lock the sandbox, cap the memory, build the agent and serve requests; never returns."""
     global _RESERVE
     try:
+        set_parent_death_signal()  # without a PID namespace: still dies with I, even in its own session
         if not sandbox.startswith("none"):
             _drop_capabilities()
             os.environ["TMPDIR"] = SCRATCH
         import faulthandler
 
-        faulthandler.enable(file=sys.stderr, all_threads=True)  # a segfault leaves its traceback
+        faulthandler.enable(file=2, all_threads=True)  # a segfault leaves its traceback in the capture
         if setup.memory_mb is not None:
             import resource
 

@@ -3,14 +3,19 @@
 Process layout (local executor)::
 
     main process ── owns the store, plans, writes one row per finished episode
-      └─ W environment workers (spawned, long-lived; hold the true states)
-           └─ one agent process per episode (from the worker's fork server; sees only actions and
-              observations; killed at the per-decision deadline)
+      └─ W environment workers (spawned, long-lived; hold the true states; die with the main process)
+           └─ one sandboxed agent process tree per episode (from the worker's fork server; sees only
+              actions and observations; killed at the per-decision deadline; see ``leaderboard.isolation``)
 
 With ``executor="dask"`` the environment workers are Dask workers (a LocalCluster when no scheduler
 address is given). Every episode's randomness comes from its scenario set's SeedSequence, so the results
 are identical whatever the executor or the number of workers. A worker that dies mid-episode costs that
 episode one retry; a second loss is recorded as the fault ``worker-lost``.
+
+Before any episode runs, :func:`execute` checks that the store's disk has room for the planned episodes;
+the store itself was proven writable when it was opened. A local run skips, just before dispatching it, an
+episode that another run on the same store has finished meanwhile. A solver whose plugin failed to load is
+recorded as ``plugin-broken`` episodes (replaced once the plugin loads again).
 """
 
 from __future__ import annotations
@@ -47,6 +52,8 @@ from leaderboard.store import Store, config_hash
 
 DEFAULT_DEADLINE_SECONDS = 300.0
 DEFAULT_MEMORY_MB = 4096
+#: Environment variable: "0" runs agents without the namespaces sandbox (debugging only).
+SANDBOX_ENV = "CCSBENCH_SANDBOX"
 _ACTION_TYPES = (Drill, Inject, Observe, Stop)
 
 
@@ -131,8 +138,9 @@ class RunOptions:
     """How to run: repetitions, budget, isolation limits, executor.
 
     ``hidden_paths``: files agent processes must not read, on top of the store's files and the
-    registered scenario sets (e.g. the ``--scenarios`` file); ``sandbox=False`` runs agents without the
-    namespaces sandbox (debugging only: a solver can then read and write whatever its user can).
+    registered scenario sets (e.g. the ``--scenarios`` file); ``sandbox=False`` (default: the environment
+    variable ``CCSBENCH_SANDBOX=0``) runs agents without the namespaces sandbox (debugging only: a solver
+    can then read and write whatever its user can, and children that leave its session may survive it).
     """
 
     repetitions: int = 1
@@ -144,7 +152,7 @@ class RunOptions:
     scheduler: str | None = None
     extra_plugins: tuple[str, ...] = ()
     hidden_paths: tuple[str, ...] = ()
-    sandbox: bool = True
+    sandbox: bool = field(default_factory=lambda: os.environ.get(SANDBOX_ENV, "1") != "0")
 
     def __post_init__(self) -> None:
         if not isinstance(self.repetitions, int) or self.repetitions < 1:
@@ -387,14 +395,15 @@ def run_local(
                 if message is not None and message[0] == "row":
                     yield message[1]
                     continue
-                detail = message[1] if message is not None else _death_of(worker)
+                if message is not None:  # run_episode itself raised: a bug of ccsbench, not bad luck
+                    yield lost_worker_row(task, message[1], fault="environment-error")
+                    continue
                 attempts[task.key] = attempts.get(task.key, 0) + 1
                 if attempts[task.key] >= 2:
-                    yield lost_worker_row(task, detail)
+                    yield lost_worker_row(task, _death_of(worker))
                 else:
                     pending.append(task)
-                if message is None:
-                    pool[i] = _Worker(ctx)
+                pool[i] = _Worker(ctx)
     finally:
         for worker in pool:
             worker.stop()

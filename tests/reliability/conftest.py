@@ -1,12 +1,12 @@
 """Fixtures of the reliability tests (helpers in ``tools.py``).
 
-Tests marked ``slow`` (the dev-v1 load run) run only with ``CCSBENCH_SLOW=1``.
+Tests marked ``slow`` (the dev-v1 load run) are off by default (the root ``addopts``); run them with
+``-m slow``.
 """
 
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 
 import pytest
@@ -14,15 +14,6 @@ import pytest
 from leaderboard.scenarios import generate
 
 from .tools import BASELINE_SOLVERS, SET_SIZE, Cli, run_args, stored_rows
-
-
-def pytest_collection_modifyitems(config, items):
-    if os.environ.get("CCSBENCH_SLOW") == "1":
-        return
-    skip = pytest.mark.skip(reason="slow: set CCSBENCH_SLOW=1 to run")
-    for item in items:
-        if "slow" in item.keywords:
-            item.add_marker(skip)
 
 
 @pytest.fixture(scope="session")

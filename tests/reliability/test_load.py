@@ -1,4 +1,4 @@
-"""Load: a ``dev-v1`` run of 8 cheap solvers with 2 workers (slow: run with ``CCSBENCH_SLOW=1``).
+"""Load: a ``dev-v1`` run of 8 cheap solvers with 2 workers (slow: off by default, run with ``-m slow``).
 
 Every episode is stored exactly once, nothing faults, and the main process's memory stays flat over the
 run. The figures (throughput, memory peak) come from ``benchmarks/bench_load.py`` and are recorded in

@@ -176,3 +176,21 @@ def test_leaderboard_shows_the_fault_counts(cli, fault_run, scenario_file):
     assert table.returncode == 0, table.stderr
     for kind in {k for k in EXPECTED.values() if k}:
         assert f"2 {kind}" in table.stdout
+
+
+#: Solvers of the run without the sandbox (CCSBENCH_SANDBOX=0): the fault kinds must not depend on it.
+UNSANDBOXED = ("hostile-good", "hostile-segfault", "hostile-sleep", "hostile-memory-at-once", "hostile-exit")
+
+
+def test_without_the_sandbox_faults_are_classified_the_same(cli, scenario_file, baseline, tmp_path):
+    db = tmp_path / "unsandboxed.sqlite"
+    args = run_args(scenario_file, db, UNSANDBOXED, "--workers", "2", "--deadline", DEADLINE)
+    result = cli.run(*args, "--memory-mb", MEMORY_MB, CCSBENCH_SANDBOX="0")
+    assert result.returncode == 0, result.stderr
+    rows = stored_rows(db)
+    assert len(rows) == 2 * len(UNSANDBOXED)
+    for (solver, index, _), row in rows.items():
+        assert row.fault == EXPECTED[solver], (solver, row.fault_detail[:300])
+        if row.ok:
+            assert row.machine["agent_sandbox"] == "none: disabled"
+            assert comparable(row) == comparable(baseline[("hostile-good", index, 0)])
