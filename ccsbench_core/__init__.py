@@ -1,4 +1,4 @@
-"""ccsbench core: the generic POMDP interface, exact spillpoint physics, the CCS POMDP, beliefs and metrics."""
+"""ccsbench core: the generic POMDP interface, exact spillpoint physics, the CCS POMDP, beliefs, metrics."""
 
 from importlib.metadata import PackageNotFoundError, version
 

@@ -10,6 +10,7 @@ agent for one episode.
 
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Hashable, Mapping
 from dataclasses import dataclass, field
@@ -83,14 +84,21 @@ class Parameter:
             if isinstance(value, str) and value.lower() in ("true", "false", "1", "0"):
                 return value.lower() in ("true", "1")
             raise ValueError(f"{name}: expected true or false, got {value!r}")
+        if self.kind in (int, float) and isinstance(value, int | float | str) and not isinstance(value, bool):
+            try:
+                as_float = float(value)
+            except (OverflowError, ValueError):  # ints beyond a double, or text that is no number
+                as_float = 0.0
+            if not math.isfinite(as_float):
+                raise ValueError(f"{name}: expected a finite number, got {value!r}")
         try:
             coerced = self.kind(value)
-        except (TypeError, ValueError):
+        except (TypeError, ValueError, OverflowError):
             raise ValueError(f"{name}: expected {self.kind.__name__}, got {value!r}") from None
         if self.kind is int and isinstance(value, float) and value != int(value):
             raise ValueError(f"{name}: expected an integer, got {value!r}")
-        if self.kind in (int, float) and not np.isfinite(coerced):
-            raise ValueError(f"{name}: expected a finite number, got {value!r}")
+        if self.kind is int and not -(2**63) <= coerced < 2**63:
+            raise ValueError(f"{name}: expected an integer in [-2**63, 2**63), got {value!r}")
         if self.choices is not None and coerced not in self.choices:
             raise ValueError(f"{name}: expected one of {list(self.choices)}, got {value!r}")
         if self.low is not None and coerced < self.low:

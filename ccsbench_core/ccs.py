@@ -286,7 +286,10 @@ class SpillpointPOMDP(POMDP[CCSState, Action, CCSObservation]):
         """The initial state (not drilled, nothing injected) of an explicit realization."""
         values = []
         for name, value in (("lobe", lobe), ("center", center), ("elev", elev), ("porosity", porosity)):
-            value = float(value)
+            try:
+                value = float(value)
+            except (TypeError, ValueError):
+                raise ValueError(f"{name}: expected a finite number, got {value!r}") from None
             if not math.isfinite(value):
                 raise ValueError(f"{name}: expected a finite number, got {value!r}")
             values.append(value)

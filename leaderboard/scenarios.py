@@ -140,6 +140,14 @@ def parse(document: Any, source: str = "scenario set") -> ScenarioSet:
     parsed = tuple(
         _realization(f"{source}: realizations[{i}]", r, config) for i, r in enumerate(realizations)
     )
+    first_with_seed: dict[int, int] = {}
+    for i, realization in enumerate(parsed):
+        j = first_with_seed.setdefault(realization.seed, i)
+        if j != i:
+            raise ValueError(
+                f"{source}: realizations[{i}].seed: duplicate of realizations[{j}].seed "
+                f"({realization.seed}); each scenario needs its own seed"
+            )
     return ScenarioSet(set_id, description, config_name, parsed, content_hash(document))
 
 
@@ -168,6 +176,20 @@ def _realization(where: str, item: Any, config: CCSConfig) -> Realization:
     return Realization(**values, seed=seed)
 
 
+class _DuplicateKeyError(Exception):
+    pass
+
+
+def _unique_keys(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    """JSON objects with a key given twice are ambiguous (json.loads would keep the last silently)."""
+    out: dict[str, Any] = {}
+    for key, value in pairs:
+        if key in out:
+            raise _DuplicateKeyError(key)
+        out[key] = value
+    return out
+
+
 def load_file(path: str | Path) -> ScenarioSet:
     """Load and validate a scenario-set JSON file."""
     path = Path(path)
@@ -176,9 +198,11 @@ def load_file(path: str | Path) -> ScenarioSet:
     except OSError as error:
         raise ValueError(f"--scenarios: cannot read {path}: {error.strerror}") from None
     try:
-        document = json.loads(text)
+        document = json.loads(text, object_pairs_hook=_unique_keys)
     except json.JSONDecodeError as error:
         raise ValueError(f"--scenarios: {path} is not valid JSON: {error}") from None
+    except _DuplicateKeyError as error:
+        raise ValueError(f"--scenarios: {path}: duplicate key {error.args[0]!r} in one object") from None
     return parse(document, source=str(path))
 
 

@@ -432,7 +432,11 @@ def observe_batch(
     ``volumes`` (shape (n, t) or (t,) shared), building each surface's fill sequence once."""
     x, H, x_inj, porosities = _batch_args(x, H, x_inj, porosities)
     n = H.shape[0]
-    volumes = np.asarray(volumes, dtype=np.float64)
+    volumes = np.atleast_1d(np.asarray(volumes, dtype=np.float64))
+    if volumes.ndim > 2 or (volumes.ndim == 2 and volumes.shape[0] != n):
+        raise ValueError(
+            f"volumes: expected a scalar, shape (t,) or shape ({n}, t), got shape {volumes.shape}"
+        )
     volumes = np.broadcast_to(volumes if volumes.ndim == 2 else volumes[None, :], (n, volumes.shape[-1]))
     if not np.all(np.isfinite(volumes)) or not np.all(volumes >= 0):
         raise ValueError("volumes: expected finite values >= 0")

@@ -87,7 +87,6 @@ def test_unknown_scenario_sets(run, scenarios, message):
     assert code == 2 and message in err and not db.exists()
 
 
-@pytest.mark.xfail(strict=True, reason="leaderboard.scenarios accepts duplicate keys and realizations")
 @pytest.mark.parametrize(
     "text",
     [
@@ -99,7 +98,6 @@ def test_unknown_scenario_sets(run, scenarios, message):
 def test_duplicates_in_scenario_files(tmp_path, text):
     path = tmp_path / "set.json"
     path.write_text(text)
-    # the parser directly: while this gap is open, the CLI would go on and run the episodes
     with pytest.raises(ValueError, match="duplicate"):
         load_file(path)
 

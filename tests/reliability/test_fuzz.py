@@ -14,7 +14,7 @@ import os
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from ccsbench_core import spillpoint
@@ -155,7 +155,6 @@ def test_solver_string_parser(text):
     )
 )
 def test_solver_parameters_resolve(overrides):
-    assume(not _known_int_overflow(overrides))
     resolved = only_value_error(SPEC.resolve, overrides)
     if resolved is not None:
         assert set(resolved) == set(SPEC.parameters)
@@ -169,20 +168,9 @@ def test_solver_string_to_validated_parameters(name, value):
     """The command-line path: text -> parse_solver -> SolverSpec.resolve."""
     parsed = only_value_error(parse_solver, f"fuzz-solver[{name}={value}]")
     if parsed is not None:
-        assume(not _known_int_overflow(parsed[1]))
         only_value_error(SPEC.resolve, parsed[1])
 
 
-def _known_int_overflow(overrides) -> bool:
-    """Known defect (see the xfail test below): a number beyond int64 for an int parameter escapes as
-    OverflowError/TypeError instead of ValueError. Left out here so that the rest stays fuzzed."""
-    value = overrides.get("depth")
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        return False
-    return not (math.isfinite(value) and -(2.0**63) <= value < 2.0**63)
-
-
-@pytest.mark.xfail(strict=True, reason="Parameter.validate lets OverflowError/TypeError escape for huge ints")
 @pytest.mark.parametrize("value", [float("inf"), 2.0**64, -(2**63) - 1, "1e999", "99999999999999999999"])
 def test_int_parameter_beyond_int64(value):
     overrides = parse_solver(f"fuzz-solver[depth={value}]")[1] if isinstance(value, str) else {"depth": value}
@@ -231,11 +219,9 @@ def test_inject_and_capacity(surface, x_inj, volume, porosity):
 def test_batch_entry_points(surface, x_inj, volumes, porosities, x_obs):
     x, h = surface
     only_value_error(spillpoint.inject_batch, x, h, x_inj, volumes, porosities)
-    assume(not isinstance(volumes, int | float))  # known defect: test_observe_batch_with_scalar_volumes
     only_value_error(spillpoint.observe_batch, x, h, x_inj, volumes, porosities, x_obs)
 
 
-@pytest.mark.xfail(strict=True, reason="observe_batch raises IndexError for scalar volumes")
 def test_observe_batch_with_scalar_volumes():
     only_value_error(spillpoint.observe_batch, GRID, GRID, 0.5, 0.0, 1.0, GRID)
 
@@ -253,7 +239,6 @@ actions = st.one_of(
 )
 
 
-@pytest.mark.xfail(strict=True, reason="state_from_realization lets float()'s TypeError escape for None")
 def test_pomdp_state_from_realization_of_a_wrong_type():
     only_value_error(POMDP.state_from_realization, 0.1, None, 0.2, 1.0)
 
