@@ -160,18 +160,15 @@ class Store:
 
     def _validate(self) -> None:
         """Schema version, tables and integrity, read through a read-only connection."""
-        try:
-            db = self._open_readonly()
-        except sqlite3.DatabaseError as error:
-            raise StoreError(self._unreadable(error)) from None
-        try:
-            version = db.execute("PRAGMA user_version").fetchone()[0]
-            tables = {r[0] for r in db.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
-            check = [r[0] for r in db.execute("PRAGMA quick_check(5)")]
-        except sqlite3.DatabaseError as error:
-            raise StoreError(self._unreadable(error)) from None
-        finally:
-            db.close()
+        for locking in (False, True):
+            try:
+                version, tables, check = self._inspect(locking)
+            except sqlite3.DatabaseError as error:
+                if locking or not self._being_written():
+                    raise StoreError(self._unreadable(error)) from None
+                continue  # another process is creating or writing the file: read again, with locks
+            if check == ["ok"] or locking or not self._being_written():
+                break
         if version > SCHEMA_VERSION:
             raise StoreError(
                 f"--db: {self.path} has schema version {version}, newer than this ccsbench's "
@@ -188,6 +185,21 @@ class Store:
                 f"({'; '.join(check)}); it was left untouched (restore a backup or use another --db)"
             )
 
+    def _inspect(self, locking: bool) -> tuple[int, set[str], list[str]]:
+        """(user_version, table names, quick_check result) of the file."""
+        db = self._open_readonly(locking)
+        try:
+            version = db.execute("PRAGMA user_version").fetchone()[0]
+            tables = {r[0] for r in db.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
+            check = [r[0] for r in db.execute("PRAGMA quick_check(5)")]
+        finally:
+            db.close()
+        return version, tables, check
+
+    def _being_written(self) -> bool:
+        base = self.path.resolve()
+        return any(base.with_name(base.name + suffix).exists() for suffix in ("-wal", "-journal"))
+
     def _unreadable(self, error: sqlite3.DatabaseError) -> str:
         if "unable to open" in str(error):
             return (
@@ -196,9 +208,9 @@ class Store:
             )
         return f"--db: {self.path} is not a ccsbench results database ({error}); it was left untouched"
 
-    def _open_readonly(self) -> sqlite3.Connection:
+    def _open_readonly(self, locking: bool = False) -> sqlite3.Connection:
         uri = f"file:{self.path.resolve()}?mode=ro"
-        if not self.files[1].exists():
+        if not locking and not self._being_written():
             # No WAL to read: open the file as immutable, so that SQLite creates no -wal/-shm files next
             # to it (a refused file is left exactly as it was found).
             return sqlite3.connect(uri + "&immutable=1", uri=True, timeout=60, isolation_level=None)

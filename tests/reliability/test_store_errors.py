@@ -174,3 +174,46 @@ def test_disk_already_full(tmp_path, scenarios):
     assert result.returncode == 2, result.stderr
     assert "--db: cannot write" in result.stderr and "full" in result.stderr
     assert "stored" not in result.stdout
+
+
+CONCURRENT_WRITER = """
+import sys, time
+from leaderboard.records import EpisodeKey, EpisodeRow
+from leaderboard.store import Store
+path, start = sys.argv[1], float(sys.argv[2])
+time.sleep(max(0.0, start - time.time()))
+stored = 0
+with Store(path) as store:
+    for index in range(10):
+        row = EpisodeRow(
+            key=EpisodeKey("random", "race-v1", "h", index, 0), solver_name="random", solver_version="1",
+            distribution="d", parameters={}, budget={}, ccsbench_version="0", pomdp_config={},
+            config_hash="c", seed=[index], metrics={"return": float(index)}, trajectory={}, fault=None,
+            fault_detail="", machine={}, started_at="t0", finished_at="t1", wall_seconds=1.0,
+        )
+        stored += store.add(row)
+print(stored)
+"""
+
+
+def test_many_processes_create_and_fill_one_new_database_at_once(tmp_path):
+    """Six processes open a database that does not exist yet at the same moment and store the same ten
+    episodes: every one of them succeeds, each episode is stored once, the file is sound."""
+    import time
+
+    db = tmp_path / "race.sqlite"
+    start = time.time() + 2.0
+    writers = [
+        subprocess.Popen(
+            [sys.executable, "-c", CONCURRENT_WRITER, str(db), str(start)], stdout=subprocess.PIPE, text=True
+        )
+        for _ in range(6)
+    ]
+    stored = [int(w.communicate(timeout=300)[0]) for w in writers]
+    assert all(w.returncode == 0 for w in writers)
+    assert sum(stored) == 10
+    with Store(db, readonly=True) as store:
+        assert store.count() == 10
+    connection = sqlite3.connect(db)
+    assert connection.execute("PRAGMA integrity_check").fetchone()[0] == "ok"
+    connection.close()
