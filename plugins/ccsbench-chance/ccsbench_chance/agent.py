@@ -73,7 +73,7 @@ PARAMETERS: dict[str, Parameter] = {
         float, 0.5, "share of a cpu_seconds budget given to the belief update", low=0.05, high=0.95
     ),
     "capacity_margin": Parameter(
-        float, 0.1, "fraction μ of every particle's capacity kept in reserve", low=0.0, high=0.9
+        float, 0.15, "fraction μ of every particle's capacity kept in reserve", low=0.0, high=0.9
     ),
     "risk_allocation": Parameter(
         str,
