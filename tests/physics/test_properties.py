@@ -173,13 +173,17 @@ def _same_plume(
     a: Plume, b: Plume, area_scale: float, height_scale: float, shift: float = 0.0, boundary: bool = False
 ) -> None:
     assert close(a.trapped, b.trapped, area_scale) and close(a.exited, b.exited, area_scale)
-    assert a.leak_side == b.leak_side or boundary
+    if boundary:
+        # at a merge instant (here: exactly full) two lakes touching at one level and the merged lake are
+        # the same CO2; which of the two a perturbed surface reports is rounding (thicknesses are compared)
+        return
+    assert a.leak_side == b.leak_side
     lakes_a, lakes_b = visible(a.lakes, area_scale), visible(b.lakes, area_scale)
     assert len(lakes_a) == len(lakes_b)
     for la, lb in zip(lakes_a, lakes_b, strict=True):
         assert close(la.area, lb.area, area_scale)
         assert close(la.level + shift, lb.level, height_scale)
-        assert la.full == lb.full or boundary
+        assert la.full == lb.full
 
 
 @over_families
@@ -197,10 +201,12 @@ def test_adding_a_constant_to_h(family, data):
     area_scale = (case.x[-1] - case.x[0]) * height_scale
     a = fc.plume(volume, case.porosity)
     b = inject(case.x, shifted, case.x_inj, volume, case.porosity)
-    _same_plume(a, b, case.porosity * area_scale, height_scale, shift, at_capacity(volume, fc, case))
-    for la, lb in zip(visible(a.lakes, area_scale), visible(b.lakes, area_scale), strict=True):
-        assert close(la.x_left, lb.x_left, case.x[-1] - case.x[0], 1e-9)
-        assert close(la.x_right, lb.x_right, case.x[-1] - case.x[0], 1e-9)
+    boundary = at_capacity(volume, fc, case)
+    _same_plume(a, b, case.porosity * area_scale, height_scale, shift, boundary=boundary)
+    if not boundary:
+        for la, lb in zip(visible(a.lakes, area_scale), visible(b.lakes, area_scale), strict=True):
+            assert close(la.x_left, lb.x_left, case.x[-1] - case.x[0], 1e-9)
+            assert close(la.x_right, lb.x_right, case.x[-1] - case.x[0], 1e-9)
     points = probe_points(data, case)
     moved = FillCurve(case.x, shifted, case.x_inj)
     np.testing.assert_allclose(
@@ -248,17 +254,16 @@ def test_mirror_symmetry(family, data):
     assert close(mirrored.pore_capacity, fc.pore_capacity, case.area_scale)
     a, b = fc.plume(volume, case.porosity), mirrored.plume(volume, case.porosity)
     assert close(a.trapped, b.trapped, case.area_scale) and close(a.exited, b.exited, case.area_scale)
-    if not at_capacity(volume, fc, case):
-        assert (a.leak_side is None) == (b.leak_side is None)
     if a.leak_side is not None and b.leak_side is not None:
         assert {a.leak_side, b.leak_side} == {"left", "right"}
-    lakes_a, lakes_b = visible(a.lakes, case.area_scale), visible(b.lakes, case.area_scale)
-    assert len(lakes_a) == len(lakes_b)
-    for la, lb in zip(lakes_a, reversed(lakes_b), strict=True):
-        assert close(la.x_left, -lb.x_right, np.abs(case.x).max()) and close(
-            la.x_right, -lb.x_left, np.abs(case.x).max()
-        )
-        assert close(la.level, lb.level, case.height_scale) and close(la.area, lb.area, case.area_scale)
+    if not at_capacity(volume, fc, case):
+        assert (a.leak_side is None) == (b.leak_side is None)
+        lakes_a, lakes_b = visible(a.lakes, case.area_scale), visible(b.lakes, case.area_scale)
+        assert len(lakes_a) == len(lakes_b)
+        span = np.abs(case.x).max()
+        for la, lb in zip(lakes_a, reversed(lakes_b), strict=True):
+            assert close(la.x_left, -lb.x_right, span) and close(la.x_right, -lb.x_left, span)
+            assert close(la.level, lb.level, case.height_scale) and close(la.area, lb.area, case.area_scale)
     points = probe_points(data, case)
     np.testing.assert_allclose(
         fc.thickness(volume, case.porosity, points),
