@@ -240,14 +240,15 @@ def agent_main(conn: Connection, setup: AgentSetup) -> None:
         _init_main(conn, setup, output_w, status_w, sandbox)
     os.close(output_w)
     os.close(status_w)
-    tail, rusage = _capture(output_r, pid)
-    raw = os.read(status_r, 64).decode() or "-1"
-    _send(conn, ["exit", _describe_status(int(raw), rusage.ru_maxrss, tail)])
+    tail, init_status, rusage = _capture(output_r, pid)
+    raw = os.read(status_r, 64).decode()  # A's wait status as I saw it; empty if I itself was killed
+    _send(conn, ["exit", _describe_status(int(raw) if raw else init_status, rusage.ru_maxrss, tail)])
     os._exit(0)
 
 
-def _capture(output_r: int, pid: int) -> tuple[str, Any]:
-    """Read the agent's output until I ends, keeping the last OUTPUT_TAIL_BYTES; reap I."""
+def _capture(output_r: int, pid: int) -> tuple[str, int, Any]:
+    """Read the agent's output until I ends, keeping the last OUTPUT_TAIL_BYTES; reap I and return
+    (output tail, I's wait status, I's resource usage including the agent's)."""
     tail = bytearray()
     pidfd = os.pidfd_open(pid) if hasattr(os, "pidfd_open") else None
     watched = [output_r] + ([pidfd] if pidfd is not None else [])
@@ -265,8 +266,8 @@ def _capture(output_r: int, pid: int) -> tuple[str, Any]:
         if not chunk:
             break
         tail = (tail + chunk)[-OUTPUT_TAIL_BYTES:]
-    _, _, rusage = os.wait4(pid, 0)
-    return tail.decode(errors="replace"), rusage
+    _, status, rusage = os.wait4(pid, 0)
+    return tail.decode(errors="replace"), status, rusage
 
 
 def _ended(pid: int, pidfd: int | None, ready: list[int]) -> bool:
@@ -277,8 +278,6 @@ def _ended(pid: int, pidfd: int | None, ready: list[int]) -> bool:
 
 def _describe_status(status: int, maxrss_kb: int, tail: str) -> dict[str, Any]:
     report: dict[str, Any] = {"code": None, "signal": None, "maxrss_kb": int(maxrss_kb), "output": tail}
-    if status < 0:
-        return report
     if os.WIFSIGNALED(status):
         number = os.WTERMSIG(status)
         report["signal"] = signal.Signals(number).name if number in signal.valid_signals() else str(number)
@@ -304,11 +303,9 @@ def _init_main(conn: Connection, setup: AgentSetup, output_w: int, status_w: int
             os.close(status_w)
             _agent_process(conn, setup, sandbox)
         conn.close()
-        status = -1
         while True:  # reap orphans re-parented to us until the agent itself ends
-            pid, value = os.waitpid(-1, 0)
+            pid, status = os.waitpid(-1, 0)
             if pid == agent:
-                status = value
                 break
         os.write(status_w, str(status).encode())
     finally:
