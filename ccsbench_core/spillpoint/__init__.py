@@ -276,7 +276,11 @@ class FillCurve:
         return _porosity(porosity) * self.pore_capacity
 
     def split(self, volume: float, porosity: float) -> tuple[float, float]:
-        """(trapped, exited) CO2 volumes; trapped + exited == volume exactly."""
+        """(trapped, exited) CO2 volumes; trapped + exited == volume exactly.
+
+        The planners' hot path: no argument checks (volume >= 0 and porosity > 0 are the caller's to ensure;
+        :func:`inject` and :meth:`plume` validate).
+        """
         trapped = min(volume, porosity * self.pore_capacity)
         return trapped, volume - trapped
 

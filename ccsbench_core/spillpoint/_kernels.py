@@ -318,6 +318,8 @@ def level_direct(x, h, area, nseg, seg_a, seg_b, seg_top, seg_end, seg_area0, se
     k = active_segment(area, nseg, seg_cum1)
     if k >= nseg:
         return nseg - 1, seg_end[nseg - 1]
+    if area >= seg_cum1[k]:  # exactly full: the spill level itself, not a rounding of it
+        return k, seg_end[k]
     target = seg_area0[k] + (area - seg_cum0[k])
     return k, invert_area(x, h, seg_a[k], seg_b[k], seg_end[k], seg_top[k], target)
 
@@ -362,6 +364,8 @@ def level_tabulated(
     k = active_segment(area, nseg, seg_cum1)
     if k >= nseg:
         return nseg - 1, seg_end[nseg - 1]
+    if area >= seg_cum1[k]:  # exactly full: the spill level itself, not a rounding of it
+        return k, seg_end[k]
     target = seg_area0[k] + (area - seg_cum0[k])
     lo = offsets[k]
     hi = offsets[k + 1] - 1
