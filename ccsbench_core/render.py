@@ -343,7 +343,8 @@ def draw_frame(ax: Axes, frame: Frame, title: bool = True, note: bool = True) ->
         )  # fmt: skip
 
 
-def _legend_handles(with_belief: bool) -> list[Line2D]:
+def legend_handles(with_belief: bool) -> list[Line2D]:
+    """Legend entries of :func:`draw_frame` (top surface, CO2, injector, sensor, belief particles)."""
     handles = [
         Line2D([], [], color=SURFACE_COLOR, lw=1.8, label="top surface"),
         Line2D([], [], color=CO2_COLOR, lw=6, label="CO2"),
@@ -360,7 +361,7 @@ def frame_figure(frame: Frame, size: tuple[float, float] = (7.0, 3.6)) -> Figure
     fig = Figure(figsize=size, layout="constrained")
     ax = fig.subplots()
     draw_frame(ax, frame)
-    handles = _legend_handles(frame.belief is not None)
+    handles = legend_handles(frame.belief is not None)
     fig.legend(handles=handles, loc="outside lower center", ncols=len(handles), fontsize=7, frameon=False)
     return fig
 
@@ -578,7 +579,7 @@ def belief_comparison_figure(
             f"({panel.n_unique} distinct of {panel.n_particles} particles)",
             fontsize=9,
         )
-    fig.legend(handles=_legend_handles(True), loc="outside lower center", ncols=5, fontsize=8)
+    fig.legend(handles=legend_handles(True), loc="outside lower center", ncols=5, fontsize=8)
     return fig
 
 

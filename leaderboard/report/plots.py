@@ -27,7 +27,7 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.ticker import MaxNLocator
 
-from ccsbench_core import spillpoint
+from ccsbench_core import render
 from leaderboard.ranking import Ranking
 from leaderboard.records import EpisodeRow
 
@@ -290,83 +290,18 @@ def co2_over_steps(
 # episode pictures
 
 
-@dataclass(frozen=True)
-class EpisodePicture:
-    """What one episode picture shows, computed from a row (no plotting here)."""
-
-    scenario: int
-    x: np.ndarray
-    h: np.ndarray
-    x_inj: float | None
-    plume: spillpoint.Plume | None
-    sensors: tuple[float, ...]
+def final_frame(row: EpisodeRow) -> render.Frame:
+    """The last frame of a completed episode, exactly as ``ccsbench render`` draws it (surface, plume from
+    the exact physics at the final injected volume, injector, the sensors of the last step)."""
+    return render.trajectory_frames(row.scenario, row.trajectory, row.pomdp_config)[-1]
 
 
-def picture_of(row: EpisodeRow) -> EpisodePicture:
-    """Surface, final plume, injector and sensor locations of a completed episode.
-
-    The surface is ``paper_surface(lobe, center, elev)`` on the config's grid (``grid_nodes``, default
-    51), the plume ``inject(x, h, x_inj, V, porosity)`` with V the final injected volume of the trajectory.
-    """
-    params = row.scenario
-    nodes = int(row.pomdp_config.get("grid_nodes", spillpoint.DEFAULT_GRID.shape[0]))
-    x, h = spillpoint.paper_surface(
-        params["lobe"], params["center"], params["elev"], np.linspace(0.0, 1.0, nodes)
-    )
-    actions = row.trajectory.get("actions") or []
-    drills = [a["x"] for a in actions if isinstance(a, dict) and a.get("type") == "Drill"]
-    x_inj = float(drills[0]) if drills else None
-    sensors = sorted(
-        {
-            float(v)
-            for a in actions
-            if isinstance(a, dict) and a.get("type") == "Observe"
-            for v in a.get("locations", ())
-        }
-    )
-    records = _records(row)
-    volume = float(records[-1].get("injected", 0.0)) if records else 0.0
-    plume = None
-    if x_inj is not None:
-        plume = spillpoint.inject(x, h, x_inj, volume, float(params["porosity"]))
-    return EpisodePicture(row.key.scenario_index, x, h, x_inj, plume, tuple(sensors))
-
-
-def _picture_panel(ax: Axes, picture: EpisodePicture) -> None:
-    x, h = picture.x, picture.h
-    ax.plot(x, h, color="#444444", lw=1.2)
-    top = float(h.max())
-    span = top - float(h.min()) or 1.0
-    if picture.plume is not None:
-        for lake in picture.plume.lakes:
-            inside = x[(x > lake.x_left) & (x < lake.x_right)]
-            xs = np.concatenate(([lake.x_left], inside, [lake.x_right]))
-            hs = np.interp(xs, x, h)
-            ax.fill_between(xs, lake.level, hs, where=hs >= lake.level, color="#2a9d8f", alpha=0.8, lw=0)
-    if picture.x_inj is not None:
-        surface = float(np.interp(picture.x_inj, x, h))
-        ax.vlines(picture.x_inj, surface, top + 0.15 * span, color="black", lw=1.5)
-        ax.plot(picture.x_inj, surface, marker="v", color="black", ms=6)
-    if picture.sensors:
-        sensors = np.asarray(picture.sensors)
-        ax.plot(sensors, np.interp(sensors, x, h), "o", mfc="none", color="#e76f51", ms=5)
-    ax.set_ylim(float(h.min()) - 0.05 * span, top + 0.2 * span)
-    ax.set_xlim(0.0, 1.0)
-    title = f"scenario {picture.scenario}"
-    if picture.plume is not None:
-        title += f": trapped {picture.plume.trapped:.3f}, exited {picture.plume.exited:.3f}"
-    ax.set_title(
-        title, fontsize=8, color="#b00020" if picture.plume and picture.plume.exited > 0 else "black"
-    )
-    ax.tick_params(labelsize=7)
-
-
-_PICTURE_LEGEND = (
-    ("top surface", {"color": "#444444"}),
-    ("CO2", {"color": "#2a9d8f", "lw": 6}),
-    ("injector", {"color": "black", "marker": "v", "ls": "none"}),
-    ("sensors", {"color": "#e76f51", "marker": "o", "mfc": "none", "ls": "none"}),
-)
+def _picture_panel(ax: Axes, scenario: int, frame: render.Frame) -> None:
+    render.draw_frame(ax, frame, title=False, note=False)
+    ax.set_xlabel("")
+    ax.set_ylabel("")
+    title = f"scenario {scenario}: trapped {frame.trapped:.3f}, exited {frame.exited:.3f}"
+    ax.set_title(title, fontsize=8, color="#b00020" if frame.exited > 0 else "black")
 
 
 def episode_pictures(
@@ -379,18 +314,18 @@ def episode_pictures(
         return []
     top = ranking.entries[0].solver
     episodes = episode_rows(ranking, rows)[top]
-    pictures = [picture_of(episodes[s]) for s in sorted(episodes)]
-    legend = [Line2D([], [], label=label, **style) for label, style in _PICTURE_LEGEND]
+    pictures = [(s, final_frame(episodes[s])) for s in sorted(episodes)]
+    legend = render.legend_handles(with_belief=False)
     images = []
     for part in _chunks(pictures, panels_per_image):
         fig, axes = _grid(len(part), (3.0, 2.2))
-        for ax, picture in zip(axes, part, strict=True):
-            _picture_panel(ax, picture)
+        for ax, (scenario, frame) in zip(axes, part, strict=True):
+            _picture_panel(ax, scenario, frame)
         fig.suptitle(f"Final state of every episode of {top}", fontsize=10)
         fig.legend(
             handles=legend, loc="upper center", bbox_to_anchor=(0.5, 0.97), ncols=4, fontsize=8, frameon=False
         )
-        names = ", ".join(str(p.scenario) for p in part)
+        names = ", ".join(str(scenario) for scenario, _ in part)
         alt = (
             f"Episode pictures of {top} for scenarios {names}: top surface, CO2 lakes at the end of the "
             "episode, injector position and sensor locations"

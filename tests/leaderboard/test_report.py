@@ -239,15 +239,13 @@ def test_write_all_writes_the_four_files(tmp_path, rows):
 def test_episode_picture_reproduces_the_stored_final_state(rows, ranking):
     top = ranking.entries[0].solver
     for row in (r for r in rows if r.key.solver == top and ranking.selects(r)):
-        picture = plots.picture_of(row)
-        drill_x = SOLVERS[top][0]
-        assert picture.x_inj == drill_x
-        assert picture.plume.trapped == pytest.approx(row.metrics["trapped"], abs=1e-12)
-        assert picture.plume.exited == pytest.approx(row.metrics["exited"], abs=1e-12)
-        locations = {
-            loc for a in row.trajectory["actions"] if a["type"] == "Observe" for loc in a["locations"]
-        }
-        assert set(picture.sensors) == locations
+        frame = plots.final_frame(row)
+        assert frame.x_inj == SOLVERS[top][0]
+        assert frame.plume.trapped == pytest.approx(row.metrics["trapped"], abs=1e-12)
+        assert frame.plume.exited == pytest.approx(row.metrics["exited"], abs=1e-12)
+        last = row.trajectory["actions"][-1]
+        expected = set(last["locations"]) if last["type"] == "Observe" else set()
+        assert {loc for loc, _, _ in frame.sensors} == expected
 
 
 def test_small_multiples_are_split_into_images(rows, ranking):
