@@ -73,9 +73,7 @@ def _configure_solvers(parser: argparse.ArgumentParser) -> None:
     fmt = parser.add_mutually_exclusive_group()
     fmt.add_argument("--plain", action="store_true", help="plain text even if rich is installed")
     fmt.add_argument("--json", action="store_true", help="machine-readable JSON")
-    parser.add_argument(
-        "-v", "--verbose", action="store_true", help="show tracebacks of broken plugins"
-    )
+    parser.add_argument("-v", "--verbose", action="store_true", help="show tracebacks of broken plugins")
 
 
 def solver_rows(registry: Registry) -> list[dict[str, str]]:
@@ -145,10 +143,7 @@ def _show_solver(registry: Registry, args: argparse.Namespace) -> int:
         return 0
     dist = _dist(entry.distribution, entry.distribution_version)
     print(f"{spec.name} {spec.version} ({dist}): {spec.description}")
-    rows = [
-        [n, p.kind.__name__, repr(resolved[n]), _accepted(p), p.doc]
-        for n, p in spec.parameters.items()
-    ]
+    rows = [[n, p.kind.__name__, repr(resolved[n]), _accepted(p), p.doc] for n, p in spec.parameters.items()]
     columns = ("parameter", "type", "value", "accepted", "meaning")
     _print_table(columns, rows, args.plain, None)
     return 0

@@ -153,9 +153,7 @@ class Duplicate:
 
     def describe(self) -> str:
         """One line naming every distribution that offers the name."""
-        who = ", ".join(
-            _provenance(e.distribution, e.distribution_version, e.plugin) for e in self.entries
-        )
+        who = ", ".join(_provenance(e.distribution, e.distribution_version, e.plugin) for e in self.entries)
         return f"solver {self.name!r} is offered by {who}"
 
 
@@ -277,8 +275,7 @@ def _load_source(pm: pluggy.PluginManager, source: PluginSource, registry: Regis
         )
         return
     registry.entries.extend(
-        SolverEntry(spec, source.name, source.distribution, source.distribution_version)
-        for spec in specs
+        SolverEntry(spec, source.name, source.distribution, source.distribution_version) for spec in specs
     )
 
 
@@ -383,9 +380,7 @@ def _split_items(body: str, text: str, offset: int) -> list[tuple[int, str]]:
         elif ch in "'\"":
             quote = ch
         elif ch in "[]":
-            raise ValueError(
-                f"solver: unbalanced brackets in {text!r}: unexpected {ch!r} at {offset + i}"
-            )
+            raise ValueError(f"solver: unbalanced brackets in {text!r}: unexpected {ch!r} at {offset + i}")
         elif ch == ",":
             items.append((offset + start, body[start:i]))
             start = i + 1
@@ -404,9 +399,7 @@ def _parse_items(items: list[tuple[int, str]], text: str) -> dict[str, int | flo
         key, eq, value = item.partition("=")
         key, value = key.strip(), value.strip()
         if not eq:
-            raise ValueError(
-                f"solver: missing '=' in {item.strip()!r} at position {pos} in {text!r}"
-            )
+            raise ValueError(f"solver: missing '=' in {item.strip()!r} at position {pos} in {text!r}")
         if not key:
             raise ValueError(f"solver: empty key in {item.strip()!r} at position {pos} in {text!r}")
         if not _KEY_RE.fullmatch(key):
@@ -438,12 +431,7 @@ def _format_value(value: Any) -> str:
     text = str(value)
     if "'" in text and '"' in text:
         raise ValueError(f"overrides: cannot quote a value holding both kinds of quotes: {text!r}")
-    if (
-        not text
-        or text != text.strip()
-        or parse_value(text) != text
-        or any(c in text for c in ",[]='\"")
-    ):
+    if not text or text != text.strip() or parse_value(text) != text or any(c in text for c in ",[]='\""):
         quote = "'" if "'" not in text else '"'
         return f"{quote}{text}{quote}"
     return text

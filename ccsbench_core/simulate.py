@@ -184,9 +184,7 @@ class _Recorder:
         self.actions.append(action)
         return action
 
-    def timed_observe(
-        self, agent: Agent, action: Hashable, observation: Hashable, reward: float
-    ) -> None:
+    def timed_observe(self, agent: Agent, action: Hashable, observation: Hashable, reward: float) -> None:
         self.observations.append(observation)
         self.rewards.append(reward)
         wall, cpu = time.perf_counter(), time.process_time()

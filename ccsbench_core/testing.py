@@ -103,9 +103,7 @@ def _make_ccs() -> POMDP:
 
 def ccs_leak_alarm(observation: Hashable) -> bool:
     """A CCS observation in which a leak sensor fired."""
-    return bool(
-        getattr(observation, "leak_left", False) or getattr(observation, "leak_right", False)
-    )
+    return bool(getattr(observation, "leak_left", False) or getattr(observation, "leak_right", False))
 
 
 #: Realizations (lobe, center, elev, porosity) inside the paper's prior where the best drill
@@ -509,9 +507,7 @@ def _bind(check: Callable[[Problem], str], problem: Problem) -> Callable[[], str
     return lambda: check(problem)
 
 
-def _same_actions(
-    expected: Sequence[Hashable], got: Sequence[Hashable], what: str, problem: Problem
-) -> None:
+def _same_actions(expected: Sequence[Hashable], got: Sequence[Hashable], what: str, problem: Problem) -> None:
     for t, (a, b) in enumerate(zip(expected, got, strict=False)):
         if a != b:
             raise ConformanceError(

@@ -50,9 +50,7 @@ def _raise():
 def registry(monkeypatch):
     reg = discover(
         [
-            PluginSource.from_object(
-                "a", _plugin([_spec("alpha"), _spec("twin")]), "dist-a", "1.2"
-            ),
+            PluginSource.from_object("a", _plugin([_spec("alpha"), _spec("twin")]), "dist-a", "1.2"),
             PluginSource.from_object("b", _plugin([_spec("twin", "2.0")]), "dist-b", "0.3"),
             PluginSource("chance", _raise, "ccsbench-chance", "0.1", "ccsbench_chance.plugin"),
         ],
@@ -176,9 +174,7 @@ def test_registered_subcommand_is_loaded_lazily(monkeypatch, capsys):
     assert main(["--help"]) == 0
     assert "ghost" in capsys.readouterr().out
     assert main(["broken"]) == 1
-    assert "ccsbench broken: unavailable: No module named 'ccsbench_no_such_cli'" in (
-        capsys.readouterr().err
-    )
+    assert "ccsbench broken: unavailable: No module named 'ccsbench_no_such_cli'" in (capsys.readouterr().err)
     with pytest.raises(ValueError, match="'count' is already registered"):
         register_subcommand(Subcommand("count", "again", run=run))
 

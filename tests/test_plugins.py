@@ -61,9 +61,7 @@ def _failing_import() -> object:
 
 
 def test_direct_registration_lists_solvers_with_provenance():
-    reg = discover(
-        [_source("p", _plugin([_spec("a"), _spec("b")]), "dist-p", "2.1")], entry_points=False
-    )
+    reg = discover([_source("p", _plugin([_spec("a"), _spec("b")]), "dist-p", "2.1")], entry_points=False)
     assert sorted(reg.solvers) == ["a", "b"]
     entry = reg.get("a")
     assert (entry.distribution, entry.distribution_version, entry.plugin) == ("dist-p", "2.1", "p")
@@ -169,12 +167,8 @@ def test_unknown_solver_lists_known_names():
 
 def test_entry_points_are_loaded_and_failures_are_guarded(monkeypatch):
     fake = [
-        metadata.EntryPoint(
-            "missing", "ccsbench_no_such_module_for_tests", plugins.ENTRY_POINT_GROUP
-        ),
-        metadata.EntryPoint(
-            "attr", "ccsbench_core.plugins:no_such_attribute", plugins.ENTRY_POINT_GROUP
-        ),
+        metadata.EntryPoint("missing", "ccsbench_no_such_module_for_tests", plugins.ENTRY_POINT_GROUP),
+        metadata.EntryPoint("attr", "ccsbench_core.plugins:no_such_attribute", plugins.ENTRY_POINT_GROUP),
     ]
     monkeypatch.setattr(plugins.metadata, "entry_points", lambda group: fake)
     reg = discover({"good": _plugin([_spec("fine")])})
