@@ -342,6 +342,8 @@ class FillCurve:
         if area <= 0.0:
             return None
         x_left, x_right = _wetted_interval(self.x, self.h, int(a), int(b), float(level))
+        if x_right <= x_left:  # narrower than the resolution of x (e.g. a subnormal volume): nothing to show
+            return None
         return Lake(x_left, x_right, float(level), area, full)
 
 
