@@ -520,3 +520,13 @@ def test_effective_sample_size_of_tiny_weights_does_not_underflow():
     assert effective_sample_size(np.full(20, 1e-170)) == pytest.approx(20.0)
     assert effective_sample_size(np.array([1e-300, 0.0, 1e-300])) == pytest.approx(2.0)
     assert effective_sample_size(np.zeros(5)) == 0.0
+
+
+def test_sir_or_bootstrap_picks_by_model_and_halves_the_decision_budget():
+    from ccsbench_core.beliefs import BootstrapFilter, SIRFilter, sir_or_bootstrap
+    from ccsbench_core.models import LightDark1D, Tiger
+
+    assert isinstance(sir_or_bootstrap(Tiger(), 50, 20, 60.0, 4.0), BootstrapFilter)
+    sir = sir_or_bootstrap(LightDark1D(), 50, 20, 60.0, 4.0)
+    assert isinstance(sir, SIRFilter) and sir.max_cpu_seconds == 2.0
+    assert sir_or_bootstrap(LightDark1D(), 50, 20, 60.0).max_cpu_seconds == 60.0

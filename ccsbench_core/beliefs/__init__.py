@@ -7,7 +7,8 @@
 * :class:`SIRFilter`: the paper's sequential importance resampling over θ of a ReplayModel.
 * :func:`low_variance_resample`: ParticleFilters.jl's low-variance (systematic) resampling.
 
-Both filters offer ``initial_belief(rng)`` and ``update(belief, action, observation, rng)``.
+Both filters offer ``initial_belief(rng)`` and ``update(belief, action, observation, rng)``
+(:class:`BeliefUpdater`); :func:`sir_or_bootstrap` picks SIR for a ReplayModel, else bootstrap.
 """
 
 from ccsbench_core.beliefs.bootstrap import BootstrapFilter
@@ -20,8 +21,10 @@ from ccsbench_core.beliefs.particles import (
 )
 from ccsbench_core.beliefs.recovery import prior_refill
 from ccsbench_core.beliefs.sir import SIRFilter
+from ccsbench_core.beliefs.updater import BeliefUpdater, sir_or_bootstrap
 
 __all__ = [
+    "BeliefUpdater",
     "BootstrapFilter",
     "ParticleBelief",
     "SIRFilter",
@@ -30,4 +33,5 @@ __all__ = [
     "low_variance_resample",
     "normalised_log_weights",
     "prior_refill",
+    "sir_or_bootstrap",
 ]

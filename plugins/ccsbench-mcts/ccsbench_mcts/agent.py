@@ -19,28 +19,14 @@ from __future__ import annotations
 
 import time
 from collections.abc import Hashable
-from typing import Any, Protocol
+from typing import Any
 
 import numpy as np
 
 from ccsbench_core.agent import Agent, Budget
-from ccsbench_core.beliefs import ParticleBelief
+from ccsbench_core.beliefs import BeliefUpdater
 from ccsbench_core.pomdp import POMDP
 from ccsbench_mcts.uct import UCT
-
-
-class BeliefUpdater(Protocol):
-    """What the agent needs from a belief updater (both ccsbench filters qualify)."""
-
-    def initial_belief(self, rng: np.random.Generator) -> ParticleBelief: ...
-
-    def update(
-        self,
-        belief: ParticleBelief,
-        action: Hashable,
-        observation: Hashable,
-        rng: np.random.Generator,
-    ) -> ParticleBelief: ...
 
 
 def leak_alarm(observation: Hashable) -> bool:

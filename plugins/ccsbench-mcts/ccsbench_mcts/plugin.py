@@ -14,7 +14,7 @@ import numpy as np
 
 from ccsbench_core.agent import Agent, Budget, Parameter, SolverSpec
 from ccsbench_core.plugins import hookimpl
-from ccsbench_core.pomdp import POMDP, ReplayModel
+from ccsbench_core.pomdp import POMDP
 from ccsbench_mcts import __version__
 
 LEAF_KINDS = ("auto", "zero", "capacity")
@@ -81,23 +81,15 @@ def build_best_guess(
     pomdp: POMDP, params: Mapping[str, Any], budget: Budget, rng: np.random.Generator
 ) -> Agent:
     """The best-guess MDP agent (SIR belief on a ReplayModel, bootstrap filter otherwise)."""
-    from ccsbench_core.beliefs import BootstrapFilter, SIRFilter
+    from ccsbench_core.beliefs import sir_or_bootstrap
     from ccsbench_mcts.agent import BestGuessMDPAgent
     from ccsbench_mcts.uct import UCT, UCTConfig
 
     first, stop = _ccs_actions(pomdp, params["drill_location"])
-    if isinstance(pomdp, ReplayModel):
-        cap = params["max_cpu_seconds"]
-        if budget.cpu_seconds is not None:
-            cap = min(cap, 0.5 * budget.cpu_seconds)
-        updater: Any = SIRFilter(
-            pomdp,
-            n_particles=params["n_particles"],
-            samples_per_iteration=params["samples_per_iteration"],
-            max_cpu_seconds=cap,
-        )
-    else:
-        updater = BootstrapFilter(pomdp, params["n_particles"])
+    updater = sir_or_bootstrap(
+        pomdp, params["n_particles"], params["samples_per_iteration"], params["max_cpu_seconds"],
+        budget.cpu_seconds,
+    )  # fmt: skip
     config = UCTConfig(
         iterations=params["iterations"],
         depth=params["depth"],

@@ -15,7 +15,7 @@ import numpy as np
 
 from ccsbench_core.agent import Agent, Budget, Parameter, SolverSpec
 from ccsbench_core.plugins import hookimpl
-from ccsbench_core.pomdp import POMDP, ReplayModel
+from ccsbench_core.pomdp import POMDP
 from ccsbench_pomcpow import __version__
 from ccsbench_pomcpow.estimators import ESTIMATOR_KINDS
 
@@ -87,21 +87,13 @@ def build_sir(pomdp: POMDP, params: Mapping[str, Any], budget: Budget, rng: np.r
 
     With a CPU budget per decision, an SIR update may use at most half of it.
     """
-    from ccsbench_core.beliefs import BootstrapFilter, SIRFilter
+    from ccsbench_core.beliefs import sir_or_bootstrap
     from ccsbench_pomcpow.agent import POMCPOWAgent
 
-    if isinstance(pomdp, ReplayModel):
-        cap = params["max_cpu_seconds"]
-        if budget.cpu_seconds is not None:
-            cap = min(cap, 0.5 * budget.cpu_seconds)
-        updater: Any = SIRFilter(
-            pomdp,
-            n_particles=params["n_particles"],
-            samples_per_iteration=params["samples_per_iteration"],
-            max_cpu_seconds=cap,
-        )
-    else:  # SIR proposes θ of a ReplayModel; other problems get the generic filter
-        updater = BootstrapFilter(pomdp, params["n_particles"])
+    updater = sir_or_bootstrap(
+        pomdp, params["n_particles"], params["samples_per_iteration"], params["max_cpu_seconds"],
+        budget.cpu_seconds,
+    )  # fmt: skip
     return POMCPOWAgent(build_planner(pomdp, params, rng), updater, budget, rng)
 
 

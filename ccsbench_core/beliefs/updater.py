@@ -1,0 +1,48 @@
+"""The belief-updater interface solvers program against, and the choice of filter most solvers want."""
+
+from __future__ import annotations
+
+from collections.abc import Hashable
+from typing import Protocol
+
+import numpy as np
+
+from ccsbench_core.beliefs.bootstrap import BootstrapFilter
+from ccsbench_core.beliefs.particles import ParticleBelief
+from ccsbench_core.beliefs.sir import SIRFilter
+from ccsbench_core.pomdp import POMDP, ReplayModel
+
+
+class BeliefUpdater(Protocol):
+    """What an agent needs from a belief updater (both ccsbench filters qualify)."""
+
+    def initial_belief(self, rng: np.random.Generator) -> ParticleBelief: ...
+
+    def update(
+        self,
+        belief: ParticleBelief,
+        action: Hashable,
+        observation: Hashable,
+        rng: np.random.Generator,
+    ) -> ParticleBelief: ...
+
+
+def sir_or_bootstrap(
+    pomdp: POMDP,
+    n_particles: int,
+    samples_per_iteration: int,
+    max_cpu_seconds: float,
+    decision_cpu_seconds: float | None = None,
+) -> BeliefUpdater:
+    """SIR over θ when ``pomdp`` is a ReplayModel (SIR proposes θ), else the bootstrap filter.
+
+    With a CPU budget per decision, an SIR update may use at most half of it.
+    """
+    if not isinstance(pomdp, ReplayModel):
+        return BootstrapFilter(pomdp, n_particles)
+    cap = (
+        max_cpu_seconds if decision_cpu_seconds is None else min(max_cpu_seconds, 0.5 * decision_cpu_seconds)
+    )
+    return SIRFilter(
+        pomdp, n_particles=n_particles, samples_per_iteration=samples_per_iteration, max_cpu_seconds=cap
+    )
