@@ -8,6 +8,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from ccsbench_core.physics_kit import reference as ref
 from ccsbench_core.spillpoint import (
     DEFAULT_GRID,
     FillCurve,
@@ -17,8 +18,6 @@ from ccsbench_core.spillpoint import (
     paper_surface,
     region_peaks,
 )
-
-from . import reference as ref
 
 X7 = np.arange(7.0)
 

@@ -1,14 +1,15 @@
 """An independent reference model of the spillpoint physics, written without the kernels' fill sequence.
 
-It answers a few questions in closed form, from definitions only, so the tests can check the kernels
-against something that does not share their bookkeeping:
+It answers a few questions in closed form, from definitions only, so the physics kit can check an
+implementation against something that does not share its bookkeeping (plain Python, no numba, no hypothesis):
 
 * the area above a level over a piecewise-linear surface (exact per-segment integrals);
 * the capacity, the exit side and the CO2 thickness profile *at the moment CO2 first exits*, from the
   path-minimum characterisation below;
 * the saddles a full lake can stand at;
 * a brute-force bisection of A(d) = target;
-* the exact integral of a piecewise-linear function given at its breakpoints.
+* the exact integral of a piecewise-linear function given at its breakpoints;
+* the pore area of a lake from its geometry alone (interval and level).
 
 Path-minimum characterisation (1D fill-spill-merge, one injector). Let p be the local maximum the CO2 rises
 to: the injector node (of the two nodes bracketing x_inj the higher, ties to the left) followed upslope,
@@ -163,3 +164,11 @@ def integrate_piecewise_linear(points: np.ndarray, values: np.ndarray) -> float:
     return math.fsum(
         0.5 * (values[i] + values[i + 1]) * (points[i + 1] - points[i]) for i in range(len(points) - 1)
     )
+
+
+def wetted_area(x: np.ndarray, h: np.ndarray, x_left: float, x_right: float, level: float) -> float:
+    """∫_{x_left}^{x_right} max(h - level, 0) dx: a lake's pore area from its interval and level alone."""
+    inner = (x > x_left) & (x < x_right)
+    px = np.concatenate([[x_left], x[inner], [x_right]])
+    ph = np.concatenate([[interp(x, h, x_left)], h[inner], [interp(x, h, x_right)]])
+    return math.fsum(segment_area(px[i], px[i + 1], ph[i], ph[i + 1], level) for i in range(len(px) - 1))
