@@ -228,6 +228,12 @@ BUILTIN_SUBCOMMANDS: tuple[Subcommand, ...] = (
         run="ccsbench_core.newsolver:main",
         configure="ccsbench_core.newsolver:add_arguments",
     ),
+    Subcommand(
+        "check-physics",
+        "run the physics kit's hypothesis properties on the built-in spillpoint physics",
+        run="ccsbench_core.physics_kit.cli:main",
+        configure="ccsbench_core.physics_kit.cli:add_arguments",
+    ),
 )
 for _sub in BUILTIN_SUBCOMMANDS:
     register_subcommand(_sub)
