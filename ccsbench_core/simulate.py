@@ -115,7 +115,8 @@ def simulate(
     ``rng`` drives the environment only (the agent has its own generator). Raises
     :class:`IllegalActionError` when the agent picks an action outside A(s_t); exceptions of the
     agent propagate unchanged, carrying the steps played so far as ``error.partial_episode`` (an
-    :class:`Episode` without metrics; the step in progress is dropped).
+    :class:`Episode` without metrics). A step is played once the environment has applied its action: a
+    failure in the ``observe()`` that follows keeps it; a failure in ``act()`` leaves no step.
     """
     if not isinstance(rng, np.random.Generator):
         raise ValueError(f"rng: expected a numpy.random.Generator, got {type(rng).__name__}")
@@ -132,8 +133,8 @@ def simulate(
             if action not in legal:
                 raise IllegalActionError(action, step, legal)
             state, observation, reward = pomdp.gen(state, action, rng)
-            recorder.timed_observe(agent, action, observation, float(reward))
-            recorder.record_state(state)
+            recorder.record_step(state, observation, float(reward))  # played, whatever observe() does
+            recorder.timed_observe(agent, action, observation)
     except Exception as error:
         # keep what was played: a harness records the partial trajectory of a failed episode
         error.partial_episode = recorder.partial_episode()  # type: ignore[attr-defined]
@@ -141,6 +142,13 @@ def simulate(
     terminated = bool(pomdp.is_terminal(state))
     episode = recorder.episode(terminated=terminated, truncated=not terminated)
     return dataclasses.replace(episode, metrics=episode_metrics(pomdp, initial_state, episode))
+
+
+def unplayed_episode(pomdp: POMDP, initial_state: Hashable) -> Episode:
+    """The episode of an agent that stopped before its first action: no steps, s_0 recorded."""
+    recorder = _Recorder(pomdp)
+    recorder.record_state(initial_state)
+    return recorder.episode(terminated=bool(pomdp.is_terminal(initial_state)), truncated=False)
 
 
 def episode_metrics(pomdp: POMDP, initial_state: Hashable, episode: Episode) -> dict[str, Any]:
@@ -184,20 +192,23 @@ class _Recorder:
         self.actions.append(action)
         return action
 
-    def timed_observe(self, agent: Agent, action: Hashable, observation: Hashable, reward: float) -> None:
+    def record_step(self, state: Hashable, observation: Hashable, reward: float) -> None:
         self.observations.append(observation)
         self.rewards.append(reward)
+        self.record_state(state)
+
+    def timed_observe(self, agent: Agent, action: Hashable, observation: Hashable) -> None:
         wall, cpu = time.perf_counter(), time.process_time()
-        agent.observe(action, observation)
-        self.times["observe_cpu"].append(time.process_time() - cpu)
-        self.times["observe_wall"].append(time.perf_counter() - wall)
+        try:
+            agent.observe(action, observation)
+        finally:
+            self.times["observe_cpu"].append(time.process_time() - cpu)
+            self.times["observe_wall"].append(time.perf_counter() - wall)
 
     def partial_episode(self) -> Episode:
-        """The completed steps only (a step whose observe() failed is dropped)."""
-        steps = len(self.times["observe_wall"])
+        """The played steps only (an action the environment did not apply is dropped)."""
+        steps = len(self.observations)
         self.actions, self.infos = self.actions[:steps], self.infos[:steps]
-        self.observations, self.rewards = self.observations[:steps], self.rewards[:steps]
-        self.records = self.records[: steps + 1] if self.records else self.records
         for name in ("act_wall", "act_cpu"):
             self.times[name] = self.times[name][:steps]
         return self.episode(terminated=False, truncated=False)

@@ -13,10 +13,12 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from ccsbench_core.plugins import Registry, discover
+from ccsbench_core.plugins import Registry
 from leaderboard import runner
+from leaderboard.catalog import sandboxed_registry
 from leaderboard.records import EpisodeRow
 from leaderboard.scenarios import ScenarioSet, resolve
+from leaderboard.seeding import parse_secret
 from leaderboard.store import DEFAULT_DB, Store
 
 FORMATS = ("table", "md", "html", "json", "csv")
@@ -27,7 +29,8 @@ def _add_run_options(parser: argparse.ArgumentParser, default_scenarios: str | N
         "--scenarios",
         default=default_scenarios,
         required=default_scenarios is None,
-        help="registered scenario set id (paper-v1, dev-v1) or a path to a scenario-set .json file",
+        help="registered scenario set id (paper-v1, dev-v1), a path to a private scenario-set .json file, or "
+        "prior:N[@preset] (N realizations drawn from the preset's prior with the store's secret seed)",
     )
     parser.add_argument("--repetitions", type=int, default=1, help="episodes per solver and scenario")
     parser.add_argument(
@@ -81,6 +84,13 @@ def configure_leaderboard(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--format", choices=FORMATS, default="table", help="report printed to stdout")
     parser.add_argument("--no-run", action="store_true", help="rank what is stored, run nothing")
+    parser.add_argument(
+        "--fault-penalty",
+        type=float,
+        default=0.0,
+        help="subtracted from the return of every episode a solver fault ended (default 0: a fault scores as "
+        "stopping at that point)",
+    )
     _add_run_options(parser, default_scenarios="paper-v1")
 
 
@@ -162,10 +172,9 @@ def evaluate(
 def run_run(args: argparse.Namespace) -> int:
     """``ccsbench run``."""
     options = _options(args)
-    scenario_set = resolve(args.scenarios)
-    registry = discover()
-    solvers = runner.resolve_solvers(args.solver, registry)
     with Store(args.db) as store:
+        scenario_set = resolve(args.scenarios, secret=store.secret)
+        solvers = runner.resolve_solvers(args.solver, sandboxed_registry(sandbox=options.sandbox))
         stored = evaluate(scenario_set, solvers, options, store, args.quiet)
         total = store.count()
     print(f"stored {stored} new episode(s) in {args.db} ({total} in all)")
@@ -177,8 +186,7 @@ def run_leaderboard(args: argparse.Namespace) -> int:
     from leaderboard import ranking, report
 
     options = _options(args)
-    scenario_set = resolve(args.scenarios)
-    registry = discover()
+    registry = sandboxed_registry(sandbox=options.sandbox)
     _report_broken(registry)
     if args.solvers == "all":  # a plugin that fails to load stays visible: its episodes become faults
         texts = sorted(registry.solvers) + sorted({b.name for b in registry.broken} - set(registry.solvers))
@@ -186,12 +194,21 @@ def run_leaderboard(args: argparse.Namespace) -> int:
         texts = _split_solvers(args.solvers)
     solvers = runner.resolve_solvers(texts, registry)
     with Store(args.db, readonly=args.no_run) as store:
+        scenario_set = resolve(args.scenarios, secret=store.secret)
         if not args.no_run:
             evaluate(scenario_set, solvers, options, store, args.quiet)
         rows = [r for r in store.rows(scenario_set.id) if r.key.solver in {s.text for s in solvers}]
+        secret_status = store.secret_status
     if not rows:
         raise ValueError(f"--db: no stored episodes of {scenario_set.id} for the selected solvers")
-    result = ranking.rank(rows, scenario_set=scenario_set.id, scenario_set_hash=scenario_set.hash)
+    result = ranking.rank(
+        rows,
+        scenario_set=scenario_set.id,
+        scenario_set_hash=scenario_set.hash,
+        fault_penalty=args.fault_penalty,
+        public_set=scenario_set.public,
+        secret_status=secret_status,
+    )
     if args.out is not None:
         written = report.write_all(result, rows, args.out)
         print(f"wrote {', '.join(str(p) for p in written)}", file=sys.stderr)
@@ -199,4 +216,61 @@ def run_leaderboard(args: argparse.Namespace) -> int:
         report.print_table(result)
     else:
         print(report.render(result, rows, args.format))
+    return 0
+
+
+def configure_secret(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--db", type=Path, default=DEFAULT_DB, help=f"results database (default {DEFAULT_DB})"
+    )
+    parser.add_argument(
+        "--set",
+        metavar="HEX",
+        default=None,
+        help="use this (published) secret for a new database, to reproduce a published store bit for bit",
+    )
+
+
+def run_secret(args: argparse.Namespace) -> int:
+    """``ccsbench secret``: reveal a store's secret (the store records that), or import one into a new one."""
+    if args.set is not None:
+        secret = parse_secret(args.set)
+        with Store(args.db) as store:
+            store.import_secret(secret)
+        print(
+            f"{args.db}: secret imported; runs on it reproduce the store that published it", file=sys.stderr
+        )
+        return 0
+    if not Path(args.db).exists():
+        raise ValueError(f"--db: {args.db} does not exist")
+    with Store(args.db) as store:
+        print(store.reveal_secret())
+    print(
+        f"{args.db}: secret revealed (the store records it): whoever knows it can compute the noise of every "
+        "episode and the realizations of its prior draws; reports of this store say so from now on",
+        file=sys.stderr,
+    )
+    return 0
+
+
+def configure_draw(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--db", type=Path, default=DEFAULT_DB, help=f"results database (default {DEFAULT_DB})"
+    )
+    parser.add_argument("--scenarios", required=True, help="a secret draw, prior:N[@preset]")
+    parser.add_argument("--out", type=Path, required=True, help="the scenario-set JSON file to write")
+
+
+def run_draw(args: argparse.Namespace) -> int:
+    """``ccsbench draw``: export the realizations of a store's secret draw (reveals them)."""
+    import json
+
+    if not args.scenarios.startswith("prior:"):
+        raise ValueError(f"--scenarios: expected a secret draw prior:N[@preset], got {args.scenarios!r}")
+    if not Path(args.db).exists():
+        raise ValueError(f"--db: {args.db} does not exist")
+    with Store(args.db, readonly=True) as store:
+        scenario_set = resolve(args.scenarios, secret=store.secret)
+    args.out.write_text(json.dumps(scenario_set.to_dict(), indent=1) + "\n")
+    print(f"wrote {len(scenario_set)} realizations of {scenario_set.id} to {args.out}", file=sys.stderr)
     return 0

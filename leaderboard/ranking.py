@@ -9,21 +9,27 @@ content hash when one is given, and, when several hashes or configs remain, the 
 recently finished row. Every other group is
 listed in ``Ranking.excluded`` with its row count and the reason.
 
-**Faults.** A faulted episode (``row.fault`` set) is counted by kind in ``SolverStats.faults`` and takes no
-part in any metric statistic. Paired comparisons (difference to the solver above, probability of
-improvement) use only the scenarios where both solvers have at least one completed episode. A solver
-without any completed episode is ranked after every solver with data, with its faults shown.
+**Faults.** Every episode counts. An episode ended by a fault of the solver (``records.SOLVER_FAULTS``)
+is *scored*: its metrics are those of the steps played before the fault, as if the agent had stopped
+there (computed by the environment), minus ``fault_penalty`` on the return and the discounted return (0
+by default). Such a solver is *flagged* (``SolverStats.flagged``) and its faults are counted by kind in
+``SolverStats.faults``. An infrastructure fault (``records.INFRASTRUCTURE_FAULTS``) is not the solver's: it
+is counted apart (``infrastructure_faults``) and takes part in no statistic, so that scenario is missing
+for that solver. Paired comparisons (difference to the solver above, probability of improvement) use only
+the scenarios where both solvers have at least one scored episode. A solver without any scored episode
+is ranked after every solver with data, with its faults shown.
 
-**Statistics per solver** (over its completed episodes; a missing or non-finite metric value is ignored):
+**Statistics per solver** (over its scored episodes; a missing or non-finite metric value is ignored):
 
-* per-scenario return m_s = mean return over the completed repetitions of scenario s;
+* per-scenario return m_s = mean return over the scored repetitions of scenario s;
 * ``return_mean`` = mean of m_s over the solver's scenarios (equal to the episode mean when every scenario
   has the same number of completed repetitions), with a percentile bootstrap CI over scenarios;
 * ``return_std``, ``discounted_return``, ``trap_efficiency``, ``observations``: mean ± sample std
   (ddof = 1, as in the paper's Table 1) over episodes; NaN std for a single episode;
 * ``leak_fraction`` = k / n (k episodes with ``leaked`` = 1 among n) with the Wilson score interval
   ((p̂ + z²/2n) ± z·sqrt(p̂(1 − p̂)/n + z²/4n²)) / (1 + z²/n), z = Φ⁻¹(1 − (1 − confidence)/2);
-* ``mean_decision_seconds`` = Σ (episode mean decision time × steps) / Σ steps (the mean per decision).
+* ``mean_decision_seconds`` = Σ (episode mean decision time × steps) / Σ steps (the mean per decision);
+  ``mean_decision_cpu_seconds`` likewise, with the CPU time measured over the agent's process tree.
 
 **Paired bootstrap.** B replicates resample the S scenario indices of the ranked group with replacement,
 jointly for every solver and pair: replicate b gives scenario s the multiplicity w_bs (a multinomial draw,
@@ -56,7 +62,7 @@ from typing import Any
 import numpy as np
 from scipy.stats import norm
 
-from leaderboard.records import FAULT_KINDS, EpisodeRow
+from leaderboard.records import FAULT_KINDS, INFRASTRUCTURE_FAULTS, EpisodeRow
 
 __all__ = [
     "BOOTSTRAP_SEED",
@@ -89,7 +95,11 @@ COLUMNS: tuple[str, ...] = (
     "distributions",
     "episodes",
     "completed",
+    "scored",
     "faulted",
+    "solver_faults",
+    "infrastructure_faults",
+    "flagged",
     "scenarios",
     "return_mean",
     "return_ci_low",
@@ -113,6 +123,7 @@ COLUMNS: tuple[str, ...] = (
     "steps_mean",
     "mean_decision_seconds",
     "max_decision_seconds",
+    "mean_decision_cpu_seconds",
     *(f"faults_{kind.replace('-', '_')}" for kind in FAULT_KINDS),
     "faults_other",
 )
@@ -168,6 +179,8 @@ class SolverStats:
     mean_decision_seconds: float
     max_decision_seconds: float
     diff_to_above: Comparison | None
+    scored: int = 0  # completed episodes plus those a solver fault ended
+    mean_decision_cpu_seconds: float = math.nan
     solver_names: tuple[str, ...] = ()
     versions: tuple[str, ...] = ()
     distributions: tuple[str, ...] = ()
@@ -175,6 +188,19 @@ class SolverStats:
     @property
     def faulted(self) -> int:
         return sum(self.faults.values())
+
+    @property
+    def infrastructure_faults(self) -> int:
+        return sum(n for kind, n in self.faults.items() if kind in INFRASTRUCTURE_FAULTS)
+
+    @property
+    def solver_faults(self) -> int:
+        return self.faulted - self.infrastructure_faults
+
+    @property
+    def flagged(self) -> bool:
+        """A fault of the solver ended at least one of its episodes."""
+        return self.solver_faults > 0
 
     def to_row(self) -> dict[str, Any]:
         """One flat record with the keys of :data:`COLUMNS` (NaN kept as float NaN)."""
@@ -190,7 +216,11 @@ class SolverStats:
             "distributions": ";".join(self.distributions),
             "episodes": self.episodes,
             "completed": self.completed,
+            "scored": self.scored,
             "faulted": self.faulted,
+            "solver_faults": self.solver_faults,
+            "infrastructure_faults": self.infrastructure_faults,
+            "flagged": self.flagged,
             "scenarios": self.scenarios,
             "return_mean": self.return_mean,
             "return_ci_low": self.return_ci[0],
@@ -214,6 +244,7 @@ class SolverStats:
             "steps_mean": self.steps_mean,
             "mean_decision_seconds": self.mean_decision_seconds,
             "max_decision_seconds": self.max_decision_seconds,
+            "mean_decision_cpu_seconds": self.mean_decision_cpu_seconds,
         }
         for kind in FAULT_KINDS:
             row[f"faults_{kind.replace('-', '_')}"] = self.faults.get(kind, 0)
@@ -289,6 +320,9 @@ class Ranking:
     bootstrap_seed: int
     latest_finished_at: str
     pomdp_config: dict[str, Any] = field(default_factory=dict)
+    fault_penalty: float = 0.0
+    public_set: bool | None = None  # True: a registered set whose realizations are published
+    secret_status: str = ""  # how the store's seed secret came about, and whether it was revealed
 
     def selects(self, row: EpisodeRow) -> bool:
         """True for a row of the ranked group (same scenario set, content hash and config hash)."""
@@ -322,6 +356,9 @@ class Ranking:
             "improvement": self.improvement.to_dict(),
             "excluded": [ex.to_dict() for ex in self.excluded],
             "pomdp_config": _json_safe(dict(self.pomdp_config)),
+            "fault_penalty": self.fault_penalty,
+            "public_set": self.public_set,
+            "secret_status": self.secret_status,
         }
 
 
@@ -492,20 +529,28 @@ def _exclusion(key: GroupKey, rows: list[EpisodeRow], chosen: GroupKey) -> Exclu
 # per-solver figures
 
 
-def _metric(row: EpisodeRow, name: str) -> float:
-    """A metric of a completed row as float (NaN when absent or not a number)."""
+def _metric(row: EpisodeRow, name: str, fault_penalty: float = 0.0) -> float:
+    """A metric of a scored row as float (NaN when absent or not a number), the fault penalty applied."""
     try:
-        return float(row.metrics.get(name, math.nan))
+        value = float(row.metrics.get(name, math.nan))
     except (TypeError, ValueError):
         return math.nan
+    if row.fault is not None and name in _PENALIZED:
+        value -= fault_penalty
+    return value
 
 
-def _per_scenario_means(rows: Sequence[EpisodeRow], scenarios: Sequence[int]) -> np.ndarray:
-    """m_s: the mean return of the completed episodes of each scenario (NaN where there is none)."""
+_PENALIZED = ("return", "discounted_return")
+
+
+def _per_scenario_means(
+    rows: Sequence[EpisodeRow], scenarios: Sequence[int], fault_penalty: float
+) -> np.ndarray:
+    """m_s: the mean return of the scored episodes of each scenario (NaN where there is none)."""
     sums, counts = Counter(), Counter()
     for row in rows:
-        value = _metric(row, "return")
-        if row.ok and math.isfinite(value):
+        value = _metric(row, "return", fault_penalty)
+        if row.scored and math.isfinite(value):
             sums[row.key.scenario_index] += value
             counts[row.key.scenario_index] += 1
     return np.array([sums[s] / counts[s] if counts[s] else math.nan for s in scenarios])
@@ -521,8 +566,8 @@ class _Figures:
     return_ci: tuple[float, float] = (math.nan, math.nan)
 
     @property
-    def completed(self) -> list[EpisodeRow]:
-        return [r for r in self.rows if r.ok]
+    def scored(self) -> list[EpisodeRow]:
+        return [r for r in self.rows if r.scored]
 
     @property
     def has_data(self) -> bool:
@@ -533,19 +578,20 @@ class _Figures:
         return float(np.nanmean(self.per_scenario)) if self.has_data else math.nan
 
 
-def _decision_seconds(completed: Sequence[EpisodeRow]) -> tuple[float, float]:
-    """(mean seconds per decision weighted by steps, largest single decision) over completed episodes."""
+def _per_decision(rows: Sequence[EpisodeRow], name: str) -> float:
+    """Σ (episode mean of ``name`` × steps) / Σ steps over ``rows``: the mean per decision."""
     total = steps = 0.0
-    largest = math.nan
-    for row in completed:
-        mean, n = _metric(row, "mean_decision_seconds"), _metric(row, "steps")
+    for row in rows:
+        mean, n = _metric(row, name), _metric(row, "steps")
         if math.isfinite(mean) and math.isfinite(n) and n > 0:
             total += mean * n
             steps += n
-        peak = _metric(row, "max_decision_seconds")
-        if math.isfinite(peak):
-            largest = peak if math.isnan(largest) else max(largest, peak)
-    return (total / steps if steps else math.nan), largest
+    return total / steps if steps else math.nan
+
+
+def _largest_decision(rows: Sequence[EpisodeRow]) -> float:
+    peaks = [p for r in rows if math.isfinite(p := _metric(r, "max_decision_seconds"))]
+    return max(peaks) if peaks else math.nan
 
 
 def _stats(
@@ -555,12 +601,12 @@ def _stats(
     tied: bool,
     diff: Comparison | None,
     confidence: float,
+    fault_penalty: float,
 ) -> SolverStats:
-    completed = figures.completed
-    metric = {name: [_metric(r, name) for r in completed] for name in _EPISODE_METRICS}
+    scored = figures.scored
+    metric = {name: [_metric(r, name, fault_penalty) for r in scored] for name in _EPISODE_METRICS}
     leaks = [v for v in metric["leaked"] if math.isfinite(v)]
     leaked = sum(1 for v in leaks if v >= 0.5)
-    decision_mean, decision_max = _decision_seconds(completed)
     faults = Counter(r.fault for r in figures.rows if not r.ok)
     return SolverStats(
         solver=figures.solver,
@@ -568,7 +614,8 @@ def _stats(
         rank_label=label,
         tied=tied,
         episodes=len(figures.rows),
-        completed=len(completed),
+        completed=sum(1 for r in figures.rows if r.ok),
+        scored=len(scored),
         scenarios=int(np.isfinite(figures.per_scenario).sum()),
         faults=dict(sorted(faults.items())),
         return_mean=figures.return_mean,
@@ -585,8 +632,9 @@ def _stats(
         observations_std=mean_std(metric["observations"])[1],
         observe_actions_mean=mean_std(metric["observe_actions"])[0],
         steps_mean=mean_std(metric["steps"])[0],
-        mean_decision_seconds=decision_mean,
-        max_decision_seconds=decision_max,
+        mean_decision_seconds=_per_decision(scored, "mean_decision_seconds"),
+        max_decision_seconds=_largest_decision(scored),
+        mean_decision_cpu_seconds=_per_decision(scored, "mean_decision_cpu_seconds"),
         diff_to_above=diff,
         solver_names=tuple(sorted({r.solver_name for r in figures.rows})),
         versions=tuple(sorted({r.solver_version for r in figures.rows})),
@@ -702,6 +750,9 @@ def rank(
     n_bootstrap: int = DEFAULT_BOOTSTRAP,
     confidence: float = 0.95,
     seed: int = BOOTSTRAP_SEED,
+    fault_penalty: float = 0.0,
+    public_set: bool | None = None,
+    secret_status: str = "",
 ) -> Ranking:
     """Rank the solvers of one compatible group of ``rows`` (see the module docstring).
 
@@ -709,8 +760,12 @@ def rank(
     ``scenario_set_hash``: rank only rows of this content hash of the set (default: the hash of the most
     recent group of the set);
     ``n_bootstrap``: replicates B >= 2; ``confidence``: level of every interval, in (0, 1);
-    ``seed``: seed of the bootstrap Generator.
+    ``seed``: seed of the bootstrap Generator; ``fault_penalty``: subtracted from the return of every
+    episode a solver fault ended (finite, >= 0); ``public_set`` and ``secret_status`` are carried into
+    the report (what kind of set was ranked, and whether the store's seed secret is still private).
     """
+    if not (isinstance(fault_penalty, int | float) and math.isfinite(fault_penalty) and fault_penalty >= 0):
+        raise ValueError(f"fault_penalty: expected a finite number >= 0, got {fault_penalty!r}")
     if not isinstance(n_bootstrap, int) or n_bootstrap < 2:
         raise ValueError(f"n_bootstrap: expected an integer >= 2, got {n_bootstrap!r}")
     _check_confidence(confidence)
@@ -723,7 +778,9 @@ def rank(
     by_solver: dict[str, list[EpisodeRow]] = defaultdict(list)
     for row in group:
         by_solver[row.key.solver].append(row)
-    figures = [_Figures(s, rs, _per_scenario_means(rs, scenarios)) for s, rs in by_solver.items()]
+    figures = [
+        _Figures(s, rs, _per_scenario_means(rs, scenarios, fault_penalty)) for s, rs in by_solver.items()
+    ]
     with_data = sorted((f for f in figures if f.has_data), key=lambda f: (-f.return_mean, f.solver))
     order = with_data + sorted((f for f in figures if not f.has_data), key=lambda f: f.solver)
 
@@ -735,7 +792,7 @@ def rank(
             order[i].return_ci = (float(ci[0, k]), float(ci[1, k]))
     diffs = _neighbour_comparisons(order, vectors, ci, labels)
     entries = tuple(
-        _stats(f, r, label, tied, diffs.get(i), confidence)
+        _stats(f, r, label, tied, diffs.get(i), confidence, fault_penalty)
         for i, (f, (r, label, tied)) in enumerate(zip(order, _ranks(order, diffs), strict=True))
     )
     latest = _latest(group)
@@ -753,4 +810,7 @@ def rank(
         bootstrap_seed=seed,
         latest_finished_at=latest.finished_at,
         pomdp_config=dict(latest.pomdp_config),
+        fault_penalty=float(fault_penalty),
+        public_set=public_set,
+        secret_status=secret_status,
     )

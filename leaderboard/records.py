@@ -13,12 +13,19 @@ FAULT_KINDS = (
     "illegal-action",  # act() returned an action not legal in the true state
     "malformed-action",  # act() returned something that is not an action of the POMDP
     "deadline",  # a decision took longer than the per-decision deadline (agent process killed)
+    "cpu-budget",  # a decision used more CPU than the budget allows (measured from outside; killed)
     "crash",  # the agent process died (exit, signal, segfault)
     "memory",  # the agent process exceeded its memory cap (MemoryError, or died near the cap)
     "plugin-broken",  # the solver's plugin failed to load (the episode was not played)
     "worker-lost",  # the environment worker died twice while playing the episode
     "environment-error",  # ccsbench itself failed while playing the episode (a bug to report)
 )
+#: Faults that are not the solver's doing: retried, never scored; the episode stays to be played.
+INFRASTRUCTURE_FAULTS = ("worker-lost", "environment-error")
+#: Faults of the solver: the episode ends at the fault as if the agent had stopped, and keeps its metrics.
+SOLVER_FAULTS = tuple(kind for kind in FAULT_KINDS if kind not in INFRASTRUCTURE_FAULTS)
+#: Stored faults that a later run replaces by playing the episode again (the plugin may have been fixed).
+REPLACEABLE_FAULTS = ("plugin-broken", *INFRASTRUCTURE_FAULTS)
 
 
 @dataclass(frozen=True)
@@ -38,9 +45,13 @@ class EpisodeRow:
 
     ``metrics`` holds the POMDP's episode metrics (see ``ccsbench_core.metrics``: return, discounted_return,
     observations, observe_actions, leaked, trap_efficiency, trapped, exited, steps) and the decision-time
-    figures ``mean_decision_seconds`` / ``max_decision_seconds``; it is empty when ``fault`` is set.
+    figures ``mean_decision_seconds`` / ``max_decision_seconds`` / ``mean_decision_cpu_seconds`` (CPU
+    measured from outside the agent). A solver fault (:data:`SOLVER_FAULTS`) ends the episode as if the
+    agent had stopped: the metrics are those of the steps played before the fault, computed by the
+    environment. Only an infrastructure fault (:data:`INFRASTRUCTURE_FAULTS`) leaves them empty.
     ``trajectory`` holds the JSON form of the episode (actions, observations, rewards, state_records,
-    act/observe wall and CPU seconds, agent_info) as far as it got.
+    act/observe wall and measured CPU seconds, agent_info) as far as it got. ``seed`` holds the episode's
+    environment and agent seeds (hex, see ``leaderboard.seeding``).
     """
 
     key: EpisodeKey
@@ -52,7 +63,7 @@ class EpisodeRow:
     ccsbench_version: str
     pomdp_config: dict[str, Any]
     config_hash: str
-    seed: list[int]
+    seed: dict[str, str]
     metrics: dict[str, float]
     trajectory: dict[str, Any]
     fault: str | None
@@ -65,4 +76,10 @@ class EpisodeRow:
 
     @property
     def ok(self) -> bool:
+        """Played to its end without a fault."""
         return self.fault is None
+
+    @property
+    def scored(self) -> bool:
+        """Counts in the solver's statistics: completed, or ended by a fault of the solver."""
+        return self.fault not in INFRASTRUCTURE_FAULTS

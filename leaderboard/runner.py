@@ -2,15 +2,22 @@
 
 Process layout (local executor)::
 
-    main process ── owns the store, plans, writes one row per finished episode
+    main process ── owns the store and its secret, plans, writes one row per finished episode
       └─ W environment workers (spawned, long-lived; hold the true states; die with the main process)
-           └─ one sandboxed agent process tree per episode (from the worker's fork server; sees only
-              actions and observations; killed at the per-decision deadline; see ``leaderboard.isolation``)
+           └─ the worker's agent server (sandboxed; ``leaderboard.agentserver``)
+                └─ one sandboxed agent process tree per episode (sees only actions and observations;
+                   killed at the per-decision deadline or past its CPU budget; ``leaderboard.isolation``)
 
 With ``executor="dask"`` the environment workers are Dask workers (a LocalCluster when no scheduler
-address is given). Every episode's randomness comes from its scenario set's SeedSequence, so the results
-are identical whatever the executor or the number of workers. A worker that dies mid-episode costs that
-episode one retry; a second loss is recorded as the fault ``worker-lost``.
+address is given). Every episode's randomness comes from seeds keyed by the store's secret
+(``leaderboard.seeding``), so the results are identical whatever the executor or the number of workers.
+
+**Every episode counts.** A fault of the solver (``records.SOLVER_FAULTS``: it raised, exited, crashed,
+overran its deadline, memory or CPU budget, or returned an illegal or malformed action) ends the episode
+at that point as if the agent had stopped: the row keeps the metrics of the steps played, computed by the
+environment, and the ranking scores it like any other episode. An infrastructure fault (the environment
+worker died, ccsbench itself failed) is retried once at once; if it persists the row is a placeholder that
+no statistic uses and the next run plays the episode again.
 
 Before any episode runs, :func:`execute` checks that the store's disk has room for the planned episodes;
 the store itself was proven writable when it was opened. A local run skips, just before dispatching it, an
@@ -21,6 +28,7 @@ recorded as ``plugin-broken`` episodes (replaced once the plugin loads again).
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import datetime as dt
 import multiprocessing
 import os
@@ -38,16 +46,20 @@ import numpy as np
 import ccsbench_core
 from ccsbench_core.ccs import CCSConfig, Drill, Inject, Observe, SpillpointPOMDP, Stop
 from ccsbench_core.plugins import BrokenPlugin, Registry, format_solver, parse_solver
-from ccsbench_core.simulate import IllegalActionError, simulate
+from ccsbench_core.simulate import Episode, IllegalActionError, episode_metrics, simulate, unplayed_episode
 from leaderboard.isolation import (
     AgentFault,
     AgentSetup,
     RemoteAgent,
-    make_undumpable,
-    set_parent_death_signal,
+    ServerOptions,
+    agent_server,
+    close_agent_server,
+    trusted_preload,
 )
-from leaderboard.records import EpisodeKey, EpisodeRow
+from leaderboard.records import INFRASTRUCTURE_FAULTS, EpisodeKey, EpisodeRow
+from leaderboard.sandbox import make_undumpable, set_parent_death_signal
 from leaderboard.scenarios import ScenarioSet
+from leaderboard.seeding import EpisodeSeeds, episode_seeds
 from leaderboard.store import Store, config_hash
 
 DEFAULT_DEADLINE_SECONDS = 300.0
@@ -68,6 +80,7 @@ class SolverRun:
     version: str
     distribution: str
     broken: str = ""  # why its plugin failed to load: every episode is recorded as "plugin-broken"
+    plugin: dict[str, str] = field(default_factory=dict)  # the one plugin its agent process loads
 
 
 def resolve_solvers(texts: Sequence[str], registry: Registry) -> list[SolverRun]:
@@ -91,11 +104,12 @@ def resolve_solvers(texts: Sequence[str], registry: Registry) -> list[SolverRun]
         runs.append(
             SolverRun(
                 text=format_solver(name, overrides),
-                name=name,
+                name=entry.name,
                 overrides=overrides,
                 parameters=parameters,
                 version=entry.spec.version,
                 distribution=entry.distribution or "unknown",
+                plugin=dict(getattr(registry, "sources", {}).get(entry.plugin, {})),
             )
         )
     if len({r.text for r in runs}) != len(runs):
@@ -125,12 +139,10 @@ class EpisodeTask:
     config_name: str
     config_hash: str
     realization: dict[str, Any]
-    seed_entropy: list[int]
+    seeds: EpisodeSeeds
     deadline_seconds: float
     memory_mb: int | None
-    extra_plugins: tuple[str, ...] = ()
-    hidden_paths: tuple[str, ...] = ()  # files the agent process must not read
-    sandbox: bool = True
+    server: ServerOptions = field(default_factory=ServerOptions)
 
 
 @dataclass
@@ -138,9 +150,11 @@ class RunOptions:
     """How to run: repetitions, budget, isolation limits, executor.
 
     ``hidden_paths``: files agent processes must not read, on top of the store's files and the
-    registered scenario sets (e.g. the ``--scenarios`` file); ``sandbox=False`` (default: the environment
-    variable ``CCSBENCH_SANDBOX=0``) runs agents without the namespaces sandbox (debugging only: a solver
-    can then read and write whatever its user can, and children that leave its session may survive it).
+    registered scenario sets (e.g. the ``--scenarios`` file); the sandbox shows agents only an allowlist
+    of directories anyway (``leaderboard.sandbox``), these are masked should they lie inside it.
+    ``sandbox=False`` (default: the environment variable ``CCSBENCH_SANDBOX=0``) runs agents without the
+    namespaces sandbox (debugging only: a solver can then read and write whatever its user can, and
+    children that leave its session may survive it).
     """
 
     repetitions: int = 1
@@ -150,7 +164,6 @@ class RunOptions:
     workers: int | None = None
     executor: str = "local"
     scheduler: str | None = None
-    extra_plugins: tuple[str, ...] = ()
     hidden_paths: tuple[str, ...] = ()
     sandbox: bool = field(default_factory=lambda: os.environ.get(SANDBOX_ENV, "1") != "0")
 
@@ -175,7 +188,13 @@ def plan(
     """The episodes of (solvers × scenarios × repetitions) not yet in the store, in a fixed order."""
     chash = config_hash(scenario_set.config)
     done = store.keys(scenario_set.hash, chash)
-    hidden = tuple(dict.fromkeys([*map(str, store.files), *registered_set_files(), *options.hidden_paths]))
+    hidden = (*map(str, store.files), *registered_set_files(), *options.hidden_paths)
+    server = ServerOptions(
+        hidden_paths=tuple(dict.fromkeys(hidden)),
+        preload=_preload(solvers),
+        sandbox=options.sandbox,
+    )
+    secret = store.secret
     tasks = []
     for solver in solvers:
         for index, realization in enumerate(scenario_set.realizations):
@@ -183,7 +202,6 @@ def plan(
                 if (solver.text, index, repetition) in done:
                     continue
                 key = EpisodeKey(solver.text, scenario_set.id, scenario_set.hash, index, repetition)
-                seed = scenario_set.seed_sequence(index, repetition)
                 tasks.append(
                     EpisodeTask(
                         key=key,
@@ -192,23 +210,32 @@ def plan(
                         config_name=scenario_set.config_name,
                         config_hash=chash,
                         realization=realization.to_dict(),
-                        seed_entropy=[int(v) for v in seed.entropy],
+                        seeds=episode_seeds(secret, scenario_set.hash, chash, index, repetition),
                         deadline_seconds=options.deadline_seconds,
                         memory_mb=options.memory_mb,
-                        extra_plugins=options.extra_plugins,
-                        hidden_paths=hidden,
-                        sandbox=options.sandbox,
+                        server=server,
                     )
                 )
     return tasks
 
 
 def registered_set_files() -> list[str]:
-    """Paths of the registered scenario-set files (hidden from agents: they hold the true realizations)."""
+    """The registered scenario-set data directory and files (masked for agents: they hold realizations)."""
     from importlib import resources
 
     root = resources.files("leaderboard.data")
-    return sorted(str(entry) for entry in root.iterdir() if entry.name.endswith(".json"))
+    return [str(root), *sorted(str(entry) for entry in root.iterdir() if entry.name.endswith(".json"))]
+
+
+def _preload(solvers: Sequence[SolverRun]) -> tuple[str, ...]:
+    """The trusted modules the solvers' distributions require (imported once per agent server)."""
+    from importlib import metadata
+
+    requirements: list[str] = []
+    for solver in solvers:
+        with contextlib.suppress(metadata.PackageNotFoundError):
+            requirements += metadata.requires(solver.distribution) or []
+    return trusted_preload(requirements)
 
 
 def _now() -> str:
@@ -227,39 +254,48 @@ def machine_info() -> dict[str, Any]:
 
 
 def run_episode(task: EpisodeTask) -> EpisodeRow:
-    """Play one episode with the agent in its own process; any agent failure becomes the row's fault."""
+    """Play one episode with the agent in its own sandboxed process tree (see the module docstring); an
+    infrastructure fault is retried once on a new agent server."""
+    row = _play(task)
+    if row.fault in INFRASTRUCTURE_FAULTS:
+        close_agent_server()
+        row = _play(task)
+    return row
+
+
+def _play(task: EpisodeTask) -> EpisodeRow:
     started, wall = _now(), time.perf_counter()
-    env_seed, agent_seed = np.random.SeedSequence(task.seed_entropy).spawn(2)
     config = CCSConfig.preset(task.config_name)
     pomdp = SpillpointPOMDP(config)
-    fault, detail, metrics, trajectory = None, "", {}, {}
+    fault, detail, episode, agent = None, "", None, None
     machine = machine_info()
     setup = AgentSetup(
-        task.solver.name, task.solver.overrides, task.budget, task.config_name, agent_seed,
-        task.memory_mb, task.extra_plugins, task.hidden_paths, task.sandbox,
+        solver_name=task.solver.name, plugin=task.solver.plugin, overrides=task.solver.overrides,
+        budget=task.budget, config_name=task.config_name, seed=task.seeds.agent, memory_mb=task.memory_mb,
     )  # fmt: skip
     try:
         if task.solver.broken:
             raise AgentFault("plugin-broken", task.solver.broken)
-        agent = RemoteAgent(setup, task.deadline_seconds, _ACTION_TYPES)  # started before the truth exists
-    except AgentFault as error:
-        fault, detail = error.kind, error.detail
-    else:
-        machine["agent_sandbox"] = agent.sandbox
-        try:
-            r = task.realization
-            state = pomdp.state_from_realization(r["lobe"], r["center"], r["elev"], r["porosity"])
-            episode = simulate(pomdp, agent, state, np.random.default_rng(env_seed), config.max_steps)
-            trajectory = episode.to_json_dict()
-            metrics = dict(episode.metrics) | _decision_times(
-                episode.act_wall_seconds, agent.agent_cpu_seconds
-            )
-        except Exception as error:
-            fault, detail = _fault_of(error)
-            partial = getattr(error, "partial_episode", None)
-            trajectory = partial.to_json_dict() if partial is not None else {}
-        finally:
+        server = agent_server(task.server)
+        machine["agent_sandbox"] = server.description
+        cpu_budget = task.budget.get("cpu_seconds")
+        agent = RemoteAgent(
+            server, setup, task.deadline_seconds, _ACTION_TYPES, cpu_budget
+        )  # before the truth
+        state = _initial_state(pomdp, task.realization)
+        rng = np.random.default_rng(np.random.SeedSequence(task.seeds.environment))
+        episode = simulate(pomdp, agent, state, rng, config.max_steps)
+    except Exception as error:
+        fault, detail = _fault_of(error)
+        episode = getattr(error, "partial_episode", None)
+    finally:
+        if agent is not None:
             agent.close()
+    metrics: dict[str, Any] = {}
+    if fault not in INFRASTRUCTURE_FAULTS:  # the solver's episode ends here, as if it had stopped
+        state = _initial_state(pomdp, task.realization)
+        episode = _measured(episode or unplayed_episode(pomdp, state), agent)
+        metrics = episode_metrics(pomdp, state, episode) | _decision_times(episode)
     return EpisodeRow(
         key=task.key,
         solver_name=task.solver.name,
@@ -270,9 +306,9 @@ def run_episode(task: EpisodeTask) -> EpisodeRow:
         ccsbench_version=ccsbench_core.__version__,
         pomdp_config=_jsonable_config(config),
         config_hash=task.config_hash,
-        seed=task.seed_entropy,
+        seed=task.seeds.to_dict(),
         metrics=metrics,
-        trajectory=trajectory,
+        trajectory=episode.to_json_dict() if episode is not None else {},
         fault=fault,
         fault_detail=detail[-12000:],
         machine=machine,
@@ -280,6 +316,23 @@ def run_episode(task: EpisodeTask) -> EpisodeRow:
         finished_at=_now(),
         wall_seconds=time.perf_counter() - wall,
         scenario=task.realization,
+    )
+
+
+def _initial_state(pomdp: SpillpointPOMDP, realization: dict[str, Any]) -> Any:
+    r = realization
+    return pomdp.state_from_realization(r["lobe"], r["center"], r["elev"], r["porosity"])
+
+
+def _measured(episode: Episode, agent: RemoteAgent | None) -> Episode:
+    """The episode with the CPU times measured over the agent's process tree: decision t's CPU (its
+    observe() before it included) as ``act_cpu_seconds[t]``, and 0 as every ``observe_cpu_seconds``."""
+    measured = list(agent.decision_cpu_seconds if agent is not None else [])[: episode.steps]
+    measured += [0.0] * (episode.steps - len(measured))
+    return dataclasses.replace(
+        episode,
+        act_cpu_seconds=tuple(measured),
+        observe_cpu_seconds=(0.0,) * len(episode.observe_cpu_seconds),
     )
 
 
@@ -291,13 +344,13 @@ def _fault_of(error: BaseException) -> tuple[str, str]:
     return "environment-error", "".join(traceback.format_exception(error, limit=10))
 
 
-def _decision_times(act_wall: Sequence[float], act_cpu: Sequence[float]) -> dict[str, float]:
-    if not act_wall:
+def _decision_times(episode: Episode) -> dict[str, float]:
+    if not episode.steps:
         return {"mean_decision_seconds": 0.0, "max_decision_seconds": 0.0, "mean_decision_cpu_seconds": 0.0}
     return {
-        "mean_decision_seconds": float(np.mean(act_wall)),
-        "max_decision_seconds": float(np.max(act_wall)),
-        "mean_decision_cpu_seconds": float(np.mean(act_cpu)) if act_cpu else 0.0,
+        "mean_decision_seconds": float(np.mean(episode.act_wall_seconds)),
+        "max_decision_seconds": float(np.max(episode.act_wall_seconds)),
+        "mean_decision_cpu_seconds": float(np.mean(episode.act_cpu_seconds)),
     }
 
 
@@ -315,7 +368,7 @@ def lost_worker_row(task: EpisodeTask, detail: str, fault: str = "worker-lost") 
         distribution=task.solver.distribution, parameters=task.solver.parameters, budget=task.budget,
         ccsbench_version=ccsbench_core.__version__,
         pomdp_config=_jsonable_config(CCSConfig.preset(task.config_name)), config_hash=task.config_hash,
-        seed=task.seed_entropy, metrics={}, trajectory={}, fault=fault, fault_detail=detail,
+        seed=task.seeds.to_dict(), metrics={}, trajectory={}, fault=fault, fault_detail=detail,
         machine=machine_info(), started_at=now, finished_at=now, wall_seconds=0.0, scenario=task.realization,
     )  # fmt: skip
 
@@ -336,8 +389,9 @@ def _worker_main(conn: Any) -> None:
         try:
             task = conn.recv()
         except EOFError:
-            return
+            task = None
         if task is None:
+            close_agent_server()
             return
         try:
             conn.send(("row", run_episode(task)))

@@ -9,14 +9,21 @@ A scenario set is a JSON document::
 lies inside that preset's prior and carries an integer seed. The set's content hash (SHA-256 of its
 canonical JSON) is stored with every result, so results of an edited set never mix with the original's.
 
-Seeds: episode (scenario index i, repetition k) of set S draws everything from
-``SeedSequence([sha256(S.id) as int, seed_i, i, k])``, spawned into one stream for the environment
-(observation noise) and one for the agent. Every solver therefore faces the same truth and the same noise
-stream: common random numbers, so comparisons between solvers are paired.
+Public and private sets. The registered sets (``leaderboard/data``) are public: their realizations are
+published, so a solver can memorize them (the drill reading, σ = 0.001, identifies a paper-v1 scenario)
+whatever the sandbox does; their tables rank solvers on known data. A set given as a file is private as
+far as ccsbench is concerned (agents never see it); ``prior:N[@preset]`` is a fresh secret draw: N
+realizations from the preset's prior with a seed derived from the results store's secret
+(``leaderboard.seeding.prior_draw_seed``), revealed only by an explicit export (``ccsbench draw``).
+
+Seeds. The leaderboard seeds every episode from the store's secret (``leaderboard.seeding``).
+:meth:`ScenarioSet.seed_sequence` is the public stream of local tools (``ccsbench render``, the
+Gymnasium env), which need no secret: ``SeedSequence([sha256(S.id) as int, seed_i, i, k])``.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import math
@@ -31,6 +38,10 @@ import numpy as np
 from ccsbench_core.ccs import CCSConfig
 
 ID_PATTERN = re.compile(r"^[a-z0-9][a-z0-9._-]*-v[0-9]+$")
+#: ``prior:N`` or ``prior:N@preset``: a secret draw of N realizations from the preset's prior.
+PRIOR_DRAW = re.compile(r"^prior:([0-9]+)(?:@([A-Za-z0-9_-]+))?$")
+#: Most realizations a secret draw may hold.
+MAX_PRIOR_DRAW = 100_000
 REALIZATION_FIELDS = ("lobe", "center", "elev", "porosity")
 _PRIOR_FIELD = {
     "lobe": "prior_lobe",
@@ -69,6 +80,7 @@ class ScenarioSet:
     config_name: str
     realizations: tuple[Realization, ...]
     hash: str
+    public: bool = False  # a registered set: its realizations are published
 
     @property
     def config(self) -> CCSConfig:
@@ -214,12 +226,40 @@ def registered() -> dict[str, ScenarioSet]:
             scenario_set = parse(json.loads(entry.read_text(encoding="utf-8")), source=entry.name)
             if scenario_set.id in sets:
                 raise ValueError(f"scenario sets: duplicate id {scenario_set.id!r} in {entry.name}")
-            sets[scenario_set.id] = scenario_set
+            sets[scenario_set.id] = dataclasses.replace(scenario_set, public=True)
     return sets
 
 
-def resolve(name_or_path: str) -> ScenarioSet:
-    """A registered set by id, or a scenario-set file by path (anything ending in .json)."""
+def prior_draw(text: str, secret: bytes) -> ScenarioSet:
+    """The secret draw ``prior:N[@preset]`` of the store whose secret is ``secret`` (see the module
+    docstring); ValueError on a malformed text."""
+    from leaderboard.seeding import prior_draw_seed
+
+    match = PRIOR_DRAW.match(text)
+    if match is None or not 1 <= int(match.group(1)) <= MAX_PRIOR_DRAW:
+        raise ValueError(
+            f"--scenarios: expected prior:N or prior:N@preset with 1 <= N <= {MAX_PRIOR_DRAW}, got {text!r}"
+        )
+    n, preset = int(match.group(1)), match.group(2) or "paper"
+    try:
+        CCSConfig.preset(preset)
+    except ValueError as error:
+        raise ValueError(f"--scenarios: {text}: {error}") from None
+    description = (
+        f"{n} realizations drawn from the prior of the {preset!r} preset with the results store's secret "
+        "seed (private; `ccsbench draw` exports them)"
+    )
+    seed = prior_draw_seed(secret, n, preset)
+    return parse(generate(f"prior-{preset.lower()}-n{n}-v1", description, n, seed, preset), source=text)
+
+
+def resolve(name_or_path: str, secret: bytes | None = None) -> ScenarioSet:
+    """A registered set by id, a scenario-set file by path (anything ending in .json), or, given the
+    store's ``secret``, a secret draw ``prior:N[@preset]``."""
+    if name_or_path.startswith("prior:"):
+        if secret is None:
+            raise ValueError(f"--scenarios: {name_or_path} is drawn with a results store's secret: give --db")
+        return prior_draw(name_or_path, secret)
     if name_or_path.endswith(".json"):
         return load_file(name_or_path)
     sets = registered()

@@ -4,8 +4,14 @@
   moment (kill -9 included) loses at most the episodes still running, and a rerun skips what is stored.
 * ``UNIQUE(solver, scenario_set_hash, config_hash, scenario_index, repetition)`` with ``INSERT OR IGNORE``:
   two runs on the same file never store an episode twice.
-* The schema is versioned with ``PRAGMA user_version``; :data:`MIGRATIONS` upgrades older files in place,
-  a file from a newer ccsbench or a foreign/corrupt file is refused with a clear error and left untouched.
+* The schema is versioned with ``PRAGMA user_version``. A file of schema 1 (ccsbench 0.1: agents could
+  read their seed material, faulted episodes were left out of the ranking) is refused with a clear error:
+  its results cannot be ranked together with results of today's semantics. A file from a newer ccsbench
+  or a foreign/corrupt file is refused too; every refused file is left untouched.
+* The ``meta`` table keeps the store's secret (``leaderboard.seeding``): created with the store, never
+  shown to agents, revealed only by an explicit :meth:`Store.reveal_secret` (``ccsbench secret``).
+* A row whose fault is not the solver's (``plugin-broken``, and the infrastructure faults ``worker-lost``
+  and ``environment-error``) is a placeholder: the next run plays that episode again and replaces it.
 * Opening for a run proves the file writable (a write transaction) and :meth:`Store.check_space` the disk
   roomy enough, so a read-only path or a full disk is an error before any episode runs, not after.
 * Only the main process opens the file; agent processes see it as an empty file (``Store.files`` are
@@ -24,9 +30,10 @@ from pathlib import Path
 from typing import Any
 
 from ccsbench_core.ccs import CCSConfig
-from leaderboard.records import EpisodeKey, EpisodeRow
+from leaderboard import seeding
+from leaderboard.records import REPLACEABLE_FAULTS, EpisodeKey, EpisodeRow
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 DEFAULT_DB = Path("ccsbench-results.sqlite")
 #: The first bytes of every SQLite 3 file.
 SQLITE_MAGIC = b"SQLite format 3\x00"
@@ -57,7 +64,7 @@ _KEY_MATCH = (
     "solver = ? AND scenario_set_hash = ? AND config_hash = ? AND scenario_index = ? AND repetition = ?"
 )
 
-_SCHEMA_V1 = """
+_SCHEMA = """
 CREATE TABLE episodes (
     id INTEGER PRIMARY KEY,
     solver TEXT NOT NULL,
@@ -86,12 +93,24 @@ CREATE TABLE episodes (
     UNIQUE (solver, scenario_set_hash, config_hash, scenario_index, repetition)
 );
 CREATE INDEX episodes_by_set ON episodes (scenario_set, scenario_set_hash, config_hash);
+CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
 """
 
-#: user_version -> function upgrading a connection from that version to the next.
-MIGRATIONS: dict[int, Callable[[sqlite3.Connection], None]] = {
-    0: lambda db: _execute_script(db, _SCHEMA_V1),
-}
+#: The stored faults that do not count as a played episode (SQL list).
+_REPLACEABLE_SQL = ", ".join(f"'{kind}'" for kind in REPLACEABLE_FAULTS)
+#: Stored rows that count as played.
+_PLAYED = f"(fault IS NULL OR fault NOT IN ({_REPLACEABLE_SQL}))"
+
+
+def _create(db: sqlite3.Connection) -> None:
+    """The schema of a new store, with a new secret."""
+    _execute_script(db, _SCHEMA)
+    db.execute("INSERT INTO meta VALUES ('secret', ?)", (seeding.new_secret().hex(),))
+    db.execute("INSERT INTO meta VALUES ('secret_origin', 'generated')")
+
+
+#: user_version -> function upgrading a connection from that version to SCHEMA_VERSION (None: refused).
+MIGRATIONS: dict[int, Callable[[sqlite3.Connection], None] | None] = {0: _create, 1: None}
 
 
 def _execute_script(db: sqlite3.Connection, script: str) -> None:
@@ -174,6 +193,12 @@ class Store:
                 f"--db: {self.path} has schema version {version}, newer than this ccsbench's "
                 f"{SCHEMA_VERSION}; upgrade ccsbench (the file was left untouched)"
             )
+        if version in MIGRATIONS and MIGRATIONS[version] is None:
+            raise StoreError(
+                f"--db: {self.path} was written by ccsbench 0.1 (schema {version}), whose agents could read "
+                "their seed material and whose faulted episodes took no part in the ranking; its results "
+                "cannot be ranked with this version's. The file was left untouched: choose a new --db"
+            )
         if (version == 0 and tables) or (version > 0 and "episodes" not in tables):
             raise StoreError(
                 f"--db: {self.path} is a SQLite file of something else "
@@ -248,10 +273,10 @@ class Store:
         try:
             self._db.execute("BEGIN IMMEDIATE")
             version = self._db.execute("PRAGMA user_version").fetchone()[0]
-            while version < SCHEMA_VERSION:
-                MIGRATIONS[version](self._db)
-                version += 1
-                self._db.execute(f"PRAGMA user_version = {version}")
+            migrate = MIGRATIONS.get(version)
+            if version < SCHEMA_VERSION and migrate is not None:
+                migrate(self._db)
+                self._db.execute(f"PRAGMA user_version = {SCHEMA_VERSION}")
             self._db.execute("COMMIT")
         except sqlite3.DatabaseError as error:
             if self._db.in_transaction:
@@ -303,23 +328,61 @@ class Store:
         base = self.path.resolve()
         return (base, base.with_name(base.name + "-wal"), base.with_name(base.name + "-shm"))
 
+    # -- the secret ------------------------------------------------------------------------------------
+
+    def _meta(self, key: str) -> str | None:
+        row = self._db.execute("SELECT value FROM meta WHERE key = ?", (key,)).fetchone()
+        return None if row is None else row[0]
+
+    def _set_meta(self, values: dict[str, str]) -> None:
+        self._db.execute("BEGIN IMMEDIATE")
+        for key, value in values.items():
+            self._db.execute("INSERT OR REPLACE INTO meta VALUES (?, ?)", (key, value))
+        self._db.execute("COMMIT")
+
+    @property
+    def secret(self) -> bytes:
+        """The store's secret (``leaderboard.seeding``); environment-side only, never given to agents."""
+        return bytes.fromhex(self._meta("secret") or "")
+
+    @property
+    def secret_status(self) -> str:
+        """How the secret came about and whether it was revealed (for reports)."""
+        origin = self._meta("secret_origin") or "generated"
+        revealed = self._meta("secret_revealed_at")
+        return f"{origin}, revealed {revealed}" if revealed else f"{origin}, private"
+
+    def reveal_secret(self) -> str:
+        """The secret in hex; records when it was revealed (reports say so from then on)."""
+        if not self.readonly:
+            self._set_meta({"secret_revealed_at": _now()})
+        return self.secret.hex()
+
+    def import_secret(self, secret: bytes) -> None:
+        """Use a published store's secret (to reproduce it); only for a store without episodes."""
+        if self.count():
+            raise StoreError(
+                f"--db: {self.path} already holds {self.count()} episode(s) played with its own secret; "
+                "import a secret into a new --db"
+            )
+        self._set_meta({"secret": secret.hex(), "secret_origin": "imported"})
+
     # -- writing ---------------------------------------------------------------------------------------
 
     def add(self, row: EpisodeRow) -> bool:
         """Store one episode in its own transaction; False if that episode was already stored.
 
-        A stored ``plugin-broken`` placeholder of the same episode is replaced by a played episode (the
-        plugin was repaired); every other stored episode is kept as it is.
+        A stored placeholder of the same episode (``plugin-broken`` or an infrastructure fault) is replaced;
+        every other stored episode is kept as it is.
         """
         values = _row_values(row)
         placeholders = ", ".join("?" for _ in _COLUMNS)
         try:
             self._db.execute("BEGIN IMMEDIATE")
-            if row.fault != "plugin-broken":
-                self._db.execute(
-                    f"DELETE FROM episodes WHERE {_KEY_MATCH} AND fault = 'plugin-broken'",
-                    _key_values(row.key, row.config_hash),
-                )
+            self._db.execute(
+                f"DELETE FROM episodes WHERE {_KEY_MATCH} AND fault IN ({_REPLACEABLE_SQL})",
+                _key_values(row.key, row.config_hash),
+            )
             cursor = self._db.execute(
                 f"INSERT OR IGNORE INTO episodes ({', '.join(_COLUMNS)}) VALUES ({placeholders})", values
             )
@@ -336,11 +399,11 @@ class Store:
     # -- reading ---------------------------------------------------------------------------------------
 
     def keys(self, scenario_set_hash: str, config_hash_: str) -> set[tuple[str, int, int]]:
-        """(solver, scenario index, repetition) of every stored episode of a set and config (a
-        ``plugin-broken`` placeholder does not count: the next run tries the plugin again)."""
+        """(solver, scenario index, repetition) of every stored episode of a set and config (a placeholder
+        does not count: the next run plays the episode again)."""
         rows = self._db.execute(
             "SELECT solver, scenario_index, repetition FROM episodes "
-            "WHERE scenario_set_hash = ? AND config_hash = ? AND fault IS NOT 'plugin-broken'",
+            f"WHERE scenario_set_hash = ? AND config_hash = ? AND {_PLAYED}",
             (scenario_set_hash, config_hash_),
         )
         return {(s, i, r) for s, i, r in rows}
@@ -348,7 +411,7 @@ class Store:
     def contains(self, key: EpisodeKey, config_hash_: str) -> bool:
         """True if episode ``key`` is stored (e.g. by another run on the same file meanwhile)."""
         row = self._db.execute(
-            f"SELECT 1 FROM episodes WHERE {_KEY_MATCH} AND fault IS NOT 'plugin-broken'",
+            f"SELECT 1 FROM episodes WHERE {_KEY_MATCH} AND {_PLAYED}",
             _key_values(key, config_hash_),
         ).fetchone()
         return row is not None
@@ -365,6 +428,12 @@ class Store:
 
     def count(self) -> int:
         return self._db.execute("SELECT COUNT(*) FROM episodes").fetchone()[0]
+
+
+def _now() -> str:
+    import datetime as dt
+
+    return dt.datetime.now(dt.UTC).isoformat(timespec="seconds")
 
 
 def _key_values(key: EpisodeKey, config_hash_: str) -> tuple[Any, ...]:

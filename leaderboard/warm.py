@@ -1,11 +1,11 @@
-"""Imported by the fork servers of agent processes: load the code and the installed plugins and run every
-numba kernel once, so each forked agent process starts with all of it ready."""
+"""Imported by the agent server before it enters the sandbox: load ccsbench's core and run every numba
+kernel once, so each forked agent process starts with all of it ready. No solver plugin is imported here:
+plugin code runs only inside the sandbox (``leaderboard.agentserver``)."""
 
 import numpy as np
 
 import ccsbench_core.beliefs  # noqa: F401
 from ccsbench_core.ccs import CCSConfig, CCSObservation, Drill, Inject, Observe, SpillpointPOMDP
-from ccsbench_core.plugins import discover
 
 
 def _warm() -> None:
@@ -21,4 +21,3 @@ def _warm() -> None:
 
 
 _warm()
-discover()  # imports every installed plugin once (a broken one is only recorded, as everywhere)

@@ -214,6 +214,21 @@ def test_agent_failure_keeps_the_partial_episode():
     with pytest.raises(RuntimeError, match="belief update failed") as err:
         simulate(Walk(goal=10), Crashing([Move(1)] * 5), 0, _rng())
     partial = err.value.partial_episode
-    assert partial.actions == (Move(1),) and partial.rewards == (1.0,)
-    assert len(partial.state_records) == 2 and len(partial.act_cpu_seconds) == 1
+    # the second step was applied by the environment before observe() failed: it was played and stays
+    assert partial.actions == (Move(1), Move(1)) and partial.rewards == (1.0, 1.0)
+    assert len(partial.state_records) == 3 and len(partial.act_cpu_seconds) == 2
+    assert len(partial.observe_wall_seconds) == 2
     assert not partial.terminated and not partial.truncated and partial.metrics == {}
+
+
+def test_a_failure_in_act_leaves_no_step():
+    class Failing(Scripted):
+        def act(self):
+            if len(self.seen) == 2:
+                raise RuntimeError("search failed")
+            return super().act()
+
+    with pytest.raises(RuntimeError, match="search failed") as err:
+        simulate(Walk(goal=10), Failing([Move(1)] * 5), 0, _rng())
+    partial = err.value.partial_episode
+    assert partial.actions == (Move(1), Move(1)) and len(partial.state_records) == 3

@@ -78,7 +78,7 @@ def _leaderboard_table(ranking: Ranking) -> str:
         _row(
             [
                 e.rank_label,
-                e.solver,
+                text.solver_label(e),
                 text.pm(e.return_mean, e.return_std),
                 text.interval(e.return_ci),
                 text.diff_to_above(e),
@@ -91,7 +91,7 @@ def _leaderboard_table(ranking: Ranking) -> str:
                 f"{e.completed}/{e.episodes}",
                 text.faults(e.faults),
             ],
-            cls="nodata" if e.completed == 0 else "",
+            cls="nodata" if e.scored == 0 else "",
         )
         for e in ranking.entries
     )
@@ -140,7 +140,9 @@ def _plots(ranking: Ranking, rows: list[EpisodeRow]) -> str:
     co2 = plots.co2_over_steps(ranking, rows)
     if co2:
         sections.append(("Trapped and exited CO2 over the steps", co2))
-    pictures = plots.episode_pictures(ranking, rows) if ranking.entries[0].completed else []
+    # the pictures draw the true surfaces: never for a private set
+    shows_truth = ranking.entries[0].completed and ranking.public_set is not False
+    pictures = plots.episode_pictures(ranking, rows) if shows_truth else []
     if pictures:
         sections.append((f"Episodes of the top solver ({ranking.entries[0].solver})", pictures))
     return "".join(

@@ -123,7 +123,7 @@ def episode_rows(ranking: Ranking, rows: Iterable[EpisodeRow]) -> dict[str, dict
 def _returns(ranking: Ranking, rows: Iterable[EpisodeRow]) -> dict[str, list[float]]:
     out: dict[str, list[float]] = {e.solver: [] for e in ranking.entries}
     for row in rows:
-        if row.ok and ranking.selects(row) and row.key.solver in out:
+        if row.scored and ranking.selects(row) and row.key.solver in out:
             value = float(row.metrics.get("return", math.nan))
             if math.isfinite(value):
                 out[row.key.solver].append(value)

@@ -23,6 +23,8 @@ from leaderboard.ranking import COLUMNS, Ranking, SolverStats
 __all__ = ["format_table", "print_table", "rich_table", "to_csv", "to_json", "to_markdown"]
 
 DASH = "—"
+#: Marks a solver with episodes that a fault of its own ended.
+FLAG = "⚠"
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -87,12 +89,29 @@ def summary_lines(ranking: Ranking) -> list[str]:
         "Return: undiscounted sum of rewards (as the paper's Table 1), mean over scenarios of the "
         f"per-scenario mean ± sample std over episodes; {level(ranking)} CI: paired percentile bootstrap "
         f"over scenarios (B = {ranking.n_bootstrap}, seed {ranking.bootstrap_seed}).",
-        f"Leak fraction with its {level(ranking)} Wilson interval. Faulted episodes are counted and left out "
-        "of every statistic; paired comparisons use the scenarios where both solvers completed.",
+        f"Leak fraction with its {level(ranking)} Wilson interval. Every episode counts: one that a fault of "
+        "the solver ended scores what was played up to the fault (as if the agent had stopped there"
+        + (f", minus a fault penalty of {ranking.fault_penalty:g}" if ranking.fault_penalty else "")
+        + f"), and the solver is marked {FLAG}; an infrastructure fault is counted apart and left out of "
+        "every statistic. Paired comparisons use the scenarios where both solvers have a scored episode.",
         "`=` marks a tie: the paired CI of the difference in mean return to the solver above contains 0 "
         "(ties chain down the table).",
     ]
+    if ranking.public_set is True:
+        lines.append(
+            "A public scenario set: its realizations are published, so a solver could have memorized them; "
+            "final numbers belong on a private file or a secret draw (`--scenarios prior:N`)."
+        )
+    elif ranking.public_set is False:
+        lines.append("A private scenario set: no agent could read its realizations.")
+    if ranking.secret_status:
+        lines.append(f"Seed secret of the results store: {ranking.secret_status}.")
     return lines
+
+
+def solver_label(entry: SolverStats) -> str:
+    """The solver string, marked when a fault of the solver ended one of its episodes."""
+    return f"{entry.solver} {FLAG}" if entry.flagged else entry.solver
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -106,7 +125,7 @@ _Column = tuple[str, Callable[[SolverStats], str]]  # header ("{pct}": the confi
 
 _WIDE: tuple[_Column, ...] = (
     ("Rank", lambda e: e.rank_label),
-    ("Solver", lambda e: e.solver),
+    ("Solver", solver_label),
     ("Return", lambda e: pm(e.return_mean, e.return_std)),
     ("{pct} CI", lambda e: interval(e.return_ci)),
     ("Disc. return", lambda e: pm(e.discounted_return_mean, e.discounted_return_std)),
@@ -122,7 +141,7 @@ _WIDE: tuple[_Column, ...] = (
 # narrow terminals: the paper's Table 1 columns, the CI under the mean, "±" without spaces
 _COMPACT: tuple[_Column, ...] = (
     ("Rank", lambda e: e.rank_label),
-    ("Solver", lambda e: e.solver),
+    ("Solver", solver_label),
     ("Return\n[{pct} CI]", lambda e: f"{pm(e.return_mean, e.return_std, 1)}\n{interval(e.return_ci, 1)}"),
     ("Obs.", lambda e: pm(e.observations_mean, e.observations_std, 1, "±")),
     ("Leak\n[{pct}]", lambda e: f"{num(e.leak_fraction)}\n{interval(e.leak_ci)}"),
@@ -158,7 +177,7 @@ def rich_table(ranking: Ranking, compact: bool = False) -> Table:
             min_width={"Solver": 14, "Faults": 7}.get(header),
         )
     for e in ranking.entries:
-        table.add_row(*(Text(cell(e)) for _, cell in columns), style="red" if e.completed == 0 else None)
+        table.add_row(*(Text(cell(e)) for _, cell in columns), style="red" if e.scored == 0 else None)
     return table
 
 
@@ -221,7 +240,7 @@ def _md_ranking(ranking: Ranking) -> list[str]:
     rows = [
         [
             e.rank_label,
-            f"`{e.solver}`",
+            f"`{e.solver}`" + (f" {FLAG}" if e.flagged else ""),
             pm(e.return_mean, e.return_std),
             interval(e.return_ci),
             diff_to_above(e),

@@ -6,8 +6,8 @@ from pathlib import Path
 
 import pytest
 
-from ccsbench_core.plugins import discover
 from leaderboard import runner
+from leaderboard.catalog import sandboxed_registry
 from leaderboard.scenarios import generate, parse
 from leaderboard.store import Store
 
@@ -22,13 +22,17 @@ def fakes_importable(monkeypatch):
     monkeypatch.setenv("PYTHONPATH", str(FAKES))
 
 
-def _run(tmp_path, solvers, workers=2, db="results.sqlite"):
-    import importlib
+#: One seed secret for every store of these tests, so that runs on different stores are comparable.
+SECRET = bytes(range(32))
 
-    registry = discover({MODULE: importlib.import_module(MODULE)})
+
+def _run(tmp_path, solvers, workers=2, db="results.sqlite"):
+    registry = sandboxed_registry(extra_plugins=(MODULE,), entry_points=False)
     scenario_set = parse(generate("faults-v1", "fault tests", 2, seed=3))
-    options = runner.RunOptions(workers=workers, deadline_seconds=3.0, extra_plugins=(MODULE,))
+    options = runner.RunOptions(workers=workers, deadline_seconds=3.0)
     with Store(tmp_path / db) as store:
+        if not store.count():
+            store.import_secret(SECRET)
         tasks = runner.plan(scenario_set, runner.resolve_solvers(solvers, registry), options, store)
         runner.execute(tasks, options, store)
         return {(r.key.solver, r.key.scenario_index): r for r in store.rows()}
@@ -54,8 +58,10 @@ def test_faults_are_recorded_and_cost_only_their_episodes(tmp_path, fakes_import
     for (solver, _), row in rows.items():
         assert row.fault == expected.get(solver), (solver, row.fault, row.fault_detail)
         if row.fault:
-            assert row.metrics == {}
             assert len(row.trajectory["actions"]) == 2  # the two decisions before the failure are kept
+            # the episode counts as if the agent had stopped: metrics of the two played steps
+            assert row.scored and row.metrics["steps"] == 2
+            assert row.metrics["return"] == sum(row.trajectory["rewards"])
     assert "deliberate failure" in rows["fake-raise", 0].fault_detail
     assert "exit" in rows["fake-exit", 0].fault_detail
     # the good solver's episodes are identical to a run without the faulty solvers, with 1 worker

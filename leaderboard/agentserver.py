@@ -1,0 +1,380 @@
+"""The agent server: a sandboxed process that forks one sandboxed process tree per agent.
+
+Process layout (one server per environment worker; started by :class:`leaderboard.isolation.AgentServer`
+with a clean environment and no file descriptor but its control socket)::
+
+    P  server, outside the sandbox: imports ccsbench's core, warms its numba kernels and imports the
+       evaluator's trusted preload modules (e.g. cvxpy); never imports a solver plugin
+    └─ Z  the sandboxed server: enters the sandbox (``leaderboard.sandbox``), then forks, per request:
+         └─ S  supervisor: own session; a new mount namespace with private scratch; keeps the last bytes of
+              the agent's output; reports how the agent ended (exit code or signal, peak memory, output)
+              └─ I  init of a new PID namespace: reaps everything the agent starts; when I ends, the kernel
+                    kills every process left in the namespace (no child can outlive its episode)
+                   └─ A  the agent: only its socket and stdout/stderr open, no capability, address-space cap
+                         (``RLIMIT_AS``); imports the one plugin of its solver, builds the agent and answers
+                         act/observe requests (or, in ``describe`` mode, lists the plugin's solvers)
+
+Plugin code runs only in A, which is forked from a server that never ran plugin code, so no plugin can
+change the server, another plugin or a later episode, and whatever a plugin reads at import time it reads
+inside the sandbox. Control messages (JSON, one per SEQPACKET datagram) come only from the environment
+worker; the answer to ``spawn`` carries S's pid and one end of a new socket pair, whose other end is S's.
+
+The agent protocol on that socket is one-way trusted: the environment sends pickled requests; the agent
+answers with JSON (size-capped), decoded by the environment into the POMDP's action types. Nothing the
+agent sends is ever unpickled.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import importlib
+import json
+import os
+import select
+import signal
+import socket
+import sys
+import traceback
+from importlib import metadata
+from multiprocessing.connection import Connection
+from typing import Any
+
+from leaderboard import sandbox
+
+#: Bytes of the agent's combined stdout/stderr kept for the fault detail (the rest is discarded).
+OUTPUT_TAIL_BYTES = 8 * 1024
+#: Largest control message (bytes).
+CONTROL_BYTES = 1 << 20
+
+BOOTSTRAP = """\
+import json, socket, sys
+control = socket.socket(fileno=int(sys.argv[1]))
+init = json.loads(control.recv(1 << 20))
+sys.path[:] = init["sys_path"]
+from leaderboard.agentserver import main
+main(control, init)
+"""
+
+
+# ---------------------------------------------------------------------------------------------------------
+# the server: P and Z
+
+
+def main(control: socket.socket, init: dict[str, Any]) -> None:
+    """P: prepare everything trusted, then fork Z into the sandbox and wait for it."""
+    sandbox.set_parent_death_signal()
+    try:
+        import leaderboard.warm  # noqa: F401 - ccsbench's core with its numba kernels compiled
+
+        for module in init.get("preload", []):
+            importlib.import_module(module)
+        plan = sandbox.plan_sandbox(init["staging"], init.get("hidden", ())) if init["sandbox"] else None
+    except BaseException:
+        _send_control(control, {"error": traceback.format_exc(limit=20)})
+        os._exit(1)
+    pid = os.fork()  # Z is single-threaded (new user namespaces demand it), P may not be
+    if pid == 0:
+        _sandboxed_server(control, plan)
+    control.close()
+    _, status = os.waitpid(pid, 0)
+    os._exit(os.waitstatus_to_exitcode(status) if os.WIFEXITED(status) else 1)
+
+
+def _sandboxed_server(control: socket.socket, plan: sandbox.SandboxPlan | None) -> None:
+    """Z: enter the sandbox, report, then serve ``spawn`` requests until the control socket closes."""
+    try:
+        sandbox.set_parent_death_signal()
+        description = sandbox.enter_sandbox(plan) if plan is not None else "none: disabled"
+    except BaseException as error:
+        _send_control(control, {"error": f"{type(error).__name__}: {error}"})
+        os._exit(1)
+    signal.signal(signal.SIGCHLD, signal.SIG_IGN)  # supervisors are reaped by the kernel
+    _send_control(control, {"ready": description})
+    while True:
+        try:
+            data = control.recv(CONTROL_BYTES)
+        except OSError:
+            os._exit(0)
+        if not data:
+            os._exit(0)
+        request = json.loads(data)
+        if request.get("op") != "spawn":
+            os._exit(0)
+        env_end, agent_end = socket.socketpair(socket.AF_UNIX, socket.SOCK_STREAM)
+        pid = os.fork()
+        if pid == 0:
+            control.close()
+            env_end.close()
+            signal.signal(signal.SIGCHLD, signal.SIG_DFL)
+            supervisor_main(Connection(agent_end.detach()), request["setup"], sandboxed=plan is not None)
+        agent_end.close()
+        try:
+            socket.send_fds(control, [json.dumps({"pid": pid}).encode()], [env_end.fileno()])
+        finally:
+            env_end.close()
+
+
+def _send_control(control: socket.socket, message: dict[str, Any]) -> None:
+    with contextlib.suppress(OSError):
+        control.send(json.dumps(message).encode()[:CONTROL_BYTES])
+
+
+# ---------------------------------------------------------------------------------------------------------
+# one agent: S -> I -> A
+
+
+def supervisor_main(conn: Connection, setup: dict[str, Any], sandboxed: bool) -> None:
+    """S: see the module docstring; never returns."""
+    try:
+        os.setsid()  # own session and process group: the environment kills S, I and A together
+        sandbox.set_parent_death_signal()
+        if sandboxed:
+            sandbox.enter_agent_namespaces()
+    except BaseException as error:
+        _send(conn, ["error", "environment-error", f"agent sandbox setup failed: {error}"])
+        os._exit(0)
+    output_r, output_w = os.pipe()
+    status_r, status_w = os.pipe()
+    pid = os.fork()
+    if pid == 0:
+        os.close(output_r)
+        os.close(status_r)
+        _init_main(conn, setup, output_w, status_w, sandboxed)
+    os.close(output_w)
+    os.close(status_w)
+    tail, init_status, rusage = _capture(output_r, pid)
+    raw = os.read(status_r, 64).decode()  # A's wait status as I saw it; empty if I itself was killed
+    _send(conn, ["exit", _describe_status(int(raw) if raw else init_status, rusage.ru_maxrss, tail)])
+    os._exit(0)
+
+
+def _capture(output_r: int, pid: int) -> tuple[str, int, Any]:
+    """Read the agent's output until I ends, keeping the last OUTPUT_TAIL_BYTES; reap I and return
+    (output tail, I's wait status, I's resource usage including the agent's)."""
+    tail = bytearray()
+    pidfd = os.pidfd_open(pid)
+    while True:
+        ready, _, _ = select.select([output_r, pidfd], [], [])
+        if output_r in ready:
+            chunk = os.read(output_r, 65536)
+            if not chunk:
+                break
+            tail = (tail + chunk)[-OUTPUT_TAIL_BYTES:]
+        if pidfd in ready:
+            break
+    while select.select([output_r], [], [], 0)[0]:  # what is left in the pipe after I ended
+        chunk = os.read(output_r, 65536)
+        if not chunk:
+            break
+        tail = (tail + chunk)[-OUTPUT_TAIL_BYTES:]
+    _, status, rusage = os.wait4(pid, 0)
+    return tail.decode(errors="replace"), status, rusage
+
+
+def _describe_status(status: int, maxrss_kb: int, tail: str) -> dict[str, Any]:
+    report: dict[str, Any] = {"code": None, "signal": None, "maxrss_kb": int(maxrss_kb), "output": tail}
+    if os.WIFSIGNALED(status):
+        number = os.WTERMSIG(status)
+        report["signal"] = signal.Signals(number).name if number in signal.valid_signals() else str(number)
+    else:
+        report["code"] = os.waitstatus_to_exitcode(status)
+    return report
+
+
+def _init_main(
+    conn: Connection, setup: dict[str, Any], output_w: int, status_w: int, sandboxed: bool
+) -> None:
+    """I: pid 1 of the agent's PID namespace; starts A and reaps every process until A ends."""
+    try:
+        sandbox.set_parent_death_signal()
+        if sandboxed:
+            sandbox.mount_private_proc()
+        devnull = os.open(os.devnull, os.O_RDONLY)
+        os.dup2(devnull, 0)
+        os.dup2(output_w, 1)
+        os.dup2(output_w, 2)
+        os.close(output_w)
+        os.close(devnull)
+        agent = os.fork()
+        if agent == 0:
+            os.close(status_w)
+            _agent_process(conn, setup, sandboxed)
+        conn.close()
+        while True:  # reap orphans re-parented to us until the agent itself ends
+            pid, status = os.waitpid(-1, 0)
+            if pid == agent:
+                break
+        os.write(status_w, str(status).encode())
+    finally:
+        os._exit(0)
+
+
+_RESERVE: bytearray | None = None
+
+
+def _agent_process(conn: Connection, setup: dict[str, Any], sandboxed: bool) -> None:
+    """A: lock the sandbox, cap the memory, build the agent and serve requests; never returns."""
+    global _RESERVE
+    try:
+        sandbox.set_parent_death_signal()
+        sandbox.close_other_descriptors([conn.fileno()])
+        if sandboxed:
+            sandbox.drop_capabilities()
+        os.environ.clear()
+        os.environ.update(sandbox.environment())
+        _agent_numba_cache()
+        import faulthandler
+
+        faulthandler.enable(file=2, all_threads=True)  # a segfault leaves its traceback in the capture
+        if setup.get("memory_mb") is not None:
+            import resource
+
+            limit = int(setup["memory_mb"]) * 1024 * 1024
+            resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
+        _RESERVE = bytearray(1 << 20)  # freed on MemoryError so that the fault can still be reported
+        if setup.get("mode") == "describe":
+            _send(conn, ["catalog", describe_plugins(setup)])
+        else:
+            _serve(conn, setup)
+    except BaseException as error:  # anything escaping _serve is a fault of the agent's own making
+        _send(conn, ["error", _error_kind(error, "crash"), _describe(error)])
+    finally:
+        os._exit(0)
+
+
+def _agent_numba_cache() -> None:
+    """Numba functions a plugin compiles with ``cache=True`` cache into the agent's scratch space."""
+    numba = sys.modules.get("numba")
+    if numba is not None:
+        numba.config.CACHE_DIR = os.path.join(sandbox.SCRATCH_DIRS[0], "numba-cache")
+
+
+class PluginBrokenError(Exception):
+    """The solver's plugin failed to load inside the sandbox."""
+
+
+def _load_plugin(setup: dict[str, Any]) -> Any:
+    """A registry holding only the plugin named by ``setup["plugin"]`` (an entry point or a module)."""
+    from ccsbench_core.plugins import ENTRY_POINT_GROUP, PluginSource, discover
+
+    plugin = setup["plugin"]
+    if plugin.get("module"):
+        module = plugin["module"]
+        return discover([PluginSource(module, lambda: importlib.import_module(module))], entry_points=False)
+    group = plugin.get("group", ENTRY_POINT_GROUP)
+    for entry_point in metadata.entry_points(group=group):
+        if entry_point.name == plugin["name"] and entry_point.value == plugin["value"]:
+            return discover([PluginSource.from_entry_point(entry_point)], entry_points=False)
+    raise PluginBrokenError(f"entry point {plugin['name']} = {plugin['value']} not found in the sandbox")
+
+
+def describe_plugins(setup: dict[str, Any]) -> dict[str, Any]:
+    """The solvers of one plugin as JSON: names, versions, descriptions and declared parameters."""
+    registry = _load_plugin(setup)
+    solvers = []
+    for entry in registry.entries:
+        spec = entry.spec
+        solvers.append(
+            {
+                "name": spec.name,
+                "version": str(spec.version),
+                "description": str(spec.description),
+                "parameters": {name: _parameter_json(p) for name, p in spec.parameters.items()},
+            }
+        )
+    broken = [{"error": b.error, "traceback": b.traceback} for b in registry.broken]
+    return {"solvers": solvers, "broken": broken}
+
+
+def _parameter_json(parameter: Any) -> dict[str, Any]:
+    from ccsbench_core.simulate import to_jsonable
+
+    return {
+        "kind": getattr(parameter.kind, "__name__", str(parameter.kind)),
+        "default": to_jsonable(parameter.default),
+        "doc": str(parameter.doc),
+        "low": parameter.low,
+        "high": parameter.high,
+        "choices": to_jsonable(list(parameter.choices)) if parameter.choices is not None else None,
+    }
+
+
+def _build_agent(setup: dict[str, Any]) -> Any:
+    import numpy as np
+
+    from ccsbench_core.agent import Budget
+    from ccsbench_core.ccs import CCSConfig, SpillpointPOMDP
+
+    registry = _load_plugin(setup)
+    try:
+        spec = registry.spec(setup["solver_name"])
+    except ValueError as error:
+        if registry.broken:
+            broken = "; ".join(f"{b.name}: {b.error}" for b in registry.broken)
+            raise PluginBrokenError(f"{error}; broken plugins in the agent process: {broken}") from None
+        raise
+    pomdp = SpillpointPOMDP(CCSConfig.preset(setup["config_name"]))
+    rng = np.random.default_rng(int(setup["seed"]))
+    return spec.build(pomdp, setup["overrides"], Budget(**setup["budget"]), rng)
+
+
+def _error_kind(error: BaseException, default: str) -> str:
+    if isinstance(error, MemoryError):
+        return "memory"
+    if isinstance(error, PluginBrokenError):
+        return "plugin-broken"
+    return default
+
+
+def _describe(error: BaseException) -> str:
+    """The traceback of ``error``; under memory pressure only its type and the innermost frame."""
+    global _RESERVE
+    if isinstance(error, MemoryError):
+        _RESERVE = None
+        frames = traceback.extract_tb(error.__traceback__)
+        traceback.clear_frames(error.__traceback__)  # release what the failing frames hold
+        where = f" at {frames[-1].filename}:{frames[-1].lineno}" if frames else ""
+        return f"MemoryError{where}: {error}"
+    return "".join(traceback.format_exception(error, limit=20))
+
+
+def _send(conn: Connection, message: list[Any]) -> None:
+    """Send a JSON message; a closed pipe (the environment has gone) is not an error here."""
+    with contextlib.suppress(OSError, ValueError):
+        conn.send_bytes(json.dumps(message, allow_nan=False).encode())
+
+
+def _serve(conn: Connection, setup: dict[str, Any]) -> None:
+    from ccsbench_core.simulate import to_jsonable
+
+    try:
+        agent = _build_agent(setup)
+    except BaseException as error:
+        _send(conn, ["error", _error_kind(error, "factory-error"), _describe(error)])
+        return
+    _send(conn, ["ready"])
+    while True:
+        try:
+            message = conn.recv()
+        except EOFError:
+            return
+        if message[0] == "close":
+            return
+        try:
+            if message[0] == "act":
+                action = agent.act()
+            else:
+                agent.observe(message[1], message[2])
+        except BaseException as error:
+            kind = "act-error" if message[0] == "act" else "observe-error"
+            _send(conn, ["error", _error_kind(error, kind), _describe(error)])
+            return
+        if message[0] != "act":
+            _send(conn, ["observed"])
+            continue
+        try:
+            text = json.dumps(["action", to_jsonable(action), to_jsonable(dict(agent.info))])
+        except Exception as error:
+            _send(conn, ["error", "malformed-action", f"act() returned {type(action).__name__}: {error}"])
+            return
+        conn.send_bytes(text.encode())

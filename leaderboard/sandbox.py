@@ -1,0 +1,351 @@
+"""The agents' sandbox: Linux namespaces that give a process an allowlisted, read-only view of the machine.
+
+:func:`enter_sandbox` puts the calling (single-threaded) process into new user, mount and network
+namespaces and replaces its root file system by a tmpfs that holds, read-only, only what Python code needs:
+
+* the system directories ``/usr``, ``/bin``, ``/sbin``, ``/lib*``, ``/etc`` and ``/sys`` (as they exist;
+  top-level symlinks are recreated, not followed);
+* every directory of the caller's ``sys.path`` except the working directory, and the package directories
+  of editable installs (setuptools' ``__editable__`` finders);
+* ``/dev/null``, ``/dev/zero``, ``/dev/full``, ``/dev/random``, ``/dev/urandom``; empty ``/tmp`` and
+  ``/dev/shm`` as mount points for each agent's scratch space; the host's ``/proc`` for the server itself
+  (the kernel mounts a new PID namespace's ``/proc`` only where a proc file system is fully visible),
+  which every agent covers with a ``/proc`` of its own PID namespace before any agent code runs.
+
+Nothing else exists in it: no home directory, no working directory, no other repository, no results
+database. Inside the visible directories (system directories excepted), every version-control directory
+(``.git``, ``.hg``, ``.svn``), every database file (``*.sqlite``, ``*.sqlite3``, ``*.db`` and their
+``-wal``/``-shm``/``-journal`` companions) and every path of :attr:`SandboxPlan.hidden` (the results
+database, scenario-set files, ccsbench's registered scenario data) is masked: it reads as empty. The
+network namespace has no interface up: no network at all. The old root is detached (``pivot_root``), so
+nothing outside the new root can be reached by any path.
+
+Per agent (:func:`enter_agent_namespaces`, :func:`mount_private_proc`, :func:`drop_capabilities`): a new
+mount namespace with a private 64 MB tmpfs as ``/tmp`` and ``/dev/shm``, a new PID namespace whose ``/proc``
+shows only the agent's own processes, and no capability left, so nothing can be remounted or unmounted.
+
+Every failure is an :class:`OSError` naming the call (ctypes on libc); a failure half-way raises
+:class:`SandboxError`, and the caller must not run agent code then.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import os
+import platform
+import signal
+import sys
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+#: Directories bound read-only as they are (not searched for masks: they hold no results of ours).
+SYSTEM_PATHS = ("/usr", "/bin", "/sbin", "/lib", "/lib32", "/lib64", "/libx32", "/etc", "/sys")
+#: Device nodes bound into the sandbox's /dev.
+DEVICES = ("null", "zero", "full", "random", "urandom")
+#: Names masked wherever they occur in a visible directory.
+VCS_NAMES = frozenset({".git", ".hg", ".svn"})
+#: File name endings masked wherever they occur in a visible directory.
+DATABASE_SUFFIXES = (
+    ".sqlite", ".sqlite3", ".db", ".sqlite-wal", ".sqlite-shm", ".sqlite-journal", ".db-wal", ".db-shm",
+    ".db-journal",
+)  # fmt: skip
+#: Each agent's private scratch file systems (TMPDIR) and their size.
+SCRATCH_DIRS = ("/tmp", "/dev/shm")
+SCRATCH_SIZE = "64m"
+#: Environment variables an agent may see (all others are dropped), besides TMPDIR and HOME (scratch).
+ENVIRONMENT_WHITELIST = (
+    "PATH", "LANG", "LANGUAGE", "LC_ALL", "LC_CTYPE", "LC_NUMERIC", "TZ", "PYTHONHASHSEED",
+    "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS",
+    "CCSBENCH_TEST_TOKEN",  # a random marker the test suite uses to find leftover processes
+)  # fmt: skip
+
+_CLONE_NEWNS, _CLONE_NEWUSER, _CLONE_NEWPID, _CLONE_NEWNET = 0x00020000, 0x10000000, 0x20000000, 0x40000000
+_MS_RDONLY, _MS_NOSUID, _MS_NODEV, _MS_NOEXEC = 1, 2, 4, 8
+_MS_BIND, _MS_REC, _MS_PRIVATE = 4096, 16384, 1 << 18
+_MNT_DETACH = 2
+_PR_SET_PDEATHSIG, _PR_CAPBSET_DROP, _PR_SET_NO_NEW_PRIVS, _PR_SET_DUMPABLE = 1, 24, 38, 4
+_SYS_MOUNT_SETATTR, _AT_FDCWD, _AT_RECURSIVE, _MOUNT_ATTR_RDONLY = 442, -100, 0x8000, 1
+_SYS_PIVOT_ROOT = {"x86_64": 155, "aarch64": 41, "ppc64le": 203, "s390x": 217, "riscv64": 41}
+
+
+class SandboxError(RuntimeError):
+    """Entering the sandbox failed half-way: agent code must not run in this process."""
+
+
+def environment(scratch: str = SCRATCH_DIRS[0]) -> dict[str, str]:
+    """The environment of sandboxed processes: the whitelisted variables of this one, TMPDIR and HOME."""
+    env = {name: os.environ[name] for name in ENVIRONMENT_WHITELIST if name in os.environ}
+    return env | {"TMPDIR": scratch, "HOME": scratch}
+
+
+# ---------------------------------------------------------------------------------------------------------
+# Linux primitives (ctypes; every failure is an OSError naming the call)
+
+
+def _libc() -> Any:
+    return ctypes.CDLL(None, use_errno=True)
+
+
+def _check(result: int, what: str) -> None:
+    if result != 0:
+        errno = ctypes.get_errno()
+        raise OSError(errno, f"{what}: {os.strerror(errno)}")
+
+
+def _prctl(option: int, arg: int) -> None:
+    _check(_libc().prctl(option, ctypes.c_ulong(arg), 0, 0, 0), f"prctl({option})")
+
+
+def set_parent_death_signal() -> None:
+    """Linux: be killed when the parent dies (no orphan keeps running after a kill -9 of its parent)."""
+    if sys.platform != "linux":
+        return
+    parent = os.getppid()
+    with contextlib.suppress(OSError):
+        _prctl(_PR_SET_PDEATHSIG, signal.SIGKILL)
+    if os.getppid() != parent:  # the parent died before the signal was armed
+        os._exit(1)
+
+
+def make_undumpable() -> None:
+    """Linux: forbid other unprivileged processes of the same user to read this process's memory."""
+    if sys.platform == "linux":
+        with contextlib.suppress(OSError):
+            _prctl(_PR_SET_DUMPABLE, 0)
+
+
+def _mount(source: str | None, target: str, fstype: str | None, flags: int, data: str | None = None) -> None:
+    enc = [None if s is None else s.encode() for s in (source, target, fstype, data)]
+    _check(_libc().mount(enc[0], enc[1], enc[2], ctypes.c_ulong(flags), enc[3]), f"mount {target}")
+
+
+class _MountAttr(ctypes.Structure):
+    _fields_ = [(n, ctypes.c_uint64) for n in ("attr_set", "attr_clr", "propagation", "userns_fd")]
+
+
+def _read_only_recursive(path: str) -> None:
+    libc = _libc()
+    libc.syscall.restype = ctypes.c_long
+    attr = _MountAttr(_MOUNT_ATTR_RDONLY, 0, 0, 0)
+    result = libc.syscall(
+        _SYS_MOUNT_SETATTR, _AT_FDCWD, path.encode(), _AT_RECURSIVE, ctypes.byref(attr), ctypes.c_size_t(32)
+    )
+    _check(int(result), f"mount_setattr {path}")
+
+
+def _pivot_root(new_root: str) -> None:
+    """Make ``new_root`` the root and detach the old one (the ``pivot_root(".", ".")`` idiom)."""
+    number = _SYS_PIVOT_ROOT.get(platform.machine())
+    if number is None:
+        raise OSError(0, f"pivot_root: unknown syscall number on {platform.machine()}")
+    libc = _libc()
+    libc.syscall.restype = ctypes.c_long
+    os.chdir(new_root)
+    _check(int(libc.syscall(number, b".", b".")), "pivot_root")
+    _check(libc.umount2(b".", _MNT_DETACH), "umount2 old root")
+    os.chdir("/")
+
+
+def _write(path: str, text: str) -> None:
+    with open(path, "w") as handle:
+        handle.write(text)
+
+
+# ---------------------------------------------------------------------------------------------------------
+# what the sandbox shows
+
+
+@dataclass(frozen=True)
+class SandboxPlan:
+    """The root a sandboxed process gets: what is bound, what is masked, where the root is built."""
+
+    staging: str  # an empty directory of the host: the new root's tmpfs is mounted on it
+    system: tuple[str, ...]  # bound as they are (or recreated as symlinks)
+    binds: tuple[str, ...]  # bound read-only at the same path
+    masked_dirs: tuple[str, ...] = ()
+    masked_files: tuple[str, ...] = ()
+    hidden: tuple[str, ...] = field(default=())  # the caller's own hidden paths (as given)
+
+
+def python_paths() -> list[str]:
+    """Directories the running Python imports from: ``sys.path`` (without the working directory) and the
+    package directories of setuptools' editable finders."""
+    cwd = os.path.realpath(os.getcwd())
+    paths = []
+    for entry in sys.path:
+        if entry and os.path.isdir(entry) and os.path.realpath(entry) != cwd:
+            paths.append(os.path.abspath(entry))
+    for name, module in list(sys.modules.items()):
+        mapping = getattr(module, "MAPPING", None) if name.startswith("__editable__") else None
+        if isinstance(mapping, dict):
+            paths += [
+                os.path.abspath(p) for p in mapping.values() if isinstance(p, str) and os.path.exists(p)
+            ]
+    return paths
+
+
+def _outermost(paths: Iterable[str], covered: Sequence[str]) -> list[str]:
+    """``paths`` without duplicates and without those inside another path or inside ``covered``."""
+    chosen: list[str] = []
+    for path in sorted(set(paths), key=len):
+        if not any(path == c or path.startswith(c.rstrip("/") + "/") for c in [*covered, *chosen]):
+            chosen.append(path)
+    return chosen
+
+
+def _sensitive(root: str) -> tuple[list[str], list[str]]:
+    """Version-control directories and database files below ``root`` (not following symlinks)."""
+    dirs, files = [], []
+    for parent, subdirs, names in os.walk(root):
+        for name in list(subdirs):
+            if name in VCS_NAMES:
+                dirs.append(os.path.join(parent, name))
+                subdirs.remove(name)
+        for name in names:
+            if name in VCS_NAMES or name.endswith(DATABASE_SUFFIXES):
+                files.append(os.path.join(parent, name))
+    return dirs, files
+
+
+def plan_sandbox(staging: str, hidden: Iterable[str] = (), extra_paths: Iterable[str] = ()) -> SandboxPlan:
+    """The plan of :func:`enter_sandbox` for this Python: see the module docstring.
+
+    ``hidden``: files or directories to mask on top of the version-control directories and databases found
+    (nonexistent ones are ignored); ``extra_paths``: more directories to show read-only.
+    """
+    system = tuple(p for p in SYSTEM_PATHS if os.path.lexists(p))
+    binds = _outermost([*python_paths(), *map(os.path.abspath, extra_paths)], system)
+    masked_dirs, masked_files = [], []
+    for path in binds:
+        dirs, files = _sensitive(path)
+        masked_dirs += dirs
+        masked_files += files
+    inside = [*system, *binds]
+    for path in map(os.path.abspath, hidden):
+        if any(path == b or path.startswith(b.rstrip("/") + "/") for b in inside):
+            if os.path.isdir(path) and not os.path.islink(path):
+                masked_dirs.append(path)
+            elif os.path.isfile(path):
+                masked_files.append(path)
+    masked_dirs = _outermost(masked_dirs, ())
+    masked_files = _outermost(masked_files, masked_dirs)  # a file in a masked directory is gone already
+    return SandboxPlan(
+        staging=staging,
+        system=system,
+        binds=tuple(binds),
+        masked_dirs=tuple(masked_dirs),
+        masked_files=tuple(masked_files),
+        hidden=tuple(hidden),
+    )
+
+
+def _bind(source: str, target: str) -> None:
+    if os.path.isdir(source):
+        os.makedirs(target, exist_ok=True)
+    else:
+        os.makedirs(os.path.dirname(target), exist_ok=True)
+        if not os.path.exists(target):
+            open(target, "w").close()
+    _mount(source, target, None, _MS_BIND | _MS_REC)
+
+
+def _build_root(plan: SandboxPlan) -> None:
+    root = plan.staging
+    _mount("tmpfs", root, "tmpfs", _MS_NOSUID | _MS_NODEV, "size=16m,mode=755")
+    for path in plan.system:
+        if os.path.islink(path):
+            os.symlink(os.readlink(path), root + path)
+        else:
+            _bind(path, root + path)
+    for path in plan.binds:
+        _bind(path, root + path)
+    os.makedirs(root + "/dev", exist_ok=True)
+    for device in DEVICES:
+        if os.path.exists(f"/dev/{device}"):
+            _bind(f"/dev/{device}", f"{root}/dev/{device}")
+    links = {"fd": "/proc/self/fd", "stdin": "/proc/self/fd/0", "stdout": "/proc/self/fd/1"}
+    for name, target in (links | {"stderr": "/proc/self/fd/2"}).items():
+        os.symlink(target, f"{root}/dev/{name}")
+    # the server's own /proc is the host's: the kernel lets a new PID namespace mount its /proc only where
+    # a proc file system is fully visible; every agent covers it with its own (mount_private_proc)
+    _bind("/proc", root + "/proc")
+    for path in SCRATCH_DIRS:
+        os.makedirs(root + path, exist_ok=True)
+    for path in plan.masked_dirs:
+        _mount("tmpfs", root + path, "tmpfs", _MS_NOSUID | _MS_NODEV | _MS_RDONLY, "size=4k,mode=0")
+    for path in plan.masked_files:
+        _mount("/dev/null", root + path, None, _MS_BIND)
+    _read_only_recursive(root)
+
+
+def enter_sandbox(plan: SandboxPlan) -> str:
+    """Enter new user, mount and network namespaces and make ``plan``'s root the root of this process.
+
+    The process must be single-threaded (a kernel condition of new user namespaces). Returns a description
+    of what is in force, prefixed ``"none:"`` when the platform refuses namespaces (nothing changed then).
+    """
+    if sys.platform != "linux":
+        return f"none: namespaces need Linux (this is {sys.platform})"
+    uid, gid = os.geteuid(), os.getegid()
+    try:
+        _check(_libc().unshare(_CLONE_NEWUSER | _CLONE_NEWNS | _CLONE_NEWNET), "unshare(user, mount, net)")
+    except OSError as error:
+        return f"none: {error.strerror}"
+    try:  # from here on a failure leaves a partial sandbox: never run agent code in it
+        _write("/proc/self/setgroups", "deny")
+        _write("/proc/self/uid_map", f"0 {uid} 1")
+        _write("/proc/self/gid_map", f"0 {gid} 1")
+        _mount(None, "/", None, _MS_REC | _MS_PRIVATE)
+        _build_root(plan)
+        _pivot_root(plan.staging)
+    except OSError as error:
+        raise SandboxError(f"sandbox setup failed: {error}") from None
+    masked = len(plan.masked_dirs) + len(plan.masked_files)
+    return (
+        f"user+mount+net+pid namespaces, allowlisted read-only root ({len(plan.binds)} Python "
+        f"director{'y' if len(plan.binds) == 1 else 'ies'}), {masked} path(s) masked, no network"
+    )
+
+
+def enter_agent_namespaces() -> None:
+    """For one agent: a new mount namespace with private scratch file systems, and a new PID namespace for
+    the next child (which becomes its init). Needs the capabilities of the sandbox's user namespace."""
+    _check(_libc().unshare(_CLONE_NEWNS), "unshare(mount)")
+    _mount(None, "/", None, _MS_REC | _MS_PRIVATE)
+    for path in SCRATCH_DIRS:
+        _mount("tmpfs", path, "tmpfs", _MS_NOSUID | _MS_NODEV, f"size={SCRATCH_SIZE},mode=1777")
+    _check(_libc().unshare(_CLONE_NEWPID), "unshare(pid)")
+
+
+def mount_private_proc() -> None:
+    """Mount a ``/proc`` of the current PID namespace (only its own processes are visible)."""
+    _mount("proc", "/proc", "proc", _MS_RDONLY | _MS_NOSUID | _MS_NODEV | _MS_NOEXEC)
+
+
+def drop_capabilities() -> None:
+    """Give up every capability (in the sandbox's user namespace) for good: no remount, no unmount."""
+    libc = _libc()
+    for cap in range(64):  # past the last capability the call fails with EINVAL: harmless
+        libc.prctl(_PR_CAPBSET_DROP, ctypes.c_ulong(cap), 0, 0, 0)
+    _prctl(_PR_SET_NO_NEW_PRIVS, 1)
+
+    class Header(ctypes.Structure):
+        _fields_ = [("version", ctypes.c_uint32), ("pid", ctypes.c_int)]
+
+    class Data(ctypes.Structure):
+        _fields_ = [(n, ctypes.c_uint32) for n in ("effective", "permitted", "inheritable")]
+
+    header, data = Header(0x20080522, 0), (Data * 2)()  # _LINUX_CAPABILITY_VERSION_3, all zero
+    _check(libc.capset(ctypes.byref(header), data), "capset")
+
+
+def close_other_descriptors(keep: Iterable[int]) -> None:
+    """Close every file descriptor of this process except ``keep`` (and 0, 1, 2)."""
+    keep = sorted({0, 1, 2, *keep})
+    start = 0
+    for fd in [*keep, 1 << 20]:
+        if fd > start:
+            os.closerange(start, min(fd, os.sysconf("SC_OPEN_MAX")))
+        start = fd + 1

@@ -1,0 +1,74 @@
+"""Episode seeds that carry no information: keyed by a secret that lives only with the results store.
+
+Every results store holds a 256-bit secret (created with :func:`secrets.token_bytes` when the store is
+created, or imported to reproduce a published store). The randomness of episode (scenario set content hash
+H, POMDP configuration hash C, scenario index i, repetition k) is
+
+    environment seed = HMAC-SHA256(secret, "environment" ‖ H ‖ C ‖ i ‖ k)     (256 bits, observation noise)
+    agent seed       = HMAC-SHA256(secret, "agent" ‖ H ‖ C ‖ i ‖ k)[:16]      (128 bits, a plain integer)
+
+(‖: the canonical JSON list of the parts). The agent receives only its seed as an integer, so its
+Generator's seed material is an HMAC output: without the secret it reveals neither the scenario, nor the
+environment's noise, nor anything else. Every solver of one store meets the same truth and the same noise
+(common random numbers: comparisons are paired), and a rerun on the same store is bit-identical. A third
+party reproduces a published store by creating a new store with its revealed secret (``ccsbench secret``).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import hmac
+import json
+import secrets
+from dataclasses import dataclass
+
+SECRET_BYTES = 32
+
+
+def new_secret() -> bytes:
+    """A fresh store secret."""
+    return secrets.token_bytes(SECRET_BYTES)
+
+
+def parse_secret(text: str) -> bytes:
+    """A secret from its hex form; ValueError naming the accepted form."""
+    try:
+        secret = bytes.fromhex(text.strip())
+    except ValueError:
+        secret = b""
+    if len(secret) != SECRET_BYTES:
+        raise ValueError(f"--secret: expected {2 * SECRET_BYTES} hexadecimal digits, got {text[:80]!r}")
+    return secret
+
+
+def _digest(secret: bytes, purpose: str, *parts: object) -> bytes:
+    message = json.dumps([purpose, *parts], separators=(",", ":")).encode()
+    return hmac.new(secret, message, hashlib.sha256).digest()
+
+
+@dataclass(frozen=True)
+class EpisodeSeeds:
+    """The environment's and the agent's seed of one episode (see the module docstring)."""
+
+    environment: int
+    agent: int
+
+    def to_dict(self) -> dict[str, str]:
+        """JSON form (hex strings: exact beyond 2**53)."""
+        return {"environment": f"{self.environment:064x}", "agent": f"{self.agent:032x}"}
+
+
+def episode_seeds(
+    secret: bytes, scenario_set_hash: str, config_hash: str, index: int, repetition: int
+) -> EpisodeSeeds:
+    """The seeds of episode (index, repetition) of a scenario set and POMDP configuration."""
+    key = (scenario_set_hash, config_hash, int(index), int(repetition))
+    return EpisodeSeeds(
+        environment=int.from_bytes(_digest(secret, "environment", *key), "big"),
+        agent=int.from_bytes(_digest(secret, "agent", *key)[:16], "big"),
+    )
+
+
+def prior_draw_seed(secret: bytes, n: int, preset: str) -> int:
+    """The seed of the secret draw ``prior:N@preset`` of a store (see ``leaderboard.scenarios``)."""
+    return int.from_bytes(_digest(secret, "prior-draw", int(n), preset), "big")
