@@ -12,7 +12,11 @@ FAMILY_NAMES = ("paper", "random", "dyadic")
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """The options of ``ccsbench check-physics``."""
     parser.add_argument(
-        "--examples", type=int, default=100, metavar="N", help="hypothesis examples per property and family"
+        "--examples",
+        type=int,
+        default=100,
+        metavar="N",
+        help="hypothesis examples per property and family (default 100)",
     )
     parser.add_argument(
         "--family",

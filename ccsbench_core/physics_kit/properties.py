@@ -53,8 +53,8 @@ class PhysicsProperty:
 
     @property
     def summary(self) -> str:
-        """The first line of the check's docstring."""
-        return (self.check.__doc__ or "").strip().splitlines()[0]
+        """The first paragraph of the check's docstring, on one line."""
+        return " ".join((self.check.__doc__ or "").strip().split("\n\n")[0].split())
 
 
 #: Every property of the kit by name, in the order they run.

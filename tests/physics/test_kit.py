@@ -4,8 +4,10 @@ optional callables, and its pytest class, CLI and missing-hypothesis error work 
 from __future__ import annotations
 
 import dataclasses
+import re
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -14,6 +16,7 @@ from hypothesis import strategies as st
 from ccsbench_core import spillpoint
 from ccsbench_core.cli import main
 from ccsbench_core.physics_kit import (
+    CONTRACT,
     FAMILIES,
     PROPERTIES,
     Case,
@@ -174,3 +177,28 @@ def test_without_hypothesis_the_kit_imports_and_says_what_to_install():
         "exit 1",
     ]
     assert hint in result.stderr
+
+
+DOC = Path(__file__).resolve().parents[2] / "docs" / "physics-kit.md"
+
+
+def test_the_docs_list_every_property_with_its_kind_and_twins():
+    rows = {}
+    for line in DOC.read_text(encoding="utf-8").splitlines():
+        cells = [c.strip() for c in line.strip("|").split("|")]
+        if len(cells) == 4 and cells[0].startswith("`") and cells[1] in ("contract", "independent"):
+            rows[cells[0].strip("`")] = (cells[1], cells[3])
+    assert list(rows) == list(PROPERTIES)
+    for name, (kind, twins) in rows.items():
+        prop = PROPERTIES[name]
+        assert kind == ("contract" if prop.kind == CONTRACT else "independent"), name
+        assert [t.strip(" `") for t in twins.split(",") if t.strip()] == list(prop.twins), name
+
+
+def test_the_docs_custom_surface_example_runs():
+    blocks = re.findall(r"```python\n(.*?)```", DOC.read_text(encoding="utf-8"), flags=re.DOTALL)
+    namespace: dict = {}
+    exec(blocks[-1], namespace)
+    test_class = namespace["TestPhysics"]
+    assert list(test_class.families) == ["paper", "random", "dyadic", "bumps"]
+    test_class().test_trapped_and_exited_from_the_lake_geometry(family="bumps")
