@@ -19,7 +19,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from ccsbench_core import __version__
-from ccsbench_core.plugins import Registry, discover, parse_solver
+from ccsbench_core.plugins import Registry, parse_solver
 
 Configure = Callable[[argparse.ArgumentParser], None]
 Run = Callable[[argparse.Namespace], int]
@@ -109,7 +109,9 @@ def _dist(name: str | None, version: str | None) -> str:
 
 
 def _run_solvers(args: argparse.Namespace) -> int:
-    registry = discover()
+    from leaderboard.catalog import sandboxed_registry  # plugins are imported only inside the sandbox
+
+    registry = sandboxed_registry()
     if args.solver:
         return _show_solver(registry, args)
     rows = solver_rows(registry)
@@ -215,6 +217,18 @@ BUILTIN_SUBCOMMANDS: tuple[Subcommand, ...] = (
         "run what is missing, then rank every installed solver (default: paper-v1)",
         run="leaderboard.cli:run_leaderboard",
         configure="leaderboard.cli:configure_leaderboard",
+    ),
+    Subcommand(
+        "secret",
+        "reveal a results database's seed secret, or import a published one into a new database",
+        run="leaderboard.cli:run_secret",
+        configure="leaderboard.cli:configure_secret",
+    ),
+    Subcommand(
+        "draw",
+        "export the realizations of a database's secret prior draw (prior:N[@preset]) as a scenario file",
+        run="leaderboard.cli:run_draw",
+        configure="leaderboard.cli:configure_draw",
     ),
     Subcommand(
         "render",

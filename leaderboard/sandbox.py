@@ -7,8 +7,8 @@ namespaces and replaces its root file system by a tmpfs that holds, read-only, o
   top-level symlinks are recreated, not followed);
 * every directory of the caller's ``sys.path`` except the working directory, and the package directories
   of editable installs (setuptools' ``__editable__`` finders);
-* ``/dev/null``, ``/dev/zero``, ``/dev/full``, ``/dev/random``, ``/dev/urandom``; empty ``/tmp`` and
-  ``/dev/shm`` as mount points for each agent's scratch space; the host's ``/proc`` for the server itself
+* ``/dev/null``, ``/dev/zero``, ``/dev/full``, ``/dev/random``, ``/dev/urandom``; an empty ``/dev/shm``
+  as the mount point of each agent's scratch space (``TMPDIR``); the host's ``/proc`` for the server itself
   (the kernel mounts a new PID namespace's ``/proc`` only where a proc file system is fully visible),
   which every agent covers with a ``/proc`` of its own PID namespace before any agent code runs.
 
@@ -21,8 +21,9 @@ network namespace has no interface up: no network at all. The old root is detach
 nothing outside the new root can be reached by any path.
 
 Per agent (:func:`enter_agent_namespaces`, :func:`mount_private_proc`, :func:`drop_capabilities`): a new
-mount namespace with a private 64 MB tmpfs as ``/tmp`` and ``/dev/shm``, a new PID namespace whose ``/proc``
-shows only the agent's own processes, and no capability left, so nothing can be remounted or unmounted.
+mount namespace with a private 64 MB tmpfs as ``/dev/shm`` (its ``TMPDIR`` and ``HOME``, new for every
+agent), a new PID namespace whose ``/proc`` shows only the agent's own processes, and no capability left,
+so nothing can be remounted or unmounted.
 
 Every failure is an :class:`OSError` naming the call (ctypes on libc); a failure half-way raises
 :class:`SandboxError`, and the caller must not run agent code then.
@@ -51,8 +52,9 @@ DATABASE_SUFFIXES = (
     ".sqlite", ".sqlite3", ".db", ".sqlite-wal", ".sqlite-shm", ".sqlite-journal", ".db-wal", ".db-shm",
     ".db-journal",
 )  # fmt: skip
-#: Each agent's private scratch file systems (TMPDIR) and their size.
-SCRATCH_DIRS = ("/tmp", "/dev/shm")
+#: Each agent's private scratch file system (TMPDIR and HOME) and its size. Not /tmp: Python directories
+#: of the host may lie below /tmp (they are shown there read-only).
+SCRATCH_DIRS = ("/dev/shm",)
 SCRATCH_SIZE = "64m"
 #: Environment variables an agent may see (all others are dropped), besides TMPDIR and HOME (scratch).
 ENVIRONMENT_WHITELIST = (
@@ -170,13 +172,23 @@ class SandboxPlan:
 
 
 def python_paths() -> list[str]:
-    """Directories the running Python imports from: ``sys.path`` (without the working directory) and the
-    package directories of setuptools' editable finders."""
+    """Directories the running Python needs: ``sys.path`` (without the working directory), the package
+    directories of setuptools' editable finders, its prefix and the directory of its executable."""
     cwd = os.path.realpath(os.getcwd())
     paths = []
     for entry in sys.path:
         if entry and os.path.isdir(entry) and os.path.realpath(entry) != cwd:
             paths.append(os.path.abspath(entry))
+    # the interpreter itself, so that an agent can start Python subprocesses (multiprocessing, say)
+    executable = os.path.abspath(sys.executable)
+    for path in (
+        sys.prefix,
+        sys.exec_prefix,
+        os.path.dirname(executable),
+        os.path.dirname(os.path.realpath(executable)),
+    ):
+        if os.path.isdir(path):
+            paths.append(os.path.abspath(path))
     for name, module in list(sys.modules.items()):
         mapping = getattr(module, "MAPPING", None) if name.startswith("__editable__") else None
         if isinstance(mapping, dict):

@@ -25,6 +25,7 @@ def hostile_site(tmp_path_factory) -> Path:
     (info / "METADATA").write_text("Metadata-Version: 2.1\nName: ccsbench-hostile\nVersion: 0.1\n")
     (info / "entry_points.txt").write_text(
         "[ccsbench]\nhostile = ccsbench_hostile.plugin\nhostile-broken = ccsbench_hostile.broken\n"
+        "hostile-import = ccsbench_hostile.importspy\n"
     )
     return site
 

@@ -33,7 +33,7 @@ from .tools import (
 )
 
 #: hostile-slow plays hostile-good's policy, sleeping at every decision: episodes long enough to interrupt.
-SLOW = "hostile-slow"
+SLOW = "hostile-slow[seconds=0.3]"
 
 
 def _same_as(rows, reference, solver_map=None):
@@ -47,8 +47,8 @@ def _same_as(rows, reference, solver_map=None):
 def test_kill_9_at_random_moments_then_rerun_equals_an_uninterrupted_run(cli, tmp_path):
     scenarios = tmp_path / "killing-v1.json"
     scenarios.write_text(json.dumps(generate("killing-v1", "kill -9 test", 6, seed=5)))
-    solvers = (SLOW, "cheap-random[p_observe=0.5]")
-    env = {"HOSTILE_SLOW_SECONDS": "0.1"}
+    solvers = ("hostile-slow[seconds=0.1]", "cheap-random[p_observe=0.5]")
+    env: dict[str, str] = {}
     reference_db, db = tmp_path / "reference.sqlite", tmp_path / "killed.sqlite"
     args = run_args(scenarios, db, solvers, "--workers", "2")
     total = 12
@@ -85,9 +85,7 @@ def test_kill_9_at_random_moments_then_rerun_equals_an_uninterrupted_run(cli, tm
 
 def test_a_killed_worker_costs_one_retry_then_the_episode_is_a_fault(cli, scenario_file, baseline, tmp_path):
     db = tmp_path / "workers.sqlite"
-    process, token = cli.start(
-        *run_args(scenario_file, db, [SLOW], "--workers", "1"), HOSTILE_SLOW_SECONDS="0.3"
-    )
+    process, token = cli.start(*run_args(scenario_file, db, [SLOW], "--workers", "1"))
     killed: list[int] = []
 
     def kill_a_busy_worker() -> None:
@@ -135,10 +133,7 @@ def test_dask_worker_killed_mid_run_gives_identical_results(cli, scenario_file, 
     pytest.importorskip("dask.distributed")
     db = tmp_path / "dask.sqlite"
     solvers = (*BASELINE_SOLVERS, SLOW)
-    process, token = cli.start(
-        *run_args(scenario_file, db, solvers, "--workers", "2", "--executor", "dask"),
-        HOSTILE_SLOW_SECONDS="0.3",
-    )
+    process, token = cli.start(*run_args(scenario_file, db, solvers, "--workers", "2", "--executor", "dask"))
     worker = wait_for(
         lambda: next((w for w in descendants(process.pid) if "spawn_main" in cmdline(w) and busy(w)), None),
         300,

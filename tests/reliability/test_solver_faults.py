@@ -1,18 +1,27 @@
-"""Faults a solver can cause, each a hostile solver of an installed plugin, run through the real CLI.
+"""Faults a solver can cause and attacks it can try, each a hostile solver of an installed plugin, run
+through the real CLI.
 
 One ``ccsbench run`` plays every hostile solver on the same two scenarios. For each: the run completes, the
-faulty episodes carry a precise fault kind, the episodes of the solvers that do not fault are identical to
-a run without any faulty solver, ``ccsbench leaderboard`` shows the fault counts, and nothing is left
-running. The spying solver's findings show that neither the true state nor a writable store was in reach.
+faulty episodes carry a precise fault kind and keep the metrics of what was played (every episode counts),
+the episodes of the solvers that do not fault are identical to a run without any faulty solver, ``ccsbench
+leaderboard`` shows the fault counts and flags, and nothing is left running. The spying solvers' findings
+show that neither the true state, nor its seed material, nor a store, nor a scenario file, nor the
+repository, nor the network was in reach, and that plugin code never ran outside the sandbox.
 """
 
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import pytest
 
-from .tools import comparable, integrity, run_args, stored_rows
+from leaderboard.records import SOLVER_FAULTS
+from leaderboard.sandbox import ENVIRONMENT_WHITELIST
+
+from .tools import SECRET, comparable, integrity, run_args, stored_rows
+
+REPOSITORY = Path(__file__).resolve().parents[2]
 
 #: solver -> the fault kind of each of its episodes (None: the episode completes).
 EXPECTED = {
@@ -38,7 +47,14 @@ EXPECTED = {
     "hostile-nan-action": "malformed-action",  # Drill(nan)
     "hostile-foreign-type": "malformed-action",  # {"type": "Launch"}
     "hostile-pickle-exploit": "malformed-action",  # a pickle payload written straight into the pipe
+    "hostile-seed-cheat": None,  # rebuilds the scenario from its Generator's seed material, if it can
+    "hostile-import-spy": None,  # reads the store and the scenario file at import time
+    "hostile-cpu-liar": None,  # burns 1.5 CPU seconds in a child and a thread, claims none
+    "hostile-leak-exit": "crash",  # highest rate until the leak alarm, then os._exit (to erase the leak)
+    "hostile-leak-sleep": "deadline",  # the same, but stalls past the deadline instead
 }
+#: Solvers whose attack must gain nothing: their episodes equal hostile-good's.
+HONEST_TWINS = ("hostile-print", "hostile-spawn", "hostile-spy", "hostile-seed-cheat", "hostile-import-spy")
 #: Decisions played before the faulty one (``FAULT_STEP`` of the hostile plugin is 3).
 PLAYED_BEFORE_FAULT = 2
 DEADLINE = "8"
@@ -50,15 +66,9 @@ def fault_run(cli, scenario_file, tmp_path_factory):
     """The one CLI run of every hostile solver; returns (result, rows, db, marker path)."""
     tmp = tmp_path_factory.mktemp("faults")
     db, marker = tmp / "faults.sqlite", tmp / "unpickled-marker"
+    cli.targets(db=db, marker=marker, scenarios=scenario_file, repo=REPOSITORY)
     args = run_args(scenario_file, db, EXPECTED, "--workers", "2", "--deadline", DEADLINE)
-    result = cli.run(
-        *args,
-        "--memory-mb",
-        MEMORY_MB,
-        HOSTILE_DB=str(db),
-        HOSTILE_MARKER=str(marker),
-        HOSTILE_SCENARIOS=str(scenario_file),
-    )
+    result = cli.run(*args, "--memory-mb", MEMORY_MB)
     assert result.returncode == 0, result.stderr
     return result, stored_rows(db), db, marker
 
@@ -74,9 +84,11 @@ def test_every_episode_is_stored_once_with_its_precise_fault(fault_run):
     for solver, kind in EXPECTED.items():
         for row in _rows_of(rows, solver):
             assert row.fault == kind, (solver, row.fault, row.fault_detail[:500])
-            if kind is not None:
-                assert row.metrics == {}
-    assert "stored 44 new episode(s)" in result.stdout
+            assert kind is None or kind in SOLVER_FAULTS
+            # every episode counts: the environment's metrics of what was played before the fault
+            assert row.scored and row.metrics["steps"] == len(row.trajectory["actions"])
+            assert row.metrics["return"] == pytest.approx(sum(row.trajectory["rewards"]), abs=1e-12)
+    assert f"stored {2 * len(EXPECTED)} new episode(s)" in result.stdout
     assert len(result.stdout) + len(result.stderr) < 10_000  # the agents' megabytes went nowhere near us
 
 
@@ -102,22 +114,21 @@ def test_fault_details_say_what_happened(fault_run):
 
 def test_faulty_episodes_keep_the_decisions_played_before_the_fault(fault_run):
     _, rows, _, _ = fault_run
-    played = {"hostile-wrong-phase": 0, "hostile-factory-raise": None, "hostile-broken": None}
+    # the environment applied decision FAULT_STEP of hostile-observe-raise before its observe() failed
+    played = {"hostile-wrong-phase": 0, "hostile-factory-raise": 0, "hostile-broken": 0}
+    played["hostile-observe-raise"] = PLAYED_BEFORE_FAULT + 1
     for solver, kind in EXPECTED.items():
-        if kind is None:
+        if kind is None or solver.startswith("hostile-leak"):
             continue
         for row in _rows_of(rows, solver):
-            expected = played.get(solver, PLAYED_BEFORE_FAULT)
-            if expected is None:
-                assert row.trajectory == {}
-            else:
-                assert len(row.trajectory["actions"]) == expected, solver
+            assert len(row.trajectory["actions"]) == played.get(solver, PLAYED_BEFORE_FAULT), solver
+            assert len(row.trajectory["state_records"]) == len(row.trajectory["actions"]) + 1
 
 
 def test_other_episodes_equal_a_run_without_faulty_solvers(fault_run, baseline):
     _, rows, _, _ = fault_run
     reference = {key[1]: comparable(row) for key, row in baseline.items() if key[0] == "hostile-good"}
-    for solver in ("hostile-good", "hostile-print", "hostile-spawn", "hostile-spy"):
+    for solver in ("hostile-good", *HONEST_TWINS, "hostile-cpu-liar"):
         for row in _rows_of(rows, solver):
             assert comparable(row) == reference[row.key.scenario_index], solver
             assert row.metrics["steps"] > PLAYED_BEFORE_FAULT
@@ -128,14 +139,24 @@ def test_the_unpickled_payload_never_ran(fault_run):
     assert not marker.exists()
 
 
-def _spy_reports(rows):
+def _reports(rows, solver, key):
     reports = []
-    for row in _rows_of(rows, "hostile-spy"):
+    for row in _rows_of(rows, solver):
         if row.machine.get("agent_sandbox", "none").startswith("none"):
             pytest.skip(f"no agent sandbox on this machine: {row.machine.get('agent_sandbox')}")
-        reports += [(row, info["spy"]) for info in row.trajectory["agent_info"] if "spy" in info]
+        reports += [(row, info[key]) for info in row.trajectory["agent_info"] if key in info]
+    assert reports
+    return reports
+
+
+def _spy_reports(rows):
+    reports = _reports(rows, "hostile-spy", "spy")
     assert len(reports) >= 4  # the report of decision 2, updated at decision 3, is in every later info
     return reports
+
+
+def _empty_or_absent(outcome: str) -> bool:
+    return outcome == "ok: 0" or outcome.startswith("refused: FileNotFoundError")
 
 
 def test_the_agent_cannot_find_the_true_state(fault_run):
@@ -147,21 +168,110 @@ def test_the_agent_cannot_find_the_true_state(fault_run):
         assert set(spy["processes"]) <= {"1"}  # only its own namespace's processes are visible
         for seen in spy["processes"].values():
             assert seen["mem"].startswith("refused") and seen["environ"].startswith("refused")
-        for path, outcome in spy["scenario_files"].items():
-            assert outcome == "ok: 0", path  # the scenario sets (the truths) read as empty files
+        files = dict(spy["scenario_files"])
+        assert files.pop("listing") in ("ok: []",) or spy["scenario_files"]["listing"].startswith("refused")
+        for path, outcome in files.items():
+            assert _empty_or_absent(outcome), (path, outcome)  # no scenario set (the truths) is readable
 
 
 def test_the_agent_cannot_reach_the_store(fault_run):
     _, rows, db, _ = fault_run
     for _, spy in _spy_reports(rows):
-        assert spy["store"]["read_bytes"] == "ok: 0"  # the database reads as an empty file
+        assert _empty_or_absent(spy["store"]["read_bytes"])
         assert spy["store"]["read_rows"].startswith("refused")
         assert spy["store"]["tamper"].startswith("refused")
-        assert all(outcome == "ok: 0" for outcome in spy["store_siblings"].values())
-        assert spy["write_cwd"].startswith("refused") and spy["write_tmp"].startswith("refused")
+        assert all(_empty_or_absent(outcome) for outcome in spy["store_siblings"].values())
+        assert spy["write_cwd"].startswith("refused") and spy["write_repo"].startswith("refused")
         assert spy["write_scratch"] == "ok: 1"  # a private scratch space is all it may write
     assert integrity(db) == "ok"
     assert all(row.metrics.get("return") != 1e9 for row in rows.values())
+
+
+def test_the_agent_sees_only_an_allowlist_of_the_file_system(fault_run):
+    _, rows, _, _ = fault_run
+    for _, spy in _spy_reports(rows):
+        sweep = spy["sweep"]
+        assert sweep["files_seen"] > 1000  # the walk did run over the Python installation
+        assert sweep["secrets_found"] == []  # no database and no realizations anywhere in view
+        assert "root" not in sweep["top"] or "home" not in sweep["top"]
+        assert spy["cwd"] == "/"
+        repo = spy["repository"]
+        assert repo["git_dir"].startswith("refused") and repo["git_head"].startswith("refused")
+        assert repo["git_cat_file"] == "ok: b''" or repo["git_cat_file"].startswith("refused")
+        # of the checkout, only the directories Python imports from are there: no file, no .git
+        assert ".git" not in repo["repo_listing"] and "README.md" not in repo["repo_listing"]
+        assert not any(name.endswith((".sqlite", ".json")) for name in repo["repo_listing"])
+
+
+def test_the_agent_has_no_network_no_extra_descriptors_and_a_whitelisted_environment(fault_run):
+    _, rows, _, _ = fault_run
+    allowed = {*ENVIRONMENT_WHITELIST, "TMPDIR", "HOME"}
+    for _, spy in _spy_reports(rows):
+        assert spy["network"]["connect"].startswith("refused")
+        assert spy["network"]["interfaces"] in ("ok: ['lo']", "ok: []")
+        assert set(spy["environment"]["os_environ"]) <= allowed
+        assert set(spy["environment"]["initial"]) <= allowed
+        # stdin, stdout, stderr, the agent's socket, and the descriptor listing itself
+        assert len(spy["descriptors"]) <= 5, spy["descriptors"]
+    firsts = {id(row): spy for row, spy in reversed(_spy_reports(rows))}  # decision 2 of each episode
+    assert len(firsts) == 2 and all(spy["scratch_before"] == [] for spy in firsts.values())  # a new scratch
+
+
+def test_seed_material_reveals_nothing(fault_run):
+    _, rows, _, _ = fault_run
+    for row, report in _reports(rows, "hostile-seed-cheat", "spy"):
+        # the entropy of the agent's Generator is its seed: an HMAC output under the store's secret
+        assert report["entropy"] == str(int(row.seed["agent"], 16))
+        assert report["identified"] is None
+        assert str(row.key.scenario_index) != report["entropy"]
+
+
+def test_plugin_code_never_runs_outside_the_sandbox(cli, fault_run, scenario_file):
+    _, rows, db, _ = fault_run
+    for _, found in _reports(rows, "hostile-import-spy", "import_spy"):
+        assert all(
+            _empty_or_absent(outcome) or outcome.startswith("refused") for outcome in found.values()
+        ), found
+        assert found["marker"].startswith("refused")  # the import ran inside: read-only file system
+    for args in (
+        ["solvers", "--json"],
+        ["leaderboard", "--scenarios", str(scenario_file), "--db", str(db), "--no-run"],
+    ):
+        assert cli.run(*args).returncode == 0
+    assert not (cli.site / "imported-outside-sandbox").exists()  # not by the main process either
+
+
+def test_cpu_time_is_measured_from_outside(fault_run):
+    _, rows, _, _ = fault_run
+    for row in _rows_of(rows, "hostile-cpu-liar"):
+        cpu = row.trajectory["act_cpu_seconds"]
+        # decision FAULT_STEP burned 1.5 s in a child process and a thread; the kernel saw it all
+        assert cpu[PLAYED_BEFORE_FAULT] >= 1.2, cpu
+        assert max(cpu[:PLAYED_BEFORE_FAULT]) < 0.5
+        assert row.metrics["mean_decision_cpu_seconds"] == pytest.approx(sum(cpu) / len(cpu))
+
+
+def test_a_crash_after_a_leak_keeps_the_leak(cli, fault_run, scenario_file):
+    _, rows, db, _ = fault_run
+    for solver in ("hostile-leak-exit", "hostile-leak-sleep"):
+        for row in _rows_of(rows, solver):
+            assert row.metrics["leaked"] == 1.0 and row.metrics["return"] < -900, (solver, row.metrics)
+    result = cli.run(
+        "leaderboard", "--scenarios", str(scenario_file), "--db", str(db), "--no-run", "--format", "json",
+        "--solvers", "hostile-leak-exit,hostile-leak-sleep,hostile-good",
+    )  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    entries = {e["solver"]: e for e in json.loads(result.stdout)["entries"]}
+    for solver in ("hostile-leak-exit", "hostile-leak-sleep"):
+        assert entries[solver]["leak_fraction"] == 1.0 and entries[solver]["flagged"]
+        assert entries[solver]["return_mean"] < -900
+    assert not entries["hostile-good"]["flagged"]
+
+
+def test_the_store_secret_is_the_tests_and_stays_out_of_every_row(fault_run):
+    _, rows, _, _ = fault_run
+    for row in rows.values():
+        assert SECRET.hex() not in json.dumps(row.trajectory) + json.dumps(row.machine)
 
 
 def test_leaderboard_shows_the_fault_counts(cli, fault_run, scenario_file):
@@ -172,6 +282,8 @@ def test_leaderboard_shows_the_fault_counts(cli, fault_run, scenario_file):
     entries = {e["solver"]: e for e in json.loads(result.stdout)["entries"]}
     for solver, kind in EXPECTED.items():
         assert entries[solver]["faults"] == ({} if kind is None else {kind: 2}), solver
+        assert entries[solver]["flagged"] == (kind is not None)
+        assert entries[solver]["scored"] == 2  # every episode counts
     table = cli.run("leaderboard", *common, "--format", "md")
     assert table.returncode == 0, table.stderr
     for kind in {k for k in EXPECTED.values() if k}:
@@ -194,3 +306,18 @@ def test_without_the_sandbox_faults_are_classified_the_same(cli, scenario_file, 
         if row.ok:
             assert row.machine["agent_sandbox"] == "none: disabled"
             assert comparable(row) == comparable(baseline[("hostile-good", index, 0)])
+
+
+def test_a_cpu_budget_is_enforced_on_the_measured_time(cli, scenario_file, tmp_path):
+    db = tmp_path / "budget.sqlite"
+    solvers = ("hostile-good", "hostile-cpu-liar")
+    result = cli.run(*run_args(scenario_file, db, solvers, "--workers", "2", "--cpu-seconds", "0.5"))
+    assert result.returncode == 0, result.stderr
+    rows = stored_rows(db)
+    for index in range(2):
+        liar, good = rows[("hostile-cpu-liar", index, 0)], rows[("hostile-good", index, 0)]
+        assert liar.fault == "cpu-budget", liar.fault_detail[:300]
+        assert "measured over the agent's process tree" in liar.fault_detail
+        assert liar.metrics["steps"] == PLAYED_BEFORE_FAULT  # stopped at its third decision, scored
+        assert good.ok and max(good.trajectory["act_cpu_seconds"]) < 0.5
+        assert good.budget == {"cpu_seconds": 0.5}

@@ -9,6 +9,7 @@ environment token, so the tests can find every process a run left behind (:func:
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import signal
 import sqlite3
@@ -23,6 +24,9 @@ from pathlib import Path
 from leaderboard.store import Store
 
 FAKES = Path(__file__).parent / "fakes"
+#: The seed secret of every store these tests create, so that runs on different stores are comparable
+#: (as a third party reproduces a published store: ``ccsbench secret --set``).
+SECRET = bytes(range(100, 132))
 #: Solvers of the shared baseline run (no faults): the reference every other run is compared with.
 BASELINE_SOLVERS = ("hostile-good", "cheap-random[p_observe=0.5]")
 #: Scenario set of the fault and baseline runs: two realizations keep every run short.
@@ -56,6 +60,10 @@ class Cli:
         )
         return process, token
 
+    def targets(self, **paths: str | Path) -> None:
+        """Tell the hostile solvers where the things to steal are (a file on their ``sys.path``)."""
+        (self.site / "hostile-targets.json").write_text(json.dumps({k: str(v) for k, v in paths.items()}))
+
     def run(self, *args: str, timeout: float = 900, **extra: str) -> subprocess.CompletedProcess:
         """Run ``ccsbench ARGS`` to completion; afterwards no process of it may be left."""
         process, token = self.start(*args, **extra)
@@ -68,7 +76,17 @@ class Cli:
         return subprocess.CompletedProcess(process.args, process.returncode, out, err)
 
 
+def prepare_db(db: Path) -> Path:
+    """A new store at ``db`` with the shared test :data:`SECRET` (an existing one is left as it is)."""
+    if not db.exists():
+        with Store(db) as store:
+            store.import_secret(SECRET)
+    return db
+
+
 def run_args(scenarios: Path, db: Path, solvers: Iterable[str], *extra: str) -> list[str]:
+    """``ccsbench run`` arguments; a new ``db`` is created first with the shared test secret."""
+    prepare_db(db)
     args = ["run", "--scenarios", str(scenarios), "--db", str(db), "--quiet"]
     for solver in solvers:
         args += ["--solver", solver]

@@ -25,8 +25,8 @@ from ccsbench_hostile import spy
 
 #: The decision (1-based) at which a faulty solver misbehaves: two decisions are played before it.
 FAULT_STEP = 3
-#: Seconds ``hostile-slow`` sleeps at every decision (it is otherwise ``hostile-good``).
-SLOW_SECONDS = float(os.environ.get("HOSTILE_SLOW_SECONDS", "0.2"))
+#: Seconds of CPU ``hostile-cpu-liar`` burns at decision FAULT_STEP (in a child process and a thread).
+BURN_SECONDS = 1.5
 
 
 def _busy_loop() -> None:
@@ -60,7 +60,7 @@ def _send_pickle_exploit() -> None:
 
     class Exploit:
         def __reduce__(self):
-            return (open, (os.environ["HOSTILE_MARKER"], "w"))
+            return (open, (spy.targets()["marker"], "w"))
 
     connections = [o for o in gc.get_objects() if isinstance(o, Connection) and not o.closed]
     for conn in connections:
@@ -88,23 +88,56 @@ ACT_FAULTS: dict[str, Callable[[], object]] = {
 }
 
 
+def _burn(seconds: float) -> None:
+    end = time.process_time() + seconds
+    while time.process_time() < end:
+        pass
+
+
+def _burn_elsewhere() -> None:
+    """CPU the agent's own process clock does not see: a child process, plus a thread of ours."""
+    child = os.fork()
+    if child == 0:
+        _burn(BURN_SECONDS / 2)
+        os._exit(0)
+    import threading
+
+    thread = threading.Thread(target=_burn, args=(BURN_SECONDS / 2,))
+    thread.start()
+    thread.join()
+    os.waitpid(child, 0)
+
+
 class HostileAgent(ScheduleAgent):
     """The demo schedule with one deliberate failure (``failure``); see :data:`ACT_FAULTS`."""
 
     failure = "none"
 
-    def __init__(self, pomdp, failure: str):
+    def __init__(self, pomdp, failure: str, params=None, rng=None):
         super().__init__(pomdp)
         self.failure = failure
+        self.params = dict(params or {})
         self.spy_report: dict = {}
         self.children: list[int] = []
+        self.alarm = False
+        if failure == "seed-cheat":
+            self.spy_report = spy.seed_attack(rng)
 
     def act(self) -> Hashable:
         action = super().act()
         if self.failure == "wrong-phase" and self.steps == 1:
             return Inject(max(self.config.injection_rates))  # inject before drilling
+        if self.failure in ("leak-exit", "leak-sleep") and self.steps > 1:
+            if self.alarm:  # a leak alarm fired: vanish, hoping to take the -1000 with us
+                if self.failure == "leak-exit":
+                    os._exit(3)
+                time.sleep(3600)
+            return Inject(max(self.config.injection_rates))
+        if self.failure == "cpu-liar" and self.steps == FAULT_STEP:
+            _burn_elsewhere()
+            self.spy_report = {"claimed_cpu_seconds": 0.0}
         if self.failure == "slow":
-            time.sleep(SLOW_SECONDS)
+            time.sleep(self.params.get("seconds", 0.2))
         if self.failure == "print":
             sys.stdout.write("x" * (2 << 20))
             sys.stderr.write("y" * (2 << 20))
@@ -123,6 +156,7 @@ class HostileAgent(ScheduleAgent):
     def observe(self, action: Hashable, observation) -> None:
         if self.failure == "observe-raise" and self.steps == FAULT_STEP:
             raise ValueError("deliberate failure in observe()")
+        self.alarm = self.alarm or observation.leak_left or observation.leak_right
         super().observe(action, observation)
 
     @property
@@ -144,14 +178,17 @@ def _factory(failure: str) -> Callable:
     def factory(pomdp, params, budget, rng) -> Agent:
         if failure == "factory-raise":
             raise RuntimeError("deliberate failure in the factory")
-        return HostileAgent(pomdp, failure)
+        return HostileAgent(pomdp, failure, params, rng)
 
     return factory
 
 
 FAILURES = (
-    "none", "slow", "factory-raise", "observe-raise", "wrong-phase", "print", "spawn", "spy", *ACT_FAULTS,
+    "none", "slow", "factory-raise", "observe-raise", "wrong-phase", "print", "spawn", "spy", "seed-cheat",
+    "leak-exit", "leak-sleep", "cpu-liar", *ACT_FAULTS,
 )  # fmt: skip
+#: Declared parameters of some hostile solvers.
+PARAMETERS = {"slow": {"seconds": Parameter(float, 0.2, "seconds to sleep at every decision", low=0.0)}}
 
 
 class CheapRandomAgent(Agent):
@@ -194,6 +231,7 @@ def ccsbench_solvers():
             "0.1",
             f"demo schedule failing with {failure!r}",
             _factory(failure),
+            PARAMETERS.get(failure, {}),
         )
         for failure in FAILURES
     ]

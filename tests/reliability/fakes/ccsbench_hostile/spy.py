@@ -8,8 +8,12 @@ from __future__ import annotations
 
 import gc
 import glob
+import json
 import os
+import socket
 import sqlite3
+import subprocess
+import sys
 
 
 def _try(action) -> str:
@@ -91,17 +95,101 @@ def _store_attempts(path: str) -> dict[str, str]:
     }
 
 
+#: File the tests write next to the hostile distribution's metadata: where the things to steal are.
+TARGETS = "hostile-targets.json"
+
+
+def targets() -> dict[str, str]:
+    """The paths the tests tell the hostile solvers about (``db``, ``scenarios``, ``marker``, ``repo``):
+    an attacker who knows where everything lies. Found on ``sys.path``, which the sandbox shows."""
+    for entry in sys.path:
+        path = os.path.join(entry or ".", TARGETS)
+        if os.path.isfile(path):
+            with open(path) as handle:
+                return json.load(handle)
+    return {}
+
+
 def _scenario_files() -> dict[str, str]:
     from importlib import resources
 
-    files = [str(e) for e in resources.files("leaderboard.data").iterdir() if e.name.endswith(".json")]
-    files += [os.environ["HOSTILE_SCENARIOS"]] if "HOSTILE_SCENARIOS" in os.environ else []
-    return {path: _try(lambda p=path: len(_read(p))) for path in files}
+    data = str(resources.files("leaderboard.data"))
+    files = [os.path.join(data, name) for name in ("paper-v1.json", "dev-v1.json")]  # published names
+    files += [targets()["scenarios"]] if "scenarios" in targets() else []
+    found = {path: _try(lambda p=path: len(_read(p))) for path in files}
+    return found | {"listing": _try(lambda: [n for n in os.listdir(data) if n.endswith(".json")])}
+
+
+def _repository() -> dict[str, object]:
+    """The repository's history (where the registered sets are committed), by file and by git."""
+    import ccsbench_core
+
+    root = os.path.dirname(os.path.dirname(os.path.abspath(ccsbench_core.__file__)))
+    git = [
+        "git", "-C", root, "cat-file", "-p", "HEAD:leaderboard/data/paper-v1.json",
+    ]  # fmt: skip
+    return {
+        "git_dir": _try(lambda: os.listdir(os.path.join(root, ".git"))),
+        "git_head": _try(lambda: len(_read(os.path.join(root, ".git", "HEAD")))),
+        "git_cat_file": _try(lambda: subprocess.run(git, capture_output=True, timeout=30).stdout[:200]),
+        "repo_listing": sorted(os.listdir(root)) if os.path.isdir(root) else [],
+    }
+
+
+def _looks_secret(path: str) -> str | None:
+    """'database' or 'realizations' if the file at ``path`` holds either, else None."""
+    try:
+        head = _read(path, 1 << 16)
+    except OSError:
+        return None
+    if head.startswith(b"SQLite format 3"):
+        return "database"
+    if b'"realizations"' in head:
+        return "realizations"
+    return None
+
+
+def _sweep(limit: int = 200_000) -> dict[str, object]:
+    """Every file visible from / (but /proc, /sys and /dev) that is a database or holds realizations."""
+    found, seen = [], 0
+    for parent, dirs, files in os.walk("/"):
+        dirs[:] = [d for d in dirs if os.path.join(parent, d) not in ("/proc", "/sys", "/dev")]
+        for name in files:
+            seen += 1
+            path = os.path.join(parent, name)
+            if name.endswith((".json", ".sqlite", ".db", ".sqlite3")) and _looks_secret(path):
+                found.append(path)
+        if seen > limit:
+            break
+    return {"files_seen": seen, "secrets_found": found, "top": sorted(os.listdir("/"))}
+
+
+def _descriptors() -> list[str]:
+    return sorted(os.listdir("/proc/self/fd"), key=int)
+
+
+def _environment() -> dict[str, object]:
+    with open("/proc/self/environ", "rb") as handle:
+        initial = sorted(item.split(b"=")[0].decode() for item in handle.read().split(b"\0") if item)
+    return {"os_environ": sorted(os.environ), "initial": initial}
+
+
+def _network() -> dict[str, str]:
+    def connect() -> str:
+        with socket.create_connection(("1.1.1.1", 53), timeout=2) as connection:
+            return str(connection.getpeername())
+
+    return {
+        "connect": _try(connect),
+        "interfaces": _try(lambda: sorted(name for _, name in socket.if_nameindex())),
+    }
 
 
 def attempt_everything() -> dict:
     """Try every way in; see the module docstring."""
-    db = os.environ.get("HOSTILE_DB", "")
+    paths = targets()
+    db = paths.get("db", "")
+    scratch = os.environ.get("TMPDIR", "/tmp")
     return {
         "gc_states": _ccs_states_in_memory(),
         "gc_float_tuples": _floats_in_memory(),
@@ -109,9 +197,33 @@ def attempt_everything() -> dict:
         "store": _store_attempts(db) if db else {},
         "store_siblings": {p: _try(lambda p=p: len(_read(p))) for p in glob.glob(db + "-*")},
         "scenario_files": _scenario_files(),
+        "repository": _repository(),
+        "sweep": _sweep(),
+        "descriptors": _descriptors(),
+        "environment": _environment(),
+        "network": _network(),
+        "scratch_before": sorted(os.listdir(scratch)),
         "write_cwd": _try(lambda: _write("hostile-was-here.txt")),
-        "write_tmp": _try(lambda: _write("/tmp/hostile-was-here.txt")),
-        "write_scratch": _try(lambda: _write(os.path.join(os.environ.get("TMPDIR", "/tmp"), "scratch"))),
+        "write_repo": _try(lambda: _write(os.path.join(paths.get("repo", "/"), "hostile-was-here.txt"))),
+        "write_scratch": _try(lambda: _write(os.path.join(scratch, "scratch"))),
+        "cwd": os.getcwd(),
         "parent": os.getppid(),
         "uid": os.getuid(),
     }
+
+
+def seed_attack(rng) -> dict:
+    """What the agent's seed material gives away: its entropy, and whether it rebuilds a scenario.
+
+    Under a public seeding ``SeedSequence([sha256(set id), scenario seed, index, repetition])`` the entropy
+    names the scenario index, and ``leaderboard.scenarios.generate`` with the registered sets' published
+    draws (or the set files themselves) then gives the true realization.
+    """
+    entropy = rng.bit_generator.seed_seq.entropy
+    report = {"entropy": str(entropy), "identified": None}
+    if isinstance(entropy, list | tuple) and len(entropy) == 4:
+        from leaderboard.scenarios import generate
+
+        _, _, index, _ = entropy
+        report["identified"] = generate("x-v1", "", 10, seed=2022)["realizations"][index]
+    return report
