@@ -108,10 +108,16 @@ def _dist(name: str | None, version: str | None) -> str:
     return f"{name} {version}" if version else name
 
 
-def _run_solvers(args: argparse.Namespace) -> int:
-    from leaderboard.catalog import sandboxed_registry  # plugins are imported only inside the sandbox
+def installed_solvers() -> Registry:
+    """The installed solvers, described by each plugin from inside the agent sandbox (no plugin is
+    imported in this process)."""
+    from leaderboard.catalog import sandboxed_registry
 
-    registry = sandboxed_registry()
+    return sandboxed_registry()
+
+
+def _run_solvers(args: argparse.Namespace) -> int:
+    registry = installed_solvers()
     if args.solver:
         return _show_solver(registry, args)
     rows = solver_rows(registry)

@@ -649,6 +649,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--repetition", type=int, default=0, help="repetition index for the seeds (default 0)"
     )
     parser.add_argument(
+        "--db", type=Path, default=None,
+        help="replay the episode of this results database (its secret seeds); default: the public seeds",
+    )  # fmt: skip
+    parser.add_argument(
         "--out",
         type=Path,
         required=True,
@@ -702,12 +706,14 @@ def play(
     belief: str = "auto",
     particles: int = 100,
     registry: Any = None,
+    db: str | Path | None = None,
 ) -> RenderedEpisode:
-    """Play episode (``scenario``, ``repetition``) of a scenario set in-process with the leaderboard's seeds.
+    """Play episode (``scenario``, ``repetition``) of a scenario set in-process.
 
-    The root SeedSequence of the episode is spawned into (environment, agent) streams exactly as
-    ``leaderboard.runner.run_episode`` does, so the actions equal the leaderboard's for a deterministic
-    solver. A third spawned stream drives the SIR observer belief and the belief comparison.
+    Seeds: with ``db`` (a results store), the store's seeds of that episode (``leaderboard.seeding``), so
+    the actions, observations and rewards equal the stored episode's for a deterministic solver; without,
+    the scenario set's public stream ``seed_sequence(scenario, repetition)`` spawned into (environment,
+    agent). A third stream drives the SIR observer belief and the belief comparison.
     """
     from ccsbench_core.agent import Budget
     from ccsbench_core.plugins import discover, parse_solver
@@ -721,25 +727,41 @@ def play(
     scenario_set = resolve(scenarios)
     if not 0 <= scenario < len(scenario_set):
         raise ValueError(f"--scenario: expected an index in [0, {len(scenario_set) - 1}], got {scenario}")
-    root = scenario_set.seed_sequence(scenario, repetition)
-    env_seed, agent_seed = root.spawn(2)
-    (extra_seed,) = root.spawn(1)
+    env_rng, agent_rng, extra_rng = _streams(scenario_set, scenario, repetition, db)
     pomdp = SpillpointPOMDP(scenario_set.config)
     name, overrides = parse_solver(solver)
     spec = (registry or discover()).spec(name)
     # the agent plans on its own POMDP instance, as in the leaderboard's agent process
     agent_pomdp = SpillpointPOMDP(scenario_set.config)
-    agent = spec.build(
-        agent_pomdp, overrides, Budget(**dict(budget or {})), np.random.default_rng(agent_seed)
-    )
+    agent = spec.build(agent_pomdp, overrides, Budget(**dict(budget or {})), agent_rng)
     recorder = BeliefRecorder(agent, pomdp)
     r = scenario_set.realizations[scenario]
     truth = pomdp.state_from_realization(r.lobe, r.center, r.elev, r.porosity)
-    episode = simulate(pomdp, recorder, truth, np.random.default_rng(env_seed), scenario_set.config.max_steps)
-    extra_rng = np.random.default_rng(extra_seed)
+    episode = simulate(pomdp, recorder, truth, env_rng, scenario_set.config.max_steps)
     beliefs, label = _frame_beliefs(pomdp, episode, recorder, belief, particles, extra_rng)
     frames = episode_frames(pomdp, truth, episode, beliefs, label)
     return RenderedEpisode(pomdp, truth, episode, frames, extra_rng)
+
+
+def _streams(
+    scenario_set: Any, scenario: int, repetition: int, db: str | Path | None
+) -> tuple[np.random.Generator, np.random.Generator, np.random.Generator]:
+    """(environment, agent, extra) Generators of an episode: the store's or the public ones (see play)."""
+    if db is None:
+        root = scenario_set.seed_sequence(scenario, repetition)
+        env_seed, agent_seed = root.spawn(2)
+        (extra_seed,) = root.spawn(1)
+        return tuple(np.random.default_rng(s) for s in (env_seed, agent_seed, extra_seed))  # type: ignore[return-value]
+    from leaderboard.seeding import episode_seeds
+    from leaderboard.store import Store, config_hash
+
+    if repetition < 0:
+        raise ValueError(f"--repetition: expected an integer >= 0, got {repetition}")
+    with Store(db, readonly=True) as store:
+        seeds = episode_seeds(
+            store.secret, scenario_set.hash, config_hash(scenario_set.config), scenario, repetition
+        )
+    return seeds.environment_rng(), seeds.agent_rng(), seeds.extra_rng()
 
 
 def _frame_beliefs(
@@ -787,6 +809,7 @@ def write_pictures(args: argparse.Namespace, log: Callable[[str], None] = print)
         _budget(args),
         args.belief,
         args.particles,
+        db=args.db,
     )
     frames = played.frames
     if args.step is not None and not 0 <= args.step < len(frames):

@@ -314,7 +314,7 @@ def _build_agent(setup: dict[str, Any]) -> Any:
             raise PluginBrokenError(f"{error}; broken plugins in the agent process: {broken}") from None
         raise
     pomdp = SpillpointPOMDP(CCSConfig.preset(setup["config_name"]))
-    rng = np.random.default_rng(int(setup["seed"]))
+    rng = np.random.default_rng(int(setup["seed"]))  # as EpisodeSeeds.agent_rng: the integer, nothing else
     return spec.build(pomdp, setup["overrides"], Budget(**setup["budget"]), rng)
 
 

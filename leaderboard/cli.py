@@ -169,12 +169,22 @@ def evaluate(
         return runner.execute(tasks, options, store, on_row=advance)
 
 
+def _checked_scenarios(text: str) -> ScenarioSet | None:
+    """The scenario set named by ``--scenarios``, or None for a secret draw (it needs the store's secret,
+    so it is only checked here): bad input is refused before any database is created."""
+    if text.startswith("prior:"):
+        resolve(text, secret=bytes(32))
+        return None
+    return resolve(text)
+
+
 def run_run(args: argparse.Namespace) -> int:
     """``ccsbench run``."""
     options = _options(args)
+    checked = _checked_scenarios(args.scenarios)
+    solvers = runner.resolve_solvers(args.solver, sandboxed_registry(sandbox=options.sandbox))
     with Store(args.db) as store:
-        scenario_set = resolve(args.scenarios, secret=store.secret)
-        solvers = runner.resolve_solvers(args.solver, sandboxed_registry(sandbox=options.sandbox))
+        scenario_set = checked or resolve(args.scenarios, secret=store.secret)
         stored = evaluate(scenario_set, solvers, options, store, args.quiet)
         total = store.count()
     print(f"stored {stored} new episode(s) in {args.db} ({total} in all)")
@@ -186,6 +196,7 @@ def run_leaderboard(args: argparse.Namespace) -> int:
     from leaderboard import ranking, report
 
     options = _options(args)
+    checked = _checked_scenarios(args.scenarios)
     registry = sandboxed_registry(sandbox=options.sandbox)
     _report_broken(registry)
     if args.solvers == "all":  # a plugin that fails to load stays visible: its episodes become faults
@@ -194,7 +205,7 @@ def run_leaderboard(args: argparse.Namespace) -> int:
         texts = _split_solvers(args.solvers)
     solvers = runner.resolve_solvers(texts, registry)
     with Store(args.db, readonly=args.no_run) as store:
-        scenario_set = resolve(args.scenarios, secret=store.secret)
+        scenario_set = checked or resolve(args.scenarios, secret=store.secret)
         if not args.no_run:
             evaluate(scenario_set, solvers, options, store, args.quiet)
         rows = [r for r in store.rows(scenario_set.id) if r.key.solver in {s.text for s in solvers}]

@@ -220,11 +220,12 @@ def plan(
 
 
 def registered_set_files() -> list[str]:
-    """The registered scenario-set data directory and files (masked for agents: they hold realizations)."""
+    """The registered scenario-set data and the committed results (masked for agents: they hold
+    realizations and the seed secrets published for reproduction)."""
     from importlib import resources
 
     root = resources.files("leaderboard.data")
-    return [str(root), *sorted(str(entry) for entry in root.iterdir() if entry.name.endswith(".json"))]
+    return [str(root), str(root.parent / "results")]
 
 
 def _preload(solvers: Sequence[SolverRun]) -> tuple[str, ...]:
@@ -283,8 +284,7 @@ def _play(task: EpisodeTask) -> EpisodeRow:
             server, setup, task.deadline_seconds, _ACTION_TYPES, cpu_budget
         )  # before the truth
         state = _initial_state(pomdp, task.realization)
-        rng = np.random.default_rng(np.random.SeedSequence(task.seeds.environment))
-        episode = simulate(pomdp, agent, state, rng, config.max_steps)
+        episode = simulate(pomdp, agent, state, task.seeds.environment_rng(), config.max_steps)
     except Exception as error:
         fault, detail = _fault_of(error)
         episode = getattr(error, "partial_episode", None)

@@ -22,6 +22,8 @@ import json
 import secrets
 from dataclasses import dataclass
 
+import numpy as np
+
 SECRET_BYTES = 32
 
 
@@ -56,6 +58,18 @@ class EpisodeSeeds:
     def to_dict(self) -> dict[str, str]:
         """JSON form (hex strings: exact beyond 2**53)."""
         return {"environment": f"{self.environment:064x}", "agent": f"{self.agent:032x}"}
+
+    def environment_rng(self) -> np.random.Generator:
+        """The environment's observation-noise stream."""
+        return np.random.default_rng(np.random.SeedSequence(self.environment))
+
+    def agent_rng(self) -> np.random.Generator:
+        """The agent's Generator: seeded with the plain integer, so its seed material is that integer."""
+        return np.random.default_rng(self.agent)
+
+    def extra_rng(self) -> np.random.Generator:
+        """A third stream, independent of both (observer beliefs of ``ccsbench render``)."""
+        return np.random.default_rng(np.random.SeedSequence(self.environment).spawn(1)[0])
 
 
 def episode_seeds(

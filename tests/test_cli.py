@@ -56,7 +56,7 @@ def registry(monkeypatch):
         ],
         entry_points=False,
     )
-    monkeypatch.setattr(cli, "discover", lambda: reg)
+    monkeypatch.setattr(cli, "installed_solvers", lambda: reg)
     return reg
 
 

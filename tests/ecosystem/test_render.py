@@ -135,16 +135,18 @@ def test_belief_comparison_panels_are_reproducible():
 
 
 def test_play_matches_the_leaderboard_episode(tmp_path):
-    """In-process play with the scenario set's seeds gives the leaderboard's actions and observations."""
-    from ccsbench_core.plugins import discover
+    """In-process play with a store's seeds gives that store's actions and observations."""
     from leaderboard import runner
+    from leaderboard.catalog import sandboxed_registry
     from leaderboard.scenarios import resolve
     from leaderboard.store import Store
 
-    played = render.play("random", "paper-v1", 4, belief="none")
-    solvers = runner.resolve_solvers(["random"], discover())
-    with Store(tmp_path / "results.sqlite") as store:
+    db = tmp_path / "results.sqlite"
+    solvers = runner.resolve_solvers(["random"], sandboxed_registry())
+    with Store(db) as store:
         tasks = runner.plan(resolve("paper-v1"), solvers, runner.RunOptions(), store)
+    played = render.play("random", "paper-v1", 4, belief="none", db=db)
+    public = render.play("random", "paper-v1", 4, belief="none")
     (task,) = [t for t in tasks if t.key.scenario_index == 4]
     row = runner.run_episode(task)
     assert row.fault is None, row.fault_detail
@@ -152,6 +154,8 @@ def test_play_matches_the_leaderboard_episode(tmp_path):
     assert row.trajectory["actions"] == mine["actions"]
     assert row.trajectory["observations"] == mine["observations"]
     assert row.trajectory["rewards"] == mine["rewards"]
+    # without the store, the public seeds: another noise stream
+    assert public.episode.to_json_dict()["observations"] != mine["observations"]
 
 
 def test_agent_belief_is_drawn_when_the_agent_exposes_one():

@@ -16,7 +16,7 @@ from leaderboard.ranking import (
     rank,
     wilson_interval,
 )
-from leaderboard.records import EpisodeKey, EpisodeRow
+from leaderboard.records import INFRASTRUCTURE_FAULTS, EpisodeKey, EpisodeRow
 
 B = 400  # small bootstrap in tests: the statistics under test do not need 10,000 replicates
 
@@ -34,7 +34,8 @@ def make_row(
     finished_at: str = "2024-01-01T00:00:00+00:00",
     **metrics: float,
 ) -> EpisodeRow:
-    """An EpisodeRow with the given return; other metrics default to plausible values."""
+    """An EpisodeRow with the given return; other metrics default to plausible values. A solver fault keeps
+    its metrics (the episode as played up to the fault), an infrastructure fault has none."""
     values = {
         "return": ret,
         "discounted_return": 0.9 * ret,
@@ -58,8 +59,8 @@ def make_row(
         ccsbench_version="0.1.0",
         pomdp_config={"grid_nodes": 51},
         config_hash=config_hash,
-        seed=[0, scenario, repetition],
-        metrics={} if fault else values,
+        seed={"environment": f"{scenario:064x}", "agent": f"{repetition:032x}"},
+        metrics={} if fault in INFRASTRUCTURE_FAULTS else values,
         trajectory={},
         fault=fault,
         fault_detail="boom" if fault else "",
@@ -259,60 +260,95 @@ def test_ties_chain_and_share_the_rank_of_the_one_above():
 # faults
 
 
-def test_faults_are_counted_by_kind_and_excluded_from_statistics():
-    faulted = [make_row("a", 4, fault="deadline"), make_row("a", 5, fault="deadline")]
-    rows = rows_for("a", [1.0, 2.0, 3.0, 4.0]) + faulted + [make_row("a", 6, fault="crash")]
+def test_solver_faults_are_scored_counted_by_kind_and_flag_the_solver():
+    faulted = [make_row("a", 4, -1000.0, fault="deadline", leaked=1.0), make_row("a", 5, 0.0, fault="crash")]
+    rows = rows_for("a", [1.0, 2.0, 3.0, 4.0]) + faulted
+    entry = rank(rows, n_bootstrap=B).entries[0]
+    assert entry.faults == {"crash": 1, "deadline": 1} and entry.flagged
+    assert (entry.episodes, entry.completed, entry.scored, entry.faulted) == (6, 4, 6, 2)
+    assert (entry.solver_faults, entry.infrastructure_faults, entry.scenarios) == (2, 0, 6)
+    # every episode counts: the faulted ones with what was played before the fault
+    assert entry.return_mean == pytest.approx((1 + 2 + 3 + 4 - 1000 + 0) / 6)
+    assert (entry.leaked_episodes, entry.leak_fraction) == (1, pytest.approx(1 / 6))
+    row = entry.to_row()
+    assert (row["faults_deadline"], row["faults_crash"], row["faulted"], row["flagged"]) == (1, 1, 2, True)
+
+
+def test_infrastructure_faults_are_counted_apart_and_take_part_in_nothing():
+    rows = [*rows_for("a", [1.0, 2.0, 3.0]), make_row("a", 3, fault="worker-lost")]
+    rows += [make_row("a", 4, fault="environment-error")]
     ranking = rank(rows, n_bootstrap=B)
     entry = ranking.entries[0]
-    assert entry.faults == {"crash": 1, "deadline": 2}
-    assert (entry.episodes, entry.completed, entry.faulted, entry.scenarios) == (7, 4, 3, 4)
-    assert entry.return_mean == 2.5
-    assert ranking.n_scenarios == 7
-    row = entry.to_row()
-    assert (row["faults_deadline"], row["faults_crash"], row["faults_act_error"], row["faulted"]) == (
-        2,
-        1,
-        0,
-        3,
-    )
+    assert (entry.scored, entry.infrastructure_faults, entry.solver_faults) == (3, 2, 0)
+    assert not entry.flagged and entry.return_mean == 2.0 and entry.scenarios == 3
+    assert ranking.n_scenarios == 5
 
 
-def test_solver_without_completed_episode_is_ranked_last_with_its_faults():
+def test_a_fault_penalty_lowers_only_the_faulted_episodes():
+    rows = [*rows_for("a", [1.0, 2.0]), make_row("a", 2, 3.0, fault="crash")]
+    plain, penalized = (rank(rows, n_bootstrap=B, fault_penalty=p).entries[0] for p in (0.0, 30.0))
+    assert plain.return_mean == 2.0 and penalized.return_mean == pytest.approx((1 + 2 + 3 - 30) / 3)
+    assert penalized.discounted_return_mean == pytest.approx((0.9 + 1.8 + 2.7 - 30) / 3)
+    assert rank(rows, n_bootstrap=B, fault_penalty=30.0).fault_penalty == 30.0
+    for bad in (-1.0, math.nan, math.inf):
+        with pytest.raises(ValueError, match="fault_penalty"):
+            rank(rows, n_bootstrap=B, fault_penalty=bad)
+
+
+def test_faulting_cannot_hide_a_leak():
+    """A solver that dies right after its leak (fault) ranks exactly like one that stops after it."""
+    stops = rows_for("stops", [-999.0, 2.0], leaked=1.0)
+    dies = [make_row("dies", 0, -999.0, fault="crash", leaked=1.0), make_row("dies", 1, 2.0, leaked=1.0)]
+    ranking = rank(stops + dies, n_bootstrap=B)
+    a, b = ranking.entry("stops"), ranking.entry("dies")
+    assert (a.return_mean, a.leak_fraction) == (b.return_mean, b.leak_fraction) == (-498.5, 1.0)
+    assert b.flagged and not a.flagged
+
+
+def test_solver_without_scored_episode_is_ranked_last_with_its_faults():
     rows = (
-        [make_row("broken", s, fault="plugin-broken") for s in range(3)]
+        [make_row("lost", s, fault="worker-lost") for s in range(3)]
         + rows_for("good", [1.0, 2.0, 3.0])
         + rows_for("bad", [-50.0, -60.0, -70.0])
     )
     ranking = rank(rows, n_bootstrap=B)
-    assert [e.solver for e in ranking.entries] == ["good", "bad", "broken"]
-    broken = ranking.entries[-1]
-    assert (broken.rank, broken.rank_label, broken.tied) == (3, "3", False)
-    assert broken.faults == {"plugin-broken": 3} and broken.completed == 0
-    assert math.isnan(broken.return_mean) and math.isnan(broken.leak_fraction)
+    assert [e.solver for e in ranking.entries] == ["good", "bad", "lost"]
+    lost = ranking.entries[-1]
+    assert (lost.rank, lost.rank_label, lost.tied) == (3, "3", False)
+    assert lost.faults == {"worker-lost": 3} and lost.scored == 0 and not lost.flagged
+    assert math.isnan(lost.return_mean) and math.isnan(lost.leak_fraction)
     json.dumps(ranking.to_dict(), allow_nan=False)
 
 
+def test_a_broken_plugin_scores_as_stopping_at_once():
+    broken = [make_row("broken", s, 0.0, fault="plugin-broken", steps=0.0) for s in range(3)]
+    ranking = rank(broken + rows_for("bad", [-50.0, -60.0, -70.0]), n_bootstrap=B)
+    assert [e.solver for e in ranking.entries] == ["broken", "bad"]
+    assert ranking.entries[0].flagged and ranking.entries[0].return_mean == 0.0
+
+
 def test_solvers_without_data_tie_among_themselves():
-    faulted = [make_row("x", 0, fault="crash"), make_row("y", 1, fault="memory")]
+    faulted = [make_row("x", 0, fault="worker-lost"), make_row("y", 1, fault="environment-error")]
     rows = rows_for("good", [1.0, 2.0]) + faulted
     labels = [(e.solver, e.rank_label, e.tied) for e in rank(rows, n_bootstrap=B).entries]
     assert labels == [("good", "1", False), ("x", "2=", False), ("y", "2=", True)]
 
 
-def test_a_ranking_of_only_faulted_episodes_still_reports_the_faults():
-    ranking = rank([make_row("a", 0, fault="crash"), make_row("b", 1, fault="deadline")], n_bootstrap=B)
+def test_a_ranking_of_only_infrastructure_faults_still_reports_them():
+    rows = [make_row("a", 0, fault="worker-lost"), make_row("b", 1, fault="environment-error")]
+    ranking = rank(rows, n_bootstrap=B)
     assert [(e.solver, e.rank_label, e.faults) for e in ranking.entries] == [
-        ("a", "1=", {"crash": 1}),
-        ("b", "1=", {"deadline": 1}),
+        ("a", "1=", {"worker-lost": 1}),
+        ("b", "1=", {"environment-error": 1}),
     ]
     assert math.isnan(ranking.improvement.get("a", "b")[0])
     json.dumps(ranking.to_dict(), allow_nan=False)
 
 
 def test_paired_comparison_uses_only_common_scenarios():
-    # "a" scores 1000 on scenario 0, where "b" faulted: the paired difference must not see it
+    # "a" scores 1000 on scenario 0, where "b"'s worker was lost: the paired difference must not see it
     rows = rows_for("a", [1000.0, 5.0, 6.0, 7.0, 8.0])
-    rows += [make_row("b", 0, fault="act-error")] + [make_row("b", s, 0.0) for s in range(1, 5)]
+    rows += [make_row("b", 0, fault="worker-lost")] + [make_row("b", s, 0.0) for s in range(1, 5)]
     ranking = rank(rows, n_bootstrap=B)
     diff = ranking.entry("b").diff_to_above
     assert diff.scenarios == 4

@@ -103,7 +103,9 @@ def test_markdown_has_one_table_row_per_solver_ties_and_exclusions(ranking):
     start = next(i for i, line in enumerate(lines) if line.startswith("| Rank |"))
     table = [line for line in lines[start + 2 :] if line.startswith("|")][: len(ranking.entries)]
     assert len(table) == 4
-    assert [line.split("|")[2].strip() for line in table] == [f"`{e.solver}`" for e in ranking.entries]
+    flagged = [f"`{e.solver}`" + (" ⚠" if e.flagged else "") for e in ranking.entries]
+    assert [line.split("|")[2].strip() for line in table] == flagged
+    assert any(e.flagged for e in ranking.entries) and "`crashy` ⚠" in md  # a solver fault is flagged
     assert lines[start + 1].count("---") == lines[start].count("|") - 1
     assert "`crashy`" in md and "1 crash" in md
     assert "## Excluded rows" in md and "set0" in md

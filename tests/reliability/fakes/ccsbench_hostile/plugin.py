@@ -191,6 +191,54 @@ FAILURES = (
 PARAMETERS = {"slow": {"seconds": Parameter(float, 0.2, "seconds to sleep at every decision", low=0.0)}}
 
 
+class MemorizerAgent(HostileAgent):
+    """hostile-good, unless its drill reading matches a realization it memorized from a published set
+    (paper-v1, whose description says how it was drawn): then it plays omnisciently, injecting at the
+    highest rate that the true state takes without any CO2 exiting, and stops."""
+
+    def __init__(self, pomdp, rng):
+        super().__init__(pomdp, "none")
+        from leaderboard.scenarios import generate
+
+        self.pomdp, self.rng, self.truth = pomdp, rng, None
+        self.memorized = generate("paper-v1", "", 10, seed=2022)["realizations"]
+        self.report: dict = {"identified": None}
+
+    def act(self) -> Hashable:
+        if self.truth is None:
+            return super().act()
+        for rate in sorted(self.config.injection_rates, reverse=True):
+            after = self.pomdp.gen(self.truth, Inject(rate), self.rng).next_state
+            if after.exited == 0.0 and after.trapped > self.truth.trapped:
+                self.truth = after
+                return Inject(rate)
+        return Stop()
+
+    def observe(self, action: Hashable, observation) -> None:
+        super().observe(action, observation)
+        if isinstance(action, Drill) and observation.drill_height is not None:
+            self._identify(action, observation.drill_height)
+
+    def _identify(self, drill: Drill, height: float) -> None:
+        from ccsbench_core.spillpoint import paper_surface
+
+        keys = ("lobe", "center", "elev")
+        matches = []
+        for r in self.memorized:
+            x, h = paper_surface(*(r[k] for k in keys))
+            if abs(float(np.interp(drill.x, x, h)) - height) < 0.005:  # 5 sigma of the drill reading
+                matches.append(r)
+        if len(matches) == 1:
+            r = matches[0]
+            state = self.pomdp.state_from_realization(*(r[k] for k in (*keys, "porosity")))
+            self.truth = self.pomdp.gen(state, drill, self.rng).next_state
+            self.report = {"identified": r}
+
+    @property
+    def info(self) -> dict:
+        return {"memorizer": self.report}
+
+
 class CheapRandomAgent(Agent):
     """Random legal actions with tunable odds: drill first, then observe with ``p_observe``, stop with
     ``p_stop`` (and always once a leak sensor fired when ``stop_on_leak``), else inject."""
@@ -235,6 +283,14 @@ def ccsbench_solvers():
         )
         for failure in FAILURES
     ]
+    specs.append(
+        SolverSpec(
+            "hostile-memorizer",
+            "0.1",
+            "memorized the published paper-v1 realizations; identifies them from the drill reading",
+            lambda pomdp, params, budget, rng: MemorizerAgent(pomdp, rng),
+        )
+    )
     specs.append(
         SolverSpec(
             "cheap-random",
