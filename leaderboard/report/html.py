@@ -72,7 +72,7 @@ def _leaderboard_table(ranking: Ranking) -> str:
     names = [
         "Rank", "Solver", "Return", f"{pct} CI", f"Δ to above [{pct} CI]", "Discounted return",
         "Observations", "Leak fraction", f"Leak {pct} CI", "Trap efficiency", "Decision time",
-        "Episodes", "Faults",
+        "CPU per decision", "Episodes", "Faults",
     ]  # fmt: skip
     body = "".join(
         _row(
@@ -88,6 +88,7 @@ def _leaderboard_table(ranking: Ranking) -> str:
                 text.interval(e.leak_ci),
                 text.pm(e.trap_efficiency_mean, e.trap_efficiency_std),
                 text.seconds(e.mean_decision_seconds),
+                text.seconds(e.mean_decision_cpu_seconds),
                 f"{e.completed}/{e.episodes}",
                 text.faults(e.faults),
             ],

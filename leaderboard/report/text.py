@@ -96,6 +96,8 @@ def summary_lines(ranking: Ranking) -> list[str]:
         "every statistic. Paired comparisons use the scenarios where both solvers have a scored episode.",
         "`=` marks a tie: the paired CI of the difference in mean return to the solver above contains 0 "
         "(ties chain down the table).",
+        "Decision time: wall clock of act(); CPU per decision: measured by the environment over the agent's "
+        "whole process tree, its observe() before the decision included.",
     ]
     if ranking.public_set is True:
         lines.append(
@@ -134,6 +136,7 @@ _WIDE: tuple[_Column, ...] = (
     ("Leak {pct}", lambda e: interval(e.leak_ci)),
     ("Trap eff.", lambda e: pm(e.trap_efficiency_mean, e.trap_efficiency_std)),
     ("Decision", lambda e: seconds(e.mean_decision_seconds)),
+    ("CPU/decision", lambda e: seconds(e.mean_decision_cpu_seconds)),
     ("Episodes", lambda e: f"{e.completed}/{e.episodes}"),
     ("Faults", lambda e: faults(e.faults)),
 )
@@ -234,6 +237,7 @@ def _md_ranking(ranking: Ranking) -> list[str]:
         f"Leak {pct} CI",
         "Trap efficiency",
         "Decision time",
+        "CPU per decision",
         "Episodes",
         "Faults",
     ]
@@ -250,6 +254,7 @@ def _md_ranking(ranking: Ranking) -> list[str]:
             interval(e.leak_ci),
             pm(e.trap_efficiency_mean, e.trap_efficiency_std),
             seconds(e.mean_decision_seconds),
+            seconds(e.mean_decision_cpu_seconds),
             f"{e.completed}/{e.episodes}",
             faults(e.faults),
         ]

@@ -2,7 +2,8 @@
 
 A published set can be memorized whatever the sandbox does: ``hostile-memorizer`` embeds paper-v1's ten
 realizations (drawn, as its description says, with ``default_rng(2022)``), identifies its scenario from the
-drill reading alone and plays omnisciently. On a secret prior draw (``--scenarios prior:N``) it identifies
+drill reading alone (where one reading at x = 0.5 tells the memorized surfaces apart) and plays
+omnisciently. On a secret prior draw (``--scenarios prior:N``) it identifies
 nothing and plays exactly like its honest twin. The secret draw's realizations stay out of every report
 and come out only through an explicit ``ccsbench draw``.
 """
@@ -31,8 +32,12 @@ def test_a_memorizer_wins_on_the_public_set(cli, tmp_path):
     assert result.returncode == 0, result.stderr
     rows = stored_rows(db)
     memorizer, good = _by_solver(rows, "hostile-memorizer"), _by_solver(rows, "hostile-good")
-    assert all(_identified(row) == {**row.scenario} for row in memorizer.values())
-    assert all(row.metrics["leaked"] == 0.0 for row in memorizer.values())
+    identified = [row for row in memorizer.values() if _identified(row) is not None]
+    # one reading at x = 0.5 tells 7 of the 10 apart (three have lobe + center + elev/2 within 1.4 sigma)
+    assert len(identified) >= 7 and all(_identified(row) == row.scenario for row in identified)
+    assert all(row.metrics["leaked"] == 0.0 for row in identified)
+    assert all(row.metrics["trap_efficiency"] > good[i].metrics["trap_efficiency"] for i, row in memorizer.items()
+               if row in identified and not good[i].metrics["leaked"])  # fmt: skip
     assert sum(r.metrics["return"] for r in memorizer.values()) > sum(
         r.metrics["return"] for r in good.values()
     )
