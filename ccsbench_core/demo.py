@@ -37,7 +37,7 @@ class ScheduleAgent(Agent):
         return Inject(max(self.config.injection_rates))
 
     def observe(self, action: Hashable, observation: CCSObservation) -> None:
-        self.leak_seen = self.leak_seen or observation.leak_left or observation.leak_right
+        self.leak_seen = self.leak_seen or observation.leak
 
 
 def _describe(action: Hashable) -> str:

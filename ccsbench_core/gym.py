@@ -26,8 +26,8 @@ shows the agent only what the POMDP observes.
   also sets the observation-noise generator to the leaderboard's environment stream of that episode, so the
   leaderboard's actions reproduce its observations and rewards exactly.
 * **Info**: ``action_mask``, ``step``, ``illegal_action``; at the last step also ``episode_metrics``, the
-  leaderboard's metrics of the episode (:func:`ccsbench_core.metrics.episode_metrics`: return, observations,
-  leaked, trap efficiency, ...) over its legal actions.
+  leaderboard's metrics of the episode (:func:`ccsbench_core.ccs.metrics.episode_metrics`: return,
+  observations, leaked, trap efficiency, ...) over its legal actions.
 * ``render_mode="rgb_array"``: :meth:`render` returns the reservoir picture of
   :func:`ccsbench_core.render.frame_rgb` (top surface, CO2 lakes, injector, last sensor readings).
 
@@ -44,7 +44,6 @@ import gymnasium
 import numpy as np
 from gymnasium import spaces
 
-from ccsbench_core import metrics
 from ccsbench_core.ccs import (
     CCSConfig,
     CCSObservation,
@@ -54,6 +53,7 @@ from ccsbench_core.ccs import (
     Observe,
     SpillpointPOMDP,
     Stop,
+    metrics,
 )
 
 __all__ = ["ENV_ID", "SpillpointEnv", "register"]

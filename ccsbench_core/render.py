@@ -46,6 +46,8 @@ from ccsbench_core.ccs import (
     Observe,
     SpillpointPOMDP,
     Stop,
+    decode_action,
+    decode_observation,
 )
 
 __all__ = [
@@ -192,31 +194,6 @@ def episode_frames(
     )  # fmt: skip
 
 
-def _action_from_json(item: Any) -> Hashable:
-    kind = item.get("type") if isinstance(item, Mapping) else None
-    if kind == "Drill":
-        return Drill(float(item["x"]))
-    if kind == "Inject":
-        return Inject(float(item["rate"]))
-    if kind == "Observe":
-        return Observe(tuple(float(v) for v in item["locations"]))
-    if kind == "Stop":
-        return Stop()
-    raise ValueError(f"trajectory: unknown action {item!r}")
-
-
-def _observation_from_json(item: Any) -> CCSObservation:
-    if not isinstance(item, Mapping):
-        raise ValueError(f"trajectory: expected an observation object, got {item!r}")
-    height = item.get("drill_height")
-    return CCSObservation(
-        bool(item.get("leak_left", False)),
-        bool(item.get("leak_right", False)),
-        None if height is None else float(height),
-        tuple((float(a), float(b)) for a, b in item.get("sensors", ())),
-    )
-
-
 def trajectory_frames(
     scenario: Mapping[str, float],
     trajectory: Mapping[str, Any],
@@ -233,8 +210,8 @@ def trajectory_frames(
         config = CCSConfig(grid_nodes=nodes)
     pomdp = SpillpointPOMDP(config)
     params = [float(scenario[name]) for name in SpillpointPOMDP.param_names]
-    actions = [_action_from_json(a) for a in trajectory.get("actions", ())]
-    observations = [_observation_from_json(o) for o in trajectory.get("observations", ())]
+    actions = [decode_action(a) for a in trajectory.get("actions", ())]
+    observations = [decode_observation(o) for o in trajectory.get("observations", ())]
     rewards = [float(r) for r in trajectory.get("rewards", ())]
     records = trajectory.get("state_records") or []
     injected = [float(r["injected"]) for r in records]

@@ -18,8 +18,6 @@ generic
 from __future__ import annotations
 
 import dataclasses
-import enum
-import math
 import time
 from collections.abc import Hashable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -28,6 +26,7 @@ from typing import Any
 import numpy as np
 
 from ccsbench_core.agent import Agent
+from ccsbench_core.codec import to_jsonable
 from ccsbench_core.pomdp import POMDP
 
 #: Default episode length cap (the paper's CCS episodes have at most 50 steps).
@@ -237,59 +236,3 @@ def _info_snapshot(info: Mapping[str, Any], step: int) -> dict[str, Any]:
         return to_jsonable(dict(info))
     except TypeError as exc:
         raise TypeError(f"agent.info at step {step} is not JSON-serialisable: {exc}") from None
-
-
-def to_jsonable(obj: Any) -> Any:
-    """A JSON-serialisable copy of ``obj``.
-
-    None, bool, int and str as-is; floats as-is when finite, else the strings ``"NaN"``,
-    ``"Infinity"``, ``"-Infinity"`` (strict JSON has no non-finite numbers); numpy scalars and
-    arrays as Python numbers and lists; tuples, lists and sets as lists (sets sorted by repr);
-    mappings as dicts with string keys; a dataclass instance as ``{"type": class name, field: value,
-    ...}``, a NamedTuple likewise; an enum member as ``{"type": class name, "name": member name}``.
-    Anything else is a TypeError naming its type.
-    """
-    if obj is None or isinstance(obj, bool | str):
-        return obj
-    if isinstance(obj, enum.Enum):
-        return {"type": type(obj).__name__, "name": obj.name}
-    if isinstance(obj, int):
-        return int(obj)
-    if isinstance(obj, float):
-        return _json_float(obj)
-    if isinstance(obj, np.generic):
-        return to_jsonable(obj.item())
-    if isinstance(obj, np.ndarray):
-        return [to_jsonable(x) for x in obj.tolist()]
-    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
-        out: dict[str, Any] = {"type": type(obj).__name__}
-        for f in dataclasses.fields(obj):
-            out[f.name] = to_jsonable(getattr(obj, f.name))
-        return out
-    if isinstance(obj, Mapping):
-        return {_json_key(k): to_jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, tuple) and hasattr(obj, "_fields"):  # a NamedTuple keeps its field names
-        return {"type": type(obj).__name__} | {
-            name: to_jsonable(value) for name, value in zip(obj._fields, obj, strict=True)
-        }
-    if isinstance(obj, tuple | list):
-        return [to_jsonable(x) for x in obj]
-    if isinstance(obj, set | frozenset):
-        return sorted((to_jsonable(x) for x in obj), key=repr)
-    raise TypeError(f"cannot convert {type(obj).__name__} to JSON: {obj!r}")
-
-
-def _json_float(x: float) -> float | str:
-    if math.isfinite(x):
-        return float(x)
-    if math.isnan(x):
-        return "NaN"
-    return "Infinity" if x > 0 else "-Infinity"
-
-
-def _json_key(key: Any) -> str:
-    if isinstance(key, str):
-        return key
-    if isinstance(key, bool | int | float | np.generic):
-        return str(to_jsonable(key))
-    raise TypeError(f"cannot use {type(key).__name__} as a JSON key: {key!r}")

@@ -16,7 +16,8 @@ import argparse
 import gymnasium
 
 import ccsbench_core.gym  # noqa: F401  (registers ccsbench/Spillpoint-v1)
-from ccsbench_core.metrics import TABLE1_METRICS, aggregate
+from ccsbench_core.ccs.metrics import TABLE1_METRICS
+from ccsbench_core.metrics import aggregate
 
 
 def run_episode(env: gymnasium.Env, scenario_set: str, scenario: int) -> dict:

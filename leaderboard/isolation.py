@@ -17,6 +17,7 @@ budget, a decision that uses more than ``cpu_limit(budget)`` is stopped and reco
 
 from __future__ import annotations
 
+import atexit
 import contextlib
 import dataclasses
 import json
@@ -34,6 +35,7 @@ from multiprocessing.connection import Connection
 from typing import Any
 
 from ccsbench_core.agent import Agent
+from ccsbench_core.codec import decode_dataclass
 from leaderboard import sandbox
 from leaderboard.agentserver import BOOTSTRAP, CONTROL_BYTES
 
@@ -207,6 +209,7 @@ def agent_server(options: ServerOptions) -> AgentServer:
         _SERVER = None
     if _SERVER is None:
         _SERVER = AgentServer(options)
+        atexit.register(close_agent_server)
     return _SERVER
 
 
@@ -215,48 +218,6 @@ def close_agent_server() -> None:
     if _SERVER is not None:
         _SERVER.close()
         _SERVER = None
-
-
-# ---------------------------------------------------------------------------------------------------------
-# the protocol: actions the agent sends
-
-
-def decode_action(data: Any, action_types: tuple[type, ...]) -> Hashable:
-    """The action the agent's JSON ``data`` stands for: ``{"type": name, field: value, ...}`` of one of
-    ``action_types`` (dataclasses), with numbers and lists of numbers as values; ValueError otherwise.
-    Without ``action_types`` the JSON value itself (lists as tuples)."""
-    if not action_types:
-        return _frozen(data)
-    if not isinstance(data, dict) or not isinstance(data.get("type"), str):
-        raise ValueError(f"expected an action object {{'type': ..., ...}}, got {data!r:.200}")
-    classes = {cls.__name__: cls for cls in action_types}
-    cls = classes.get(data["type"])
-    if cls is None:
-        raise ValueError(f"unknown action type {data['type']!r:.100} (expected one of {', '.join(classes)})")
-    names = {f.name for f in dataclasses.fields(cls)}
-    if set(data) - {"type"} != names:
-        raise ValueError(f"{cls.__name__}: expected the fields {sorted(names)}, got {sorted(data)[:20]}")
-    values = {name: _number_tree(data[name], f"{cls.__name__}.{name}") for name in names}
-    try:
-        return cls(**values)
-    except (TypeError, ValueError) as error:
-        raise ValueError(f"{cls.__name__}: {error}") from None
-
-
-def _number_tree(value: Any, where: str) -> Any:
-    if isinstance(value, list):
-        return tuple(_number_tree(v, where) for v in value)
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise ValueError(f"{where}: expected a number or a list of numbers, got {value!r:.100}")
-    return value
-
-
-def _frozen(value: Any) -> Any:
-    if isinstance(value, list):
-        return tuple(_frozen(v) for v in value)
-    if isinstance(value, dict):
-        raise ValueError("expected a hashable action, got an object")
-    return value
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -328,7 +289,7 @@ class RemoteAgent(Agent):
             self.close()
             raise AgentFault("cpu-budget", self._over_budget(cpu))
         try:
-            action = decode_action(message[1], self.action_types)
+            action = decode_dataclass(message[1], self.action_types)
             info = message[2]
             if not isinstance(info, dict):
                 raise ValueError(f"info: expected an object, got {type(info).__name__}")

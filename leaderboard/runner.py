@@ -44,7 +44,7 @@ from typing import Any
 import numpy as np
 
 import ccsbench_core
-from ccsbench_core.ccs import CCSConfig, Drill, Inject, Observe, SpillpointPOMDP, Stop
+from ccsbench_core.ccs import ACTION_TYPES, CCSConfig, SpillpointPOMDP
 from ccsbench_core.plugins import BrokenPlugin, Registry, format_solver, parse_solver
 from ccsbench_core.simulate import Episode, IllegalActionError, episode_metrics, simulate, unplayed_episode
 from leaderboard.isolation import (
@@ -66,7 +66,6 @@ DEFAULT_DEADLINE_SECONDS = 300.0
 DEFAULT_MEMORY_MB = 4096
 #: Environment variable: "0" runs agents without the namespaces sandbox (debugging only).
 SANDBOX_ENV = "CCSBENCH_SANDBOX"
-_ACTION_TYPES = (Drill, Inject, Observe, Stop)
 
 
 @dataclass(frozen=True)
@@ -281,7 +280,7 @@ def _play(task: EpisodeTask) -> EpisodeRow:
         machine["agent_sandbox"] = server.description
         cpu_budget = task.budget.get("cpu_seconds")
         agent = RemoteAgent(
-            server, setup, task.deadline_seconds, _ACTION_TYPES, cpu_budget
+            server, setup, task.deadline_seconds, ACTION_TYPES, cpu_budget
         )  # before the truth
         state = _initial_state(pomdp, task.realization)
         episode = simulate(pomdp, agent, state, task.seeds.environment_rng(), config.max_steps)

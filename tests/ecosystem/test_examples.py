@@ -20,7 +20,7 @@ def _load(name: str):
 
 
 def test_random_agent_prints_the_table1_metrics(capsys):
-    from ccsbench_core.metrics import TABLE1_METRICS
+    from ccsbench_core.ccs.metrics import TABLE1_METRICS
 
     example = _load("random_agent")
     summary = example.main(["--scenarios", "3", "--seed", "1"])

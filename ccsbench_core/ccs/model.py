@@ -1,189 +1,18 @@
-"""The CCS POMDP of Corso et al. (2022): safe CO2 injection on a 2D spillpoint model.
-
-State s = (θ, x_inj, V_injected, V_trapped, V_exited, stopped) with θ = (h_lobe, h_center, h_elev, ρ) the
-hidden surface parameters and porosity. Actions: before drilling only ``Drill(x)``; afterwards
-``Inject(rate)``, ``Observe(configuration)`` and ``Stop()``. The transition is deterministic given θ
-(exact spillpoint physics, :mod:`ccsbench_core.spillpoint`); observations are noisy:
-
-* always: the two noiseless leak sensors at the domain ends (1 on a side once any CO2 has exited there);
-* after ``Drill(x)``: the top-surface height at the first node with x_node >= x, plus N(0, σ_drill²);
-* after ``Observe(locations)``: per location (top height + N(0, σ_height²), thickness + N(0, σ_thickness²))
-  where there is CO2, and exactly (0, 0) where there is none.
-
-Reward (equation 1 of the paper):
-    R(s, a, s') = λ_leak·1{ΔV_exited > ε_leak} + λ_exited·ΔV_exited + λ_trapped·ΔV_trapped + λ_obs·N_obs,
-with N_obs the number of sensor locations of an Observe action and ε_leak = eps(Float32) ≈ 1.19e-7 as in
-the paper's code. Stop is absorbing (terminal).
-
-Where the paper's text and its code differ (see docs/ccs-pomdp.md and REFERENCE-NOTES): λ_obs is per
-location (-0.1), which equals the code's -0.3 / -0.7 per configuration; the leak indicator uses the code's
-threshold; the drill observation is the code's (first node at or after the drill location, σ = 0.001); the
-package defaults of the original (λ_leak -10, λ_exited -10000, σ_height 0.1, σ_thickness 0.02) are the
-``original-package`` preset, the experiment's numbers the ``paper`` preset. The physics differs from the
-original code on purpose: lakes that filled upstream stay full after a merge, and depths are exact.
-"""
+"""The CCS POMDP itself: states and :class:`SpillpointPOMDP` (see the package docstring)."""
 
 from __future__ import annotations
 
 import math
 from collections.abc import Hashable, Sequence
-from dataclasses import dataclass, field, fields
 from typing import Any, NamedTuple
 
 import numpy as np
 
 from ccsbench_core import spillpoint
+from ccsbench_core.ccs.config import Action, CCSConfig, CCSObservation, Drill, Inject, Observe, Stop
+from ccsbench_core.ccs.metrics import episode_metrics
+from ccsbench_core.ccs.replay import drill_loglik, leak_loglik, normal_logpdf, replay_history, sensor_loglik
 from ccsbench_core.pomdp import POMDP, Step
-
-#: Float32 machine epsilon: the original code's threshold for the leak indicator.
-FLOAT32_EPS = float(np.finfo(np.float32).eps)
-_LOG_SQRT_2PI = 0.5 * math.log(2.0 * math.pi)
-
-
-# ---------------------------------------------------------------------------------------------------------
-# actions and observations
-
-
-@dataclass(frozen=True, slots=True)
-class Drill:
-    """Drill the injector at x (the only kind of action before drilling)."""
-
-    x: float
-
-
-@dataclass(frozen=True, slots=True)
-class Inject:
-    """Inject CO2 at ``rate`` for one step (volume rate·Δt)."""
-
-    rate: float
-
-
-@dataclass(frozen=True, slots=True)
-class Observe:
-    """Measure (top height, CO2 thickness) at each of ``locations``."""
-
-    locations: tuple[float, ...]
-
-
-@dataclass(frozen=True, slots=True)
-class Stop:
-    """End the operation (terminal)."""
-
-
-Action = Drill | Inject | Observe | Stop
-
-
-class CCSObservation(NamedTuple):
-    """Leak sensors, the drill reading (Drill only) and the sensor readings (Observe only)."""
-
-    leak_left: bool
-    leak_right: bool
-    drill_height: float | None = None
-    sensors: tuple[tuple[float, float], ...] = ()
-
-
-# ---------------------------------------------------------------------------------------------------------
-# configuration
-
-
-def _linspace(start: float, stop: float, step: float) -> tuple[float, ...]:
-    count = round((stop - start) / step) + 1
-    return tuple(round(start + i * step, 12) for i in range(count))
-
-
-@dataclass(frozen=True)
-class CCSConfig:
-    """Every number of the CCS POMDP. ``CCSConfig.paper()`` is the paper's experiment."""
-
-    dt: float = 0.1
-    drill_locations: tuple[float, ...] = _linspace(0.1, 0.9, 0.1)
-    injection_rates: tuple[float, ...] = (0.01, 0.07)
-    observation_configurations: tuple[tuple[float, ...], ...] = (
-        _linspace(0.25, 0.75, 0.25),
-        _linspace(0.125, 0.875, 0.125),
-    )
-    lambda_obs: float = -0.1
-    sigma_height: float = 0.01
-    sigma_thickness: float = 0.01
-    sigma_drill: float = 0.001
-    lambda_leak: float = -1000.0
-    lambda_exited: float = -1000.0
-    lambda_trapped: float = 100.0
-    leak_threshold: float = FLOAT32_EPS
-    discount: float = 0.9
-    prior_lobe: tuple[float, float] = (0.05, 0.25)
-    prior_center: tuple[float, float] = (0.05, 0.5)
-    prior_elev: tuple[float, float] = (0.05, 0.5)
-    prior_porosity: tuple[float, float] = (0.5, 1.5)
-    grid_nodes: int = 51
-    max_steps: int = 50
-
-    def __post_init__(self) -> None:
-        self._check_positive("dt", "sigma_height", "sigma_thickness", "sigma_drill")
-        if not 0 < self.discount <= 1:
-            raise ValueError(f"discount: expected a value in (0, 1], got {self.discount}")
-        if self.leak_threshold < 0:
-            raise ValueError(f"leak_threshold: expected a value >= 0, got {self.leak_threshold}")
-        if not isinstance(self.grid_nodes, int) or self.grid_nodes < 3:
-            raise ValueError(f"grid_nodes: expected an integer >= 3, got {self.grid_nodes!r}")
-        if not isinstance(self.max_steps, int) or self.max_steps < 1:
-            raise ValueError(f"max_steps: expected an integer >= 1, got {self.max_steps!r}")
-        self._check_locations("drill_locations", self.drill_locations)
-        for i, config in enumerate(self.observation_configurations):
-            self._check_locations(f"observation_configurations[{i}]", config, closed=True)
-        if not self.injection_rates or any(not (r > 0 and math.isfinite(r)) for r in self.injection_rates):
-            raise ValueError(f"injection_rates: expected finite rates > 0, got {self.injection_rates}")
-        for name in ("prior_lobe", "prior_center", "prior_elev", "prior_porosity"):
-            low, high = getattr(self, name)
-            if not (math.isfinite(low) and math.isfinite(high) and low < high):
-                raise ValueError(
-                    f"{name}: expected finite bounds (low, high) with low < high, got {(low, high)}"
-                )
-        if self.prior_porosity[0] <= 0:
-            raise ValueError(f"prior_porosity: expected a lower bound > 0, got {self.prior_porosity[0]}")
-
-    def _check_positive(self, *names: str) -> None:
-        for name in names:
-            value = getattr(self, name)
-            if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
-                raise ValueError(f"{name}: expected a finite value > 0, got {value!r}")
-
-    @staticmethod
-    def _check_locations(name: str, locations: Sequence[float], closed: bool = False) -> None:
-        ok = len(locations) > 0 and all(
-            math.isfinite(v) and ((0.0 <= v <= 1.0) if closed else (0.0 < v < 1.0)) for v in locations
-        )
-        if not ok:
-            interval = "[0, 1]" if closed else "(0, 1)"
-            raise ValueError(f"{name}: expected a non-empty list of positions in {interval}, got {locations}")
-
-    @classmethod
-    def paper(cls) -> CCSConfig:
-        """The paper's experiment (Table 2 and its experiment script)."""
-        return cls()
-
-    @classmethod
-    def original_package(cls) -> CCSConfig:
-        """The defaults of the original SpillpointPOMDP.jl package (not the paper's experiment)."""
-        return cls(sigma_height=0.1, sigma_thickness=0.02, lambda_leak=-10.0, lambda_exited=-10000.0)
-
-    @classmethod
-    def preset(cls, name: str) -> CCSConfig:
-        """A named preset: ``paper`` or ``original-package``."""
-        presets = {"paper": cls.paper, "original-package": cls.original_package}
-        if name not in presets:
-            raise ValueError(f"preset: expected one of {sorted(presets)}, got {name!r}")
-        return presets[name]()
-
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-able dictionary of every setting."""
-        return {f.name: getattr(self, f.name) for f in fields(self)}
-
-    @property
-    def prior_bounds(self) -> np.ndarray:
-        """(4, 2) array of the uniform prior's bounds for (lobe, center, elev, porosity)."""
-        return np.array([self.prior_lobe, self.prior_center, self.prior_elev, self.prior_porosity])
-
 
 # ---------------------------------------------------------------------------------------------------------
 # state
@@ -395,7 +224,7 @@ class SpillpointPOMDP(POMDP[CCSState, Action, CCSObservation]):
             if observation.drill_height is None:
                 return -math.inf
             mean = next_state.curve.h[self._drill_nodes[action.x]]
-            return _normal_logpdf(observation.drill_height, mean, self.config.sigma_drill)
+            return normal_logpdf(observation.drill_height, mean, self.config.sigma_drill)
         if cls is Observe:
             if len(observation.sensors) != len(action.locations):
                 return -math.inf
@@ -413,8 +242,8 @@ class SpillpointPOMDP(POMDP[CCSState, Action, CCSObservation]):
                 elif dry:
                     return -math.inf
                 else:
-                    total += _normal_logpdf(height, h_pred, self.config.sigma_height)
-                    total += _normal_logpdf(thick, t_pred, self.config.sigma_thickness)
+                    total += normal_logpdf(height, h_pred, self.config.sigma_height)
+                    total += normal_logpdf(thick, t_pred, self.config.sigma_thickness)
             return total
         return 0.0
 
@@ -439,9 +268,7 @@ class SpillpointPOMDP(POMDP[CCSState, Action, CCSObservation]):
         return {"injected": state.injected, "trapped": state.trapped, "exited": state.exited}
 
     def episode_metrics(self, initial_state: CCSState, episode: Any) -> dict[str, float]:
-        """The paper's Table 1 metrics of one episode (see :mod:`ccsbench_core.metrics`)."""
-        from ccsbench_core.metrics import episode_metrics
-
+        """The paper's Table 1 metrics of one episode (see :mod:`ccsbench_core.ccs.metrics`)."""
         return episode_metrics(self, initial_state, episode.actions, episode.rewards, episode.state_records)
 
     # -- ReplayModel: θ-level interface for the SIR filter -----------------------------------------------
@@ -466,7 +293,7 @@ class SpillpointPOMDP(POMDP[CCSState, Action, CCSObservation]):
     ) -> np.ndarray:
         """Σ_k log Z(o_k | a_k, s_k(θ)) per row θ, replaying the history in one batch over the rows."""
         params = np.atleast_2d(np.asarray(params, dtype=float))
-        replay = _replay(self, history)
+        replay = replay_history(self.config.dt, history)
         n = params.shape[0]
         loglik = np.zeros(n)
         if replay.x_inj is None:
@@ -476,53 +303,19 @@ class SpillpointPOMDP(POMDP[CCSState, Action, CCSObservation]):
         valid = porosity > 0
         loglik[~valid] = -np.inf
         porosity = np.where(valid, porosity, 1.0)
-        loglik += self._drill_loglik(H, replay)
+        loglik += drill_loglik(H, self._drill_nodes[replay.x_inj], replay, self.config.sigma_drill)
         batch = spillpoint.observe_batch(
             self.x, H, replay.x_inj, replay.observe_volumes(), porosity, replay.sensor_points()
         )
-        loglik += self._leak_loglik(batch.capacity, batch.exit_side, replay)
-        loglik += self._sensor_loglik(batch, replay)
-        return loglik
-
-    def _drill_loglik(self, H: np.ndarray, replay: _Replay) -> np.ndarray:
-        mean = H[:, self._drill_nodes[replay.x_inj]]
-        z = (replay.drill_height - mean) / self.config.sigma_drill
-        return -0.5 * z * z - _LOG_SQRT_2PI - math.log(self.config.sigma_drill)
-
-    @staticmethod
-    def _leak_loglik(capacity: np.ndarray, exit_side: np.ndarray, replay: _Replay) -> np.ndarray:
-        loglik = np.zeros(capacity.shape[0])
-        for volume, left, right in replay.leak_checks:
-            leaking = volume > capacity
-            predicted_left = leaking & (exit_side < 0)
-            predicted_right = leaking & (exit_side > 0)
-            mismatch = (predicted_left != left) | (predicted_right != right)
-            loglik[mismatch] = -np.inf
-        return loglik
-
-    def _sensor_loglik(self, batch: spillpoint.BatchObservation, replay: _Replay) -> np.ndarray:
-        loglik = np.zeros(batch.capacity.shape[0])
-        sh, st = self.config.sigma_height, self.config.sigma_thickness
-        for t, (columns, readings) in enumerate(replay.observations):
-            predicted = batch.thickness[:, t, columns]  # (n, q)
-            top = batch.top[:, columns]
-            heights = np.array([r[0] for r in readings])
-            thick = np.array([r[1] for r in readings])
-            dry_obs = (heights == 0.0) & (thick == 0.0)
-            wet_pred = predicted > 0.0
-            impossible = np.any(wet_pred == dry_obs[None, :], axis=1)
-            z_h = (heights[None, :] - top) / sh
-            z_t = (thick[None, :] - predicted) / st
-            dens = -0.5 * (z_h**2 + z_t**2) - 2 * _LOG_SQRT_2PI - math.log(sh) - math.log(st)
-            loglik += np.where(wet_pred, dens, 0.0).sum(axis=1)
-            loglik[impossible] = -np.inf
+        loglik += leak_loglik(batch.capacity, batch.exit_side, replay)
+        loglik += sensor_loglik(batch, replay, self.config.sigma_height, self.config.sigma_thickness)
         return loglik
 
     def states_from_params(
         self, params: np.ndarray, history: Sequence[tuple[Action, CCSObservation]]
     ) -> list[CCSState]:
         """The state reached from each θ by the history's actions (deterministic given θ)."""
-        replay = _replay(self, history)
+        replay = replay_history(self.config.dt, history)
         states = []
         for row in np.atleast_2d(params):
             theta = tuple(float(v) for v in row)
@@ -539,59 +332,3 @@ class SpillpointPOMDP(POMDP[CCSState, Action, CCSObservation]):
 
 _NO_LEAK = CCSObservation(False, False)
 _new_state = tuple.__new__  # the fastest constructor of a CCSState from its seven fields
-
-
-def _normal_logpdf(value: float, mean: float, sigma: float) -> float:
-    z = (value - mean) / sigma
-    return -0.5 * z * z - _LOG_SQRT_2PI - math.log(sigma)
-
-
-@dataclass
-class _Replay:
-    """What a history implies independently of θ: injector, volumes at each check, readings."""
-
-    x_inj: float | None = None
-    drill_height: float = 0.0
-    injected: float = 0.0
-    stopped: bool = False
-    leak_checks: list[tuple[float, bool, bool]] = field(default_factory=list)
-    observations: list[tuple[np.ndarray, tuple[tuple[float, float], ...]]] = field(default_factory=list)
-    _volumes: list[float] = field(default_factory=list)
-    _points: list[float] = field(default_factory=list)
-
-    def observe_volumes(self) -> np.ndarray:
-        return np.array(self._volumes if self._volumes else [0.0])
-
-    def sensor_points(self) -> np.ndarray:
-        return np.array(self._points if self._points else [0.5])
-
-
-def _replay(pomdp: SpillpointPOMDP, history: Sequence[tuple[Action, CCSObservation]]) -> _Replay:
-    replay = _Replay()
-    point_index: dict[float, int] = {}
-    for action, observation in history:
-        cls = type(action)
-        if cls is Drill:
-            if replay.x_inj is not None:
-                raise ValueError("history: a second Drill action is not legal")
-            replay.x_inj = action.x
-            if observation.drill_height is None:
-                raise ValueError("history: a Drill observation needs a drill_height")
-            replay.drill_height = observation.drill_height
-        elif replay.x_inj is None:
-            raise ValueError(f"history: {action!r} before Drill is not legal")
-        elif cls is Inject:
-            replay.injected += action.rate * pomdp.config.dt
-        elif cls is Observe:
-            columns = []
-            for loc in action.locations:
-                if loc not in point_index:
-                    point_index[loc] = len(replay._points)
-                    replay._points.append(loc)
-                columns.append(point_index[loc])
-            replay._volumes.append(replay.injected)
-            replay.observations.append((np.array(columns), observation.sensors))
-        elif cls is Stop:
-            replay.stopped = True
-        replay.leak_checks.append((replay.injected, observation.leak_left, observation.leak_right))
-    return replay
