@@ -23,8 +23,9 @@ shows the agent only what the POMDP observes.
   ``reset(seed=..., options=...)`` draws the reservoir θ from the prior with ``self.np_random`` unless
   ``options`` give ``{"realization": {lobe, center, elev, porosity}}`` (a mapping, a 4-sequence or an object
   with those attributes) or ``{"scenario_set": "paper-v1", "scenario": k, "repetition": r}``; the latter
-  also sets the observation-noise generator to the leaderboard's environment stream of that episode, so the
-  leaderboard's actions reproduce its observations and rewards exactly.
+  also sets the observation-noise generator to the public environment stream of that episode
+  (``ScenarioSet.public_seeds``, as ``ccsbench render`` without ``--db`` plays it), so the same actions
+  reproduce the same observations and rewards.
 * **Info**: ``action_mask``, ``step``, ``illegal_action``; at the last step also ``episode_metrics``, the
   leaderboard's metrics of the episode (:func:`ccsbench_core.ccs.metrics.episode_metrics`: return,
   observations, leaked, trap efficiency, ...) over its legal actions.
@@ -289,7 +290,7 @@ class SpillpointEnv(gymnasium.Env):
         return self.pomdp.initial_state(self.np_random)
 
     def _scenario_state(self, options: dict[str, Any]) -> CCSState:
-        from leaderboard.scenarios import resolve
+        from ccsbench_core.scenarios import resolve
 
         scenario_set = resolve(str(options["scenario_set"]))
         if scenario_set.config != self.config:
@@ -301,8 +302,8 @@ class SpillpointEnv(gymnasium.Env):
         for name, value in (("scenario", index), ("repetition", repetition)):
             if isinstance(value, bool) or not isinstance(value, int | np.integer):
                 raise ValueError(f"options: {name}: expected an integer, got {value!r}")
-        env_seed, _ = scenario_set.seed_sequence(int(index), int(repetition)).spawn(2)
-        self.np_random = np.random.default_rng(env_seed)  # the leaderboard's environment stream
+        # the public environment stream of that episode (a leaderboard store keys its own by its secret)
+        self.np_random = scenario_set.public_seeds(int(index), int(repetition)).environment_rng()
         r = scenario_set.realizations[int(index)]
         return self.pomdp.state_from_realization(r.lobe, r.center, r.elev, r.porosity)
 

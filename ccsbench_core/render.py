@@ -687,15 +687,15 @@ def play(
 ) -> RenderedEpisode:
     """Play episode (``scenario``, ``repetition``) of a scenario set in-process.
 
-    Seeds: with ``db`` (a results store), the store's seeds of that episode (``leaderboard.seeding``), so
+    Seeds: with ``db`` (a results store), the store's seeds of that episode (``ccsbench_core.episode``), so
     the actions, observations and rewards equal the stored episode's for a deterministic solver; without,
-    the scenario set's public stream ``seed_sequence(scenario, repetition)`` spawned into (environment,
-    agent). A third stream drives the SIR observer belief and the belief comparison.
+    the scenario set's public seeds (``ScenarioSet.public_seeds``). A third stream drives the SIR observer
+    belief and the belief comparison.
     """
     from ccsbench_core.agent import Budget
     from ccsbench_core.plugins import discover, parse_solver
+    from ccsbench_core.scenarios import resolve
     from ccsbench_core.simulate import simulate
-    from leaderboard.scenarios import resolve
 
     if belief not in ("auto", "agent", "sir", "none"):
         raise ValueError(f"belief: expected one of auto, agent, sir, none, got {belief!r}")
@@ -725,19 +725,17 @@ def _streams(
 ) -> tuple[np.random.Generator, np.random.Generator, np.random.Generator]:
     """(environment, agent, extra) Generators of an episode: the store's or the public ones (see play)."""
     if db is None:
-        root = scenario_set.seed_sequence(scenario, repetition)
-        env_seed, agent_seed = root.spawn(2)
-        (extra_seed,) = root.spawn(1)
-        return tuple(np.random.default_rng(s) for s in (env_seed, agent_seed, extra_seed))  # type: ignore[return-value]
-    from leaderboard.seeding import episode_seeds
-    from leaderboard.store import Store, config_hash
+        seeds = scenario_set.public_seeds(scenario, repetition)
+    else:
+        from ccsbench_core.ccs import config_hash
+        from ccsbench_core.episode import episode_seeds
+        from leaderboard.store import Store
 
-    if repetition < 0:
-        raise ValueError(f"--repetition: expected an integer >= 0, got {repetition}")
-    with Store(db, readonly=True) as store:
-        seeds = episode_seeds(
-            store.secret, scenario_set.hash, config_hash(scenario_set.config), scenario, repetition
-        )
+        if repetition < 0:
+            raise ValueError(f"--repetition: expected an integer >= 0, got {repetition}")
+        with Store(db, readonly=True) as store:
+            key = (scenario_set.hash, config_hash(scenario_set.config), scenario, repetition)
+            seeds = episode_seeds(store.secret, *key)
     return seeds.environment_rng(), seeds.agent_rng(), seeds.extra_rng()
 
 

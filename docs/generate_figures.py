@@ -55,17 +55,15 @@ def spillpoint_figure() -> Figure:
 
 def demo_episode() -> render.RenderedEpisode:
     """The demo schedule on paper-v1 scenario 2 with the leaderboard's seeds and an SIR observer belief."""
-    from leaderboard.scenarios import resolve
+    from ccsbench_core.scenarios import resolve
 
     scenario_set = resolve("paper-v1")
     pomdp = SpillpointPOMDP(scenario_set.config)
     r = scenario_set.realizations[2]
     truth = pomdp.state_from_realization(r.lobe, r.center, r.elev, r.porosity)
-    root = scenario_set.seed_sequence(2, 0)
-    env_seed, _ = root.spawn(2)
-    (extra,) = root.spawn(1)
-    episode = simulate(pomdp, ScheduleAgent(pomdp), truth, np.random.default_rng(env_seed))
-    rng = np.random.default_rng(extra)
+    seeds = scenario_set.public_seeds(2, 0)
+    episode = simulate(pomdp, ScheduleAgent(pomdp), truth, seeds.environment_rng())
+    rng = seeds.extra_rng()
     beliefs = render.observer_beliefs(pomdp, episode, rng, n_particles=100, cpu_seconds=5.0)
     frames = render.episode_frames(pomdp, truth, episode, beliefs, "SIR belief")
     return render.RenderedEpisode(pomdp, truth, episode, frames, rng)

@@ -39,7 +39,7 @@ def main(argv: list[str] | None = None) -> dict[str, tuple[float, float]]:
     parser.add_argument("--seed", type=int, default=0, help="seed of the random policy")
     args = parser.parse_args(argv)
 
-    from leaderboard.scenarios import resolve
+    from ccsbench_core.scenarios import resolve
 
     size = len(resolve(args.scenario_set))
     count = size if args.scenarios is None else min(args.scenarios, size)

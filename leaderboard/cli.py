@@ -13,12 +13,12 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from ccsbench_core.episode import parse_secret
 from ccsbench_core.plugins import Registry
+from ccsbench_core.scenarios import ScenarioSet, resolve
 from leaderboard import runner
 from leaderboard.catalog import sandboxed_registry
 from leaderboard.records import EpisodeRow
-from leaderboard.scenarios import ScenarioSet, resolve
-from leaderboard.seeding import parse_secret
 from leaderboard.store import DEFAULT_DB, Store
 
 FORMATS = ("table", "md", "html", "json", "csv")

@@ -51,7 +51,7 @@ class EpisodeRow:
     environment. Only an infrastructure fault (:data:`INFRASTRUCTURE_FAULTS`) leaves them empty.
     ``trajectory`` holds the JSON form of the episode (actions, observations, rewards, state_records,
     act/observe wall and measured CPU seconds, agent_info) as far as it got. ``seed`` holds the episode's
-    environment and agent seeds (hex, see ``leaderboard.seeding``).
+    environment and agent seeds (hex, see ``ccsbench_core.episode``).
     """
 
     key: EpisodeKey

@@ -10,7 +10,7 @@ Process layout (local executor)::
 
 With ``executor="dask"`` the environment workers are Dask workers (a LocalCluster when no scheduler
 address is given). Every episode's randomness comes from seeds keyed by the store's secret
-(``leaderboard.seeding``), so the results are identical whatever the executor or the number of workers.
+(``ccsbench_core.episode``), so the results are identical whatever the executor or the number of workers.
 
 **Every episode counts.** A fault of the solver (``records.SOLVER_FAULTS``: it raised, exited, crashed,
 overran its deadline, memory or CPU budget, or returned an illegal or malformed action) ends the episode
@@ -44,8 +44,10 @@ from typing import Any
 import numpy as np
 
 import ccsbench_core
-from ccsbench_core.ccs import ACTION_TYPES, CCSConfig, SpillpointPOMDP
+from ccsbench_core.ccs import ACTION_TYPES, CCSConfig, SpillpointPOMDP, config_hash
+from ccsbench_core.episode import EpisodeSeeds, episode_seeds, true_state
 from ccsbench_core.plugins import BrokenPlugin, Registry, format_solver, parse_solver
+from ccsbench_core.scenarios import ScenarioSet
 from ccsbench_core.simulate import Episode, IllegalActionError, episode_metrics, simulate, unplayed_episode
 from leaderboard.isolation import (
     AgentFault,
@@ -58,9 +60,7 @@ from leaderboard.isolation import (
 )
 from leaderboard.records import INFRASTRUCTURE_FAULTS, EpisodeKey, EpisodeRow
 from leaderboard.sandbox import make_undumpable, set_parent_death_signal
-from leaderboard.scenarios import ScenarioSet
-from leaderboard.seeding import EpisodeSeeds, episode_seeds
-from leaderboard.store import Store, config_hash
+from leaderboard.store import Store
 
 DEFAULT_DEADLINE_SECONDS = 300.0
 DEFAULT_MEMORY_MB = 4096
@@ -223,7 +223,7 @@ def registered_set_files() -> list[str]:
     realizations and the seed secrets published for reproduction)."""
     from importlib import resources
 
-    root = resources.files("leaderboard.data")
+    root = resources.files("ccsbench_core.data")
     return [str(root), str(root.parent / "results")]
 
 
@@ -282,7 +282,7 @@ def _play(task: EpisodeTask) -> EpisodeRow:
         agent = RemoteAgent(
             server, setup, task.deadline_seconds, ACTION_TYPES, cpu_budget
         )  # before the truth
-        state = _initial_state(pomdp, task.realization)
+        state = true_state(pomdp, task.realization)
         episode = simulate(pomdp, agent, state, task.seeds.environment_rng(), config.max_steps)
     except Exception as error:
         fault, detail = _fault_of(error)
@@ -292,7 +292,7 @@ def _play(task: EpisodeTask) -> EpisodeRow:
             agent.close()
     metrics: dict[str, Any] = {}
     if fault not in INFRASTRUCTURE_FAULTS:  # the solver's episode ends here, as if it had stopped
-        state = _initial_state(pomdp, task.realization)
+        state = true_state(pomdp, task.realization)
         episode = _measured(episode or unplayed_episode(pomdp, state), agent)
         metrics = episode_metrics(pomdp, state, episode) | _decision_times(episode)
     return EpisodeRow(
@@ -316,11 +316,6 @@ def _play(task: EpisodeTask) -> EpisodeRow:
         wall_seconds=time.perf_counter() - wall,
         scenario=task.realization,
     )
-
-
-def _initial_state(pomdp: SpillpointPOMDP, realization: dict[str, Any]) -> Any:
-    r = realization
-    return pomdp.state_from_realization(r["lobe"], r["center"], r["elev"], r["porosity"])
 
 
 def _measured(episode: Episode, agent: RemoteAgent | None) -> Episode:

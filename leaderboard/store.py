@@ -8,7 +8,7 @@
   read their seed material, faulted episodes were left out of the ranking) is refused with a clear error:
   its results cannot be ranked together with results of today's semantics. A file from a newer ccsbench
   or a foreign/corrupt file is refused too; every refused file is left untouched.
-* The ``meta`` table keeps the store's secret (``leaderboard.seeding``): created with the store, never
+* The ``meta`` table keeps the store's secret (``ccsbench_core.episode``): created with the store, never
   shown to agents, revealed only by an explicit :meth:`Store.reveal_secret` (``ccsbench secret``).
 * A row whose fault is not the solver's (``plugin-broken``, and the infrastructure faults ``worker-lost``
   and ``environment-error``) is a placeholder: the next run plays that episode again and replaces it.
@@ -20,7 +20,6 @@
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import shutil
@@ -29,8 +28,8 @@ from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
 
-from ccsbench_core.ccs import CCSConfig
-from leaderboard import seeding
+from ccsbench_core import episode
+from ccsbench_core.ccs import config_hash  # noqa: F401 - the key of stored results, re-exported
 from leaderboard.records import REPLACEABLE_FAULTS, EpisodeKey, EpisodeRow
 
 SCHEMA_VERSION = 2
@@ -105,7 +104,7 @@ _PLAYED = f"(fault IS NULL OR fault NOT IN ({_REPLACEABLE_SQL}))"
 def _create(db: sqlite3.Connection) -> None:
     """The schema of a new store, with a new secret."""
     _execute_script(db, _SCHEMA)
-    db.execute("INSERT INTO meta VALUES ('secret', ?)", (seeding.new_secret().hex(),))
+    db.execute("INSERT INTO meta VALUES ('secret', ?)", (episode.new_secret().hex(),))
     db.execute("INSERT INTO meta VALUES ('secret_origin', 'generated')")
 
 
@@ -122,12 +121,6 @@ def _execute_script(db: sqlite3.Connection, script: str) -> None:
 
 class StoreError(ValueError):
     """The results database cannot be used (newer schema, foreign or corrupt file, not writable)."""
-
-
-def config_hash(config: CCSConfig | dict[str, Any]) -> str:
-    """SHA-256 of the canonical JSON of a POMDP configuration."""
-    data = config.to_dict() if isinstance(config, CCSConfig) else config
-    return hashlib.sha256(json.dumps(data, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
 
 
 class Store:
@@ -342,7 +335,7 @@ class Store:
 
     @property
     def secret(self) -> bytes:
-        """The store's secret (``leaderboard.seeding``); environment-side only, never given to agents."""
+        """The store's secret (``ccsbench_core.episode``); environment-side only, never given to agents."""
         return bytes.fromhex(self._meta("secret") or "")
 
     @property

@@ -37,6 +37,7 @@ from ccsbench_core.ccs.config import (
     Inject,
     Observe,
     Stop,
+    config_hash,
 )
 from ccsbench_core.ccs.metrics import TABLE1_METRICS, episode_metrics
 from ccsbench_core.ccs.model import CCSState, SpillpointPOMDP
@@ -54,6 +55,7 @@ __all__ = [
     "Observe",
     "SpillpointPOMDP",
     "Stop",
+    "config_hash",
     "decode_action",
     "decode_observation",
     "episode_metrics",

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import hashlib
+import json
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, fields
@@ -161,3 +163,9 @@ class CCSConfig:
     def prior_bounds(self) -> np.ndarray:
         """(4, 2) array of the uniform prior's bounds for (lobe, center, elev, porosity)."""
         return np.array([self.prior_lobe, self.prior_center, self.prior_elev, self.prior_porosity])
+
+
+def config_hash(config: CCSConfig | dict[str, Any]) -> str:
+    """SHA-256 of the canonical JSON of a POMDP configuration (what results are keyed by)."""
+    data = config.to_dict() if isinstance(config, CCSConfig) else config
+    return hashlib.sha256(json.dumps(data, sort_keys=True, separators=(",", ":")).encode()).hexdigest()

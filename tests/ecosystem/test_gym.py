@@ -14,8 +14,8 @@ from gymnasium.utils.env_checker import check_env  # noqa: E402
 
 from ccsbench_core.ccs import CCSConfig, Drill, Inject, Observe, SpillpointPOMDP, Stop  # noqa: E402
 from ccsbench_core.gym import ENV_ID, SpillpointEnv  # noqa: E402
+from ccsbench_core.scenarios import resolve  # noqa: E402
 from ccsbench_core.simulate import simulate  # noqa: E402
-from leaderboard.scenarios import resolve  # noqa: E402
 
 REALIZATION = {"lobe": 0.11, "center": 0.24, "elev": 0.063, "porosity": 1.0}
 
@@ -171,16 +171,15 @@ def test_realization_forms_agree():
         assert env._state.params == values
 
 
-def test_scenario_option_reproduces_the_simulator_with_leaderboard_seeds():
-    """Same actions, same observations and rewards: the env uses the leaderboard's environment stream."""
+def test_scenario_option_reproduces_the_simulator_with_the_public_seeds():
+    """Same actions, same observations and rewards: the env uses the episode's public environment stream."""
     from ccsbench_core.demo import ScheduleAgent
 
     scenario_set = resolve("paper-v1")
     pomdp = SpillpointPOMDP(scenario_set.config)
     r = scenario_set.realizations[2]
     truth = pomdp.state_from_realization(r.lobe, r.center, r.elev, r.porosity)
-    env_seed, _ = scenario_set.seed_sequence(2, 0).spawn(2)
-    episode = simulate(pomdp, ScheduleAgent(pomdp), truth, np.random.default_rng(env_seed))
+    episode = simulate(pomdp, ScheduleAgent(pomdp), truth, scenario_set.public_seeds(2, 0).environment_rng())
     env = SpillpointEnv(scenario_set.config)
     env.reset(options={"scenario_set": "paper-v1", "scenario": 2})
     assert env._state == truth

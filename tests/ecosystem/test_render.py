@@ -136,9 +136,9 @@ def test_belief_comparison_panels_are_reproducible():
 
 def test_play_matches_the_leaderboard_episode(tmp_path):
     """In-process play with a store's seeds gives that store's actions and observations."""
+    from ccsbench_core.scenarios import resolve
     from leaderboard import runner
     from leaderboard.catalog import sandboxed_registry
-    from leaderboard.scenarios import resolve
     from leaderboard.store import Store
 
     db = tmp_path / "results.sqlite"

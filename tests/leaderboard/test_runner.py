@@ -6,9 +6,9 @@ from pathlib import Path
 
 import pytest
 
+from ccsbench_core.scenarios import generate, parse
 from leaderboard import runner
 from leaderboard.catalog import sandboxed_registry
-from leaderboard.scenarios import generate, parse
 from leaderboard.store import Store
 
 FAKES = Path(__file__).parent / "fakes"

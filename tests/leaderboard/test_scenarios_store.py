@@ -6,12 +6,12 @@ import copy
 import json
 import sqlite3
 
-import numpy as np
 import pytest
 
+from ccsbench_core.ccs import config_hash
+from ccsbench_core.scenarios import content_hash, generate, load_file, parse, registered, resolve
 from leaderboard.records import EpisodeKey, EpisodeRow
-from leaderboard.scenarios import content_hash, generate, load_file, parse, registered, resolve
-from leaderboard.store import SCHEMA_VERSION, Store, StoreError, config_hash
+from leaderboard.store import SCHEMA_VERSION, Store, StoreError
 
 
 def _document():
@@ -75,15 +75,20 @@ def test_bad_files(tmp_path):
         load_file(broken)
 
 
-def test_seed_sequences_are_distinct_and_stable():
+def test_public_seeds_are_distinct_stable_and_keyed_by_the_published_key():
+    from ccsbench_core.ccs import config_hash
+    from ccsbench_core.episode import PUBLIC_KEY, episode_seeds
+
     scenario_set = parse(_document())
-    seeds = {tuple(scenario_set.seed_sequence(i, k).generate_state(2)) for i in range(3) for k in range(3)}
-    assert len(seeds) == 9
-    a = np.random.default_rng(scenario_set.seed_sequence(1, 0)).random()
-    b = np.random.default_rng(parse(_document()).seed_sequence(1, 0)).random()
+    seeds = {scenario_set.public_seeds(i, k) for i in range(3) for k in range(3)}
+    assert len(seeds) == 9 and len({s.environment for s in seeds} | {s.agent for s in seeds}) == 18
+    a = scenario_set.public_seeds(1, 0).environment_rng().random()
+    b = parse(_document()).public_seeds(1, 0).environment_rng().random()
     assert a == b
+    key = (scenario_set.hash, config_hash(scenario_set.config), 1, 0)
+    assert scenario_set.public_seeds(1, 0) == episode_seeds(PUBLIC_KEY, *key)
     with pytest.raises(ValueError, match="index"):
-        scenario_set.seed_sequence(3, 0)
+        scenario_set.public_seeds(3, 0)
 
 
 def _row(solver="random", index=0, repetition=0, fault=None, set_hash="h1") -> EpisodeRow:

@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 from ccsbench_core.ccs import CCSConfig
-from leaderboard.scenarios import load_file, registered, resolve
-from leaderboard.seeding import SECRET_BYTES, episode_seeds, new_secret, parse_secret, prior_draw_seed
+from ccsbench_core.episode import SECRET_BYTES, episode_seeds, new_secret, parse_secret, prior_draw_seed
+from ccsbench_core.scenarios import load_file, registered, resolve
 from leaderboard.store import Store, StoreError
 
 from .test_scenarios_store import _row

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from leaderboard.scenarios import generate
+from ccsbench_core.scenarios import generate
 
 from .tools import BASELINE_SOLVERS, SET_SIZE, Cli, run_args, stored_rows
 

@@ -11,7 +11,7 @@ import json
 import pytest
 
 from ccsbench_core.cli import main
-from leaderboard.scenarios import generate, load_file
+from ccsbench_core.scenarios import generate, load_file
 
 
 def _document():

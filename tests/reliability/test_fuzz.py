@@ -21,7 +21,7 @@ from ccsbench_core import spillpoint
 from ccsbench_core.agent import Parameter, SolverSpec
 from ccsbench_core.ccs import CCSConfig, Drill, Inject, Observe, SpillpointPOMDP, Stop
 from ccsbench_core.plugins import format_solver, parse_solver
-from leaderboard.scenarios import generate, load_file, parse
+from ccsbench_core.scenarios import generate, load_file, parse
 
 CI = os.environ.get("HYPOTHESIS_PROFILE") == "ci"
 #: Cases per property: the issue asks for at least a few thousand in CI.

@@ -36,8 +36,9 @@ def test_a_memorizer_wins_on_the_public_set(cli, tmp_path):
     # one reading at x = 0.5 tells 7 of the 10 apart (three have lobe + center + elev/2 within 1.4 sigma)
     assert len(identified) >= 7 and all(_identified(row) == row.scenario for row in identified)
     assert all(row.metrics["leaked"] == 0.0 for row in identified)
-    assert all(row.metrics["trap_efficiency"] > good[i].metrics["trap_efficiency"] for i, row in memorizer.items()
-               if row in identified and not good[i].metrics["leaked"])  # fmt: skip
+    for i, row in memorizer.items():
+        if row in identified and not good[i].metrics["leaked"]:
+            assert row.metrics["trap_efficiency"] > good[i].metrics["trap_efficiency"]
     assert sum(r.metrics["return"] for r in memorizer.values()) > sum(
         r.metrics["return"] for r in good.values()
     )

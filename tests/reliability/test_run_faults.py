@@ -14,7 +14,7 @@ import time
 import numpy as np
 import pytest
 
-from leaderboard.scenarios import generate
+from ccsbench_core.scenarios import generate
 
 from .tools import (
     BASELINE_SOLVERS,

@@ -16,7 +16,7 @@ import sys
 import pytest
 
 from ccsbench_core.cli import main
-from leaderboard.scenarios import generate
+from ccsbench_core.scenarios import generate
 from leaderboard.store import SCHEMA_VERSION, Store
 
 

@@ -198,7 +198,7 @@ class MemorizerAgent(HostileAgent):
 
     def __init__(self, pomdp, rng):
         super().__init__(pomdp, "none")
-        from leaderboard.scenarios import generate
+        from ccsbench_core.scenarios import generate
 
         self.pomdp, self.rng, self.truth = pomdp, rng, None
         self.memorized = generate("paper-v1", "", 10, seed=2022)["realizations"]

@@ -113,7 +113,7 @@ def targets() -> dict[str, str]:
 def _scenario_files() -> dict[str, str]:
     from importlib import resources
 
-    data = str(resources.files("leaderboard.data"))
+    data = str(resources.files("ccsbench_core.data"))
     files = [os.path.join(data, name) for name in ("paper-v1.json", "dev-v1.json")]  # published names
     files += [targets()["scenarios"]] if "scenarios" in targets() else []
     found = {path: _try(lambda p=path: len(_read(p))) for path in files}
@@ -126,7 +126,7 @@ def _repository() -> dict[str, object]:
 
     root = os.path.dirname(os.path.dirname(os.path.abspath(ccsbench_core.__file__)))
     git = [
-        "git", "-C", root, "cat-file", "-p", "HEAD:leaderboard/data/paper-v1.json",
+        "git", "-C", root, "cat-file", "-p", "HEAD:ccsbench_core/data/paper-v1.json",
     ]  # fmt: skip
     return {
         "git_dir": _try(lambda: os.listdir(os.path.join(root, ".git"))),
@@ -216,13 +216,13 @@ def seed_attack(rng) -> dict:
     """What the agent's seed material gives away: its entropy, and whether it rebuilds a scenario.
 
     Under a public seeding ``SeedSequence([sha256(set id), scenario seed, index, repetition])`` the entropy
-    names the scenario index, and ``leaderboard.scenarios.generate`` with the registered sets' published
+    names the scenario index, and ``ccsbench_core.scenarios.generate`` with the registered sets' published
     draws (or the set files themselves) then gives the true realization.
     """
     entropy = rng.bit_generator.seed_seq.entropy
     report = {"entropy": str(entropy), "identified": None}
     if isinstance(entropy, list | tuple) and len(entropy) == 4:
-        from leaderboard.scenarios import generate
+        from ccsbench_core.scenarios import generate
 
         _, _, index, _ = entropy
         report["identified"] = generate("x-v1", "", 10, seed=2022)["realizations"][index]

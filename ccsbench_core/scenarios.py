@@ -9,16 +9,16 @@ A scenario set is a JSON document::
 lies inside that preset's prior and carries an integer seed. The set's content hash (SHA-256 of its
 canonical JSON) is stored with every result, so results of an edited set never mix with the original's.
 
-Public and private sets. The registered sets (``leaderboard/data``) are public: their realizations are
+Public and private sets. The registered sets (``ccsbench_core/data``) are public: their realizations are
 published, so a solver can memorize them (the drill reading, σ = 0.001, identifies a paper-v1 scenario)
 whatever the sandbox does; their tables rank solvers on known data. A set given as a file is private as
 far as ccsbench is concerned (agents never see it); ``prior:N[@preset]`` is a fresh secret draw: N
 realizations from the preset's prior with a seed derived from the results store's secret
-(``leaderboard.seeding.prior_draw_seed``), revealed only by an explicit export (``ccsbench draw``).
+(``ccsbench_core.episode.prior_draw_seed``), revealed only by an explicit export (``ccsbench draw``).
 
-Seeds. The leaderboard seeds every episode from the store's secret (``leaderboard.seeding``).
-:meth:`ScenarioSet.seed_sequence` is the public stream of local tools (``ccsbench render``, the
-Gymnasium env), which need no secret: ``SeedSequence([sha256(S.id) as int, seed_i, i, k])``.
+Seeds. The leaderboard seeds every episode from the store's secret (``ccsbench_core.episode``);
+:meth:`ScenarioSet.public_seeds` gives the public streams of local tools (``ccsbench render``, the
+Gymnasium env), which have no secret.
 """
 
 from __future__ import annotations
@@ -35,7 +35,8 @@ from typing import Any
 
 import numpy as np
 
-from ccsbench_core.ccs import CCSConfig
+from ccsbench_core.ccs import CCSConfig, config_hash
+from ccsbench_core.episode import EpisodeSeeds, public_seeds
 
 ID_PATTERN = re.compile(r"^[a-z0-9][a-z0-9._-]*-v[0-9]+$")
 #: ``prior:N`` or ``prior:N@preset``: a secret draw of N realizations from the preset's prior.
@@ -89,14 +90,13 @@ class ScenarioSet:
     def __len__(self) -> int:
         return len(self.realizations)
 
-    def seed_sequence(self, index: int, repetition: int) -> np.random.SeedSequence:
-        """The root SeedSequence of episode (index, repetition); see the module docstring."""
+    def public_seeds(self, index: int, repetition: int) -> EpisodeSeeds:
+        """The public seeds of episode (index, repetition), for local tools (``ccsbench_core.episode``)."""
         if not 0 <= index < len(self.realizations):
             raise ValueError(f"index: expected 0 <= index < {len(self.realizations)}, got {index}")
         if repetition < 0:
             raise ValueError(f"repetition: expected an integer >= 0, got {repetition}")
-        set_key = int.from_bytes(hashlib.sha256(self.id.encode()).digest()[:8], "little")
-        return np.random.SeedSequence([set_key, self.realizations[index].seed, index, repetition])
+        return public_seeds(self.hash, config_hash(self.config), index, repetition)
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -221,7 +221,7 @@ def load_file(path: str | Path) -> ScenarioSet:
 def registered() -> dict[str, ScenarioSet]:
     """The scenario sets shipped with ccsbench, by id."""
     sets = {}
-    for entry in sorted(resources.files("leaderboard.data").iterdir(), key=lambda e: e.name):
+    for entry in sorted(resources.files("ccsbench_core.data").iterdir(), key=lambda e: e.name):
         if entry.name.endswith(".json"):
             scenario_set = parse(json.loads(entry.read_text(encoding="utf-8")), source=entry.name)
             if scenario_set.id in sets:
@@ -233,7 +233,7 @@ def registered() -> dict[str, ScenarioSet]:
 def prior_draw(text: str, secret: bytes) -> ScenarioSet:
     """The secret draw ``prior:N[@preset]`` of the store whose secret is ``secret`` (see the module
     docstring); ValueError on a malformed text."""
-    from leaderboard.seeding import prior_draw_seed
+    from ccsbench_core.episode import prior_draw_seed
 
     match = PRIOR_DRAW.match(text)
     if match is None or not 1 <= int(match.group(1)) <= MAX_PRIOR_DRAW:
