@@ -15,7 +15,10 @@ search trees can merge equal nodes and a belief can count unique particles.
 
 Problems whose hidden part is a fixed parameter vector θ (the CCS surface and porosity, LightDark's start)
 can also implement :class:`ReplayModel`, which lets the SIR filter propose θ directly and weight it by the
-likelihood of the whole action-observation history.
+likelihood of the whole action-observation history. Problems that store a volume in a reservoir of limited
+capacity (the CCS POMDP) implement :class:`CapacityModel`, which gives tree searches an optimistic leaf value.
+Solvers test these capabilities with ``isinstance(pomdp, ReplayModel)`` / ``isinstance(pomdp, CapacityModel)``
+rather than with the concrete class, so any problem offering them gets the same treatment.
 """
 
 from __future__ import annotations
@@ -108,4 +111,32 @@ class ReplayModel(Protocol):
 
     def state_params(self, state: Hashable) -> np.ndarray:
         """θ of ``state`` (shape (d,))."""
+        ...
+
+
+@runtime_checkable
+class CapacityConfig(Protocol):
+    """The price of storage: ``lambda_trapped`` is the reward R earns per unit of volume stored (trapped)."""
+
+    lambda_trapped: float
+
+
+@runtime_checkable
+class CapacityModel(Protocol):
+    """A POMDP that stores a volume in a reservoir of limited capacity, paid per unit stored.
+
+    ``remaining_capacity(s)`` >= 0 is the volume still storable from ``s`` before any is lost (CCS: the
+    capacity of the structure at the injector minus the trapped volume; before drilling, the largest capacity
+    over the drill sites). ``config.lambda_trapped`` prices a stored unit, so the optimistic value of ``s`` is
+    λ_trapped · remaining_capacity(s): all the storage reward still to come, undiscounted and free of costs
+    and penalties (tree searches scale it down as a leaf value).
+
+    ``isinstance`` checks that both members exist; :func:`ccsbench_core.planning.offers_capacity_bound` also
+    checks the config's price.
+    """
+
+    config: CapacityConfig
+
+    def remaining_capacity(self, state: Hashable) -> float:
+        """Volume still storable from ``state`` before any loss (>= 0)."""
         ...

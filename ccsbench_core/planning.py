@@ -1,0 +1,252 @@
+"""Solver plumbing shared by the ccsbench planners: one owner per concept.
+
+* :func:`leak_alarm`: the leak alarm of an observation (CCS: a sensor at either end fired; never on problems
+  without leak sensors);
+* :class:`BeliefTrackingAgent`: a particle belief updated lazily, so that the CPU budget of a decision covers
+  the belief update it needs, and what is left of the budget goes to the search;
+* budgets: :func:`search_budget` (the caller's bound, else the solver's own), :func:`search_cpu_seconds`
+  (the decision's CPU budget minus its belief update), :func:`update_cpu_cap` (the CPU cap of a belief
+  update under a decision budget);
+* tree searches: :func:`best_root_action` (the decision) and :func:`root_statistics` (its diagnostics);
+* leaf values V̂(s): :data:`LEAF_KINDS`, :func:`offers_capacity_bound`, :func:`capacity_estimator` (the
+  paper's optimistic 0.1·λ_trapped·(capacity − trapped)) and :func:`leaf_estimator`.
+
+Capabilities are tested with the protocols of :mod:`ccsbench_core.pomdp`
+(``isinstance(pomdp, CapacityModel)``), never with a concrete problem class. Imports: numpy and core modules
+only (no leaderboard, no plugin).
+"""
+
+from __future__ import annotations
+
+import time
+from abc import abstractmethod
+from collections.abc import Callable, Hashable, Sequence
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from ccsbench_core.agent import Agent, Budget
+from ccsbench_core.codec import to_jsonable
+from ccsbench_core.pomdp import POMDP, CapacityConfig, CapacityModel
+
+if TYPE_CHECKING:  # the filters are needed for annotations only; agents import them themselves
+    from ccsbench_core.beliefs import BeliefUpdater
+
+# ---------------------------------------------------------------------------------------------------------
+# observations
+
+
+def leak_alarm(observation: Hashable) -> bool:
+    """Whether ``observation`` raises the leak alarm: its ``leak`` attribute when it has one, else False.
+
+    On CCS, ``CCSObservation.leak`` = leak_left or leak_right (a sensor at either end of the domain fired);
+    observations of problems without leak sensors (Tiger's strings, LightDark's floats) never alarm.
+    """
+    return bool(getattr(observation, "leak", False))
+
+
+# ---------------------------------------------------------------------------------------------------------
+# budgets
+
+#: The smallest CPU budget handed to a search: the planners refuse cpu_seconds <= 0, and they always run
+#: one query, so a decision whose belief update used up its budget still gets a (minimal) search.
+MIN_SEARCH_CPU_SECONDS = 1e-6
+
+
+def search_budget(
+    queries: int | None,
+    cpu_seconds: float | None,
+    default_queries: int | None,
+    default_cpu_seconds: float | None,
+    queries_name: str = "tree_queries",
+) -> tuple[int | None, float | None]:
+    """The (queries, cpu_seconds) bounding one search: each bound given by the caller (a :class:`Budget`
+    field; ``None`` = not given) replaces the solver's configured one, the other stays configured.
+
+    A search stops when either bound is spent, so at least one must be set: ValueError (naming
+    ``queries_name`` and ``cpu_seconds``) otherwise.
+    """
+    resolved_queries = queries if queries is not None else default_queries
+    resolved_seconds = cpu_seconds if cpu_seconds is not None else default_cpu_seconds
+    if resolved_queries is None and resolved_seconds is None:
+        raise ValueError(f"{queries_name}, cpu_seconds: at least one budget must be set")
+    return resolved_queries, resolved_seconds
+
+
+def search_cpu_seconds(decision_cpu_seconds: float | None, spent: float) -> float | None:
+    """CPU seconds left for the search of a decision: max(c − spent, 1e-6), or None without a budget c.
+
+    ``spent`` is the CPU the decision already used (its belief update): :class:`Budget` bounds the whole
+    ``act()``, so the search gets only the rest (at least :data:`MIN_SEARCH_CPU_SECONDS`).
+    """
+    if decision_cpu_seconds is None:
+        return None
+    return max(decision_cpu_seconds - spent, MIN_SEARCH_CPU_SECONDS)
+
+
+def update_cpu_cap(cap: float, decision_cpu_seconds: float | None, share: float = 1.0) -> float:
+    """CPU cap of one belief update: min(cap, share · c) under a decision budget of c seconds, else ``cap``.
+
+    ``cap`` is the solver's own cap (a parameter); ``share`` the fraction of a decision's budget the
+    update may use, leaving the rest to planning.
+    """
+    if decision_cpu_seconds is None:
+        return cap
+    return min(cap, share * float(decision_cpu_seconds))
+
+
+# ---------------------------------------------------------------------------------------------------------
+# the belief-tracking agent
+
+
+class BeliefTrackingAgent(Agent):
+    """An agent with a particle belief b (``self.belief``) maintained by ``updater``, updated lazily.
+
+    Contract, for every decision:
+
+    * ``observe(a, o)`` only records the pair (and whether ``o`` raised :func:`leak_alarm`, in
+      ``self.alarm``); it computes nothing, so no CPU is spent outside ``act()``;
+    * ``act()`` first absorbs the recorded pair, exactly once, with :meth:`absorb` (by default
+      b ← updater.update(b, a, o, rng)), timing it in process CPU seconds (``self.update_seconds``, about 0
+      when nothing was pending), then counts the decision (``self.decisions`` = 1 on the first ``act()``)
+      and returns the action of :meth:`decide`, whose info dict becomes :attr:`info`;
+    * the CPU budget of the decision thereby covers its belief update, as :class:`Budget` requires:
+      :meth:`search_cpu_seconds` is what is left of it for the search.
+
+    An exception in :meth:`decide` leaves :attr:`info` at the previous decision's.
+    """
+
+    def __init__(self, updater: BeliefUpdater, budget: Budget, rng: np.random.Generator) -> None:
+        if not isinstance(rng, np.random.Generator):
+            raise ValueError(f"rng: expected a numpy.random.Generator, got {type(rng).__name__}")
+        if not isinstance(budget, Budget):
+            raise ValueError(f"budget: expected a ccsbench Budget, got {type(budget).__name__}")
+        self.updater = updater
+        self.budget = budget
+        self.rng = rng
+        self.belief = updater.initial_belief(rng)
+        self.decisions = 0
+        self.update_seconds = 0.0
+        self.alarm = False
+        self._pending: tuple[Hashable, Hashable] | None = None
+        self._info: dict[str, Any] = {}
+
+    def act(self) -> Hashable:
+        """Absorb the pending (action, observation), timed; then the action of :meth:`decide`."""
+        start = time.process_time()
+        if self._pending is not None:
+            action, observation = self._pending
+            self._pending = None  # cleared first: a failing update is not retried by the next act()
+            self.absorb(action, observation)
+        self.update_seconds = time.process_time() - start
+        self.decisions += 1
+        action, self._info = self.decide()
+        return action
+
+    def observe(self, action: Hashable, observation: Hashable) -> None:
+        """Record (action, observation) for the next ``act()``; note a leak alarm."""
+        self._pending = (action, observation)
+        self.alarm = self.alarm or leak_alarm(observation)
+
+    def absorb(self, action: Hashable, observation: Hashable) -> None:
+        """Take in the pair recorded by ``observe``: b ← updater.update(b, a, o, rng) (override to change)."""
+        self.belief = self.updater.update(self.belief, action, observation, self.rng)
+
+    @abstractmethod
+    def decide(self) -> tuple[Hashable, dict[str, Any]]:
+        """The action of the current decision and its JSON-serialisable diagnostics."""
+
+    def search_cpu_seconds(self) -> float | None:
+        """The decision's CPU budget minus its belief update (:func:`search_cpu_seconds`)."""
+        return search_cpu_seconds(self.budget.cpu_seconds, self.update_seconds)
+
+    def belief_info(self) -> dict[str, Any]:
+        """The belief's health (the filter's ``info`` of the latest update) as JSON types."""
+        return to_jsonable(self.belief.info)
+
+    @property
+    def info(self) -> dict[str, Any]:
+        """The diagnostics :meth:`decide` returned for the last decision."""
+        return self._info
+
+
+# ---------------------------------------------------------------------------------------------------------
+# tree search decisions
+
+
+def best_root_action(
+    children: Sequence[int],
+    visits: Sequence[int],
+    values: Sequence[float],
+    labels: Sequence[Hashable],
+) -> Hashable:
+    """argmax_a Q(root, a) over the visited root action nodes (all of them if none was visited).
+
+    ``children`` are the root's action-node ids, indexing ``visits`` n, ``values`` Q and ``labels`` (the
+    actions). Ties go to the first child in ``children`` order (as MCTS.jl). Never-visited actions are
+    skipped because their Q is only the initial 0, not an estimate.
+    """
+    visited = [i for i in children if visits[i] > 0] or children
+    best = max(visited, key=values.__getitem__)
+    return labels[best]
+
+
+def root_statistics(
+    children: Sequence[int],
+    visits: Sequence[int],
+    values: Sequence[float],
+    labels: Sequence[Hashable],
+) -> list[dict[str, Any]]:
+    """Per root action node (arguments as :func:`best_root_action`): label (repr), visits n and value Q."""
+    return [{"action": repr(labels[i]), "n": visits[i], "q": values[i]} for i in children]
+
+
+# ---------------------------------------------------------------------------------------------------------
+# leaf value estimates
+
+#: A leaf value estimate V̂(s) of tree search; only called on non-terminal states.
+LeafEstimator = Callable[[Any], float]
+
+#: Leaf estimate kinds of :func:`leaf_estimator`: ``auto`` is ``capacity`` where the POMDP offers it.
+LEAF_KINDS = ("auto", "zero", "capacity")
+
+
+def offers_capacity_bound(pomdp: POMDP) -> bool:
+    """Whether ``pomdp`` is a :class:`~ccsbench_core.pomdp.CapacityModel` whose config prices storage
+    (``config.lambda_trapped``): what :func:`capacity_estimator` needs. The CCS POMDP is one."""
+    return isinstance(pomdp, CapacityModel) and isinstance(pomdp.config, CapacityConfig)
+
+
+def capacity_estimator(pomdp: POMDP, scale: float = 0.1) -> LeafEstimator:
+    """The paper's optimistic leaf value V̂(s) = scale · λ_trapped · remaining_capacity(s).
+
+    remaining_capacity(s) = capacity at the injector − trapped volume (CCS; see
+    :class:`~ccsbench_core.pomdp.CapacityModel`); with scale 0.1 this is the leaf estimate of Corso et al.
+    (2022). ValueError when ``pomdp`` does not offer the bound.
+    """
+    if not offers_capacity_bound(pomdp):
+        raise ValueError(
+            "leaf_estimate: 'capacity' needs a POMDP with remaining_capacity(state) and "
+            f"config.lambda_trapped (such as the CCS POMDP); got {type(pomdp).__name__}"
+        )
+    # factor first, then one product per call: the exact floating-point evaluation of the published runs
+    factor = scale * pomdp.config.lambda_trapped  # type: ignore[attr-defined]
+    remaining = pomdp.remaining_capacity  # type: ignore[attr-defined]
+
+    def estimate(state: Any) -> float:
+        return factor * remaining(state)
+
+    return estimate
+
+
+def leaf_estimator(kind: str, pomdp: POMDP, scale: float = 0.1) -> LeafEstimator | None:
+    """The leaf estimate of ``kind`` (one of :data:`LEAF_KINDS`); ``None`` stands for V̂ = 0.
+
+    ``capacity``: :func:`capacity_estimator` (ValueError where the POMDP does not offer it); ``zero``: None;
+    ``auto``: the capacity bound where :func:`offers_capacity_bound`, else zero.
+    """
+    if kind not in LEAF_KINDS:
+        raise ValueError(f"leaf_estimate: expected one of {list(LEAF_KINDS)}, got {kind!r}")
+    if kind == "zero" or (kind == "auto" and not offers_capacity_bound(pomdp)):
+        return None
+    return capacity_estimator(pomdp, scale)
