@@ -87,7 +87,7 @@ def run(workers: int, scenarios: str, interval: float) -> dict:
         env = dict(
             os.environ, PYTHONPATH=os.pathsep.join([str(site), str(FAKES), os.environ.get("PYTHONPATH", "")])
         )
-        args = [sys.executable, "-m", "ccsbench_core.cli", "run", "--scenarios", scenarios, "--db", str(db)]
+        args = [sys.executable, "-m", "leaderboard.cli", "run", "--scenarios", scenarios, "--db", str(db)]
         args += ["--workers", str(workers), "--quiet"] + [a for s in SOLVERS for a in ("--solver", s)]
         started = time.perf_counter()
         process = subprocess.Popen(args, env=env, cwd=tmp, stdout=subprocess.PIPE, stderr=subprocess.PIPE)

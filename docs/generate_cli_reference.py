@@ -3,7 +3,7 @@
     python docs/generate_cli_reference.py          # rewrite docs/cli.md
     python docs/generate_cli_reference.py --check  # exit 1 if docs/cli.md differs from the CLI
 
-Every subcommand of ``ccsbench_core.cli`` is configured exactly as ``ccsbench <command> --help`` does it
+Every subcommand of ``leaderboard.cli`` is configured exactly as ``ccsbench <command> --help`` does it
 and its help text is copied verbatim (at a fixed width of 100 columns). ``tests/ecosystem/test_docs.py``
 runs the check, so the committed reference cannot drift from the command line.
 """
@@ -45,7 +45,7 @@ def python_version() -> str:
 
 def reference() -> str:
     """The Markdown text of docs/cli.md."""
-    from ccsbench_core.cli import build_parser, subcommands
+    from leaderboard.cli import build_parser, subcommands
 
     parts = [
         "# CLI reference\n",

@@ -1,4 +1,4 @@
-"""Draw the figures of the documentation into docs/img/ with ``ccsbench_core.render``.
+"""Draw the figures of the documentation into docs/img/ with ``leaderboard.render``.
 
     python docs/generate_figures.py
 
@@ -19,10 +19,10 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
-from ccsbench_core import render, spillpoint
 from ccsbench_core.ccs import SpillpointPOMDP
-from ccsbench_core.demo import ScheduleAgent
+from ccsbench_core.ccs.policies import ScheduleAgent
 from ccsbench_core.simulate import simulate
+from leaderboard import render, spillpoint
 
 IMG = Path(__file__).resolve().parent / "img"
 SURFACE = (0.11, 0.24, 0.063)

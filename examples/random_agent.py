@@ -15,7 +15,7 @@ import argparse
 
 import gymnasium
 
-import ccsbench_core.gym  # noqa: F401  (registers ccsbench/Spillpoint-v1)
+import leaderboard.gym  # noqa: F401  (registers ccsbench/Spillpoint-v1)
 from ccsbench_core.ccs.metrics import TABLE1_METRICS
 from ccsbench_core.metrics import aggregate
 

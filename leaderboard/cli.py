@@ -1,287 +1,312 @@
-"""``ccsbench run`` and ``ccsbench leaderboard``.
+"""The ``ccsbench`` command line: a small table of subcommands, each loaded only when it runs.
 
-``ccsbench run --solver NAME[params] --scenarios SET`` evaluates solvers and stores every episode;
-``ccsbench leaderboard`` first runs whatever is missing for the selected solvers (default: every installed
-solver on ``paper-v1``), then ranks them and prints or writes the report. Both skip episodes already in the
-database, so an interrupted run resumes where it stopped.
+Adding a subcommand: append a :class:`Subcommand` to ``BUILTIN_SUBCOMMANDS`` (or call
+:func:`register_subcommand` before :func:`main`). ``configure`` adds the subcommand's arguments to
+its ``argparse`` parser and ``run(args) -> int`` executes it; both may be given as
+``"module:function"`` strings, imported only when that subcommand is used, so ``ccsbench --help``
+stays fast and one broken module cannot break the others. A ``ValueError`` raised by ``run`` is
+bad input: its message is printed and the exit code is 2, like argparse's own errors.
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib
+import json
 import sys
-from collections.abc import Sequence
-from pathlib import Path
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
 
-from ccsbench_core.episode import parse_secret
-from ccsbench_core.plugins import Registry
-from ccsbench_core.scenarios import ScenarioSet, resolve
-from leaderboard import runner
-from leaderboard.catalog import sandboxed_registry
-from leaderboard.records import EpisodeRow
-from leaderboard.store import DEFAULT_DB, Store
+from ccsbench_core import __version__
+from ccsbench_core.plugins import Registry, parse_solver
+from ccsbench_core.tables import plain_table
 
-FORMATS = ("table", "md", "html", "json", "csv")
+Configure = Callable[[argparse.ArgumentParser], None]
+Run = Callable[[argparse.Namespace], int]
+
+#: Exit status for bad command-line input (argparse's convention).
+EXIT_USAGE = 2
 
 
-def _add_run_options(parser: argparse.ArgumentParser, default_scenarios: str | None) -> None:
+@dataclass(frozen=True)
+class Subcommand:
+    """One ``ccsbench <name>`` subcommand; callables or lazy ``"module:function"`` references."""
+
+    name: str
+    help: str
+    run: Run | str
+    configure: Configure | str | None = None
+
+
+def _load(ref: Callable[..., Any] | str) -> Callable[..., Any]:
+    """The callable itself, or the object named by ``"module:function"``."""
+    if callable(ref):
+        return ref
+    module, _, attr = ref.partition(":")
+    return getattr(importlib.import_module(module), attr)
+
+
+_SUBCOMMANDS: dict[str, Subcommand] = {}
+
+
+def register_subcommand(subcommand: Subcommand) -> None:
+    """Add ``subcommand`` to the table; a name can be registered once."""
+    if subcommand.name in _SUBCOMMANDS:
+        raise ValueError(f"subcommand: {subcommand.name!r} is already registered")
+    _SUBCOMMANDS[subcommand.name] = subcommand
+
+
+def subcommands() -> dict[str, Subcommand]:
+    """The registered subcommands by name."""
+    return dict(_SUBCOMMANDS)
+
+
+# ---------------------------------------------------------------------------------- solvers
+
+
+def _configure_solvers(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
-        "--scenarios",
-        default=default_scenarios,
-        required=default_scenarios is None,
-        help="registered scenario set id (paper-v1, dev-v1), a path to a private scenario-set .json file, or "
-        "prior:N[@preset] (N realizations drawn from the preset's prior with the store's secret seed)",
+        "solver",
+        nargs="?",
+        help="show one solver's parameters, e.g. 'pomcpow-sir' or 'pomcpow-sir[tree_queries=1000]'",
     )
-    parser.add_argument("--repetitions", type=int, default=1, help="episodes per solver and scenario")
-    parser.add_argument(
-        "--db", type=Path, default=DEFAULT_DB, help=f"results database (default {DEFAULT_DB})"
-    )
-    parser.add_argument(
-        "--workers", type=int, default=None, help="environment workers (default: one per core)"
-    )
-    parser.add_argument("--executor", choices=("local", "dask"), default="local", help="where episodes run")
-    parser.add_argument("--scheduler", default=None, help="Dask scheduler address (default: a LocalCluster)")
-    parser.add_argument(
-        "--deadline",
-        type=float,
-        default=runner.DEFAULT_DEADLINE_SECONDS,
-        help="per-decision deadline in seconds; a slower agent is killed and the episode recorded as a fault",
-    )
-    parser.add_argument(
-        "--memory-mb",
-        type=int,
-        default=runner.DEFAULT_MEMORY_MB,
-        help="address-space cap of each agent process",
-    )
-    parser.add_argument(
-        "--tree-queries", type=int, default=None, help="planning budget: tree queries per decision"
-    )
-    parser.add_argument(
-        "--cpu-seconds", type=float, default=None, help="planning budget: CPU seconds per decision"
-    )
-    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    fmt = parser.add_mutually_exclusive_group()
+    fmt.add_argument("--plain", action="store_true", help="plain text even if rich is installed")
+    fmt.add_argument("--json", action="store_true", help="machine-readable JSON")
+    parser.add_argument("-v", "--verbose", action="store_true", help="show tracebacks of broken plugins")
 
 
-def configure_run(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument(
-        "--solver",
-        action="append",
-        required=True,
-        metavar="NAME[params]",
-        help="solver with optional parameter overrides, e.g. 'pomcpow-sir[tree_queries=1000]' (repeatable)",
-    )
-    _add_run_options(parser, default_scenarios=None)
-
-
-def configure_leaderboard(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument(
-        "--solvers",
-        default="all",
-        help="'all' installed solvers (default) or a comma-separated list of solver strings",
-    )
-    parser.add_argument(
-        "--out", type=Path, default=None, help="write every report format into this directory"
-    )
-    parser.add_argument("--format", choices=FORMATS, default="table", help="report printed to stdout")
-    parser.add_argument("--no-run", action="store_true", help="rank what is stored, run nothing")
-    parser.add_argument(
-        "--fault-penalty",
-        type=float,
-        default=0.0,
-        help="subtracted from the return of every episode a solver fault ended (default 0: a fault scores as "
-        "stopping at that point)",
-    )
-    _add_run_options(parser, default_scenarios="paper-v1")
-
-
-def _options(args: argparse.Namespace) -> runner.RunOptions:
-    from ccsbench_core.agent import Budget
-
-    budget = Budget(tree_queries=args.tree_queries, cpu_seconds=args.cpu_seconds)
-    return runner.RunOptions(
-        repetitions=args.repetitions,
-        budget={k: v for k, v in vars(budget).items() if v is not None},
-        deadline_seconds=args.deadline,
-        memory_mb=args.memory_mb,
-        workers=args.workers,
-        executor=args.executor,
-        scheduler=args.scheduler,
-        hidden_paths=(str(Path(args.scenarios).resolve()),) if args.scenarios.endswith(".json") else (),
-    )
-
-
-def _split_solvers(text: str) -> list[str]:
-    """Split 'a,b[x=1,y=2],c' at the commas outside brackets."""
-    parts, depth, current = [], 0, ""
-    for char in text:
-        depth += {"[": 1, "]": -1}.get(char, 0)
-        if char == "," and depth == 0:
-            parts.append(current.strip())
-            current = ""
-        else:
-            current += char
-    parts.append(current.strip())
-    if any(not p for p in parts):
-        raise ValueError(f"--solvers: empty solver name in {text!r}")
-    return parts
-
-
-def _report_broken(registry: Registry) -> None:
+def solver_rows(registry: Registry) -> list[dict[str, str]]:
+    """One row per offered solver and per broken plugin: name, version, distribution, status."""
+    duplicated = {d.name: d for d in registry.duplicates}
+    rows = []
+    for entry in registry.entries:
+        dup = duplicated.get(entry.name)
+        rows.append(
+            {
+                "name": entry.qualified_name if dup else entry.name,
+                "version": entry.spec.version,
+                "distribution": _dist(entry.distribution, entry.distribution_version),
+                "status": f"duplicate: {dup.describe()}" if dup else "ok",
+            }
+        )
     for broken in registry.broken:
-        print(
-            f"warning: plugin {broken.describe() if hasattr(broken, 'describe') else broken}", file=sys.stderr
+        rows.append(
+            {
+                "name": broken.name,
+                "version": "-",
+                "distribution": _dist(broken.distribution, broken.distribution_version),
+                "status": f"broken: {broken.error}",
+            }
         )
+    return rows
 
 
-def evaluate(
-    scenario_set: ScenarioSet,
-    solvers: Sequence[runner.SolverRun],
-    options: runner.RunOptions,
-    store: Store,
-    quiet: bool,
-) -> int:
-    """Run the missing episodes with a progress bar; returns how many were stored."""
-    tasks = runner.plan(scenario_set, solvers, options, store)
-    if not tasks:
-        if not quiet:
-            print(
-                f"all {len(solvers)} solver(s) x {len(scenario_set)} scenario(s) already stored",
-                file=sys.stderr,
-            )
+def _dist(name: str | None, version: str | None) -> str:
+    if name is None:
+        return "-"
+    return f"{name} {version}" if version else name
+
+
+def installed_solvers() -> Registry:
+    """The installed solvers, described by each plugin from inside the agent sandbox (no plugin is
+    imported in this process)."""
+    from leaderboard.catalog import sandboxed_registry
+
+    return sandboxed_registry()
+
+
+def _run_solvers(args: argparse.Namespace) -> int:
+    registry = installed_solvers()
+    if args.solver:
+        return _show_solver(registry, args)
+    rows = solver_rows(registry)
+    if args.json:
+        print(json.dumps(rows, indent=2))
         return 0
-    if quiet:
-        return runner.execute(tasks, options, store)
-    from rich.console import Console
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
-
-    columns = (TextColumn("{task.description:<40}"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn())
-    with Progress(*columns, console=Console(stderr=True)) as progress:
-        overall = progress.add_task(f"{scenario_set.id}: all episodes", total=len(tasks))
-        per_solver = {
-            s.text: progress.add_task(s.text, total=sum(t.key.solver == s.text for t in tasks))
-            for s in solvers
-        }
-
-        def advance(row: EpisodeRow) -> None:
-            progress.advance(overall)
-            progress.advance(per_solver[row.key.solver])
-
-        return runner.execute(tasks, options, store, on_row=advance)
-
-
-def _checked_scenarios(text: str) -> ScenarioSet | None:
-    """The scenario set named by ``--scenarios``, or None for a secret draw (it needs the store's secret,
-    so it is only checked here): bad input is refused before any database is created."""
-    if text.startswith("prior:"):
-        resolve(text, secret=bytes(32))
-        return None
-    return resolve(text)
-
-
-def run_run(args: argparse.Namespace) -> int:
-    """``ccsbench run``."""
-    options = _options(args)
-    checked = _checked_scenarios(args.scenarios)
-    solvers = runner.resolve_solvers(args.solver, sandboxed_registry(sandbox=options.sandbox))
-    with Store(args.db) as store:
-        scenario_set = checked or resolve(args.scenarios, secret=store.secret)
-        stored = evaluate(scenario_set, solvers, options, store, args.quiet)
-        total = store.count()
-    print(f"stored {stored} new episode(s) in {args.db} ({total} in all)")
-    return 0
-
-
-def run_leaderboard(args: argparse.Namespace) -> int:
-    """``ccsbench leaderboard``."""
-    from leaderboard import ranking, report
-
-    options = _options(args)
-    checked = _checked_scenarios(args.scenarios)
-    registry = sandboxed_registry(sandbox=options.sandbox)
-    _report_broken(registry)
-    if args.solvers == "all":  # a plugin that fails to load stays visible: its episodes become faults
-        texts = sorted(registry.solvers) + sorted({b.name for b in registry.broken} - set(registry.solvers))
-    else:
-        texts = _split_solvers(args.solvers)
-    solvers = runner.resolve_solvers(texts, registry)
-    with Store(args.db, readonly=args.no_run) as store:
-        scenario_set = checked or resolve(args.scenarios, secret=store.secret)
-        if not args.no_run:
-            evaluate(scenario_set, solvers, options, store, args.quiet)
-        rows = [r for r in store.rows(scenario_set.id) if r.key.solver in {s.text for s in solvers}]
-        secret_status = store.secret_status
+    columns = ("name", "version", "distribution", "status")
+    _print_table(columns, [[r[c] for c in columns] for r in rows], args.plain, "ccsbench solvers")
     if not rows:
-        raise ValueError(f"--db: no stored episodes of {scenario_set.id} for the selected solvers")
-    result = ranking.rank(
-        rows,
-        scenario_set=scenario_set.id,
-        scenario_set_hash=scenario_set.hash,
-        fault_penalty=args.fault_penalty,
-        public_set=scenario_set.public,
-        secret_status=secret_status,
-    )
-    if args.out is not None:
-        written = report.write_all(result, rows, args.out)
-        print(f"wrote {', '.join(str(p) for p in written)}", file=sys.stderr)
-    if args.format == "table":
-        report.print_table(result)
-    else:
-        print(report.render(result, rows, args.format))
+        print("no solvers installed (plugins register in the entry-point group 'ccsbench')")
+    if args.verbose:
+        for broken in registry.broken:
+            print(f"\n{broken.name} ({broken.value}):\n{broken.traceback}", end="")
     return 0
 
 
-def configure_secret(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument(
-        "--db", type=Path, default=DEFAULT_DB, help=f"results database (default {DEFAULT_DB})"
-    )
-    parser.add_argument(
-        "--set",
-        metavar="HEX",
-        default=None,
-        help="use this (published) secret for a new database, to reproduce a published store bit for bit",
-    )
-
-
-def run_secret(args: argparse.Namespace) -> int:
-    """``ccsbench secret``: reveal a store's secret (the store records that), or import one into a new one."""
-    if args.set is not None:
-        secret = parse_secret(args.set)
-        with Store(args.db) as store:
-            store.import_secret(secret)
-        print(
-            f"{args.db}: secret imported; runs on it reproduce the store that published it", file=sys.stderr
-        )
+def _show_solver(registry: Registry, args: argparse.Namespace) -> int:
+    """Details of one solver, with overrides of the solver string resolved (or rejected)."""
+    name, overrides = parse_solver(args.solver)
+    entry = registry.get(name)
+    spec = entry.spec
+    resolved = spec.resolve(overrides)
+    if args.json:
+        params = {
+            n: {"type": p.kind.__name__, "default": p.default, "value": resolved[n], "doc": p.doc}
+            for n, p in spec.parameters.items()
+        }
+        info = {"name": spec.name, "version": spec.version, "description": spec.description}
+        info |= {"distribution": _dist(entry.distribution, entry.distribution_version)}
+        print(json.dumps(info | {"parameters": params}, indent=2))
         return 0
-    if not Path(args.db).exists():
-        raise ValueError(f"--db: {args.db} does not exist")
-    with Store(args.db) as store:
-        print(store.reveal_secret())
-    print(
-        f"{args.db}: secret revealed (the store records it): whoever knows it can compute the noise of every "
-        "episode and the realizations of its prior draws; reports of this store say so from now on",
-        file=sys.stderr,
-    )
+    dist = _dist(entry.distribution, entry.distribution_version)
+    print(f"{spec.name} {spec.version} ({dist}): {spec.description}")
+    rows = [[n, p.kind.__name__, repr(resolved[n]), _accepted(p), p.doc] for n, p in spec.parameters.items()]
+    columns = ("parameter", "type", "value", "accepted", "meaning")
+    _print_table(columns, rows, args.plain, None)
     return 0
 
 
-def configure_draw(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument(
-        "--db", type=Path, default=DEFAULT_DB, help=f"results database (default {DEFAULT_DB})"
+def _accepted(param: Any) -> str:
+    if param.choices is not None:
+        return "one of " + ", ".join(repr(c) for c in param.choices)
+    if param.low is None and param.high is None:
+        return "any"
+    low = "-inf" if param.low is None else f"{param.low:g}"
+    high = "inf" if param.high is None else f"{param.high:g}"
+    return f"[{low}, {high}]"
+
+
+def _print_table(
+    columns: Sequence[str], rows: Sequence[Sequence[str]], plain: bool, title: str | None
+) -> None:
+    """A table with rich when it is installed (and not ``plain``), else fixed-width text."""
+    if not plain:
+        try:
+            from rich.console import Console
+            from rich.table import Table
+        except ImportError:
+            plain = True
+    if plain:
+        print(plain_table(columns, rows))
+        return
+    table = Table(title=title)
+    for column in columns:
+        table.add_column(column, overflow="fold")
+    for row in rows:
+        table.add_row(*row)
+    Console().print(table)
+
+
+# ------------------------------------------------------------------------------------- main
+
+BUILTIN_SUBCOMMANDS: tuple[Subcommand, ...] = (
+    Subcommand(
+        "solvers",
+        "list installed solver plugins (name, version, distribution, status)",
+        run=_run_solvers,
+        configure=_configure_solvers,
+    ),
+    Subcommand(
+        "demo",
+        "play one episode of a simple policy on a paper realization",
+        run="leaderboard.demo:main",
+        configure="leaderboard.demo:add_arguments",
+    ),
+    Subcommand(
+        "run",
+        "evaluate solvers on a scenario set and store every episode",
+        run="leaderboard.commands:run_run",
+        configure="leaderboard.commands:configure_run",
+    ),
+    Subcommand(
+        "leaderboard",
+        "run what is missing, then rank every installed solver (default: paper-v1)",
+        run="leaderboard.commands:run_leaderboard",
+        configure="leaderboard.commands:configure_leaderboard",
+    ),
+    Subcommand(
+        "secret",
+        "reveal a results database's seed secret, or import a published one into a new database",
+        run="leaderboard.commands:run_secret",
+        configure="leaderboard.commands:configure_secret",
+    ),
+    Subcommand(
+        "draw",
+        "export the realizations of a database's secret prior draw (prior:N[@preset]) as a scenario file",
+        run="leaderboard.commands:run_draw",
+        configure="leaderboard.commands:configure_draw",
+    ),
+    Subcommand(
+        "render",
+        "play one leaderboard episode in-process and draw it (PNG frames or a GIF, curves, beliefs)",
+        run="leaderboard.render:main",
+        configure="leaderboard.render:add_arguments",
+    ),
+    Subcommand(
+        "new-solver",
+        "write a pip-installable solver plugin skeleton (agent, entry point, conformance tests)",
+        run="leaderboard.newsolver:main",
+        configure="leaderboard.newsolver:add_arguments",
+    ),
+    Subcommand(
+        "check-physics",
+        "run the physics kit's hypothesis properties on the built-in spillpoint physics",
+        run="ccsbench_core.physics_kit.cli:main",
+        configure="ccsbench_core.physics_kit.cli:add_arguments",
+    ),
+)
+for _sub in BUILTIN_SUBCOMMANDS:
+    register_subcommand(_sub)
+
+
+def build_parser(selected: str | None = None) -> argparse.ArgumentParser:
+    """The parser; only the ``selected`` subcommand's arguments are configured (and imported)."""
+    parser = argparse.ArgumentParser(
+        prog="ccsbench",
+        description="Benchmark for planning under uncertainty in geological CO2 storage.",
     )
-    parser.add_argument("--scenarios", required=True, help="a secret draw, prior:N[@preset]")
-    parser.add_argument("--out", type=Path, required=True, help="the scenario-set JSON file to write")
+    parser.add_argument("--version", action="version", version=f"ccsbench {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for name, command in _SUBCOMMANDS.items():
+        child = sub.add_parser(name, help=command.help, description=command.help)
+        if name == selected and command.configure is not None:
+            _load(command.configure)(child)
+    return parser
 
 
-def run_draw(args: argparse.Namespace) -> int:
-    """``ccsbench draw``: export the realizations of a store's secret draw (reveals them)."""
-    import json
+def _selected(argv: Sequence[str]) -> str | None:
+    """The subcommand named in ``argv``: its first token that does not start with '-'."""
+    for token in argv:
+        if not token.startswith("-"):
+            return token if token in _SUBCOMMANDS else None
+    return None
 
-    if not args.scenarios.startswith("prior:"):
-        raise ValueError(f"--scenarios: expected a secret draw prior:N[@preset], got {args.scenarios!r}")
-    if not Path(args.db).exists():
-        raise ValueError(f"--db: {args.db} does not exist")
-    with Store(args.db, readonly=True) as store:
-        scenario_set = resolve(args.scenarios, secret=store.secret)
-    args.out.write_text(json.dumps(scenario_set.to_dict(), indent=1) + "\n")
-    print(f"wrote {len(scenario_set)} realizations of {scenario_set.id} to {args.out}", file=sys.stderr)
-    return 0
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run ``ccsbench``; returns the exit status (2 for bad input)."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    selected = _selected(argv)
+    try:
+        parser = build_parser(selected)
+    except ImportError as exc:
+        return _unavailable(selected, exc)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # argparse exits on --help (0) and on bad input (2)
+        return 0 if exc.code is None else exc.code if isinstance(exc.code, int) else EXIT_USAGE
+    try:
+        return int(_load(_SUBCOMMANDS[args.command].run)(args))
+    except ValueError as exc:
+        print(f"ccsbench {args.command}: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except ImportError as exc:
+        if getattr(exc, "name", None) not in APP_DEPENDENCIES:
+            raise
+        return _unavailable(args.command, exc)
+
+
+#: What the application needs beyond the core (the 'app' extra).
+APP_DEPENDENCIES = ("rich", "matplotlib")
+
+
+def _unavailable(command: str | None, exc: ImportError) -> int:
+    hint = " (the ccsbench application needs its extra: pip install 'ccsbench[app]')"
+    missing = getattr(exc, "name", None) in APP_DEPENDENCIES
+    print(f"ccsbench {command}: unavailable: {exc}{hint if missing else ''}", file=sys.stderr)
+    return 1
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

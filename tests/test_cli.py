@@ -6,10 +6,11 @@ import json
 
 import pytest
 
-from ccsbench_core import cli
+from leaderboard import cli
 from ccsbench_core.agent import Agent, Parameter, SolverSpec
-from ccsbench_core.cli import Subcommand, main, plain_table, register_subcommand
 from ccsbench_core.plugins import PluginSource, discover, hookimpl
+from ccsbench_core.tables import plain_table
+from leaderboard.cli import Subcommand, main, register_subcommand
 
 
 class _Agent(Agent):
@@ -139,14 +140,14 @@ def test_help_and_version(capsys):
 
 
 def test_demo_runs(capsys):
-    pytest.importorskip("ccsbench_core.demo")
+    pytest.importorskip("leaderboard.demo")
     assert main(["demo", "--max-steps", "3"]) == 0
     out = capsys.readouterr().out
     assert "drill x=0.5" in out
 
 
 def test_demo_bad_input_exits_2(capsys):
-    pytest.importorskip("ccsbench_core.demo")
+    pytest.importorskip("leaderboard.demo")
     assert main(["demo", "--seed", "x"]) == 2
     assert "--seed" in capsys.readouterr().err
     assert main(["demo", "--max-steps", "0"]) == 2

@@ -13,6 +13,7 @@ from ccsbench_core.physics_kit._hypothesis import HealthCheck, given, seed, sett
 from ccsbench_core.physics_kit.implementation import SPILLPOINT, PhysicsImplementation
 from ccsbench_core.physics_kit.properties import PROPERTIES, PhysicsProperty
 from ccsbench_core.physics_kit.strategies import FAMILIES, Case, tie_free_cases
+from ccsbench_core.tables import plain_table
 
 Families = Mapping[str, st.SearchStrategy[Case]]
 
@@ -56,8 +57,6 @@ class PhysicsReport:
 
     def table(self) -> str:
         """A fixed-width table: property, family, examples, result."""
-        from ccsbench_core.cli import plain_table
-
         rows = [[r.property, r.family, str(r.examples), r.status] for r in self.results]
         return plain_table(("property", "family", "examples", "result"), rows)
 

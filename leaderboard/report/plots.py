@@ -27,7 +27,7 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.ticker import MaxNLocator
 
-from ccsbench_core import render
+from leaderboard import render
 from leaderboard.ranking import Ranking
 from leaderboard.records import EpisodeRow
 

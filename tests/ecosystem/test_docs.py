@@ -38,7 +38,7 @@ def test_cli_reference_matches_the_cli():
 
 
 def test_cli_reference_covers_every_subcommand():
-    from ccsbench_core.cli import subcommands
+    from leaderboard.cli import subcommands
 
     text = (DOCS / "cli.md").read_text(encoding="utf-8")
     for name in subcommands():
@@ -70,7 +70,7 @@ def test_doc_figures_exist_and_are_images():
     assert (DOCS / "img" / "episode.gif").read_bytes().startswith(b"GIF89a")
 
 
-@pytest.mark.parametrize("module", ["ccsbench_core.render", "ccsbench_core.newsolver", "ccsbench_core.gym"])
+@pytest.mark.parametrize("module", ["leaderboard.render", "leaderboard.newsolver", "leaderboard.gym"])
 def test_public_functions_have_docstrings(module):
     if module.endswith(".gym"):
         pytest.importorskip("gymnasium")
@@ -95,8 +95,8 @@ def _python_blocks(markdown: str) -> list[str]:
 
 def test_tutorial_edit_applies_to_the_skeleton_and_passes_the_kit(tmp_path, monkeypatch):
     """Step 4 of the tutorial, done by a program: the skeleton plus the two snippets passes the kit."""
-    from ccsbench_core.newsolver import write_skeleton
     from ccsbench_core.testing import run_conformance
+    from leaderboard.newsolver import write_skeleton
 
     imports, body = _python_blocks((DOCS / "tutorial.md").read_text(encoding="utf-8"))[:2]
     write_skeleton("tutorial-check", tmp_path / "plugin")

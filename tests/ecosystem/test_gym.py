@@ -13,9 +13,9 @@ gymnasium = pytest.importorskip("gymnasium", reason="the gym extra (gymnasium) i
 from gymnasium.utils.env_checker import check_env  # noqa: E402
 
 from ccsbench_core.ccs import CCSConfig, Drill, Inject, Observe, SpillpointPOMDP, Stop  # noqa: E402
-from ccsbench_core.gym import ENV_ID, SpillpointEnv  # noqa: E402
 from ccsbench_core.scenarios import resolve  # noqa: E402
 from ccsbench_core.simulate import simulate  # noqa: E402
+from leaderboard.gym import ENV_ID, SpillpointEnv  # noqa: E402
 
 REALIZATION = {"lobe": 0.11, "center": 0.24, "elev": 0.063, "porosity": 1.0}
 
@@ -50,7 +50,7 @@ def test_registered_and_passes_the_gymnasium_checker():
 
 
 def test_module_prefixed_id_imports_the_module():
-    env = gymnasium.make("ccsbench_core.gym:ccsbench/Spillpoint-v1")
+    env = gymnasium.make("leaderboard.gym:ccsbench/Spillpoint-v1")
     assert isinstance(env.unwrapped, SpillpointEnv)
 
 
@@ -173,7 +173,7 @@ def test_realization_forms_agree():
 
 def test_scenario_option_reproduces_the_simulator_with_the_public_seeds():
     """Same actions, same observations and rewards: the env uses the episode's public environment stream."""
-    from ccsbench_core.demo import ScheduleAgent
+    from ccsbench_core.ccs.policies import ScheduleAgent
 
     scenario_set = resolve("paper-v1")
     pomdp = SpillpointPOMDP(scenario_set.config)

@@ -11,8 +11,8 @@ from pathlib import Path
 
 import pytest
 
-from ccsbench_core.cli import main as cli_main
-from ccsbench_core.newsolver import Skeleton, skeleton, write_skeleton
+from leaderboard.cli import main as cli_main
+from leaderboard.newsolver import Skeleton, skeleton, write_skeleton
 
 # A name no real plugin uses, so a leftover installation is recognisable and removable.
 SELFTEST = "newsolver-selftest"
@@ -134,7 +134,7 @@ def installed_selftest(tmp_path):
 # isolated build, 10 short episodes and the kit took 65-160 s on a 2-core machine busy with other jobs
 # (load average 8), mostly waiting for a core.
 def test_generated_plugin_installs_lists_runs_and_passes_its_tests(installed_selftest, tmp_path):
-    cli = [sys.executable, "-m", "ccsbench_core.cli"]
+    cli = [sys.executable, "-m", "leaderboard.cli"]
     listed = json.loads(_run([*cli, "solvers", "--json"], tmp_path).stdout)
     entry = next(row for row in listed if row["name"] == SELFTEST)
     assert entry["status"] == "ok" and entry["distribution"] == "ccsbench-newsolver-selftest 0.1.0"

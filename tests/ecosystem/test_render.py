@@ -7,12 +7,12 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from ccsbench_core import render
 from ccsbench_core.beliefs import BootstrapFilter, SIRFilter
 from ccsbench_core.ccs import Drill, Inject, Observe, SpillpointPOMDP
-from ccsbench_core.cli import main as cli_main
-from ccsbench_core.demo import ScheduleAgent
+from ccsbench_core.ccs.policies import ScheduleAgent
 from ccsbench_core.simulate import simulate
+from leaderboard import render
+from leaderboard.cli import main as cli_main
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 

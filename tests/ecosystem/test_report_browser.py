@@ -177,7 +177,7 @@ def artifacts_dir() -> Path:
 def report(tmp_path_factory) -> Path:
     """The HTML report of a small leaderboard, produced by the ``ccsbench`` command line."""
     work = tmp_path_factory.mktemp("report")
-    args = [sys.executable, "-m", "ccsbench_core.cli", "leaderboard", "--solvers", ",".join(SOLVERS)]
+    args = [sys.executable, "-m", "leaderboard.cli", "leaderboard", "--solvers", ",".join(SOLVERS)]
     args += ["--scenarios", "paper-v1", "--db", str(work / "results.sqlite"), "--format", "html", "--quiet"]
     result = subprocess.run([*args, "--workers", "2"], capture_output=True, text=True, cwd=work, timeout=1200)
     assert result.returncode == 0, result.stderr

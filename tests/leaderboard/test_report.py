@@ -15,7 +15,7 @@ from PIL import Image as PILImage
 from rich.console import Console
 
 from ccsbench_core.ccs import CCSConfig, SpillpointPOMDP
-from ccsbench_core.demo import ScheduleAgent
+from ccsbench_core.ccs.policies import ScheduleAgent
 from ccsbench_core.simulate import simulate
 from leaderboard import report
 from leaderboard.ranking import COLUMNS, rank

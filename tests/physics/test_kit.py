@@ -14,7 +14,6 @@ import pytest
 from hypothesis import strategies as st
 
 from ccsbench_core import spillpoint
-from ccsbench_core.cli import main
 from ccsbench_core.physics_kit import (
     CONTRACT,
     FAMILIES,
@@ -27,6 +26,7 @@ from ccsbench_core.physics_kit import (
 )
 from ccsbench_core.physics_kit.cli import FAMILY_NAMES
 from ccsbench_core.physics_kit.runner import FAILED, PASSED, SKIPPED, builtin_families
+from leaderboard.cli import main
 
 PAPER = {"paper": FAMILIES["paper"]}
 
@@ -167,7 +167,7 @@ def test_without_hypothesis_the_kit_imports_and_says_what_to_install():
         "    kit.run_physics_checks\n"
         "except ImportError as exc:\n"
         "    print(exc)\n"
-        "from ccsbench_core.cli import main\n"
+        "from leaderboard.cli import main\n"
         "print('exit', main(['check-physics', '--examples', '1']))\n"
     )
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)

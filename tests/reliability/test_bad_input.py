@@ -1,6 +1,6 @@
 """Bad input to ``ccsbench run``: a clear error naming the argument, exit code 2, nothing written.
 
-These go through ``ccsbench_core.cli.main`` in this process (the same code as the console script, without
+These go through ``leaderboard.cli.main`` in this process (the same code as the console script, without
 the start-up cost of a subprocess per case).
 """
 
@@ -10,8 +10,8 @@ import json
 
 import pytest
 
-from ccsbench_core.cli import main
 from ccsbench_core.scenarios import generate, load_file
+from leaderboard.cli import main
 
 
 def _document():

@@ -1,6 +1,6 @@
 """Results databases that cannot be used: a clear error (exit code 2) before any work, the file untouched.
 
-Corrupt, foreign and newer-schema files go through ``ccsbench_core.cli.main`` in this process; a read-only
+Corrupt, foreign and newer-schema files go through ``leaderboard.cli.main`` in this process; a read-only
 path and a full disk need a file system that really is read-only or full, so those runs are real CLI
 subprocesses inside a user + mount namespace (``unshare``) with a read-only bind mount or a tiny tmpfs.
 """
@@ -15,8 +15,8 @@ import sys
 
 import pytest
 
-from ccsbench_core.cli import main
 from ccsbench_core.scenarios import generate
+from leaderboard.cli import main
 from leaderboard.store import SCHEMA_VERSION, Store
 
 
@@ -120,7 +120,7 @@ def _in_namespace(setup: str, args: list[str], cwd) -> subprocess.CompletedProce
     probe = subprocess.run(["unshare", "--user", "--map-root-user", "--mount", "true"], capture_output=True)
     if probe.returncode != 0:
         pytest.skip(f"user namespaces unavailable: {probe.stderr.decode().strip()}")
-    command = " ".join([sys.executable, "-m", "ccsbench_core.cli", *args])
+    command = " ".join([sys.executable, "-m", "leaderboard.cli", *args])
     return subprocess.run(
         ["unshare", "--user", "--map-root-user", "--mount", "sh", "-c", f"{setup} && exec {command}"],
         capture_output=True,

@@ -1,6 +1,6 @@
 """Helpers of the reliability tests: the real CLI in a subprocess, reading stores, finding processes.
 
-Every fault is exercised through the real command line (``python -m ccsbench_core.cli``) in a subprocess
+Every fault is exercised through the real command line (``python -m leaderboard.cli``) in a subprocess
 whose ``PYTHONPATH`` holds a generated ``ccsbench_hostile-0.1.dist-info`` (entry points ``hostile`` and the
 broken ``hostile-broken``) and the package ``fakes/ccsbench_hostile``. Each subprocess carries a unique
 environment token, so the tests can find every process a run left behind (:func:`assert_no_leftovers`).
@@ -51,7 +51,7 @@ class Cli:
         """Start ``ccsbench ARGS`` and return (process, token)."""
         token = token or uuid.uuid4().hex
         process = subprocess.Popen(
-            [sys.executable, "-m", "ccsbench_core.cli", *args],
+            [sys.executable, "-m", "leaderboard.cli", *args],
             cwd=self.workdir,
             env=self.env(token, **extra),
             stdout=subprocess.PIPE,

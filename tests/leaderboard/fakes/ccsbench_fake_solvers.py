@@ -7,7 +7,7 @@ import time
 
 from ccsbench_core.agent import Agent, SolverSpec
 from ccsbench_core.ccs import Inject
-from ccsbench_core.demo import ScheduleAgent
+from ccsbench_core.ccs.policies import ScheduleAgent
 from ccsbench_core.plugins import hookimpl
 
 

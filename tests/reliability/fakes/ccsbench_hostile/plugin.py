@@ -19,7 +19,7 @@ import numpy as np
 
 from ccsbench_core.agent import Agent, Parameter, SolverSpec
 from ccsbench_core.ccs import Drill, Inject, Observe, Stop
-from ccsbench_core.demo import ScheduleAgent
+from ccsbench_core.ccs.policies import ScheduleAgent
 from ccsbench_core.plugins import hookimpl
 from ccsbench_hostile import spy
 

@@ -1,7 +1,7 @@
 """A Gymnasium environment of the CCS POMDP: ``gymnasium.make("ccsbench/Spillpoint-v1")``.
 
 Importing this module registers the id ``ccsbench/Spillpoint-v1`` (``gymnasium`` is the optional extra
-``pip install 'ccsbench[gym]'``); ``gymnasium.make("ccsbench_core.gym:ccsbench/Spillpoint-v1")`` imports
+``pip install 'ccsbench[gym]'``); ``gymnasium.make("leaderboard.gym:ccsbench/Spillpoint-v1")`` imports
 it for you. The environment holds the true state of a :class:`~ccsbench_core.ccs.SpillpointPOMDP` and
 shows the agent only what the POMDP observes.
 
@@ -30,7 +30,7 @@ shows the agent only what the POMDP observes.
   leaderboard's metrics of the episode (:func:`ccsbench_core.ccs.metrics.episode_metrics`: return,
   observations, leaked, trap efficiency, ...) over its legal actions.
 * ``render_mode="rgb_array"``: :meth:`render` returns the reservoir picture of
-  :func:`ccsbench_core.render.frame_rgb` (top surface, CO2 lakes, injector, last sensor readings).
+  :func:`leaderboard.render.frame_rgb` (top surface, CO2 lakes, injector, last sensor readings).
 
 Randomness: everything (prior draws, observation noise) comes from ``self.np_random``, so the same seed and
 actions give the same rollout.
@@ -206,7 +206,7 @@ class SpillpointEnv(gymnasium.Env):
         if self.render_mode is None:
             gymnasium.logger.warn("render: no render_mode was given (use render_mode='rgb_array')")
             return None
-        from ccsbench_core import render
+        from leaderboard import render
 
         if self._state is None:
             raise RuntimeError("render: call reset() first")
@@ -333,7 +333,7 @@ def _realization(value: Any) -> tuple[float, ...]:
 def register() -> None:
     """Register :data:`ENV_ID` with Gymnasium (idempotent)."""
     if ENV_ID not in gymnasium.registry:
-        gymnasium.register(id=ENV_ID, entry_point="ccsbench_core.gym:SpillpointEnv")
+        gymnasium.register(id=ENV_ID, entry_point="leaderboard.gym:SpillpointEnv")
 
 
 register()

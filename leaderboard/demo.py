@@ -11,33 +11,9 @@ from collections.abc import Hashable
 
 import numpy as np
 
-from ccsbench_core.agent import Agent
-from ccsbench_core.ccs import CCSConfig, CCSObservation, Drill, Inject, Observe, SpillpointPOMDP, Stop
+from ccsbench_core.ccs import CCSConfig, CCSObservation, Drill, Inject, Observe, SpillpointPOMDP
+from ccsbench_core.ccs.policies import ScheduleAgent
 from ccsbench_core.simulate import Episode, simulate
-
-
-class ScheduleAgent(Agent):
-    """Drill at ``drill_x``; inject at the highest rate, observing every ``observe_every``-th step."""
-
-    def __init__(self, pomdp: SpillpointPOMDP, drill_x: float = 0.5, observe_every: int = 3):
-        self.config = pomdp.config
-        self.drill_x = drill_x
-        self.observe_every = observe_every
-        self.steps = 0
-        self.leak_seen = False
-
-    def act(self) -> Hashable:
-        self.steps += 1
-        if self.steps == 1:
-            return Drill(self.drill_x)
-        if self.leak_seen:
-            return Stop()
-        if (self.steps - 1) % self.observe_every == 0:
-            return Observe(self.config.observation_configurations[0])
-        return Inject(max(self.config.injection_rates))
-
-    def observe(self, action: Hashable, observation: CCSObservation) -> None:
-        self.leak_seen = self.leak_seen or observation.leak
 
 
 def _describe(action: Hashable) -> str:

@@ -1,0 +1,287 @@
+"""``ccsbench run`` and ``ccsbench leaderboard``.
+
+``ccsbench run --solver NAME[params] --scenarios SET`` evaluates solvers and stores every episode;
+``ccsbench leaderboard`` first runs whatever is missing for the selected solvers (default: every installed
+solver on ``paper-v1``), then ranks them and prints or writes the report. Both skip episodes already in the
+database, so an interrupted run resumes where it stopped.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from ccsbench_core.episode import parse_secret
+from ccsbench_core.plugins import Registry
+from ccsbench_core.scenarios import ScenarioSet, resolve
+from leaderboard import runner
+from leaderboard.catalog import sandboxed_registry
+from leaderboard.records import EpisodeRow
+from leaderboard.store import DEFAULT_DB, Store
+
+FORMATS = ("table", "md", "html", "json", "csv")
+
+
+def _add_run_options(parser: argparse.ArgumentParser, default_scenarios: str | None) -> None:
+    parser.add_argument(
+        "--scenarios",
+        default=default_scenarios,
+        required=default_scenarios is None,
+        help="registered scenario set id (paper-v1, dev-v1), a path to a private scenario-set .json file, or "
+        "prior:N[@preset] (N realizations drawn from the preset's prior with the store's secret seed)",
+    )
+    parser.add_argument("--repetitions", type=int, default=1, help="episodes per solver and scenario")
+    parser.add_argument(
+        "--db", type=Path, default=DEFAULT_DB, help=f"results database (default {DEFAULT_DB})"
+    )
+    parser.add_argument(
+        "--workers", type=int, default=None, help="environment workers (default: one per core)"
+    )
+    parser.add_argument("--executor", choices=("local", "dask"), default="local", help="where episodes run")
+    parser.add_argument("--scheduler", default=None, help="Dask scheduler address (default: a LocalCluster)")
+    parser.add_argument(
+        "--deadline",
+        type=float,
+        default=runner.DEFAULT_DEADLINE_SECONDS,
+        help="per-decision deadline in seconds; a slower agent is killed and the episode recorded as a fault",
+    )
+    parser.add_argument(
+        "--memory-mb",
+        type=int,
+        default=runner.DEFAULT_MEMORY_MB,
+        help="address-space cap of each agent process",
+    )
+    parser.add_argument(
+        "--tree-queries", type=int, default=None, help="planning budget: tree queries per decision"
+    )
+    parser.add_argument(
+        "--cpu-seconds", type=float, default=None, help="planning budget: CPU seconds per decision"
+    )
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def configure_run(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--solver",
+        action="append",
+        required=True,
+        metavar="NAME[params]",
+        help="solver with optional parameter overrides, e.g. 'pomcpow-sir[tree_queries=1000]' (repeatable)",
+    )
+    _add_run_options(parser, default_scenarios=None)
+
+
+def configure_leaderboard(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--solvers",
+        default="all",
+        help="'all' installed solvers (default) or a comma-separated list of solver strings",
+    )
+    parser.add_argument(
+        "--out", type=Path, default=None, help="write every report format into this directory"
+    )
+    parser.add_argument("--format", choices=FORMATS, default="table", help="report printed to stdout")
+    parser.add_argument("--no-run", action="store_true", help="rank what is stored, run nothing")
+    parser.add_argument(
+        "--fault-penalty",
+        type=float,
+        default=0.0,
+        help="subtracted from the return of every episode a solver fault ended (default 0: a fault scores as "
+        "stopping at that point)",
+    )
+    _add_run_options(parser, default_scenarios="paper-v1")
+
+
+def _options(args: argparse.Namespace) -> runner.RunOptions:
+    from ccsbench_core.agent import Budget
+
+    budget = Budget(tree_queries=args.tree_queries, cpu_seconds=args.cpu_seconds)
+    return runner.RunOptions(
+        repetitions=args.repetitions,
+        budget={k: v for k, v in vars(budget).items() if v is not None},
+        deadline_seconds=args.deadline,
+        memory_mb=args.memory_mb,
+        workers=args.workers,
+        executor=args.executor,
+        scheduler=args.scheduler,
+        hidden_paths=(str(Path(args.scenarios).resolve()),) if args.scenarios.endswith(".json") else (),
+    )
+
+
+def _split_solvers(text: str) -> list[str]:
+    """Split 'a,b[x=1,y=2],c' at the commas outside brackets."""
+    parts, depth, current = [], 0, ""
+    for char in text:
+        depth += {"[": 1, "]": -1}.get(char, 0)
+        if char == "," and depth == 0:
+            parts.append(current.strip())
+            current = ""
+        else:
+            current += char
+    parts.append(current.strip())
+    if any(not p for p in parts):
+        raise ValueError(f"--solvers: empty solver name in {text!r}")
+    return parts
+
+
+def _report_broken(registry: Registry) -> None:
+    for broken in registry.broken:
+        print(
+            f"warning: plugin {broken.describe() if hasattr(broken, 'describe') else broken}", file=sys.stderr
+        )
+
+
+def evaluate(
+    scenario_set: ScenarioSet,
+    solvers: Sequence[runner.SolverRun],
+    options: runner.RunOptions,
+    store: Store,
+    quiet: bool,
+) -> int:
+    """Run the missing episodes with a progress bar; returns how many were stored."""
+    tasks = runner.plan(scenario_set, solvers, options, store)
+    if not tasks:
+        if not quiet:
+            print(
+                f"all {len(solvers)} solver(s) x {len(scenario_set)} scenario(s) already stored",
+                file=sys.stderr,
+            )
+        return 0
+    if quiet:
+        return runner.execute(tasks, options, store)
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+    columns = (TextColumn("{task.description:<40}"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn())
+    with Progress(*columns, console=Console(stderr=True)) as progress:
+        overall = progress.add_task(f"{scenario_set.id}: all episodes", total=len(tasks))
+        per_solver = {
+            s.text: progress.add_task(s.text, total=sum(t.key.solver == s.text for t in tasks))
+            for s in solvers
+        }
+
+        def advance(row: EpisodeRow) -> None:
+            progress.advance(overall)
+            progress.advance(per_solver[row.key.solver])
+
+        return runner.execute(tasks, options, store, on_row=advance)
+
+
+def _checked_scenarios(text: str) -> ScenarioSet | None:
+    """The scenario set named by ``--scenarios``, or None for a secret draw (it needs the store's secret,
+    so it is only checked here): bad input is refused before any database is created."""
+    if text.startswith("prior:"):
+        resolve(text, secret=bytes(32))
+        return None
+    return resolve(text)
+
+
+def run_run(args: argparse.Namespace) -> int:
+    """``ccsbench run``."""
+    options = _options(args)
+    checked = _checked_scenarios(args.scenarios)
+    solvers = runner.resolve_solvers(args.solver, sandboxed_registry(sandbox=options.sandbox))
+    with Store(args.db) as store:
+        scenario_set = checked or resolve(args.scenarios, secret=store.secret)
+        stored = evaluate(scenario_set, solvers, options, store, args.quiet)
+        total = store.count()
+    print(f"stored {stored} new episode(s) in {args.db} ({total} in all)")
+    return 0
+
+
+def run_leaderboard(args: argparse.Namespace) -> int:
+    """``ccsbench leaderboard``."""
+    from leaderboard import ranking, report
+
+    options = _options(args)
+    checked = _checked_scenarios(args.scenarios)
+    registry = sandboxed_registry(sandbox=options.sandbox)
+    _report_broken(registry)
+    if args.solvers == "all":  # a plugin that fails to load stays visible: its episodes become faults
+        texts = sorted(registry.solvers) + sorted({b.name for b in registry.broken} - set(registry.solvers))
+    else:
+        texts = _split_solvers(args.solvers)
+    solvers = runner.resolve_solvers(texts, registry)
+    with Store(args.db, readonly=args.no_run) as store:
+        scenario_set = checked or resolve(args.scenarios, secret=store.secret)
+        if not args.no_run:
+            evaluate(scenario_set, solvers, options, store, args.quiet)
+        rows = [r for r in store.rows(scenario_set.id) if r.key.solver in {s.text for s in solvers}]
+        secret_status = store.secret_status
+    if not rows:
+        raise ValueError(f"--db: no stored episodes of {scenario_set.id} for the selected solvers")
+    result = ranking.rank(
+        rows,
+        scenario_set=scenario_set.id,
+        scenario_set_hash=scenario_set.hash,
+        fault_penalty=args.fault_penalty,
+        public_set=scenario_set.public,
+        secret_status=secret_status,
+    )
+    if args.out is not None:
+        written = report.write_all(result, rows, args.out)
+        print(f"wrote {', '.join(str(p) for p in written)}", file=sys.stderr)
+    if args.format == "table":
+        report.print_table(result)
+    else:
+        print(report.render(result, rows, args.format))
+    return 0
+
+
+def configure_secret(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--db", type=Path, default=DEFAULT_DB, help=f"results database (default {DEFAULT_DB})"
+    )
+    parser.add_argument(
+        "--set",
+        metavar="HEX",
+        default=None,
+        help="use this (published) secret for a new database, to reproduce a published store bit for bit",
+    )
+
+
+def run_secret(args: argparse.Namespace) -> int:
+    """``ccsbench secret``: reveal a store's secret (the store records that), or import one into a new one."""
+    if args.set is not None:
+        secret = parse_secret(args.set)
+        with Store(args.db) as store:
+            store.import_secret(secret)
+        print(
+            f"{args.db}: secret imported; runs on it reproduce the store that published it", file=sys.stderr
+        )
+        return 0
+    if not Path(args.db).exists():
+        raise ValueError(f"--db: {args.db} does not exist")
+    with Store(args.db) as store:
+        print(store.reveal_secret())
+    print(
+        f"{args.db}: secret revealed (the store records it): whoever knows it can compute the noise of every "
+        "episode and the realizations of its prior draws; reports of this store say so from now on",
+        file=sys.stderr,
+    )
+    return 0
+
+
+def configure_draw(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--db", type=Path, default=DEFAULT_DB, help=f"results database (default {DEFAULT_DB})"
+    )
+    parser.add_argument("--scenarios", required=True, help="a secret draw, prior:N[@preset]")
+    parser.add_argument("--out", type=Path, required=True, help="the scenario-set JSON file to write")
+
+
+def run_draw(args: argparse.Namespace) -> int:
+    """``ccsbench draw``: export the realizations of a store's secret draw (reveals them)."""
+    import json
+
+    if not args.scenarios.startswith("prior:"):
+        raise ValueError(f"--scenarios: expected a secret draw prior:N[@preset], got {args.scenarios!r}")
+    if not Path(args.db).exists():
+        raise ValueError(f"--db: {args.db} does not exist")
+    with Store(args.db, readonly=True) as store:
+        scenario_set = resolve(args.scenarios, secret=store.secret)
+    args.out.write_text(json.dumps(scenario_set.to_dict(), indent=1) + "\n")
+    print(f"wrote {len(scenario_set)} realizations of {scenario_set.id} to {args.out}", file=sys.stderr)
+    return 0
