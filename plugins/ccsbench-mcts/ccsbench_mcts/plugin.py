@@ -7,17 +7,16 @@ leaf value 0.1·λ_trapped·(capacity − trapped); Stop as soon as a leak senso
 
 from __future__ import annotations
 
-from collections.abc import Callable, Hashable, Mapping
+from collections.abc import Hashable, Mapping
 from typing import Any
 
 import numpy as np
 
 from ccsbench_core.agent import Agent, Budget, Parameter, SolverSpec
+from ccsbench_core.planning import LEAF_KINDS, leaf_estimator
 from ccsbench_core.plugins import hookimpl
 from ccsbench_core.pomdp import POMDP
 from ccsbench_mcts import __version__
-
-LEAF_KINDS = ("auto", "zero", "capacity")
 
 PARAMETERS: dict[str, Parameter] = {
     "iterations": Parameter(int, 5000, "UCT simulations per decision", low=1),
@@ -35,31 +34,6 @@ PARAMETERS: dict[str, Parameter] = {
     "samples_per_iteration": Parameter(int, 100, "SIR samples per iteration", low=1),
     "max_cpu_seconds": Parameter(float, 60.0, "SIR CPU cap per update", low=1e-3),
 }
-
-
-def leaf_estimator(kind: str, pomdp: POMDP, scale: float = 0.1) -> Callable[[Any], float] | None:
-    """V̂(s) = scale · λ_trapped · remaining_capacity(s) (``capacity``), or ``None`` for zero.
-
-    ``auto`` is the capacity bound when the POMDP offers it (the CCS POMDP) and zero otherwise.
-    """
-    if kind not in LEAF_KINDS:
-        raise ValueError(f"leaf_estimate: expected one of {list(LEAF_KINDS)}, got {kind!r}")
-    remaining = getattr(pomdp, "remaining_capacity", None)
-    lam = getattr(getattr(pomdp, "config", None), "lambda_trapped", None)
-    available = callable(remaining) and lam is not None
-    if kind == "zero" or (kind == "auto" and not available):
-        return None
-    if not available:
-        raise ValueError(
-            "leaf_estimate: 'capacity' needs a POMDP with remaining_capacity(state) and "
-            f"config.lambda_trapped (such as the CCS POMDP); got {type(pomdp).__name__}"
-        )
-    factor = scale * lam
-
-    def estimate(state: Any) -> float:
-        return factor * remaining(state)
-
-    return estimate
 
 
 def _ccs_actions(pomdp: POMDP, drill_location: float) -> tuple[Hashable | None, Hashable | None]:

@@ -32,15 +32,14 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable, Hashable
+from collections.abc import Hashable
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
+from ccsbench_core.planning import LeafEstimator, best_root_action, root_statistics, search_budget
 from ccsbench_core.pomdp import POMDP
-
-Estimator = Callable[[Any], float]
 
 
 @dataclass(frozen=True)
@@ -101,7 +100,11 @@ class UCTTree:
 
     def root_stats(self) -> list[dict[str, Any]]:
         """Per root action: label (repr), visit count n and value estimate Q."""
-        return [{"action": repr(self.a_labels[i]), "n": self.n[i], "q": self.q[i]} for i in self.children[0]]
+        return root_statistics(self.children[0], self.n, self.q, self.a_labels)
+
+    def best_action(self) -> Hashable:
+        """argmax_a Q(root, a) among visited root actions (first on ties, as MCTS.jl)."""
+        return best_root_action(self.children[0], self.n, self.q, self.a_labels)
 
 
 @dataclass(frozen=True)
@@ -119,7 +122,7 @@ class UCT:
     ``estimate`` is the leaf value V̂(s) (default 0).
     """
 
-    def __init__(self, pomdp: POMDP, config: UCTConfig, estimate: Estimator | None = None) -> None:
+    def __init__(self, pomdp: POMDP, config: UCTConfig, estimate: LeafEstimator | None = None) -> None:
         if not isinstance(pomdp, POMDP):
             raise ValueError(f"pomdp: expected a ccsbench POMDP, got {type(pomdp).__name__}")
         self.pomdp = pomdp
@@ -139,10 +142,9 @@ class UCT:
         legal = self.pomdp.actions(state)
         if not legal:
             raise ValueError(f"state: no legal action in the non-terminal state {state!r}")
-        budget = iterations if iterations is not None else self.config.iterations
-        seconds = cpu_seconds if cpu_seconds is not None else self.config.cpu_seconds
-        if budget is None and seconds is None:
-            raise ValueError("iterations, cpu_seconds: at least one budget must be set")
+        budget, seconds = search_budget(
+            iterations, cpu_seconds, self.config.iterations, self.config.cpu_seconds, "iterations"
+        )
         tree = UCTTree()
         depth = self.config.depth
         tree.add_state(state if self.config.share_across_depths else (state, depth), state, legal)
@@ -160,7 +162,7 @@ class UCT:
             "iterations_per_second": done / elapsed if elapsed > 0 else None,
             "root": tree.root_stats(),
         }
-        return UCTResult(_best_root_action(tree), tree, stats)
+        return UCTResult(tree.best_action(), tree, stats)
 
     def _grow(
         self,
@@ -235,11 +237,3 @@ class UCT:
                 q[ai] += (R - q[ai]) / nn
             path.clear()
         return done, deepest
-
-
-def _best_root_action(tree: UCTTree) -> Hashable:
-    """argmax_a Q(root, a) among visited root actions (first on ties, as MCTS.jl)."""
-    kids = tree.children[0]
-    visited = [i for i in kids if tree.n[i] > 0] or kids
-    best = max(visited, key=lambda i: tree.q[i])
-    return tree.a_labels[best]

@@ -6,12 +6,12 @@ import json
 
 import numpy as np
 import pytest
-from ccsbench_mcts.agent import leak_alarm
-from ccsbench_mcts.plugin import SPEC, leaf_estimator
+from ccsbench_mcts.plugin import SPEC
 
 from ccsbench_core.agent import Budget
 from ccsbench_core.ccs import CCSObservation, Drill, SpillpointPOMDP, Stop
 from ccsbench_core.models import Tiger
+from ccsbench_core.planning import leaf_estimator, leak_alarm
 from ccsbench_core.plugins import discover
 from ccsbench_core.simulate import simulate
 from ccsbench_core.testing import CCS_LEAKY_REALIZATIONS, conformance_tests
