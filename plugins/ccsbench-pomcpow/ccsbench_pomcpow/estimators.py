@@ -1,49 +1,27 @@
-"""Leaf value estimators V̂(s) for tree search: zero, the paper's optimistic CCS bound, random rollouts.
+"""Leaf value estimators V̂(s) for tree search: zero and the paper's optimistic CCS bound (both owned by
+:mod:`ccsbench_core.planning`), and random rollouts.
 
 A leaf estimator is any callable ``estimate(state) -> float``; it is only called on non-terminal states.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 
+from ccsbench_core.planning import LEAF_KINDS, LeafEstimator, capacity_estimator, leaf_estimator
 from ccsbench_core.pomdp import POMDP
 from ccsbench_pomcpow.search import uniform_stream
 
-#: Leaf estimate kinds accepted by :func:`make_estimator`.
-ESTIMATOR_KINDS = ("auto", "zero", "capacity", "rollout")
+# capacity_estimator stays importable from here (benchmarks/bench_search.py); its owner is the core.
+__all__ = ["ESTIMATOR_KINDS", "capacity_estimator", "make_estimator", "rollout_estimator"]
+
+#: Leaf estimate kinds accepted by :func:`make_estimator`: the core's and POMCP's random rollouts.
+ESTIMATOR_KINDS = (*LEAF_KINDS, "rollout")
 
 
-def offers_capacity_bound(pomdp: POMDP) -> bool:
-    """Whether ``pomdp`` offers what the capacity estimate needs (the CCS POMDP does)."""
-    config = getattr(pomdp, "config", None)
-    return callable(getattr(pomdp, "remaining_capacity", None)) and hasattr(config, "lambda_trapped")
-
-
-def capacity_estimator(pomdp: POMDP, scale: float = 0.1) -> Callable[[Any], float]:
-    """The paper's optimistic leaf value V̂(s) = scale · λ_trapped · (capacity − trapped).
-
-    ``pomdp.remaining_capacity(s)`` is the CO2 volume still injectable at the state's injector before
-    any leak; with scale 0.1 this is the leaf estimate of Corso et al. (2022).
-    """
-    if not offers_capacity_bound(pomdp):
-        raise ValueError(
-            "leaf_estimate: 'capacity' needs a POMDP with remaining_capacity(state) and "
-            f"config.lambda_trapped (such as the CCS POMDP); got {type(pomdp).__name__}"
-        )
-    factor = scale * pomdp.config.lambda_trapped  # type: ignore[attr-defined]
-    remaining = pomdp.remaining_capacity  # type: ignore[attr-defined]
-
-    def estimate(state: Any) -> float:
-        return factor * remaining(state)
-
-    return estimate
-
-
-def rollout_estimator(pomdp: POMDP, rng: np.random.Generator, depth: int) -> Callable[[Any], float]:
+def rollout_estimator(pomdp: POMDP, rng: np.random.Generator, depth: int) -> LeafEstimator:
     """V̂(s) = Σ_{t<depth} γ^t r_t along a uniformly random policy from s (stops at terminal states).
 
     One sample per call; the draws come from ``rng`` (the planner's generator), so searches stay
@@ -75,17 +53,15 @@ def make_estimator(
     rng: np.random.Generator,
     scale: float = 0.1,
     rollout_depth: int = 10,
-) -> Callable[[Any], float] | None:
+) -> LeafEstimator | None:
     """The leaf estimator of ``kind``; ``None`` stands for the zero estimate.
 
-    ``"auto"`` is the capacity bound when the POMDP offers it (CCS) and zero otherwise.
+    ``"rollout"`` is :func:`rollout_estimator`; the other kinds are
+    :func:`ccsbench_core.planning.leaf_estimator`'s (``"auto"``: the capacity bound where the POMDP is a
+    :class:`~ccsbench_core.pomdp.CapacityModel`, zero otherwise).
     """
     if kind not in ESTIMATOR_KINDS:
         raise ValueError(f"leaf_estimate: expected one of {list(ESTIMATOR_KINDS)}, got {kind!r}")
-    if kind == "auto":
-        kind = "capacity" if offers_capacity_bound(pomdp) else "zero"
-    if kind == "zero":
-        return None
-    if kind == "capacity":
-        return capacity_estimator(pomdp, scale)
-    return rollout_estimator(pomdp, rng, rollout_depth)
+    if kind == "rollout":
+        return rollout_estimator(pomdp, rng, rollout_depth)
+    return leaf_estimator(kind, pomdp, scale)

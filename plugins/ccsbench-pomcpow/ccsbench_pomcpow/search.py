@@ -44,10 +44,8 @@ from typing import Any
 
 import numpy as np
 
+from ccsbench_core.planning import LeafEstimator, best_root_action, root_statistics, search_budget
 from ccsbench_core.pomdp import POMDP
-
-#: Leaf value estimator V̂(s) used when a query creates a new belief node.
-Estimator = Callable[[Any], float]
 
 _UNIFORM_BLOCK = 4096
 
@@ -200,7 +198,11 @@ class POMCPOWTree:
 
     def root_stats(self) -> list[dict[str, Any]]:
         """Per root action: its label (repr), visit count n and value estimate Q."""
-        return [{"action": repr(self.a_labels[ha]), "n": self.n[ha], "q": self.v[ha]} for ha in self.tried[0]]
+        return root_statistics(self.tried[0], self.n, self.v, self.a_labels)
+
+    def best_action(self) -> Hashable:
+        """argmax_a v(root, a) among visited root actions (all added ones if none was visited)."""
+        return best_root_action(self.tried[0], self.n, self.v, self.a_labels)
 
 
 @dataclass(frozen=True)
@@ -218,7 +220,7 @@ class POMCPOW:
     ``estimate`` is the leaf value V̂(s) of a state at a new belief node (default: 0).
     """
 
-    def __init__(self, pomdp: POMDP, config: POMCPOWConfig, estimate: Estimator | None = None) -> None:
+    def __init__(self, pomdp: POMDP, config: POMCPOWConfig, estimate: LeafEstimator | None = None) -> None:
         if not isinstance(pomdp, POMDP):
             raise ValueError(f"pomdp: expected a ccsbench POMDP, got {type(pomdp).__name__}")
         self.pomdp = pomdp
@@ -244,10 +246,9 @@ class POMCPOW:
         """
         if len(particles) == 0:
             raise ValueError("particles: the root belief needs at least one particle")
-        queries = tree_queries if tree_queries is not None else self.config.tree_queries
-        seconds = cpu_seconds if cpu_seconds is not None else self.config.cpu_seconds
-        if queries is None and seconds is None:
-            raise ValueError("tree_queries, cpu_seconds: at least one budget must be set")
+        queries, seconds = search_budget(
+            tree_queries, cpu_seconds, self.config.tree_queries, self.config.cpu_seconds
+        )
         sample_root = _root_sampler(particles, weights)
         tree = POMCPOWTree(self.pomdp.belief_actions(particles))
         start = time.process_time()
@@ -269,7 +270,7 @@ class POMCPOW:
             "queries_per_second": done / elapsed if elapsed > 0 else None,
             "root": tree.root_stats(),
         }
-        return SearchResult(_best_root_action(tree), tree, stats)
+        return SearchResult(tree.best_action(), tree, stats)
 
     def _grow(
         self,
@@ -429,11 +430,3 @@ def _root_sampler(
         return lambda u: items[int(u * m)]
     last = len(items) - 1
     return lambda u: items[min(bisect_right(cum, u * total), last)]
-
-
-def _best_root_action(tree: POMCPOWTree) -> Hashable:
-    """argmax_a v(root, a) among visited root actions (all added ones if none was visited)."""
-    children = tree.tried[0]
-    visited = [ha for ha in children if tree.n[ha] > 0] or children
-    best = max(visited, key=lambda ha: tree.v[ha])
-    return tree.a_labels[best]
