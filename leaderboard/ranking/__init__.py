@@ -1,0 +1,380 @@
+"""Ranking of leaderboard solvers with paired bootstrap statistics.
+
+Input: ``EpisodeRow`` records as the results store keeps them. Output: a frozen :class:`Ranking`.
+
+**Compatible rows only.** Rows of different scenario-set ids, scenario-set content hashes or POMDP config
+hashes are never mixed. :func:`rank` ranks one group (scenario set id, scenario_set_hash, config_hash):
+the requested scenario set (default: the set of the most recently finished row), restricted to the requested
+content hash when one is given, and, when several hashes or configs remain, the group holding the most
+recently finished row. Every other group is
+listed in ``Ranking.excluded`` with its row count and the reason.
+
+**Faults.** Every episode counts. An episode ended by a fault of the solver (``records.SOLVER_FAULTS``)
+is *scored*: its metrics are those of the steps played before the fault, as if the agent had stopped
+there (computed by the environment), minus ``fault_penalty`` on the return and the discounted return (0
+by default). Such a solver is *flagged* (``SolverStats.flagged``) and its faults are counted by kind in
+``SolverStats.faults``. An infrastructure fault (``records.INFRASTRUCTURE_FAULTS``) is not the solver's: it
+is counted apart (``infrastructure_faults``) and takes part in no statistic, so that scenario is missing
+for that solver. Paired comparisons (difference to the solver above, probability of improvement) use only
+the scenarios where both solvers have at least one scored episode. A solver without any scored episode
+is ranked after every solver with data, with its faults shown.
+
+**Statistics per solver** (over its scored episodes; a missing or non-finite metric value is ignored):
+
+* per-scenario return m_s = mean return over the scored repetitions of scenario s;
+* ``return_mean`` = mean of m_s over the solver's scenarios (equal to the episode mean when every scenario
+  has the same number of completed repetitions), with a percentile bootstrap CI over scenarios;
+* ``return_std``, ``discounted_return``, ``trap_efficiency``, ``observations``: mean ± sample std
+  (ddof = 1, as in the paper's Table 1) over episodes; NaN std for a single episode;
+* ``leak_fraction`` = k / n (k episodes with ``leaked`` = 1 among n) with the Wilson score interval
+  ((p̂ + z²/2n) ± z·sqrt(p̂(1 − p̂)/n + z²/4n²)) / (1 + z²/n), z = Φ⁻¹(1 − (1 − confidence)/2);
+* ``mean_decision_seconds`` = Σ (episode mean decision time × steps) / Σ steps (the mean per decision);
+  ``mean_decision_cpu_seconds`` likewise, with the CPU time measured over the agent's process tree.
+
+**Paired bootstrap.** B replicates resample the S scenario indices of the ranked group with replacement,
+jointly for every solver and pair: replicate b gives scenario s the multiplicity w_bs (a multinomial draw,
+the same distribution as resampling indices). For a per-scenario vector v (NaN where undefined) the
+replicate statistic is Σ_s w_bs v_s / Σ_s w_bs [v_s defined], and the CI is the (α/2, 1 − α/2) percentile
+of the replicates. Fewer than two defined scenarios give a NaN CI (a single scenario says nothing about
+spread). The draws come from ``numpy.random.default_rng(seed)`` with ``seed`` = :data:`BOOTSTRAP_SEED`
+by default, so the same rows always give the same report.
+
+**Rank and ties.** Solvers with data are sorted by ``return_mean`` (descending; equal means by solver
+string). A solver is *tied* with the solver directly above when the CI of the paired difference
+m_s(above) − m_s(solver) contains 0 (or cannot be computed: a rank is only claimed with evidence). Tied
+solvers share the rank number of the one above (ties chain down a run of tied solvers) and every member
+of a tie group gets the label ``"<rank>="``, e.g. ranks 1, 2=, 2=, 4. Solvers without completed episodes
+share one tie group after the others.
+
+**Probability of improvement.** P(X > Y) = mean over common scenarios of [m_s(X) > m_s(Y)] + ½[m_s(X) =
+m_s(Y)], with its paired bootstrap CI; NaN on the diagonal and for pairs without common scenarios.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter, defaultdict
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from leaderboard.ranking.model import COLUMNS, Comparison, Exclusion, Improvement, Ranking, SolverStats
+from leaderboard.ranking.selection import latest, select_group
+from leaderboard.ranking.statistics import (
+    bootstrap_ci,
+    bootstrap_weights,
+    check_confidence,
+    mean_std,
+    wilson_interval,
+)
+from leaderboard.records import EpisodeRow
+
+__all__ = [
+    "BOOTSTRAP_SEED",
+    "COLUMNS",
+    "DEFAULT_BOOTSTRAP",
+    "Comparison",
+    "Exclusion",
+    "Improvement",
+    "Ranking",
+    "SolverStats",
+    "bootstrap_weights",
+    "mean_std",
+    "rank",
+    "wilson_interval",
+]
+
+#: Seed of the bootstrap Generator: fixed so that a report is reproducible from its rows.
+BOOTSTRAP_SEED = 20220401
+#: Number of bootstrap replicates by default.
+DEFAULT_BOOTSTRAP = 10_000
+
+
+# ---------------------------------------------------------------------------------------------------------
+# per-solver figures
+
+
+def _metric(row: EpisodeRow, name: str, fault_penalty: float = 0.0) -> float:
+    """A metric of a scored row as float (NaN when absent or not a number), the fault penalty applied."""
+    try:
+        value = float(row.metrics.get(name, math.nan))
+    except (TypeError, ValueError):
+        return math.nan
+    if row.fault is not None and name in _PENALIZED:
+        value -= fault_penalty
+    return value
+
+
+_PENALIZED = ("return", "discounted_return")
+
+
+def _per_scenario_means(
+    rows: Sequence[EpisodeRow], scenarios: Sequence[int], fault_penalty: float
+) -> np.ndarray:
+    """m_s: the mean return of the scored episodes of each scenario (NaN where there is none)."""
+    sums, counts = Counter(), Counter()
+    for row in rows:
+        value = _metric(row, "return", fault_penalty)
+        if row.scored and math.isfinite(value):
+            sums[row.key.scenario_index] += value
+            counts[row.key.scenario_index] += 1
+    return np.array([sums[s] / counts[s] if counts[s] else math.nan for s in scenarios])
+
+
+@dataclass
+class _Figures:
+    """Unranked figures of one solver (before rank, ties and comparisons are known)."""
+
+    solver: str
+    rows: list[EpisodeRow]
+    per_scenario: np.ndarray
+    return_ci: tuple[float, float] = (math.nan, math.nan)
+
+    @property
+    def scored(self) -> list[EpisodeRow]:
+        return [r for r in self.rows if r.scored]
+
+    @property
+    def has_data(self) -> bool:
+        return bool(np.isfinite(self.per_scenario).any())
+
+    @property
+    def return_mean(self) -> float:
+        return float(np.nanmean(self.per_scenario)) if self.has_data else math.nan
+
+
+def _per_decision(rows: Sequence[EpisodeRow], name: str) -> float:
+    """Σ (episode mean of ``name`` × steps) / Σ steps over ``rows``: the mean per decision."""
+    total = steps = 0.0
+    for row in rows:
+        mean, n = _metric(row, name), _metric(row, "steps")
+        if math.isfinite(mean) and math.isfinite(n) and n > 0:
+            total += mean * n
+            steps += n
+    return total / steps if steps else math.nan
+
+
+def _largest_decision(rows: Sequence[EpisodeRow]) -> float:
+    peaks = [p for r in rows if math.isfinite(p := _metric(r, "max_decision_seconds"))]
+    return max(peaks) if peaks else math.nan
+
+
+def _stats(
+    figures: _Figures,
+    rank: int,
+    label: str,
+    tied: bool,
+    diff: Comparison | None,
+    confidence: float,
+    fault_penalty: float,
+) -> SolverStats:
+    scored = figures.scored
+    metric = {name: [_metric(r, name, fault_penalty) for r in scored] for name in _EPISODE_METRICS}
+    leaks = [v for v in metric["leaked"] if math.isfinite(v)]
+    leaked = sum(1 for v in leaks if v >= 0.5)
+    faults = Counter(r.fault for r in figures.rows if not r.ok)
+    return SolverStats(
+        solver=figures.solver,
+        rank=rank,
+        rank_label=label,
+        tied=tied,
+        episodes=len(figures.rows),
+        completed=sum(1 for r in figures.rows if r.ok),
+        scored=len(scored),
+        scenarios=int(np.isfinite(figures.per_scenario).sum()),
+        faults=dict(sorted(faults.items())),
+        return_mean=figures.return_mean,
+        return_ci=figures.return_ci,
+        return_std=mean_std(metric["return"])[1],
+        discounted_return_mean=mean_std(metric["discounted_return"])[0],
+        discounted_return_std=mean_std(metric["discounted_return"])[1],
+        leaked_episodes=leaked,
+        leak_fraction=leaked / len(leaks) if leaks else math.nan,
+        leak_ci=wilson_interval(leaked, len(leaks), confidence),
+        trap_efficiency_mean=mean_std(metric["trap_efficiency"])[0],
+        trap_efficiency_std=mean_std(metric["trap_efficiency"])[1],
+        observations_mean=mean_std(metric["observations"])[0],
+        observations_std=mean_std(metric["observations"])[1],
+        observe_actions_mean=mean_std(metric["observe_actions"])[0],
+        steps_mean=mean_std(metric["steps"])[0],
+        mean_decision_seconds=_per_decision(scored, "mean_decision_seconds"),
+        max_decision_seconds=_largest_decision(scored),
+        mean_decision_cpu_seconds=_per_decision(scored, "mean_decision_cpu_seconds"),
+        diff_to_above=diff,
+        solver_names=tuple(sorted({r.solver_name for r in figures.rows})),
+        versions=tuple(sorted({r.solver_version for r in figures.rows})),
+        distributions=tuple(sorted({r.distribution for r in figures.rows})),
+    )
+
+
+_EPISODE_METRICS = (
+    "return",
+    "discounted_return",
+    "leaked",
+    "trap_efficiency",
+    "observations",
+    "observe_actions",
+    "steps",
+)
+
+
+# ---------------------------------------------------------------------------------------------------------
+# paired comparisons
+
+
+def _paired(upper: np.ndarray, lower: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per-scenario difference upper − lower and win indicator (1, ½, 0); NaN off the common scenarios."""
+    diff = upper - lower
+    wins = np.where(diff > 0, 1.0, np.where(diff < 0, 0.0, 0.5))
+    wins[~np.isfinite(diff)] = math.nan
+    return diff, wins
+
+
+def _comparison_vectors(order: Sequence[_Figures]) -> tuple[np.ndarray, list[tuple[str, int, int]]]:
+    """Columns to bootstrap: each solver's m_s, the difference of each neighbour pair, each pair's wins."""
+    columns, labels = [], []
+    for i, figures in enumerate(order):
+        columns.append(figures.per_scenario)
+        labels.append(("mean", i, i))
+    for i in range(1, len(order)):
+        columns.append(_paired(order[i - 1].per_scenario, order[i].per_scenario)[0])
+        labels.append(("diff", i - 1, i))
+    for i, j in ((i, j) for i in range(len(order)) for j in range(len(order)) if i != j):
+        columns.append(_paired(order[i].per_scenario, order[j].per_scenario)[1])
+        labels.append(("wins", i, j))
+    return np.column_stack(columns), labels
+
+
+def _improvement(order: Sequence[_Figures], vectors: np.ndarray, ci: np.ndarray, labels) -> Improvement:
+    n = len(order)
+    p = np.full((n, n), math.nan)
+    low, high = p.copy(), p.copy()
+    common = np.zeros((n, n), dtype=int)
+    for k, (kind, i, j) in enumerate(labels):
+        if kind != "wins":
+            continue
+        defined = np.isfinite(vectors[:, k])
+        common[i, j] = int(defined.sum())
+        if common[i, j]:
+            p[i, j] = float(vectors[defined, k].mean())
+        low[i, j], high[i, j] = ci[0, k], ci[1, k]
+    return Improvement(
+        solvers=tuple(f.solver for f in order),
+        probability=_matrix(p),
+        ci_low=_matrix(low),
+        ci_high=_matrix(high),
+        scenarios=tuple(tuple(int(v) for v in row) for row in common),
+    )
+
+
+def _matrix(a: np.ndarray) -> tuple[tuple[float, ...], ...]:
+    return tuple(tuple(float(v) for v in row) for row in a)
+
+
+def _neighbour_comparisons(order, vectors, ci, labels) -> dict[int, Comparison]:
+    out = {}
+    for k, (kind, i, j) in enumerate(labels):
+        if kind != "diff":
+            continue
+        defined = np.isfinite(vectors[:, k])
+        out[j] = Comparison(
+            upper=order[i].solver,
+            lower=order[j].solver,
+            mean=float(vectors[defined, k].mean()) if defined.any() else math.nan,
+            ci_low=float(ci[0, k]),
+            ci_high=float(ci[1, k]),
+            scenarios=int(defined.sum()),
+        )
+    return out
+
+
+def _ranks(order: Sequence[_Figures], diffs: dict[int, Comparison]) -> list[tuple[int, str, bool]]:
+    """(rank, label, tied with the one above) per position; see "Rank and ties" in the module docstring."""
+    tied = [False] * len(order)
+    for i in range(1, len(order)):
+        if order[i].has_data:
+            tied[i] = not diffs[i].significant
+        else:  # no data: tied only with other solvers without data
+            tied[i] = not order[i - 1].has_data
+    ranks: list[int] = []
+    for i in range(len(order)):
+        ranks.append(ranks[-1] if tied[i] else i + 1)
+    sizes = Counter(ranks)
+    return [(r, f"{r}=" if sizes[r] > 1 else str(r), t) for r, t in zip(ranks, tied, strict=True)]
+
+
+# ---------------------------------------------------------------------------------------------------------
+# entry point
+
+
+def rank(
+    rows: Iterable[EpisodeRow],
+    scenario_set: str | None = None,
+    *,
+    scenario_set_hash: str | None = None,
+    n_bootstrap: int = DEFAULT_BOOTSTRAP,
+    confidence: float = 0.95,
+    seed: int = BOOTSTRAP_SEED,
+    fault_penalty: float = 0.0,
+    public_set: bool | None = None,
+    secret_status: str = "",
+) -> Ranking:
+    """Rank the solvers of one compatible group of ``rows`` (see the module docstring).
+
+    ``scenario_set``: the set id to rank (default: the set of the most recently finished row);
+    ``scenario_set_hash``: rank only rows of this content hash of the set (default: the hash of the most
+    recent group of the set);
+    ``n_bootstrap``: replicates B >= 2; ``confidence``: level of every interval, in (0, 1);
+    ``seed``: seed of the bootstrap Generator; ``fault_penalty``: subtracted from the return of every
+    episode a solver fault ended (finite, >= 0); ``public_set`` and ``secret_status`` are carried into
+    the report (what kind of set was ranked, and whether the store's seed secret is still private).
+    """
+    if not (isinstance(fault_penalty, int | float) and math.isfinite(fault_penalty) and fault_penalty >= 0):
+        raise ValueError(f"fault_penalty: expected a finite number >= 0, got {fault_penalty!r}")
+    if not isinstance(n_bootstrap, int) or n_bootstrap < 2:
+        raise ValueError(f"n_bootstrap: expected an integer >= 2, got {n_bootstrap!r}")
+    check_confidence(confidence)
+    (name, set_hash, config_hash), group, excluded = select_group(list(rows), scenario_set, scenario_set_hash)
+    # a canonical order of the rows makes every float sum, hence the report, independent of input order
+    group = sorted(group, key=lambda r: (r.key.solver, r.key.scenario_index, r.key.repetition, r.finished_at))
+    scenarios = sorted({r.key.scenario_index for r in group})
+    by_solver: dict[str, list[EpisodeRow]] = defaultdict(list)
+    for row in group:
+        by_solver[row.key.solver].append(row)
+    figures = [
+        _Figures(s, rs, _per_scenario_means(rs, scenarios, fault_penalty)) for s, rs in by_solver.items()
+    ]
+    with_data = sorted((f for f in figures if f.has_data), key=lambda f: (-f.return_mean, f.solver))
+    order = with_data + sorted((f for f in figures if not f.has_data), key=lambda f: f.solver)
+
+    weights = bootstrap_weights(len(scenarios), n_bootstrap, np.random.default_rng(seed))
+    vectors, labels = _comparison_vectors(order)
+    ci = bootstrap_ci(weights, vectors, confidence)
+    for k, (kind, i, _) in enumerate(labels):
+        if kind == "mean":
+            order[i].return_ci = (float(ci[0, k]), float(ci[1, k]))
+    diffs = _neighbour_comparisons(order, vectors, ci, labels)
+    entries = tuple(
+        _stats(f, r, label, tied, diffs.get(i), confidence, fault_penalty)
+        for i, (f, (r, label, tied)) in enumerate(zip(order, _ranks(order, diffs), strict=True))
+    )
+    newest = latest(group)
+    return Ranking(
+        scenario_set=name,
+        scenario_set_hash=set_hash,
+        config_hash=config_hash,
+        n_scenarios=len(scenarios),
+        n_rows=len(group),
+        entries=entries,
+        improvement=_improvement(order, vectors, ci, labels),
+        excluded=tuple(excluded),
+        confidence=float(confidence),
+        n_bootstrap=n_bootstrap,
+        bootstrap_seed=seed,
+        latest_finished_at=newest.finished_at,
+        pomdp_config=dict(newest.pomdp_config),
+        fault_penalty=float(fault_penalty),
+        public_set=public_set,
+        secret_status=secret_status,
+    )
