@@ -23,9 +23,8 @@ from typing import Any
 
 import numpy as np
 from ccsbench_core.agent import Agent, Budget, Parameter
+from ccsbench_core.planning import leak_alarm, update_cpu_cap
 from ccsbench_core.pomdp import POMDP
-
-from ccsbench_baselines.random_policy import leak_fired
 
 PARAMETERS: dict[str, Parameter] = {
     "drill_location": Parameter(float, 0.5, "where to drill the injector", low=0.0, high=1.0),
@@ -64,14 +63,11 @@ class FixedScheduleAgent(Agent):
         self.stop = Stop()
         self.observe_every = int(params["observe_every"])
         self.safety_samples = int(params["safety_samples"])
-        cpu = float(params["belief_cpu_seconds"])
-        if budget.cpu_seconds is not None:
-            cpu = min(cpu, float(budget.cpu_seconds))
         self.filter = SIRFilter(
             pomdp,
             n_particles=int(params["belief_particles"]),
             samples_per_iteration=int(params["samples_per_iteration"]),
-            max_cpu_seconds=cpu,
+            max_cpu_seconds=update_cpu_cap(float(params["belief_cpu_seconds"]), budget.cpu_seconds),
         )
         self.belief = self.filter.initial_belief(rng)
         self.decisions = 0
@@ -94,7 +90,7 @@ class FixedScheduleAgent(Agent):
         return self._decide(self.stop, "no safe rate")
 
     def observe(self, action: Hashable, observation: Hashable) -> None:
-        self.leak_seen = self.leak_seen or leak_fired(observation)
+        self.leak_seen = self.leak_seen or leak_alarm(observation)
         self.belief = self.filter.update(self.belief, action, observation, self.rng)
 
     def _decide(self, action: Hashable, reason: str) -> Hashable:

@@ -7,9 +7,9 @@ model on every action it takes, s̃ <- gen(s̃, a) (observation and reward ignor
 
     a ~ Uniform(belief_actions([s̃])).
 
-This works for any POMDP whose legality is observable. On problems with leak sensors (CCS
-observations with ``leak_left`` / ``leak_right``) it plays ``Stop()`` once a sensor has fired, as in
-the paper's experiment.
+This works for any POMDP whose legality is observable. On problems with leak sensors (observations
+that raise :func:`ccsbench_core.planning.leak_alarm`) it plays ``Stop()`` once a sensor has fired,
+as in the paper's experiment.
 """
 
 from __future__ import annotations
@@ -19,18 +19,12 @@ from typing import Any
 
 import numpy as np
 from ccsbench_core.agent import Agent, Budget, Parameter
+from ccsbench_core.planning import leak_alarm
 from ccsbench_core.pomdp import POMDP
 
 PARAMETERS: dict[str, Parameter] = {
     "stop_on_leak": Parameter(bool, True, "play Stop once a leak sensor has fired"),
 }
-
-
-def leak_fired(observation: Hashable) -> bool:
-    """True for an observation whose left or right leak sensor is on (False for other problems)."""
-    return bool(
-        getattr(observation, "leak_left", False) or getattr(observation, "leak_right", False)
-    )
 
 
 def stop_action(legal: tuple[Hashable, ...] | list[Hashable]) -> Hashable | None:
@@ -66,7 +60,7 @@ class RandomAgent(Agent):
 
     def observe(self, action: Hashable, observation: Hashable) -> None:
         self.shadow = self.pomdp.gen(self.shadow, action, self.rng).next_state
-        self.leak_seen = self.leak_seen or leak_fired(observation)
+        self.leak_seen = self.leak_seen or leak_alarm(observation)
 
     @property
     def info(self) -> dict[str, Any]:

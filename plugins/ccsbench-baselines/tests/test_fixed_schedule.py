@@ -8,11 +8,11 @@ from ccsbench_core.agent import Budget
 from ccsbench_core.beliefs import ParticleBelief
 from ccsbench_core.ccs import Drill, Inject, Observe, SpillpointPOMDP, Stop
 from ccsbench_core.models import Tiger
+from ccsbench_core.planning import leak_alarm
 from ccsbench_core.simulate import simulate
 from ccsbench_core.testing import CCS_LEAKY_REALIZATIONS
 
 from ccsbench_baselines.plugin import FIXED_SCHEDULE
-from ccsbench_baselines.random_policy import leak_fired
 
 SMALL = {"belief_particles": 40, "samples_per_iteration": 40}
 
@@ -79,7 +79,7 @@ def test_stops_after_a_leak():
     agent = _agent(pomdp)
     s1 = _after_drill(pomdp, agent, truth)
     step = pomdp.gen(s1, Inject(0.07), np.random.default_rng(0))
-    assert leak_fired(step.observation)
+    assert leak_alarm(step.observation)
     agent.observe(Inject(0.07), step.observation)
     assert agent.act() == Stop()
     assert agent.info["reason"] == "leak"

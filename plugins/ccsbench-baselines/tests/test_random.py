@@ -9,12 +9,13 @@ import pytest
 from ccsbench_core.agent import Budget
 from ccsbench_core.ccs import Drill, Inject, Observe, SpillpointPOMDP, Stop
 from ccsbench_core.models import Tiger
+from ccsbench_core.planning import leak_alarm
 from ccsbench_core.plugins import discover
 from ccsbench_core.simulate import simulate
 from ccsbench_core.testing import CCS_LEAKY_REALIZATIONS
 
 from ccsbench_baselines.plugin import RANDOM
-from ccsbench_baselines.random_policy import RandomAgent, leak_fired
+from ccsbench_baselines.random_policy import RandomAgent
 
 
 def _agent(pomdp, seed=0, **overrides):
@@ -54,7 +55,7 @@ def test_stops_once_a_leak_sensor_fires():
     leaks = 0
     for seed in range(12):
         ep = simulate(pomdp, _agent(pomdp, seed), truth, np.random.default_rng(seed))
-        alarms = [t for t, o in enumerate(ep.observations) if leak_fired(o)]
+        alarms = [t for t, o in enumerate(ep.observations) if leak_alarm(o)]
         if alarms:
             leaks += 1
             assert ep.actions[alarms[0] + 1 :] == (Stop(),)
@@ -68,7 +69,7 @@ def test_can_keep_going_after_a_leak():
     for seed in range(12):
         agent = _agent(pomdp, seed, stop_on_leak=False)
         ep = simulate(pomdp, agent, truth, np.random.default_rng(seed))
-        alarms = [t for t, o in enumerate(ep.observations) if leak_fired(o)]
+        alarms = [t for t, o in enumerate(ep.observations) if leak_alarm(o)]
         if alarms and ep.actions[alarms[0] + 1 :] != (Stop(),):
             continued += 1
     assert continued > 0
