@@ -48,6 +48,7 @@ from typing import Any
 
 import numpy as np
 from ccsbench_core.agent import Agent, Budget, Parameter
+from ccsbench_core.planning import leak_alarm, update_cpu_cap
 from ccsbench_core.pomdp import POMDP
 
 from ccsbench_chance.program import FORMS, InjectionProgram, ProgramResult, cvar_safe_volume
@@ -92,11 +93,6 @@ _ZERO_CAPACITY = 1e-12
 _OVERFLOW_VOLUME = 1e6
 
 
-def leak_fired(observation: Hashable) -> bool:
-    """True when a leak sensor of a CCS observation is on."""
-    return bool(getattr(observation, "leak_left", False) or getattr(observation, "leak_right", False))
-
-
 class ChanceConstrainedAgent(Agent):
     """The chance-constrained convex injection planner; see the module docstring."""
 
@@ -120,17 +116,15 @@ class ChanceConstrainedAgent(Agent):
         self.risk_budget = float(params["eps"])
         self._step_risk = 0.0  # belief probability that the pending Inject leaks
         self.rate_tolerance = float(params["rate_tolerance"])
-        share = float(params["belief_share"])
-        belief_cpu = float(params["belief_cpu_seconds"])
-        self.planning_cpu: float | None = None
-        if budget.cpu_seconds is not None:
-            belief_cpu = min(belief_cpu, share * float(budget.cpu_seconds))
-            self.planning_cpu = float(budget.cpu_seconds)
+        # A decision's CPU budget: the SIR update may use belief_share of it, planning what the update left.
+        self.planning_cpu: float | None = None if budget.cpu_seconds is None else float(budget.cpu_seconds)
         self.filter = SIRFilter(
             pomdp,
             n_particles=int(params["belief_particles"]),
             samples_per_iteration=int(params["samples_per_iteration"]),
-            max_cpu_seconds=belief_cpu,
+            max_cpu_seconds=update_cpu_cap(
+                float(params["belief_cpu_seconds"]), budget.cpu_seconds, float(params["belief_share"])
+            ),
         )
         self.program = InjectionProgram(
             n=int(params["belief_particles"]),
@@ -177,7 +171,7 @@ class ChanceConstrainedAgent(Agent):
         return action
 
     def observe(self, action: Hashable, observation: Hashable) -> None:
-        self.leak_seen = self.leak_seen or leak_fired(observation)
+        self.leak_seen = self.leak_seen or leak_alarm(observation)
         self.drilled = self.drilled or isinstance(action, self._Drill)
         if isinstance(action, self._Inject) and not self.leak_seen and self.risk_allocation == "episode":
             # P(leak ever) = δ + (1 - δ)·P(leak later | no leak now) <= ε  =>  ε' = (ε - δ) / (1 - δ)
