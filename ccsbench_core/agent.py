@@ -43,6 +43,25 @@ class Budget:
         ):
             raise ValueError(f"cpu_seconds: expected a number > 0 or None, got {self.cpu_seconds!r}")
 
+    def to_dict(self) -> dict[str, int | float]:
+        """The limits that are set, as JSON (what a stored episode records and the agent process gets)."""
+        return {
+            k: v
+            for k, v in (("tree_queries", self.tree_queries), ("cpu_seconds", self.cpu_seconds))
+            if v is not None
+        }
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any] | None) -> Budget:
+        """The inverse of :meth:`to_dict` (validated; unknown keys are a ValueError)."""
+        data = dict(data or {})
+        unknown = sorted(set(data) - {"tree_queries", "cpu_seconds"})
+        if unknown:
+            raise ValueError(
+                f"budget: unknown limit(s) {', '.join(unknown)} (known: tree_queries, cpu_seconds)"
+            )
+        return cls(**data)
+
 
 class Agent(ABC):
     """One episode's decision maker."""

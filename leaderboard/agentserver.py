@@ -315,7 +315,7 @@ def _build_agent(setup: dict[str, Any]) -> Any:
         raise
     pomdp = SpillpointPOMDP(CCSConfig.preset(setup["config_name"]))
     rng = np.random.default_rng(int(setup["seed"]))  # as EpisodeSeeds.agent_rng: the integer, nothing else
-    return spec.build(pomdp, setup["overrides"], Budget(**setup["budget"]), rng)
+    return spec.build(pomdp, setup["overrides"], Budget.from_dict(setup["budget"]), rng)
 
 
 def _error_kind(error: BaseException, default: str) -> str:

@@ -100,7 +100,7 @@ def _options(args: argparse.Namespace) -> runner.RunOptions:
     budget = Budget(tree_queries=args.tree_queries, cpu_seconds=args.cpu_seconds)
     return runner.RunOptions(
         repetitions=args.repetitions,
-        budget={k: v for k, v in vars(budget).items() if v is not None},
+        budget=budget.to_dict(),
         deadline_seconds=args.deadline,
         memory_mb=args.memory_mb,
         workers=args.workers,

@@ -710,7 +710,7 @@ def play(
     spec = (registry or discover()).spec(name)
     # the agent plans on its own POMDP instance, as in the leaderboard's agent process
     agent_pomdp = SpillpointPOMDP(scenario_set.config)
-    agent = spec.build(agent_pomdp, overrides, Budget(**dict(budget or {})), agent_rng)
+    agent = spec.build(agent_pomdp, overrides, Budget.from_dict(budget), agent_rng)
     recorder = BeliefRecorder(agent, pomdp)
     r = scenario_set.realizations[scenario]
     truth = pomdp.state_from_realization(r.lobe, r.center, r.elev, r.porosity)
@@ -759,8 +759,7 @@ def _frame_beliefs(
 def _budget(args: argparse.Namespace) -> dict[str, Any]:
     from ccsbench_core.agent import Budget
 
-    budget = Budget(tree_queries=args.tree_queries, cpu_seconds=args.cpu_seconds)
-    return {k: v for k, v in vars(budget).items() if v is not None}
+    return Budget(tree_queries=args.tree_queries, cpu_seconds=args.cpu_seconds).to_dict()
 
 
 def _check_out(path: Path, suffixes: tuple[str, ...], option: str) -> None:
