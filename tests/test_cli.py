@@ -6,10 +6,10 @@ import json
 
 import pytest
 
-from leaderboard import cli
 from ccsbench_core.agent import Agent, Parameter, SolverSpec
 from ccsbench_core.plugins import PluginSource, discover, hookimpl
 from ccsbench_core.tables import plain_table
+from leaderboard import cli
 from leaderboard.cli import Subcommand, main, register_subcommand
 
 
