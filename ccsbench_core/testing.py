@@ -175,7 +175,8 @@ def counting_pomdp(pomdp: POMDP) -> tuple[POMDP, _CallCounter]:
         _COUNTING_CLASSES[cls] = sub
     counter = _CallCounter()
     pomdp.__class__ = sub
-    pomdp._conformance_counter = counter
+    # an attribute of the counting instance only (read by the subclass's gen), which POMDP does not declare
+    setattr(pomdp, "_conformance_counter", counter)  # noqa: B010
     return pomdp, counter
 
 

@@ -64,14 +64,16 @@ class BootstrapFilter:
         if not (isinstance(target, int | float) and math.isfinite(target) and target >= 1.0):
             raise ValueError(f"refill_target_ess: expected a finite number >= 1, got {target!r}")
         self.refill_target_ess = float(target)
-        self._replay = isinstance(pomdp, ReplayModel)
+        #: the POMDP as a ReplayModel when it is one (batched prior draws, prior refill), else None
+        self._replay_model: ReplayModel | None = pomdp if isinstance(pomdp, ReplayModel) else None
+        self._replay = self._replay_model is not None
 
     def initial_belief(self, rng: np.random.Generator) -> ParticleBelief:
         """``n_particles`` draws from b0, equally weighted (batched through the prior for a ReplayModel)."""
         rng = _check_rng(rng)
-        if self._replay:
-            theta = self.pomdp.sample_prior_params(rng, self.n_particles)
-            particles = self.pomdp.states_from_params(theta, ())
+        if self._replay_model is not None:
+            theta = self._replay_model.sample_prior_params(rng, self.n_particles)
+            particles = self._replay_model.states_from_params(theta, ())
         else:
             particles = [self.pomdp.initial_state(rng) for _ in range(self.n_particles)]
         return ParticleBelief.uniform(particles, (), {"filter": "bootstrap", "initial": True})
@@ -141,9 +143,9 @@ class BootstrapFilter:
         info: dict[str, Any],
     ) -> list[Hashable]:
         """Particles after depletion: prior refill if possible, else the one-step prediction."""
-        if self._replay:
+        if self._replay_model is not None:
             refilled, refill_info = prior_refill(
-                self.pomdp,
+                self._replay_model,
                 history,
                 self.n_particles,
                 rng,

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Hashable, Sequence
-from typing import Any, NamedTuple
+from typing import Any, NamedTuple, cast
 
 import numpy as np
 
@@ -124,7 +124,7 @@ class SpillpointPOMDP(POMDP[CCSState, Action, CCSObservation]):
             values.append(value)
         if values[3] <= 0:
             raise ValueError(f"porosity: expected a value > 0, got {values[3]}")
-        return CCSState(params=tuple(values))
+        return CCSState(params=(values[0], values[1], values[2], values[3]))
 
     def initial_state(self, rng: np.random.Generator) -> CCSState:
         """s0: θ from the uniform prior, not drilled."""
@@ -150,19 +150,20 @@ class SpillpointPOMDP(POMDP[CCSState, Action, CCSObservation]):
         cls = type(action)
         if state.stopped or (cls is Drill) != (state.x_inj is None) or action not in self._legal_all:
             raise ValueError(f"action: {action!r} is not legal in this state (legal: {self.actions(state)})")
-        if cls is Inject:
+        if type(action) is Inject:
+            assert state.curve is not None  # drilled (checked above), and a drilled state carries its curve
             injected = state.injected + action.rate * self.config.dt
             trapped, exited = state.curve.split(injected, state.params[3])
             next_state = _new_state(
                 CCSState, (state[0], state[1], injected, trapped, exited, False, state[6])
             )
             observation = self._leak_observation(next_state)
-        elif cls is Observe:
+        elif type(action) is Observe:
             next_state = state
             observation = self._leak_observation(state)._replace(
                 sensors=self._sensor_readings(state, action.locations, rng)
             )
-        elif cls is Drill:
+        elif type(action) is Drill:
             curve = self.fill_curve(state.params, action.x)
             next_state = state._replace(x_inj=action.x, curve=curve)
             height = curve.h[self._drill_nodes[action.x]] + self.config.sigma_drill * rng.standard_normal()
@@ -187,6 +188,7 @@ class SpillpointPOMDP(POMDP[CCSState, Action, CCSObservation]):
         """(left, right): 1 on a side once any CO2 has exited there."""
         if state.exited <= 0.0:
             return False, False
+        assert state.curve is not None  # CO2 exits after drilling only, and a drilled state carries its curve
         side = state.curve.exit_side
         return side == spillpoint.LEFT, side == spillpoint.RIGHT
 
@@ -199,6 +201,7 @@ class SpillpointPOMDP(POMDP[CCSState, Action, CCSObservation]):
     def _sensor_readings(
         self, state: CCSState, locations: tuple[float, ...], rng: np.random.Generator
     ) -> tuple[tuple[float, float], ...]:
+        assert state.curve is not None  # sensors are read after drilling only
         top, thickness = state.curve.observe(state.injected, state.params[3], self._points[locations])
         noise = rng.standard_normal((len(locations), 2)).tolist()
         sh, st = self.config.sigma_height, self.config.sigma_thickness
@@ -219,15 +222,16 @@ class SpillpointPOMDP(POMDP[CCSState, Action, CCSObservation]):
         """log Z(o | a, s') (see :meth:`obs_weight`); -inf for an impossible observation."""
         if (observation.leak_left, observation.leak_right) != self.leak_sensors(next_state):
             return -math.inf
-        cls = type(action)
-        if cls is Drill:
+        if type(action) is Drill:
             if observation.drill_height is None:
                 return -math.inf
+            assert next_state.curve is not None  # the state after Drill carries its curve
             mean = next_state.curve.h[self._drill_nodes[action.x]]
             return normal_logpdf(observation.drill_height, mean, self.config.sigma_drill)
-        if cls is Observe:
+        if type(action) is Observe:
             if len(observation.sensors) != len(action.locations):
                 return -math.inf
+            assert next_state.curve is not None  # Observe is legal after drilling only
             top, thickness = next_state.curve.observe(
                 next_state.injected, next_state.params[3], self._points[action.locations]
             )
@@ -257,6 +261,7 @@ class SpillpointPOMDP(POMDP[CCSState, Action, CCSObservation]):
         rho = state.params[3]
         if state.x_inj is None:
             return max(self.fill_curve(state.params, x).capacity(rho) for x in self.config.drill_locations)
+        assert state.curve is not None  # a drilled state carries its curve
         return max(state.curve.capacity(rho) - state.trapped, 0.0)
 
     def max_capacity(self, state: CCSState) -> float:
@@ -318,7 +323,8 @@ class SpillpointPOMDP(POMDP[CCSState, Action, CCSObservation]):
         replay = replay_history(self.config.dt, history)
         states = []
         for row in np.atleast_2d(params):
-            theta = tuple(float(v) for v in row)
+            # a row of params is θ = (lobe, center, elev, porosity) (ReplayModel: shape (n, 4))
+            theta = cast("tuple[float, float, float, float]", tuple(float(v) for v in row))
             state = CCSState(params=theta, stopped=replay.stopped)
             if replay.x_inj is not None:
                 curve = self.fill_curve(theta, replay.x_inj)

@@ -29,5 +29,6 @@ class ScheduleAgent(Agent):
             return Observe(self.config.observation_configurations[0])
         return Inject(max(self.config.injection_rates))
 
-    def observe(self, action: Hashable, observation: CCSObservation) -> None:
+    def observe(self, action: Hashable, observation: Hashable) -> None:
+        assert isinstance(observation, CCSObservation)  # the agent plays the CCS POMDP
         self.leak_seen = self.leak_seen or observation.leak

@@ -46,8 +46,7 @@ def replay_history(dt: float, history: Sequence[tuple[object, CCSObservation]]) 
     replay = HistoryReplay()
     point_index: dict[float, int] = {}
     for action, observation in history:
-        cls = type(action)
-        if cls is Drill:
+        if type(action) is Drill:
             if replay.x_inj is not None:
                 raise ValueError("history: a second Drill action is not legal")
             replay.x_inj = action.x
@@ -56,9 +55,9 @@ def replay_history(dt: float, history: Sequence[tuple[object, CCSObservation]]) 
             replay.drill_height = observation.drill_height
         elif replay.x_inj is None:
             raise ValueError(f"history: {action!r} before Drill is not legal")
-        elif cls is Inject:
+        elif type(action) is Inject:
             replay.injected += action.rate * dt
-        elif cls is Observe:
+        elif type(action) is Observe:
             columns = []
             for loc in action.locations:
                 if loc not in point_index:
@@ -67,7 +66,7 @@ def replay_history(dt: float, history: Sequence[tuple[object, CCSObservation]]) 
                 columns.append(point_index[loc])
             replay._volumes.append(replay.injected)
             replay.observations.append((np.array(columns), observation.sensors))
-        elif cls is Stop:
+        elif type(action) is Stop:
             replay.stopped = True
         replay.leak_checks.append((replay.injected, observation.leak_left, observation.leak_right))
     return replay

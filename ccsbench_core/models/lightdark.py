@@ -26,6 +26,7 @@ from __future__ import annotations
 import math
 from collections.abc import Hashable, Sequence
 from dataclasses import dataclass
+from typing import SupportsInt, cast
 
 import numpy as np
 
@@ -53,7 +54,7 @@ def observation_std(y: np.ndarray | float) -> np.ndarray | float:
     return np.abs(np.asarray(y, dtype=float) - LightDark1D.light) / math.sqrt(2.0) + 0.01
 
 
-def _normal_logpdf(x: np.ndarray, mean: np.ndarray, std: np.ndarray) -> np.ndarray:
+def _normal_logpdf(x: np.ndarray, mean: np.ndarray | float, std: np.ndarray | float) -> np.ndarray:
     """log N(x; mean, std²), elementwise."""
     z = (x - mean) / std
     return -0.5 * z * z - np.log(std) - _LOG_SQRT_2PI
@@ -196,5 +197,6 @@ class LightDark1D(POMDP[LightDarkState, int, float]):
             self._check_action(action)
             if not isinstance(observation, int | float) or not math.isfinite(observation):
                 raise ValueError(f"history: observation {k} must be a finite float, got {observation!r}")
-            checked.append((int(action), float(observation)))
+            # _check_action: action is a member of action_set (ints), so int() accepts it
+            checked.append((int(cast(SupportsInt, action)), float(observation)))
         return checked

@@ -29,22 +29,36 @@ from ccsbench_core import spillpoint
 
 
 class LakeLike(Protocol):
-    """One connected body of CO2: wetted interval [x_left, x_right], contact level, pore area."""
+    """One connected body of CO2: wetted interval [x_left, x_right], contact level, pore area.
 
-    x_left: float
-    x_right: float
-    level: float
-    area: float
-    full: bool
+    Read-only members (properties), so that frozen dataclasses such as
+    :class:`ccsbench_core.spillpoint.Lake` match.
+    """
+
+    @property
+    def x_left(self) -> float: ...
+    @property
+    def x_right(self) -> float: ...
+    @property
+    def level(self) -> float: ...
+    @property
+    def area(self) -> float: ...
+    @property
+    def full(self) -> bool: ...
 
 
 class PlumeLike(Protocol):
-    """The CO2 after a cumulative injection (see :class:`ccsbench_core.spillpoint.Plume`)."""
+    """The CO2 after a cumulative injection (see :class:`ccsbench_core.spillpoint.Plume`); read-only
+    members, like :class:`LakeLike`."""
 
-    trapped: float
-    exited: float
-    leak_side: str | None
-    lakes: Sequence[LakeLike]
+    @property
+    def trapped(self) -> float: ...
+    @property
+    def exited(self) -> float: ...
+    @property
+    def leak_side(self) -> str | None: ...
+    @property
+    def lakes(self) -> Sequence[LakeLike]: ...
 
     def observe(self, x_obs: float) -> tuple[float, float]:
         """(top height, CO2 thickness) at x_obs; (0.0, 0.0) where dry."""

@@ -123,7 +123,9 @@ def property_test(
 def kit_settings(**changes: Any) -> settings:
     """The loaded hypothesis profile with no deadline (the first call of a kernel compiles it) and the
     slow-data health checks off, plus ``changes``."""
-    suppressed = {*settings.default.suppress_health_check, *SUPPRESSED_HEALTH_CHECKS}
+    loaded = settings.default
+    assert loaded is not None  # None only while hypothesis itself is being imported
+    suppressed = {*loaded.suppress_health_check, *SUPPRESSED_HEALTH_CHECKS}
     return settings(deadline=None, suppress_health_check=list(suppressed), **changes)
 
 

@@ -269,7 +269,10 @@ class FillCurve:
         self.exit_side: str = _SIDE[side]
         #: Pore area the injector can fill before any CO2 exits.
         self.pore_capacity = float(self.cum1[-1])
-        self._tables = k.tabulate(x, h, self.n_segments, self.seg_a, self.seg_b, self.top, self.end)
+        #: (offsets, levels, areas, widths, curvatures): the breakpoint tables of ``k.tabulate``
+        self._tables: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray] = k.tabulate(
+            x, h, self.n_segments, self.seg_a, self.seg_b, self.top, self.end
+        )
 
     def capacity(self, porosity: float) -> float:
         """CO2 volume injectable before any exits: ρ × pore capacity."""
@@ -320,12 +323,12 @@ class FillCurve:
         segment, level = self.level(volume, porosity)
         trapped, exited = self.split(volume, porosity)
         full_active = exited > 0 or level <= self.end[segment]
-        lakes = [self._lake(self.seg_a[segment], self.seg_b[segment], level, bool(full_active))]
+        candidates = [self._lake(self.seg_a[segment], self.seg_b[segment], level, bool(full_active))]
         j = int(self.head[segment])
         while j >= 0:
-            lakes.append(self._lake(self.lake_a[j], self.lake_b[j], self.lake_level[j], True))
+            candidates.append(self._lake(self.lake_a[j], self.lake_b[j], self.lake_level[j], True))
             j = int(self.lake_parent[j])
-        lakes = [lake for lake in lakes if lake is not None]
+        lakes = [lake for lake in candidates if lake is not None]
         lakes.sort(key=lambda lake: lake.x_left)
         return Plume(
             trapped=trapped,
@@ -379,7 +382,10 @@ def max_capacity(x: np.ndarray, h: np.ndarray, porosity: float) -> float:
     return max(capacity(x, h, float(p), porosity) for p in peaks)
 
 
-def _batch_args(x, H, x_inj, porosities):
+def _batch_args(
+    x: np.ndarray, H: np.ndarray, x_inj: float | np.ndarray, porosities: float | np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(x, H as 2-D, x_inj and porosities as one float64 value per row), checked."""
     x, H = validate_surface(x, H)
     H = np.atleast_2d(H)
     n = H.shape[0]
