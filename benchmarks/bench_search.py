@@ -25,12 +25,13 @@ import time
 import numpy as np
 import pytest
 from ccsbench_pomcpow import POMCPOW, POMCPOWConfig
-from ccsbench_pomcpow.estimators import capacity_estimator, rollout_estimator
+from ccsbench_pomcpow.estimators import rollout_estimator
 
 from ccsbench_core.beliefs import SIRFilter
 from ccsbench_core.ccs import Drill, SpillpointPOMDP
 from ccsbench_core.models import Tiger
 from ccsbench_core.models.tiger import STATES
+from ccsbench_core.planning import capacity_estimator
 
 TRUTH = (0.15, 0.3, 0.25, 1.0)
 TIGER_SIMS = 5000
