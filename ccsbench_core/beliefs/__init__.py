@@ -21,6 +21,7 @@ from ccsbench_core.beliefs.particles import (
 )
 from ccsbench_core.beliefs.recovery import prior_refill
 from ccsbench_core.beliefs.sir import SIRFilter
+from ccsbench_core.beliefs.smc import SMCPosterior
 from ccsbench_core.beliefs.updater import BeliefUpdater, sir_or_bootstrap
 
 __all__ = [
@@ -28,6 +29,7 @@ __all__ = [
     "BootstrapFilter",
     "ParticleBelief",
     "SIRFilter",
+    "SMCPosterior",
     "WeightedGaussianKDE",
     "effective_sample_size",
     "low_variance_resample",
