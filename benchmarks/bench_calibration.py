@@ -278,8 +278,12 @@ def markdown(summary: dict[str, Any]) -> str:
     for name, c in summary["cpu"].items():
         lines.append(f"| {name} | {c['updates']} | {c['median']:.3f} | {c['p99']:.3f} | {c['max']:.3f} |")
     ref = summary["reference"]
+    n = next(iter(summary["calibration"].values()))["cases"]
+    se = ", ".join(f"{round(100 * p)}%: {math.sqrt(p * (1 - p) / n):.3f}" for p in LEVELS)
     lines += [
         "",
+        f"Binomial standard error of a coverage over {n} independent cases: {se} (the time points of "
+        "one history are correlated, so the true errors are larger).",
         f"Reference: {ref['usable_cases']} of {ref['cases']} cases with ESS >= {ref['min_ess']:g} "
         f"(ESS median {ref['ess_median']:.0f}, min {ref['ess_min']:.1f}).",
     ]
