@@ -13,6 +13,8 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from ccsbench_core.ccs import SpillpointPOMDP
+from ccsbench_core.ccs.policies import omniscient_returns
 from ccsbench_core.episode import parse_secret
 from ccsbench_core.plugins import Registry
 from ccsbench_core.scenarios import ScenarioSet, resolve
@@ -212,8 +214,10 @@ def run_leaderboard(args: argparse.Namespace) -> int:
         secret_status = store.secret_status
     if not rows:
         raise ValueError(f"--db: no stored episodes of {scenario_set.id} for the selected solvers")
+    pomdp = SpillpointPOMDP(scenario_set.config)
     result = ranking.rank(
         rows,
+        bounds=omniscient_returns(pomdp, scenario_set.realizations),
         scenario_set=scenario_set.id,
         scenario_set_hash=scenario_set.hash,
         fault_penalty=args.fault_penalty,

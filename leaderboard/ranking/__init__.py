@@ -52,6 +52,7 @@ m_s(Y)], with its paired bootstrap CI; NaN on the diagonal and for pairs without
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections import Counter, defaultdict
 from collections.abc import Iterable, Sequence
@@ -319,6 +320,7 @@ def rank(
     fault_penalty: float = 0.0,
     public_set: bool | None = None,
     secret_status: str = "",
+    bounds: Sequence[float] | None = None,
 ) -> Ranking:
     """Rank the solvers of one compatible group of ``rows`` (see the module docstring).
 
@@ -328,7 +330,9 @@ def rank(
     ``n_bootstrap``: replicates B >= 2; ``confidence``: level of every interval, in (0, 1);
     ``seed``: seed of the bootstrap Generator; ``fault_penalty``: subtracted from the return of every
     episode a solver fault ended (finite, >= 0); ``public_set`` and ``secret_status`` are carried into
-    the report (what kind of set was ranked, and whether the store's seed secret is still private).
+    the report (what kind of set was ranked, and whether the store's seed secret is still private);
+    ``bounds``: the omniscient reference return of each scenario index of the set (optional), the ceiling
+    that every solver's return is also reported against (over the scenarios where it has data).
     """
     if not (isinstance(fault_penalty, int | float) and math.isfinite(fault_penalty) and fault_penalty >= 0):
         raise ValueError(f"fault_penalty: expected a finite number >= 0, got {fault_penalty!r}")
@@ -355,8 +359,9 @@ def rank(
         if kind == "mean":
             order[i].return_ci = (float(ci[0, k]), float(ci[1, k]))
     diffs = _neighbour_comparisons(order, vectors, ci, labels)
+    bound = np.array([bounds[s] for s in scenarios], dtype=float) if bounds is not None else None
     entries = tuple(
-        _stats(f, r, label, tied, diffs.get(i), confidence, fault_penalty)
+        _with_bound(_stats(f, r, label, tied, diffs.get(i), confidence, fault_penalty), f, bound)
         for i, (f, (r, label, tied)) in enumerate(zip(order, _ranks(order, diffs), strict=True))
     )
     newest = latest(group)
@@ -377,4 +382,15 @@ def rank(
         fault_penalty=float(fault_penalty),
         public_set=public_set,
         secret_status=secret_status,
+        omniscient_bound=float(np.mean(bound)) if bound is not None else math.nan,
     )
+
+
+def _with_bound(entry: SolverStats, figures: _Figures, bound: np.ndarray | None) -> SolverStats:
+    """The entry with its return as a fraction of the omniscient bound over the scenarios it has data on."""
+    if bound is None or not figures.has_data:
+        return entry
+    defined = np.isfinite(figures.per_scenario)
+    ceiling = float(np.mean(bound[defined]))
+    fraction = entry.return_mean / ceiling if ceiling > 0 else math.nan
+    return dataclasses.replace(entry, return_fraction_of_bound=fraction)

@@ -30,6 +30,7 @@ COLUMNS: tuple[str, ...] = (
     "return_ci_low",
     "return_ci_high",
     "return_std",
+    "return_fraction_of_bound",
     "diff_to_above_mean",
     "diff_to_above_ci_low",
     "diff_to_above_ci_high",
@@ -102,6 +103,7 @@ class SolverStats:
     diff_to_above: Comparison | None
     scored: int = 0  # completed episodes plus those a solver fault ended
     mean_decision_cpu_seconds: float = math.nan
+    return_fraction_of_bound: float = math.nan  # return_mean / the omniscient bound on the same scenarios
     solver_names: tuple[str, ...] = ()
     versions: tuple[str, ...] = ()
     distributions: tuple[str, ...] = ()
@@ -147,6 +149,7 @@ class SolverStats:
             "return_ci_low": self.return_ci[0],
             "return_ci_high": self.return_ci[1],
             "return_std": self.return_std,
+            "return_fraction_of_bound": self.return_fraction_of_bound,
             "diff_to_above_mean": diff.mean if diff else nan,
             "diff_to_above_ci_low": diff.ci_low if diff else nan,
             "diff_to_above_ci_high": diff.ci_high if diff else nan,
@@ -244,6 +247,7 @@ class Ranking:
     fault_penalty: float = 0.0
     public_set: bool | None = None  # True: a registered set whose realizations are published
     secret_status: str = ""  # how the store's seed secret came about, and whether it was revealed
+    omniscient_bound: float = math.nan  # mean return of the omniscient reference policy over the scenarios
 
     def selects(self, row: EpisodeRow) -> bool:
         """True for a row of the ranked group (same scenario set, content hash and config hash)."""
@@ -280,6 +284,7 @@ class Ranking:
             "fault_penalty": self.fault_penalty,
             "public_set": self.public_set,
             "secret_status": self.secret_status,
+            "omniscient_bound": _json_safe(self.omniscient_bound),
         }
 
 

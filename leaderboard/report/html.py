@@ -70,7 +70,7 @@ def _header(names: Sequence[str], solver_column: int | None = 1) -> str:
 def _leaderboard_table(ranking: Ranking) -> str:
     pct = text.level(ranking)
     names = [
-        "Rank", "Solver", "Return", f"{pct} CI", f"Δ to above [{pct} CI]", "Discounted return",
+        "Rank", "Solver", "Return", f"{pct} CI", "Of bound", f"Δ to above [{pct} CI]", "Discounted return",
         "Observations", "Leak fraction", f"Leak {pct} CI", "Trap efficiency", "Decision time",
         "CPU per decision", "Episodes", "Faults",
     ]  # fmt: skip
@@ -81,6 +81,7 @@ def _leaderboard_table(ranking: Ranking) -> str:
                 text.solver_label(e),
                 text.pm(e.return_mean, e.return_std),
                 text.interval(e.return_ci),
+                text.num(e.return_fraction_of_bound),
                 text.diff_to_above(e),
                 text.pm(e.discounted_return_mean, e.discounted_return_std),
                 text.pm(e.observations_mean, e.observations_std),

@@ -108,6 +108,13 @@ def summary_lines(ranking: Ranking) -> list[str]:
         lines.append("A private scenario set: no agent could read its realizations.")
     if ranking.secret_status:
         lines.append(f"Seed secret of the results store: {ranking.secret_status}.")
+    if math.isfinite(ranking.omniscient_bound):
+        lines.append(
+            f"Omniscient bound: {ranking.omniscient_bound:.2f} per episode, the return of the reference "
+            "policy that is given the true realization (drill at the best location, fill to the true "
+            "capacity with the available rates, never observe; not a solver). `Of bound`: the return as a "
+            "fraction of it."
+        )
     return lines
 
 
@@ -230,6 +237,7 @@ def _md_ranking(ranking: Ranking) -> list[str]:
         "Method",
         "Return",
         f"Return {pct} CI",
+        "Of bound",
         f"Δ to above [{pct} CI]",
         "Discounted return",
         "Observations",
@@ -247,6 +255,7 @@ def _md_ranking(ranking: Ranking) -> list[str]:
             f"`{e.solver}`" + (f" {FLAG}" if e.flagged else ""),
             pm(e.return_mean, e.return_std),
             interval(e.return_ci),
+            num(e.return_fraction_of_bound),
             diff_to_above(e),
             pm(e.discounted_return_mean, e.discounted_return_std),
             pm(e.observations_mean, e.observations_std),

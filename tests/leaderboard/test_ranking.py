@@ -461,3 +461,15 @@ def test_to_dict_is_strict_json_with_stable_columns():
         assert set(COLUMNS) <= set(entry)
     assert data["entries"][1]["return_std"] is None  # one episode: no std
     assert data["improvement"]["solvers"] == ["a", "b", "c"]
+
+
+def test_return_as_a_fraction_of_the_omniscient_bound():
+    rows = (
+        rows_for("a", [1.0, 2.0, 3.0]) + rows_for("b", [0.0, 0.0]) + [make_row("b", 2, fault="worker-lost")]
+    )
+    ranking = rank(rows, n_bootstrap=B, bounds=[2.0, 4.0, 6.0])
+    assert ranking.omniscient_bound == 4.0
+    assert ranking.entry("a").return_fraction_of_bound == pytest.approx(2.0 / 4.0)
+    assert ranking.entry("b").return_fraction_of_bound == 0.0  # over its scenarios 0 and 1 (bound 3)
+    assert math.isnan(rank(rows, n_bootstrap=B).entry("a").return_fraction_of_bound)
+    assert ranking.to_dict()["omniscient_bound"] == 4.0
