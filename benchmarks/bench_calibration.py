@@ -122,12 +122,24 @@ def pit(
     return float(w[values < truth].sum() + rng.uniform() * w[values == truth].sum())
 
 
-def summarise(u: np.ndarray, n: int | None) -> dict[str, float]:
-    """Coverage of the central intervals and tail fractions of PIT values ``u`` (n: particles, or None)."""
+def cluster_se(x: np.ndarray, groups: np.ndarray) -> float:
+    """Standard error of mean(x) when the values of one group (history) may be correlated:
+    √(Σ_g (Σ_{i∈g} (x_i - x̄))²) / n (the cluster-robust sandwich estimate)."""
+    resid = np.asarray(x, dtype=float) - np.mean(x)
+    _, inverse = np.unique(groups, return_inverse=True)
+    return float(math.sqrt(np.sum(np.bincount(inverse, weights=resid) ** 2)) / resid.size)
+
+
+def summarise(u: np.ndarray, n: int | None, groups: np.ndarray | None = None) -> dict[str, float]:
+    """Coverage of the central intervals and tail fractions of PIT values ``u`` (n: particles, or None);
+    with ``groups`` (the history of each value) also the cluster-robust standard errors of the coverages."""
     u = np.asarray(u, dtype=float)
     out: dict[str, float] = {"cases": int(u.size)}
     for level in LEVELS:
-        out[f"cov{round(100 * level)}"] = float(np.mean(np.abs(u - 0.5) <= level / 2))
+        inside = np.abs(u - 0.5) <= level / 2
+        out[f"cov{round(100 * level)}"] = float(np.mean(inside))
+        if groups is not None and u.size:
+            out[f"se{round(100 * level)}"] = cluster_se(inside.astype(float), groups)
     out["below1"] = float(np.mean(u < 0.01))
     out["below5"] = float(np.mean(u < 0.05))
     out["below_all"] = float(np.mean(u < 1.0 / (n + 1))) if n else math.nan
@@ -228,9 +240,10 @@ def aggregate(records: list[dict[str, Any]], names: list[str], min_ess: float) -
     out: dict[str, Any] = {"calibration": {}, "cpu": {}}
     for name in names:
         n = records[0][name]["n"]
+        groups = np.array([h for h, r in enumerate(records) for _ in r["points"]])
         for q in QUANTITIES:
             u = [r[name]["pit"][t][q] for r in records for t in r["points"]]
-            out["calibration"][f"{name}|{q}"] = summarise(np.array(u), n)
+            out["calibration"][f"{name}|{q}"] = summarise(np.array(u), n, groups)
         cpu = np.array([c for r in records for c in r[name]["cpu"]])
         out["cpu"][name] = {
             "updates": int(cpu.size),
@@ -254,6 +267,23 @@ def aggregate(records: list[dict[str, Any]], names: list[str], min_ess: float) -
         for name in names[:1]:
             u = np.array([r[name]["pit"][t][q] for r, t in usable])
             out["calibration"][f"{name} (reference cases)|{q}"] = summarise(u, records[0][name]["n"])
+    out["by_policy"] = by_policy(records, names)
+    return out
+
+
+def by_policy(records: list[dict[str, Any]], names: list[str]) -> dict[str, Any]:
+    """Per policy and updater: coverages of all PIT values pooled over the quantities, and CPU per update."""
+    out: dict[str, Any] = {}
+    for policy in dict.fromkeys(r.get("policy", "?") for r in records):
+        rs = [r for r in records if r.get("policy", "?") == policy]
+        for name in names:
+            u = np.array([r[name]["pit"][t][q] for r in rs for t in r["points"] for q in QUANTITIES])
+            cpu = np.array([c for r in rs for c in r[name]["cpu"]])
+            out[f"{policy}|{name}"] = summarise(u, rs[0][name]["n"]) | {
+                "histories": len(rs),
+                "cpu_median": float(np.median(cpu)),
+                "cpu_p99": float(np.percentile(cpu, 99)),
+            }
     return out
 
 
@@ -266,10 +296,25 @@ def markdown(summary: dict[str, Any]) -> str:
     for key, s in summary["calibration"].items():
         name, q = key.split("|")
         below = "—" if math.isnan(s["below_all"]) else f"{s['below_all']:.3f} ({s['nominal_below_all']:.3f})"
-        lines.append(
-            f"| {name} | {q} | {s['cases']} | {s['cov50']:.3f} | {s['cov90']:.3f} | {s['cov98']:.3f} | "
-            f"{s['below1']:.3f} | {s['below5']:.3f} | {below} | {s['ks']:.3f} |"
+        cov = " | ".join(
+            f"{s[f'cov{k}']:.3f}" + (f" ± {s[f'se{k}']:.3f}" if f"se{k}" in s else "") for k in (50, 90, 98)
         )
+        lines.append(
+            f"| {name} | {q} | {s['cases']} | {cov} | {s['below1']:.3f} | {s['below5']:.3f} | {below} | "
+            f"{s['ks']:.3f} |"
+        )
+    if "by_policy" in summary:
+        lines += [
+            "",
+            "| policy | updater | histories | PIT values | 50% | 90% | 98% | CPU median (s) | CPU p99 (s) |",
+            "|---|---|---:|---:|---:|---:|---:|---:|---:|",
+        ]
+        for key, s in summary["by_policy"].items():
+            policy, name = key.split("|")
+            lines.append(
+                f"| {policy} | {name} | {s['histories']} | {s['cases']} | {s['cov50']:.3f} | "
+                f"{s['cov90']:.3f} | {s['cov98']:.3f} | {s['cpu_median']:.3f} | {s['cpu_p99']:.3f} |"
+            )
     lines += [
         "",
         "| updater | updates | CPU median (s) | CPU p99 (s) | CPU max (s) |",
@@ -283,11 +328,21 @@ def markdown(summary: dict[str, Any]) -> str:
     lines += [
         "",
         f"Binomial standard error of a coverage over {n} independent cases: {se} (the time points of "
-        "one history are correlated, so the true errors are larger).",
+        "one history are correlated; the ± in the table are cluster-robust standard errors by history).",
         f"Reference: {ref['usable_cases']} of {ref['cases']} cases with ESS >= {ref['min_ess']:g} "
         f"(ESS median {ref['ess_median']:.0f}, min {ref['ess_min']:.1f}).",
     ]
     return "\n".join(lines)
+
+
+def _int_keys(record: dict[str, Any]) -> dict[str, Any]:
+    """A record read back from JSON: time-point keys as ints again."""
+    for value in record.values():
+        if isinstance(value, dict):
+            for key in ("pit", "ess"):
+                if key in value:
+                    value[key] = {int(t): v for t, v in value[key].items()}
+    return record
 
 
 def machine_info() -> dict[str, Any]:
@@ -311,7 +366,17 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser.add_argument("--updaters", default="smc,sir,bootstrap", help="comma-separated subset")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--json", default=None, help="write the summary and every record here")
+    parser.add_argument("--report", default=None, help="print the tables of a saved --json run and exit")
     args = parser.parse_args(argv)
+    if args.report:
+        with open(args.report) as f:
+            saved = json.load(f)
+        records = [_int_keys(r) for r in saved["records"]]
+        names = list(saved["summary"]["cpu"])
+        summary = aggregate(records, names, saved["summary"]["reference"]["min_ess"])
+        summary["run"] = saved["summary"]["run"]
+        print(markdown(summary))
+        return summary
     pomdp = SpillpointPOMDP()
     factories = {
         "smc": lambda: SMCPosterior(pomdp, n_particles=args.particles),
