@@ -20,7 +20,7 @@ def _document():
 
 def test_registered_sets():
     sets = registered()
-    assert len(sets["paper-v1"]) == 10 and len(sets["dev-v1"]) == 100
+    assert len(sets["paper-v1"]) == 10 and len(sets["dev-v1"]) == 100 and len(sets["test-v1"]) == 200
     assert sets["paper-v1"].config_name == "paper"
     assert sets["paper-v1"].hash == content_hash(sets["paper-v1"].to_dict())
     assert resolve("paper-v1") == sets["paper-v1"]
