@@ -260,13 +260,26 @@ def aggregate(records: list[dict[str, Any]], names: list[str], min_ess: float) -
         "ess_min": float(ess_all.min()),
         "min_ess": min_ess,
     }
+    index = {id(r): h for h, r in enumerate(records)}
+    groups = np.array([index[id(r)] for r, _ in usable])
+    out["paired"] = {}
     for q in QUANTITIES:
-        out["calibration"][f"reference|{q}"] = summarise(
-            np.array([r["reference"]["pit"][t][q] for r, t in usable]), None
-        )
+        ref_u = np.array([r["reference"]["pit"][t][q] for r, t in usable])
+        out["calibration"][f"reference|{q}"] = summarise(ref_u, None, groups)
         for name in names[:1]:
             u = np.array([r[name]["pit"][t][q] for r, t in usable])
-            out["calibration"][f"{name} (reference cases)|{q}"] = summarise(u, records[0][name]["n"])
+            out["calibration"][f"{name} (reference cases)|{q}"] = summarise(u, records[0][name]["n"], groups)
+        for name in names:
+            u = np.array([r[name]["pit"][t][q] for r, t in usable])
+            row: dict[str, float] = {
+                "cases": int(u.size),
+                "mean_abs_pit_diff": float(np.mean(np.abs(u - ref_u))),
+            }
+            for level in LEVELS:
+                diff = (np.abs(u - 0.5) <= level / 2).astype(float) - (np.abs(ref_u - 0.5) <= level / 2)
+                row[f"dcov{round(100 * level)}"] = float(np.mean(diff))
+                row[f"se{round(100 * level)}"] = cluster_se(diff, groups) if u.size else math.nan
+            out["paired"][f"{name}|{q}"] = row
     out["by_policy"] = by_policy(records, names)
     return out
 
@@ -303,6 +316,20 @@ def markdown(summary: dict[str, Any]) -> str:
             f"| {name} | {q} | {s['cases']} | {cov} | {s['below1']:.3f} | {s['below5']:.3f} | {below} | "
             f"{s['ks']:.3f} |"
         )
+    if summary.get("paired"):
+        lines += [
+            "",
+            "Paired with the reference on its cases: coverage(updater) - coverage(reference), "
+            "± cluster-robust "
+            "standard error by history, and the mean |u(updater) - u(reference)| of the PIT values.",
+            "",
+            "| updater | quantity | cases | Δ50% | Δ90% | Δ98% | mean abs PIT diff |",
+            "|---|---|---:|---:|---:|---:|---:|",
+        ]
+        for key, s in summary["paired"].items():
+            name, q = key.split("|")
+            d = " | ".join(f"{s[f'dcov{k}']:+.3f} ± {s[f'se{k}']:.3f}" for k in (50, 90, 98))
+            lines.append(f"| {name} | {q} | {s['cases']} | {d} | {s['mean_abs_pit_diff']:.3f} |")
     if "by_policy" in summary:
         lines += [
             "",
