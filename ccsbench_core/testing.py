@@ -42,6 +42,7 @@ from typing import Any
 import numpy as np
 
 from ccsbench_core.agent import Agent, Budget, SolverSpec
+from ccsbench_core.planning import leak_alarm
 from ccsbench_core.plugins import SOLVER_NAME_RE, discover
 from ccsbench_core.pomdp import POMDP
 from ccsbench_core.simulate import Episode, IllegalActionError, simulate
@@ -101,11 +102,6 @@ def _make_ccs() -> POMDP:
     return importlib.import_module("ccsbench_core.ccs").SpillpointPOMDP()
 
 
-def ccs_leak_alarm(observation: Hashable) -> bool:
-    """A CCS observation in which a leak sensor fired."""
-    return bool(getattr(observation, "leak_left", False) or getattr(observation, "leak_right", False))
-
-
 #: Realizations (lobe, center, elev, porosity) inside the paper's prior where the best drill
 #: location stores less than 0.004, below one step at the highest rate (0.07 · Δt = 0.007): any
 #: injection program leaks at once, so leak handling gets exercised.
@@ -134,7 +130,7 @@ def ccs_problem(max_steps: int = 20) -> Problem:
         "ccs",
         _make_ccs,
         max_steps=max_steps,
-        is_alarm=ccs_leak_alarm,
+        is_alarm=leak_alarm,
         alarm_truths=ccs_leaky_truths,
     )
 
@@ -670,7 +666,6 @@ __all__ = [
     "KitOptions",
     "Problem",
     "ProblemUnavailable",
-    "ccs_leak_alarm",
     "ccs_leaky_truths",
     "ccs_problem",
     "conformance_tests",

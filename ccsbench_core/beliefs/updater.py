@@ -10,6 +10,7 @@ import numpy as np
 from ccsbench_core.beliefs.bootstrap import BootstrapFilter
 from ccsbench_core.beliefs.particles import ParticleBelief
 from ccsbench_core.beliefs.sir import SIRFilter
+from ccsbench_core.planning import update_cpu_cap
 from ccsbench_core.pomdp import POMDP, ReplayModel
 
 
@@ -40,9 +41,7 @@ def sir_or_bootstrap(
     """
     if not isinstance(pomdp, ReplayModel):
         return BootstrapFilter(pomdp, n_particles)
-    cap = (
-        max_cpu_seconds if decision_cpu_seconds is None else min(max_cpu_seconds, 0.5 * decision_cpu_seconds)
-    )
+    cap = update_cpu_cap(max_cpu_seconds, decision_cpu_seconds, share=0.5)
     return SIRFilter(
         pomdp, n_particles=n_particles, samples_per_iteration=samples_per_iteration, max_cpu_seconds=cap
     )
