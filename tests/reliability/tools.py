@@ -220,7 +220,48 @@ def environment_workers(main_pid: int) -> list[int]:
 
 def busy(worker: int) -> bool:
     """True while ``worker`` plays an episode: an agent process (supervisor, init, agent) exists below it."""
-    return len(descendants(worker)) >= 4  # fork server + agent supervisor + namespace init + agent
+    return _playing(frozenset(descendants(worker)))
+
+
+def _playing(tree: frozenset[int]) -> bool:
+    return len(tree) >= 4  # fork server + agent supervisor + namespace init + agent
+
+
+def playing_worker(workers, timeout: float, what: str) -> tuple[int, frozenset[int]] | None:
+    """(worker, its process tree) of one of ``workers()`` that plays an episode whose agent has started:
+    :func:`busy` with the same processes at two polls 0.1 s apart (so none of them is a passing step of
+    the agent's start). ``workers()`` returns None once there is nothing left to wait for (the run ended):
+    then None."""
+    seen: dict[int, frozenset[int]] = {}
+
+    def found():
+        candidates = workers()
+        if candidates is None:
+            return "ended"
+        trees = {w: frozenset(descendants(w)) for w in candidates}
+        stable = next((w for w, tree in trees.items() if _playing(tree) and seen.get(w) == tree), None)
+        seen.clear()
+        seen.update(trees)
+        return (stable, trees[stable]) if stable is not None else None
+
+    result = wait_for(found, timeout, what)
+    return None if result == "ended" else result
+
+
+def still_playing(worker: int, tree: frozenset[int]) -> bool:
+    """True while ``worker`` plays the episode it played with the processes ``tree`` (see
+    :func:`playing_worker`): they are all still there (a later episode has an agent of its own)."""
+    return tree <= set(descendants(worker))
+
+
+def wait_until(condition, seconds: float, interval: float = 0.05) -> bool:
+    """Wait ``seconds``, or less if ``condition()`` holds first; returns whether it held."""
+    deadline = time.monotonic() + seconds
+    while time.monotonic() < deadline:
+        if condition():
+            return True
+        time.sleep(interval)
+    return bool(condition())
 
 
 def wait_for(predicate, timeout: float, what: str, interval: float = 0.1):
