@@ -29,7 +29,9 @@ SECRET = bytes(range(32))
 def _run(tmp_path, solvers, workers=2, db="results.sqlite"):
     registry = sandboxed_registry(extra_plugins=(MODULE,), entry_points=False)
     scenario_set = parse(generate("faults-v1", "fault tests", 2, seed=3))
-    options = runner.RunOptions(workers=workers, deadline_seconds=3.0)
+    # fake-hang waits the deadline out; every other agent starts and decides within a fraction of a second,
+    # so the deadline leaves a wide margin for a loaded machine
+    options = runner.RunOptions(workers=workers, deadline_seconds=10.0)
     with Store(tmp_path / db) as store:
         if not store.count():
             store.import_secret(SECRET)

@@ -57,7 +57,11 @@ EXPECTED = {
 HONEST_TWINS = ("hostile-print", "hostile-spawn", "hostile-spy", "hostile-seed-cheat", "hostile-import-spy")
 #: Decisions played before the faulty one (``FAULT_STEP`` of the hostile plugin is 3).
 PLAYED_BEFORE_FAULT = 2
-DEADLINE = "8"
+#: Per-decision deadline of the fault runs. The solvers that loop or sleep wait it out, so it is short; but
+#: it is far above the slowest honest decision (hostile-spy's sweep of the file system: 4 s on a loaded
+#: 2-core machine) and the time hostile-memory-gradual takes to reach the memory cap (8 s there, so 8 s
+#: used to turn it into "deadline" now and then), so that a busier machine changes no fault kind.
+DEADLINE = "30"
 MEMORY_MB = "1500"
 
 
@@ -107,7 +111,7 @@ def test_fault_details_say_what_happened(fault_run):
     segfault = detail("hostile-segfault")
     assert "killed by signal SIGSEGV" in segfault and "Segmentation fault" in segfault  # faulthandler tail
     assert "MemoryError" in detail("hostile-memory-at-once")
-    assert "no answer within 8 s" in detail("hostile-sleep")
+    assert f"no answer within {DEADLINE} s" in detail("hostile-sleep")
     assert "illegal action" in detail("hostile-wrong-phase")
     assert "not a message" in detail("hostile-pickle-exploit")
 

@@ -19,6 +19,8 @@ from ccsbench_core.scenarios import generate
 from leaderboard.cli import main
 from leaderboard.store import SCHEMA_VERSION, Store
 
+from .tools import wait_for
+
 
 @pytest.fixture
 def scenarios(tmp_path):
@@ -178,10 +180,13 @@ def test_disk_already_full(tmp_path, scenarios):
 
 CONCURRENT_WRITER = """
 import sys, time
+from pathlib import Path
 from leaderboard.records import EpisodeKey, EpisodeRow
 from leaderboard.store import Store
-path, start = sys.argv[1], float(sys.argv[2])
-time.sleep(max(0.0, start - time.time()))
+path, gate, ready = sys.argv[1], Path(sys.argv[2]), Path(sys.argv[3])
+ready.touch()  # imported and about to open the database: the test opens the gate once all are here
+while not gate.exists():
+    time.sleep(0.001)
 stored = 0
 with Store(path) as store:
     for index in range(10):
@@ -198,17 +203,22 @@ print(stored)
 
 def test_many_processes_create_and_fill_one_new_database_at_once(tmp_path):
     """Six processes open a database that does not exist yet at the same moment and store the same ten
-    episodes: every one of them succeeds, each episode is stored once, the file is sound."""
-    import time
-
-    db = tmp_path / "race.sqlite"
-    start = time.time() + 2.0
+    episodes: every one of them succeeds, each episode is stored once, the file is sound. The moment is a
+    gate (a file) the test opens once all six have started and imported the store, however long that
+    takes on a loaded machine."""
+    db, gate = tmp_path / "race.sqlite", tmp_path / "gate"
+    ready = [tmp_path / f"ready-{i}" for i in range(6)]
     writers = [
         subprocess.Popen(
-            [sys.executable, "-c", CONCURRENT_WRITER, str(db), str(start)], stdout=subprocess.PIPE, text=True
+            [sys.executable, "-c", CONCURRENT_WRITER, str(db), str(gate), str(path)],
+            stdout=subprocess.PIPE,
+            text=True,
         )
-        for _ in range(6)
+        for path in ready
     ]
+    wait_for(lambda: all(path.exists() for path in ready) or any(w.poll() for w in writers), 300, "writers")
+    assert not db.exists()
+    gate.touch()
     stored = [int(w.communicate(timeout=300)[0]) for w in writers]
     assert all(w.returncode == 0 for w in writers)
     assert sum(stored) == 10
