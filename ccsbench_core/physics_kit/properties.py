@@ -387,6 +387,8 @@ def scaling_h_or_x_scales_volumes(
     a = data.draw(st.sampled_from([0.125, 0.5, 2.0, 8.0]), label="a")
     b = data.draw(st.sampled_from([0.25, 0.5, 2.0, 16.0]), label="b")
     assume(b * case.x[0] < b * case.x_inj < b * case.x[-1])
+    # power-of-two scalings are exact only above the subnormal range (5e-324 * 0.125 underflows to 0)
+    assume(volume == 0.0 or min(a, b) * volume >= np.finfo(float).tiny)
     base = impl.inject(case.x, case.h, case.x_inj, volume, case.porosity)
     tall = impl.inject(case.x, a * case.h, case.x_inj, a * volume, case.porosity)
     wide = impl.inject(b * case.x, case.h, b * case.x_inj, b * volume, case.porosity)
