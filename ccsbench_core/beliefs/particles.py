@@ -147,3 +147,11 @@ class ParticleBelief:
     def ess(self) -> float:
         """Effective sample size 1 / Σ w_i²."""
         return effective_sample_size(self.weights)
+
+
+def prior_belief(pomdp: Any, n_particles: int, rng: np.random.Generator, filter_name: str) -> ParticleBelief:
+    """``n_particles`` states of a ReplayModel from θ ~ p0 (one batched draw), equally weighted, empty
+    history: the initial belief of the filters over θ."""
+    theta = pomdp.sample_prior_params(_check_rng(rng), n_particles)
+    particles = pomdp.states_from_params(theta, ())
+    return ParticleBelief.uniform(particles, (), {"filter": filter_name, "initial": True})

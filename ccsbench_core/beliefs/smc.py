@@ -50,6 +50,7 @@ from ccsbench_core.beliefs.particles import (
     effective_sample_size,
     low_variance_resample,
     normalised_log_weights,
+    prior_belief,
 )
 from ccsbench_core.pomdp import ReplayModel
 
@@ -153,9 +154,7 @@ class SMCPosterior:
 
     def initial_belief(self, rng: np.random.Generator) -> ParticleBelief:
         """``n_particles`` states from θ ~ p0 (batched), equally weighted, empty history."""
-        theta = self.pomdp.sample_prior_params(_check_rng(rng), self.n_particles)
-        particles = self.pomdp.states_from_params(theta, ())
-        return ParticleBelief.uniform(particles, (), {"filter": "smc", "initial": True})
+        return prior_belief(self.pomdp, self.n_particles, rng, "smc")
 
     def update(
         self,
