@@ -240,3 +240,16 @@ def test_the_calibration_check_rejects_an_updater_without_tempering(
     broken = SMCPosterior(pomdp, n_particles=100, max_stages=1, moves_per_stage=1, final_moves=0)
     tails, _ = _tail_fraction(pomdp, broken, calibration_cases)
     assert tails > 0.30, tails
+
+
+def test_posterior_updater_names_the_solvers_belief_choices():
+    from ccsbench_core.beliefs import POSTERIORS, BootstrapFilter, SIRFilter, posterior_updater
+    from ccsbench_core.models.tiger import Tiger
+
+    ccs = SpillpointPOMDP()
+    assert POSTERIORS == ("paper-sir", "smc")
+    assert isinstance(posterior_updater("paper-sir", ccs, 50, 20, 5.0), SIRFilter)
+    assert isinstance(posterior_updater("smc", ccs, 50, 20, 5.0), SMCPosterior)
+    assert isinstance(posterior_updater("smc", Tiger(), 50, 20, 5.0), BootstrapFilter)  # not a ReplayModel
+    with pytest.raises(ValueError, match="belief: expected one of paper-sir, smc"):
+        posterior_updater("kalman", ccs, 50, 20, 5.0)

@@ -22,9 +22,10 @@ from ccsbench_core.beliefs.particles import (
 from ccsbench_core.beliefs.recovery import prior_refill
 from ccsbench_core.beliefs.sir import SIRFilter
 from ccsbench_core.beliefs.smc import SMCPosterior
-from ccsbench_core.beliefs.updater import BeliefUpdater, sir_or_bootstrap
+from ccsbench_core.beliefs.updater import POSTERIORS, BeliefUpdater, posterior_updater, sir_or_bootstrap
 
 __all__ = [
+    "POSTERIORS",
     "BeliefUpdater",
     "BootstrapFilter",
     "ParticleBelief",
@@ -34,6 +35,7 @@ __all__ = [
     "effective_sample_size",
     "low_variance_resample",
     "normalised_log_weights",
+    "posterior_updater",
     "prior_refill",
     "sir_or_bootstrap",
 ]

@@ -45,3 +45,30 @@ def sir_or_bootstrap(
     return SIRFilter(
         pomdp, n_particles=n_particles, samples_per_iteration=samples_per_iteration, max_cpu_seconds=cap
     )
+
+
+#: The posterior updaters a solver can choose with its ``belief`` parameter: the paper's SIR filter (the
+#: default of the paper's solvers) and the calibrated SMC posterior (``docs/calibration.md``).
+POSTERIORS = ("paper-sir", "smc")
+
+
+def posterior_updater(
+    kind: str,
+    pomdp: POMDP,
+    n_particles: int,
+    samples_per_iteration: int,
+    max_cpu_seconds: float,
+    decision_cpu_seconds: float | None = None,
+) -> BeliefUpdater:
+    """The updater named ``kind`` (one of :data:`POSTERIORS`) for ``pomdp``: ``paper-sir`` is
+    :func:`sir_or_bootstrap`; ``smc`` is :class:`~ccsbench_core.beliefs.smc.SMCPosterior` with
+    ``n_particles`` on a ReplayModel (else the bootstrap filter). ValueError for another kind."""
+    if kind not in POSTERIORS:
+        raise ValueError(f"belief: expected one of {', '.join(POSTERIORS)}, got {kind!r}")
+    if kind == "paper-sir" or not isinstance(pomdp, ReplayModel):
+        return sir_or_bootstrap(
+            pomdp, n_particles, samples_per_iteration, max_cpu_seconds, decision_cpu_seconds
+        )
+    from ccsbench_core.beliefs.smc import SMCPosterior
+
+    return SMCPosterior(pomdp, n_particles=n_particles)

@@ -63,7 +63,13 @@ PARAMETERS: dict[str, Parameter] = {
     "voi_samples": Parameter(
         int, 6, "simulated outcomes K per observation configuration (0: never observe)", low=0, high=1000
     ),
-    "belief_particles": Parameter(int, 200, "particles N of the SIR belief", low=2, high=100_000),
+    "belief": Parameter(
+        str,
+        "paper-sir",
+        "posterior updater: the paper's SIR filter, or the calibrated SMC posterior",
+        choices=("paper-sir", "smc"),
+    ),
+    "belief_particles": Parameter(int, 200, "particles N of the belief", low=2, high=100_000),
     "samples_per_iteration": Parameter(int, 500, "SIR samples per iteration", low=1, high=100_000),
     "belief_cpu_seconds": Parameter(float, 60.0, "CPU seconds cap of one SIR update", low=1e-3),
     "segments": Parameter(int, 32, "segments kept in the compressed LP (exactness is certified)", low=2),
@@ -97,7 +103,7 @@ class ChanceConstrainedAgent(Agent):
     """The chance-constrained convex injection planner; see the module docstring."""
 
     def __init__(self, pomdp: POMDP, params: Mapping[str, Any], budget: Budget, rng: np.random.Generator):
-        from ccsbench_core.beliefs import SIRFilter
+        from ccsbench_core.beliefs import posterior_updater
         from ccsbench_core.ccs import Drill, Inject, Observe, SpillpointPOMDP, Stop
 
         if not isinstance(pomdp, SpillpointPOMDP):
@@ -118,7 +124,8 @@ class ChanceConstrainedAgent(Agent):
         self.rate_tolerance = float(params["rate_tolerance"])
         # A decision's CPU budget: the SIR update may use belief_share of it, planning what the update left.
         self.planning_cpu: float | None = None if budget.cpu_seconds is None else float(budget.cpu_seconds)
-        self.filter = SIRFilter(
+        self.filter = posterior_updater(
+            str(params["belief"]),
             pomdp,
             n_particles=int(params["belief_particles"]),
             samples_per_iteration=int(params["samples_per_iteration"]),

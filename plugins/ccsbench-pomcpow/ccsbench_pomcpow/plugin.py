@@ -47,6 +47,12 @@ SIR_PARAMETERS: dict[str, Parameter] = {
     "n_particles": Parameter(int, 200, "SIR filter particles N", low=1),
     "samples_per_iteration": Parameter(int, 100, "SIR samples per iteration", low=1),
     "max_cpu_seconds": Parameter(float, 60.0, "SIR CPU cap per update", low=1e-3),
+    "belief": Parameter(
+        str,
+        "paper-sir",
+        "posterior updater: the paper's SIR filter, or the calibrated SMC posterior",
+        choices=("paper-sir", "smc"),
+    ),
 }
 
 
@@ -87,12 +93,12 @@ def build_sir(pomdp: POMDP, params: Mapping[str, Any], budget: Budget, rng: np.r
 
     With a CPU budget per decision, an SIR update may use at most half of it.
     """
-    from ccsbench_core.beliefs import sir_or_bootstrap
+    from ccsbench_core.beliefs import posterior_updater
     from ccsbench_pomcpow.agent import POMCPOWAgent
 
-    updater = sir_or_bootstrap(
-        pomdp, params["n_particles"], params["samples_per_iteration"], params["max_cpu_seconds"],
-        budget.cpu_seconds,
+    updater = posterior_updater(
+        params["belief"], pomdp, params["n_particles"], params["samples_per_iteration"],
+        params["max_cpu_seconds"], budget.cpu_seconds,
     )  # fmt: skip
     return POMCPOWAgent(build_planner(pomdp, params, rng), updater, budget, rng)
 
