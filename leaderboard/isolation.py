@@ -30,7 +30,7 @@ import sys
 import tempfile
 import time
 from collections.abc import Hashable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from multiprocessing.connection import Connection
 from typing import Any
 
@@ -240,7 +240,6 @@ class AgentSetup:
     seed: int
     memory_mb: int | None = 4096
     mode: str = "agent"  # or "describe": list the plugin's solvers
-    extra: dict[str, Any] = field(default_factory=dict)
 
     def to_json(self) -> dict[str, Any]:
         return dataclasses.asdict(self)

@@ -187,7 +187,7 @@ def plan(
     """The episodes of (solvers × scenarios × repetitions) not yet in the store, in a fixed order."""
     chash = config_hash(scenario_set.config)
     done = store.keys(scenario_set.hash, chash)
-    hidden = (*map(str, store.files), *registered_set_files(), *options.hidden_paths)
+    hidden = (*map(str, store.files), *hidden_package_data(), *options.hidden_paths)
     server = ServerOptions(
         hidden_paths=tuple(dict.fromkeys(hidden)),
         preload=_preload(solvers),
@@ -218,7 +218,7 @@ def plan(
     return tasks
 
 
-def registered_set_files() -> list[str]:
+def hidden_package_data() -> list[str]:
     """The registered scenario-set data and the committed results (masked for agents: they hold
     realizations and the seed secrets published for reproduction)."""
     from importlib import resources

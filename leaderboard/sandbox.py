@@ -15,7 +15,7 @@ namespaces and replaces its root file system by a tmpfs that holds, read-only, o
 Nothing else exists in it: no home directory, no working directory, no other repository, no results
 database. Inside the visible directories (system directories excepted), every version-control directory
 (``.git``, ``.hg``, ``.svn``), every database file (``*.sqlite``, ``*.sqlite3``, ``*.db`` and their
-``-wal``/``-shm``/``-journal`` companions) and every path of :attr:`SandboxPlan.hidden` (the results
+``-wal``/``-shm``/``-journal`` companions) and every path the caller names (the results
 database, scenario-set files, ccsbench's registered scenario data) is masked: it reads as empty. The
 network namespace has no interface up: no network at all. The old root is detached (``pivot_root``), so
 nothing outside the new root can be reached by any path.
@@ -38,7 +38,7 @@ import platform
 import signal
 import sys
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 #: Directories bound read-only as they are (not searched for masks: they hold no results of ours).
@@ -168,7 +168,6 @@ class SandboxPlan:
     binds: tuple[str, ...]  # bound read-only at the same path
     masked_dirs: tuple[str, ...] = ()
     masked_files: tuple[str, ...] = ()
-    hidden: tuple[str, ...] = field(default=())  # the caller's own hidden paths (as given)
 
 
 def python_paths() -> list[str]:
@@ -249,7 +248,6 @@ def plan_sandbox(staging: str, hidden: Iterable[str] = (), extra_paths: Iterable
         binds=tuple(binds),
         masked_dirs=tuple(masked_dirs),
         masked_files=tuple(masked_files),
-        hidden=tuple(hidden),
     )
 
 
