@@ -19,12 +19,22 @@ likelihood of the whole action-observation history. Problems that store a volume
 capacity (the CCS POMDP) implement :class:`CapacityModel`, which gives tree searches an optimistic leaf value.
 Solvers test these capabilities with ``isinstance(pomdp, ReplayModel)`` / ``isinstance(pomdp, CapacityModel)``
 rather than with the concrete class, so any problem offering them gets the same treatment.
+
+Constrained POMDPs (CPOMDPs) add a cost vector c(s, a, s') in R^m to each step and a
+:class:`ConstraintSpec`: budgets β on the expected cost totals, E[Σ_t γ_c^t c_t] <= β component-wise. A
+chance constraint P(failure) <= Δ is the special case of a failure-indicator cost charged once, at the
+step where the failure happens, with γ_c = 1. A problem offers costs by implementing
+:class:`ConstrainedModel` and returning :class:`CostStep` (a :class:`Step` that carries the cost but still
+unpacks as (s', o, r)) from ``gen``; :func:`constraint_of` and :func:`step_cost` read them from any POMDP,
+so unconstrained problems need no change.
 """
 
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
 from collections.abc import Hashable, Sequence
+from dataclasses import dataclass
 from typing import Generic, NamedTuple, Protocol, TypeVar, runtime_checkable
 
 import numpy as np
@@ -40,6 +50,88 @@ class Step(NamedTuple, Generic[S, O]):
     next_state: S
     observation: O
     reward: float
+
+
+class CostStep(Step[S, O]):
+    """A :class:`Step` of a constrained POMDP: also the cost vector c(s, a, s') (``cost``).
+
+    It unpacks as (s', o, r) like any step, so code that ignores costs needs no change.
+    """
+
+    cost: tuple[float, ...]
+
+    def __new__(cls, next_state: S, observation: O, reward: float, cost: tuple[float, ...]) -> CostStep[S, O]:
+        step = tuple.__new__(cls, (next_state, observation, reward))
+        step.cost = cost
+        return step
+
+    def __repr__(self) -> str:
+        return (
+            f"CostStep(next_state={self.next_state!r}, observation={self.observation!r}, "
+            f"reward={self.reward!r}, cost={self.cost!r})"
+        )
+
+
+def step_cost(step: Step) -> tuple[float, ...]:
+    """The cost vector a step carries; () for the steps of an unconstrained POMDP."""
+    return step.cost if isinstance(step, CostStep) else ()
+
+
+#: Kinds of constraint: a budget on expected discounted costs, or a chance constraint on a failure event.
+CONSTRAINT_KINDS = ("expected-cost", "chance")
+
+
+@dataclass(frozen=True)
+class ConstraintSpec:
+    """Budgets β_i on the expected cost totals: E[Σ_t γ_c^t c_{t,i}] <= β_i for every component i.
+
+    ``kind`` ``"expected-cost"``: c is a cost rate (e.g. a leaked volume), ``cost_discount`` γ_c is
+    usually the reward's γ. ``kind`` ``"chance"``: c is the indicator of a failure event, charged at
+    the step where it happens (at most once per episode), and γ_c = 1, so the episode's total is the
+    failure indicator and the constraint reads P(failure) <= β.
+    """
+
+    kind: str
+    cost_names: tuple[str, ...]
+    budgets: tuple[float, ...]
+    cost_discount: float
+    description: str = ""
+
+    def __post_init__(self) -> None:
+        if self.kind not in CONSTRAINT_KINDS:
+            raise ValueError(f"kind: expected one of {list(CONSTRAINT_KINDS)}, got {self.kind!r}")
+        if not self.cost_names or len(self.cost_names) != len(self.budgets):
+            raise ValueError(
+                f"budgets: expected one budget per cost ({len(self.cost_names)} names), got {self.budgets!r}"
+            )
+        if any(not (math.isfinite(b) and b >= 0) for b in self.budgets):
+            raise ValueError(f"budgets: expected finite values >= 0, got {self.budgets!r}")
+        if self.kind == "chance" and any(b > 1 for b in self.budgets):
+            raise ValueError(
+                f"budgets: a chance constraint's budgets are probabilities in [0, 1], got {self.budgets}"
+            )
+        if not 0 < self.cost_discount <= 1:
+            raise ValueError(f"cost_discount: expected a value in (0, 1], got {self.cost_discount!r}")
+
+    @property
+    def n_costs(self) -> int:
+        """m, the number of cost components."""
+        return len(self.cost_names)
+
+    def totals(self, costs: Sequence[Sequence[float]]) -> tuple[float, ...]:
+        """Σ_t γ_c^t c_{t,i} of one episode's per-step cost vectors, per component i."""
+        totals = [0.0] * self.n_costs
+        for cost in reversed(costs):
+            if len(cost) != self.n_costs:
+                raise ValueError(f"costs: expected vectors of {self.n_costs} components, got {cost!r}")
+            totals = [c + self.cost_discount * t for c, t in zip(cost, totals, strict=True)]
+        return tuple(totals)
+
+    def exceeded(self, totals: Sequence[float]) -> bool:
+        """Whether one episode's cost totals exceed a budget (for a chance constraint: it failed)."""
+        if self.kind == "chance":
+            return any(t > 0 for t in totals)
+        return any(t > b for t, b in zip(totals, self.budgets, strict=True))
 
 
 class POMDP(ABC, Generic[S, A, O]):
@@ -140,3 +232,22 @@ class CapacityModel(Protocol):
     def remaining_capacity(self, state: Hashable) -> float:
         """Volume still storable from ``state`` before any loss (>= 0)."""
         ...
+
+
+@runtime_checkable
+class ConstrainedModel(Protocol):
+    """A constrained POMDP: ``constraint`` (None when the instance is configured without one) and the cost
+    vector ``costs(s, a, s')`` that its ``gen`` attaches to every :class:`CostStep`."""
+
+    constraint: ConstraintSpec | None
+
+    def costs(self, state: Hashable, action: Hashable, next_state: Hashable) -> tuple[float, ...]:
+        """c(s, a, s'), one entry per ``constraint.cost_names``."""
+        ...
+
+
+def constraint_of(pomdp: object) -> ConstraintSpec | None:
+    """The constraint of a POMDP, or None for an unconstrained one."""
+    if isinstance(pomdp, ConstrainedModel):
+        return pomdp.constraint
+    return None

@@ -12,7 +12,10 @@ records of the state when the POMDP offers ``state_record(state) -> dict[str, fl
 s_0 and one after each step), decision times, the agent's ``info`` after each decision, and
 metrics: the POMDP's own ``episode_metrics(initial_state, episode)`` when it has one, else the
 generic
-{``return`` = Σ r_t, ``discounted_return`` = Σ γ^t r_t, ``steps``}.
+{``return`` = Σ r_t, ``discounted_return`` = Σ γ^t r_t, ``steps``}. A constrained POMDP's steps carry
+cost vectors (:class:`~ccsbench_core.pomdp.CostStep`): the episode keeps them (``costs``) and its metrics
+add the constraint metrics (:func:`~ccsbench_core.metrics.constraint_metrics`) where the POMDP's own do
+not have them.
 """
 
 from __future__ import annotations
@@ -27,7 +30,8 @@ import numpy as np
 
 from ccsbench_core.agent import Agent
 from ccsbench_core.codec import to_jsonable
-from ccsbench_core.pomdp import POMDP
+from ccsbench_core.metrics import constraint_metrics
+from ccsbench_core.pomdp import POMDP, constraint_of, step_cost
 
 #: Default episode length cap (the paper's CCS episodes have at most 50 steps).
 MAX_STEPS = 50
@@ -54,7 +58,8 @@ class Episode:
     ``act_*_seconds[t]`` time ``agent.act()`` of step t and ``observe_*_seconds[t]`` the following
     ``agent.observe``; ``agent_info[t]`` is ``agent.info`` right after ``act()`` of step t (already
     converted by :func:`to_jsonable`). ``terminated``: the last state is terminal; ``truncated``:
-    the episode hit ``max_steps`` first.
+    the episode hit ``max_steps`` first. ``costs[t]`` is the cost vector of step t for a constrained POMDP
+    (empty for an unconstrained one).
     """
 
     actions: tuple[Hashable, ...]
@@ -70,6 +75,7 @@ class Episode:
     truncated: bool
     discount: float
     metrics: dict[str, Any] = field(default_factory=dict)
+    costs: tuple[tuple[float, ...], ...] = ()
 
     @property
     def steps(self) -> int:
@@ -89,6 +95,8 @@ class Episode:
     def to_json_dict(self) -> dict[str, Any]:
         """All fields as JSON-serialisable values (converted by :func:`to_jsonable`)."""
         out = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+        if not self.costs:
+            del out["costs"]  # an unconstrained episode's JSON is what it was before costs existed
         out["steps"] = self.steps
         return to_jsonable(out)
 
@@ -131,8 +139,10 @@ def simulate(
             legal = pomdp.actions(state)
             if action not in legal:
                 raise IllegalActionError(action, step, legal)
-            state, observation, reward = pomdp.gen(state, action, rng)
-            recorder.record_step(state, observation, float(reward))  # played, whatever observe() does
+            step_result = pomdp.gen(state, action, rng)
+            state, observation, reward = step_result
+            # played, whatever observe() does
+            recorder.record_step(state, observation, float(reward), step_cost(step_result))
             recorder.timed_observe(agent, action, observation)
     except Exception as error:
         # keep what was played: a harness records the partial trajectory of a failed episode
@@ -153,9 +163,11 @@ def unplayed_episode(pomdp: POMDP, initial_state: Hashable) -> Episode:
 def episode_metrics(pomdp: POMDP, initial_state: Hashable, episode: Episode) -> dict[str, Any]:
     """The POMDP's ``episode_metrics(initial_state, episode)`` if it has one, else the generic."""
     own = getattr(pomdp, "episode_metrics", None)
-    if own is None:
-        return generic_metrics(episode)
-    return to_jsonable(dict(own(initial_state, episode)))
+    metrics = generic_metrics(episode) if own is None else to_jsonable(dict(own(initial_state, episode)))
+    spec = constraint_of(pomdp)
+    if spec is not None and "constraint_exceeded" not in metrics:
+        metrics |= constraint_metrics(spec, episode.costs)
+    return metrics
 
 
 class _Recorder:
@@ -172,6 +184,7 @@ class _Recorder:
             k: [] for k in ("act_wall", "act_cpu", "observe_wall", "observe_cpu")
         }
         self.infos: list[dict[str, Any]] = []
+        self.costs: list[tuple[float, ...]] = []
 
     @property
     def steps(self) -> int:
@@ -191,9 +204,13 @@ class _Recorder:
         self.actions.append(action)
         return action
 
-    def record_step(self, state: Hashable, observation: Hashable, reward: float) -> None:
+    def record_step(
+        self, state: Hashable, observation: Hashable, reward: float, cost: tuple[float, ...] = ()
+    ) -> None:
         self.observations.append(observation)
         self.rewards.append(reward)
+        if cost:
+            self.costs.append(tuple(float(c) for c in cost))
         self.record_state(state)
 
     def timed_observe(self, agent: Agent, action: Hashable, observation: Hashable) -> None:
@@ -226,6 +243,7 @@ class _Recorder:
             terminated=terminated,
             truncated=truncated,
             discount=self.discount,
+            costs=tuple(self.costs),
         )
 
 

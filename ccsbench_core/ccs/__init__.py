@@ -19,8 +19,11 @@ Where the paper's text and its code differ (see docs/ccs-pomdp.md and REFERENCE-
 location (-0.1), which equals the code's -0.3 / -0.7 per configuration; the leak indicator uses the code's
 threshold; the drill observation is the code's (first node at or after the drill location, σ = 0.001); the
 package defaults of the original (λ_leak -10, λ_exited -10000, σ_height 0.1, σ_thickness 0.02) are the
-``original-package`` preset, the experiment's numbers the ``paper`` preset. The physics differs from the
-original code on purpose: lakes that filled upstream stay full after a merge, and depths are exact.
+``original-package`` preset, the experiment's numbers the ``paper`` preset. The constrained variants of
+the later literature (``cpomdp-icaps23``, ``cobets-icra24``, ``ccpomdp-ijcai24``, docs/variants.md) add
+a cost per step (exited volume, or the first exit) and a constraint (``SpillpointPOMDP.constraint``).
+The physics differs from the original code on purpose: lakes that filled upstream stay full after a
+merge, and depths are exact.
 
 The package: ``config`` (actions, observations, :class:`CCSConfig`), ``model`` (:class:`CCSState`,
 :class:`SpillpointPOMDP`), ``replay`` (a history replayed for all θ at once), ``metrics`` (the Table 1

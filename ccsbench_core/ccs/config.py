@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import math
@@ -13,6 +14,14 @@ import numpy as np
 
 #: Float32 machine epsilon: the original code's threshold for the leak indicator.
 FLOAT32_EPS = float(np.finfo(np.float32).eps)
+
+#: Cost signals of the constrained variants: none; the volume that exits in a step (a cost rate,
+#: discounted like the reward); the indicator of the step where CO2 first exits (a chance constraint).
+COST_MODELS = ("none", "exited-volume", "first-exit")
+
+#: The constraint fields of CCSConfig: left out of ``to_dict`` (and so of ``config_hash``) when
+#: ``cost_model`` is ``"none"``, so the unconstrained presets keep the hashes their results are keyed by.
+CONSTRAINT_FIELDS = ("cost_model", "constraint_budget")
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -97,6 +106,8 @@ class CCSConfig:
     prior_porosity: tuple[float, float] = (0.5, 1.5)
     grid_nodes: int = 51
     max_steps: int = 50
+    cost_model: str = "none"
+    constraint_budget: float = 0.0
 
     def __post_init__(self) -> None:
         self._check_positive("dt", "sigma_height", "sigma_thickness", "sigma_drill")
@@ -121,6 +132,14 @@ class CCSConfig:
                 )
         if self.prior_porosity[0] <= 0:
             raise ValueError(f"prior_porosity: expected a lower bound > 0, got {self.prior_porosity[0]}")
+        if self.cost_model not in COST_MODELS:
+            raise ValueError(f"cost_model: expected one of {list(COST_MODELS)}, got {self.cost_model!r}")
+        budget = self.constraint_budget
+        high = 1.0 if self.cost_model == "first-exit" else math.inf
+        if not (isinstance(budget, int | float) and math.isfinite(budget) and 0 <= budget <= high):
+            raise ValueError(f"constraint_budget: expected a finite value in [0, {high}], got {budget!r}")
+        if self.cost_model == "none" and budget != 0:
+            raise ValueError(f"constraint_budget: needs a cost_model other than 'none', got {budget!r}")
 
     def _check_positive(self, *names: str) -> None:
         for name in names:
@@ -148,21 +167,84 @@ class CCSConfig:
         return cls(sigma_height=0.1, sigma_thickness=0.02, lambda_leak=-10.0, lambda_exited=-10000.0)
 
     @classmethod
+    def cpomdp_icaps23(cls) -> CCSConfig:
+        """The CPOMDP of Jamgochian et al. (ICAPS 2023), as in sisl/CPOMDPExperiments: no leak penalty,
+        cost ΔV_exited per step with E[Σ γ^t c_t] <= 0, σ_drill = σ_thickness = 0.01, the package's other
+        defaults (σ_height 0.1), 25 steps (docs/variants.md)."""
+        return cls(
+            sigma_height=0.1,
+            sigma_thickness=0.01,
+            sigma_drill=0.01,
+            lambda_leak=0.0,
+            lambda_exited=0.0,
+            max_steps=25,
+            cost_model="exited-volume",
+            constraint_budget=0.0,
+        )
+
+    @classmethod
+    def cobets_icra24(cls) -> CCSConfig:
+        """COBeTS (Jamgochian et al., ICRA 2024), as in sisl/COBTSExperiments: ``cpomdp-icaps23`` with a
+        budget of 1e-6."""
+        return dataclasses.replace(cls.cpomdp_icaps23(), constraint_budget=1e-6)
+
+    @classmethod
+    def ccpomdp_ijcai24(cls) -> CCSConfig:
+        """ConstrainedZero (Moss et al., IJCAI 2024), as in sisl/BetaZero.jl (branch ``safety``): the
+        chance constraint P(any CO2 exited at the end) <= 0.05, no leak penalty, every noise 0.01,
+        γ = 0.99, 25 steps."""
+        return cls(
+            sigma_height=0.01,
+            sigma_thickness=0.01,
+            sigma_drill=0.01,
+            lambda_leak=0.0,
+            lambda_exited=0.0,
+            discount=0.99,
+            max_steps=25,
+            cost_model="first-exit",
+            constraint_budget=0.05,
+        )
+
+    @classmethod
+    def preset_names(cls) -> tuple[str, ...]:
+        """Every preset's name."""
+        return tuple(_PRESETS)
+
+    @classmethod
     def preset(cls, name: str) -> CCSConfig:
-        """A named preset: ``paper`` or ``original-package``."""
-        presets = {"paper": cls.paper, "original-package": cls.original_package}
-        if name not in presets:
-            raise ValueError(f"preset: expected one of {sorted(presets)}, got {name!r}")
-        return presets[name]()
+        """A named preset: ``paper``, ``original-package`` or one of the constrained variants
+        (``cpomdp-icaps23``, ``cobets-icra24``, ``ccpomdp-ijcai24``; docs/variants.md)."""
+        if name not in _PRESETS:
+            raise ValueError(f"preset: expected one of {sorted(_PRESETS)}, got {name!r}")
+        return getattr(cls, _PRESETS[name])()
+
+    @property
+    def constrained(self) -> bool:
+        """Whether the configuration has a cost signal and a constraint."""
+        return self.cost_model != "none"
 
     def to_dict(self) -> dict[str, Any]:
-        """JSON-able dictionary of every setting."""
-        return {f.name: getattr(self, f.name) for f in fields(self)}
+        """JSON-able dictionary of every setting (the constraint fields only when there is a cost model)."""
+        return {
+            f.name: getattr(self, f.name)
+            for f in fields(self)
+            if self.constrained or f.name not in CONSTRAINT_FIELDS
+        }
 
     @property
     def prior_bounds(self) -> np.ndarray:
         """(4, 2) array of the uniform prior's bounds for (lobe, center, elev, porosity)."""
         return np.array([self.prior_lobe, self.prior_center, self.prior_elev, self.prior_porosity])
+
+
+#: Preset name -> the CCSConfig class method building it.
+_PRESETS = {
+    "paper": "paper",
+    "original-package": "original_package",
+    "cpomdp-icaps23": "cpomdp_icaps23",
+    "cobets-icra24": "cobets_icra24",
+    "ccpomdp-ijcai24": "ccpomdp_ijcai24",
+}
 
 
 def config_hash(config: CCSConfig | dict[str, Any]) -> str:

@@ -10,15 +10,21 @@ Per episode (following the paper's experiment script where it differs from the t
 * ``trap_efficiency``: final trapped volume / the largest capacity over injectors at the peaks of the
   interior spill regions (0 when the surface has no interior region);
 * ``trapped``, ``exited``: final volumes; ``steps``: number of actions taken.
+
+With a constrained preset (a ``cost_model``, docs/variants.md) also the constraint metrics of
+:func:`ccsbench_core.metrics.constraint_metrics`: ``discounted_cost`` (Σ_t γ_c^t c_t, the costs computed
+from the recorded exited volumes) and ``constraint_exceeded``. The failure probability of a chance
+constraint is the mean of ``constraint_exceeded`` (= ``leaked``: exited volume never decreases).
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from itertools import pairwise
 from typing import TYPE_CHECKING, Any
 
 from ccsbench_core.ccs.config import Observe
-from ccsbench_core.metrics import discounted_return
+from ccsbench_core.metrics import constraint_metrics, discounted_return
 
 if TYPE_CHECKING:
     from ccsbench_core.ccs.model import CCSState, SpillpointPOMDP
@@ -44,7 +50,7 @@ def episode_metrics(
     final = records[-1]
     best = pomdp.max_capacity(initial_state)
     observe_actions = [a for a in actions if isinstance(a, Observe)]
-    return {
+    metrics = {
         "return": float(sum(rewards)),
         "discounted_return": discounted_return(list(rewards), pomdp.discount),
         "observations": float(sum(len(a.locations) for a in observe_actions)),
@@ -55,3 +61,7 @@ def episode_metrics(
         "exited": float(final["exited"]),
         "steps": float(len(actions)),
     }
+    if pomdp.constraint is not None:
+        costs = [pomdp.exit_costs(before["exited"], after["exited"]) for before, after in pairwise(records)]
+        metrics |= constraint_metrics(pomdp.constraint, costs)
+    return metrics

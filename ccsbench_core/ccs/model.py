@@ -12,7 +12,7 @@ from ccsbench_core import spillpoint
 from ccsbench_core.ccs.config import Action, CCSConfig, CCSObservation, Drill, Inject, Observe, Stop
 from ccsbench_core.ccs.metrics import episode_metrics
 from ccsbench_core.ccs.replay import drill_loglik, leak_loglik, normal_logpdf, replay_history, sensor_loglik
-from ccsbench_core.pomdp import POMDP, Step
+from ccsbench_core.pomdp import POMDP, ConstraintSpec, CostStep, Step
 
 # ---------------------------------------------------------------------------------------------------------
 # state
@@ -67,7 +67,9 @@ class CCSState(_StateFields):
 
 
 class SpillpointPOMDP(POMDP[CCSState, Action, CCSObservation]):
-    """The CCS POMDP; also a :class:`~ccsbench_core.pomdp.ReplayModel` over θ for the SIR filter."""
+    """The CCS POMDP; also a :class:`~ccsbench_core.pomdp.ReplayModel` over θ for the SIR filter and a
+    :class:`~ccsbench_core.pomdp.ConstrainedModel` (``constraint`` None unless the config has a cost model).
+    """
 
     param_names = ("lobe", "center", "elev", "porosity")
 
@@ -93,6 +95,7 @@ class SpillpointPOMDP(POMDP[CCSState, Action, CCSObservation]):
         self._curves: dict[tuple[float, float, float, float], spillpoint.FillCurve] = {}
         self._max_cached_curves = max_cached_curves
         self._log_prior_density = -float(np.sum(np.log(np.diff(self.config.prior_bounds, axis=1))))
+        self.constraint = constraint_spec(self.config)
 
     # -- construction of states -------------------------------------------------------------------------
 
@@ -171,7 +174,26 @@ class SpillpointPOMDP(POMDP[CCSState, Action, CCSObservation]):
         else:  # Stop
             next_state = state._replace(stopped=True)
             observation = self._leak_observation(state)
-        return Step(next_state, observation, self.reward(state, action, next_state))
+        reward = self.reward(state, action, next_state)
+        if self.constraint is None:
+            return Step(next_state, observation, reward)
+        return CostStep(next_state, observation, reward, self.exit_costs(state.exited, next_state.exited))
+
+    def costs(self, state: CCSState, action: Action, next_state: CCSState) -> tuple[float, ...]:
+        """c(s, a, s') of the config's cost model (() without one); see :meth:`exit_costs`."""
+        if self.constraint is None:
+            return ()
+        return self.exit_costs(state.exited, next_state.exited)
+
+    def exit_costs(self, exited_before: float, exited_after: float) -> tuple[float, ...]:
+        """The cost vector of a step that takes the exited volume from ``exited_before`` to ``exited_after``:
+        (ΔV_exited,) for ``exited-volume``; (1{V_exited: 0 -> > 0},) for ``first-exit``; () for ``none``."""
+        model = self.config.cost_model
+        if model == "exited-volume":
+            return (exited_after - exited_before,)
+        if model == "first-exit":
+            return (1.0 if exited_before <= 0.0 < exited_after else 0.0,)
+        return ()
 
     def reward(self, state: CCSState, action: Action, next_state: CCSState) -> float:
         """Equation (1): leak indicator, exited and trapped volume changes, observation cost."""
@@ -334,6 +356,28 @@ class SpillpointPOMDP(POMDP[CCSState, Action, CCSObservation]):
                 )
             states.append(state)
         return states
+
+
+def constraint_spec(config: CCSConfig) -> ConstraintSpec | None:
+    """The constraint of a configuration: E[Σ γ^t ΔV_exited] <= budget for ``exited-volume``,
+    P(V_exited > 0 at the end) <= budget for ``first-exit``, None for ``none``."""
+    if config.cost_model == "exited-volume":
+        return ConstraintSpec(
+            kind="expected-cost",
+            cost_names=("exited_volume",),
+            budgets=(config.constraint_budget,),
+            cost_discount=config.discount,
+            description=f"E[sum_t gamma^t dV_exited] <= {config.constraint_budget:g}",
+        )
+    if config.cost_model == "first-exit":
+        return ConstraintSpec(
+            kind="chance",
+            cost_names=("failure",),
+            budgets=(config.constraint_budget,),
+            cost_discount=1.0,
+            description=f"P(any CO2 exited at the end) <= {config.constraint_budget:g}",
+        )
+    return None
 
 
 _NO_LEAK = CCSObservation(False, False)
