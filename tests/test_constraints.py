@@ -208,3 +208,17 @@ def test_constraint_summary_of_a_cost_budget():
     summary = constraint_summary(spec, leaky)
     assert summary["significantly_above"] and summary["exceeded"] == 9
     assert summary["mean_cost"][0] == pytest.approx(9e-4)
+
+
+@pytest.mark.parametrize("variant", ["cpomdp-icaps23", "cobets-icra24", "ccpomdp-ijcai24"])
+def test_variant_dev_sets_hold_the_realizations_of_dev_v1(variant):
+    from ccsbench_core.scenarios import content_hash, generate, registered
+
+    sets = registered()
+    scenario_set, dev = sets[f"{variant}-dev-v1"], sets["dev-v1"]
+    assert scenario_set.config_name == variant and scenario_set.public and len(scenario_set) == 100
+    assert scenario_set.realizations == dev.realizations  # paired with dev-v1 and across variants
+    assert scenario_set.hash == content_hash(scenario_set.to_dict()) != dev.hash
+    document = generate(scenario_set.id, scenario_set.description, 100, 7, variant)
+    assert content_hash(document) == scenario_set.hash  # reproducible from its stated seed
+    assert scenario_set.config.constrained
