@@ -247,9 +247,9 @@ def test_posterior_updater_names_the_solvers_belief_choices():
     from ccsbench_core.models.tiger import Tiger
 
     ccs = SpillpointPOMDP()
-    assert POSTERIORS == ("paper-sir", "smc")
+    assert POSTERIORS[0] == "paper-sir" and "smc" in POSTERIORS
     assert isinstance(posterior_updater("paper-sir", ccs, 50, 20, 5.0), SIRFilter)
     assert isinstance(posterior_updater("smc", ccs, 50, 20, 5.0), SMCPosterior)
     assert isinstance(posterior_updater("smc", Tiger(), 50, 20, 5.0), BootstrapFilter)  # not a ReplayModel
-    with pytest.raises(ValueError, match="belief: expected one of paper-sir, smc"):
+    with pytest.raises(ValueError, match=r"belief: expected one of paper-sir, .*smc"):
         posterior_updater("kalman", ccs, 50, 20, 5.0)

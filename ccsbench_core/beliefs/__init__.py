@@ -1,17 +1,21 @@
 """Belief updaters usable by any solver: weighted particle beliefs, bootstrap and SIR particle filters.
 
 * :class:`ParticleBelief`: frozen weighted particle set plus the (action, observation) history.
-* :class:`BootstrapFilter`: propagate with ``gen``, weight with ``obs_weight``, low-variance resample;
-  depletion is recovered by a prior refill weighted by the whole history (ReplayModel) or by the
-  one-step prediction, and reported in ``belief.info``.
-* :class:`SIRFilter`: the paper's sequential importance resampling over θ of a ReplayModel.
+* :class:`BootstrapFilter`: propagate with ``gen``, weight in log space (``obs_logweight`` of a
+  :class:`LogObservationModel`, else ``obs_weight``), low-variance resample; depletion is recovered by a
+  prior refill weighted by the whole history (ReplayModel) or by the one-step prediction, near-degeneracy
+  (ESS near 1) is reported and, on request, refilled; both in ``belief.info``.
+* :class:`SIRFilter`: the paper's sequential importance resampling over θ of a ReplayModel, with the
+  proposal refit ccsbench published (``mode="paper"``) or the paper's algorithm as written
+  (``mode="corrected"``).
 * :func:`low_variance_resample`: ParticleFilters.jl's low-variance (systematic) resampling.
 
 Both filters offer ``initial_belief(rng)`` and ``update(belief, action, observation, rng)``
-(:class:`BeliefUpdater`); :func:`sir_or_bootstrap` picks SIR for a ReplayModel, else bootstrap.
+(:class:`BeliefUpdater`); :func:`sir_or_bootstrap` picks SIR for a ReplayModel, else bootstrap;
+:func:`posterior_updater` builds the updater a solver's ``belief`` parameter names (:data:`POSTERIORS`).
 """
 
-from ccsbench_core.beliefs.bootstrap import BootstrapFilter
+from ccsbench_core.beliefs.bootstrap import BootstrapFilter, LogObservationModel
 from ccsbench_core.beliefs.kde import WeightedGaussianKDE
 from ccsbench_core.beliefs.particles import (
     ParticleBelief,
@@ -28,6 +32,7 @@ __all__ = [
     "POSTERIORS",
     "BeliefUpdater",
     "BootstrapFilter",
+    "LogObservationModel",
     "ParticleBelief",
     "SIRFilter",
     "SMCPosterior",

@@ -25,12 +25,22 @@ observation so far is weighted, not only the newest (the paper's second design d
    distinct samples, when ``max_iterations`` iterations are done (default 200: 20,000 samples, the
    sample cap of the paper's code), or when the process CPU time of the update
    (``time.process_time``) reaches ``max_cpu_seconds``.
-4. Otherwise K_{k+1} is fitted: when the stored weights have an effective sample size of at least
-   n_e = ceil(``elite_fraction`` · N_k) ("enough diversity") to the resample of step 3 (its distinct
-   samples weighted by their counts, at most N kernels); else, equally weighted, to the elite samples,
-   the n_e stored samples of highest weight among those of positive weight (the paper's third design
-   decision; fewer when fewer have positive weight, and the floor spreads them). With no positive
-   weight yet, K_k is kept.
+4. Otherwise K_{k+1} is fitted, with n_e = ceil(``elite_fraction`` · N_k), by the filter's ``mode``:
+
+   * ``"paper"`` (the default, ccsbench's published behaviour): when the weights of *all* stored
+     samples have an effective sample size of at least n_e ("enough diversity"), to the resample of
+     step 3 (its distinct samples weighted by their counts, at most N kernels); else, equally weighted,
+     to the elite samples, the n_e samples of highest weight among *all* stored samples of positive
+     weight (fewer when fewer have positive weight, and the floor spreads them).
+   * ``"corrected"`` (the paper's algorithm 3 and third design decision as written): only the N_k
+     samples of the current iteration k count. With their self-normalised weights w̃_i
+     (Σ_{i in k} w̃_i = 1) of effective sample size ESS_k = 1 / Σ w̃_i², K_{k+1} is the weighted KDE of
+     those samples with weights w̃_i when ESS_k >= n_e (each sample once, no resampled duplicates);
+     else the equally weighted KDE of the elite samples, the top n_e of the current iteration (those of
+     positive weight; "the top 30th percentile of samples").
+
+   With no positive weight yet (among all stored samples in ``"paper"`` mode, among the current
+   iteration's in ``"corrected"`` mode), K_k is kept.
 5. The final belief is the last resample, equally weighted, with states ``states_from_params(θ, h')``.
 
 If no stored sample has positive weight when the update stops (the history is impossible under every
@@ -71,6 +81,10 @@ _PRIOR_SCALE_SEED = 20220101
 #: Importance weightings: against the mixture of every proposal so far, or the paper's own iteration's.
 WEIGHTINGS = ("all-proposals", "per-iteration")
 
+#: Proposal refits: ccsbench's published one (elite of all stored samples, fit to the resample) or the
+#: paper's algorithm as written (the current iteration's weighted samples, or its elite).
+MODES = ("paper", "corrected")
+
 
 def _check_fraction(name: str, value: Any, low_open: bool, high_open: bool) -> float:
     ok = isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
@@ -94,7 +108,8 @@ class SIRFilter:
     Defaults are the paper's: N = ``n_particles`` = 200, ``samples_per_iteration`` = 100, a 60 s CPU cap,
     elite fraction 0.3, 50% prior samples per iteration, bandwidth 0.5 × Silverman. ``bandwidth_floor``
     is the kernel's minimum standard deviation per dimension as a fraction of the prior's standard
-    deviation (estimated once from a fixed-seed batch of prior draws).
+    deviation (estimated once from a fixed-seed batch of prior draws). ``mode`` chooses the proposal
+    refit of step 4: ``"paper"`` (default: the published ``pomcpow-sir``) or ``"corrected"``.
     """
 
     def __init__(
@@ -109,6 +124,7 @@ class SIRFilter:
         bandwidth_floor: float = 1e-3,
         max_iterations: int = 200,
         weighting: str = "per-iteration",
+        mode: str = "paper",
     ) -> None:
         if not isinstance(pomdp, ReplayModel):
             raise ValueError(
@@ -128,6 +144,9 @@ class SIRFilter:
         if weighting not in WEIGHTINGS:
             raise ValueError(f"weighting: expected one of {list(WEIGHTINGS)}, got {weighting!r}")
         self.weighting = weighting
+        if mode not in MODES:
+            raise ValueError(f"mode: expected one of {list(MODES)}, got {mode!r}")
+        self.mode = mode
         self.n_elite = max(1, math.ceil(self.elite_fraction * self.samples_per_iteration))
         self.n_prior = round(self.prior_fraction * self.samples_per_iteration)
         self.floor_std = self.bandwidth_floor * self._prior_std()
@@ -203,6 +222,7 @@ class _SIRRun:
         self.log_weights = np.empty(0)
         self.proposals: list[list[Any]] = []  # [K_j, c_j]: proposal and the iterations it served
         self.iterations = 0
+        self.iteration_start = 0  # index of the current iteration's first stored sample
         self.elite_refits = 0
         self.indices: np.ndarray | None = None
         self.n_unique = 0
@@ -228,6 +248,7 @@ class _SIRRun:
             log_proposal[alive] = self._log_proposal_sum(theta[alive])
         else:
             log_proposal[alive] = self.kde.logpdf(theta[alive])
+        self.iteration_start = self.params.shape[0]
         self.params = np.concatenate([self.params, theta])
         self.log_target = np.concatenate([self.log_target, log_target])
         self.log_proposal = np.concatenate([self.log_proposal, log_proposal])
@@ -278,8 +299,16 @@ class _SIRRun:
         self.n_unique = int(np.unique(self.indices).size)
 
     def refit(self) -> None:
-        """K_{k+1}: fit to the resample (distinct samples weighted by their counts), or to the elite
-        when the stored weights' ESS is below n_e; kept as is while no sample has positive weight."""
+        """K_{k+1} by the filter's ``mode`` (module docstring, step 4)."""
+        if self.sir.mode == "corrected":
+            self._refit_current_iteration()
+        else:
+            self._refit_paper()
+
+    def _refit_paper(self) -> None:
+        """K_{k+1}: fit to the resample (distinct samples weighted by their counts), or to the elite of
+        all stored samples when the stored weights' ESS is below n_e; kept while no sample has positive
+        weight."""
         if self.indices is None:
             return
         weights = normalised_log_weights(self.log_weights)
@@ -288,9 +317,24 @@ class _SIRRun:
             distinct, counts = np.unique(self.indices, return_counts=True)
             points, point_weights = self.params[distinct], counts.astype(float)
         else:
-            positive = np.flatnonzero(weights > 0.0)
-            order = positive[np.argsort(weights[positive])[::-1]]
-            points, point_weights = self.params[order[: sir.n_elite]], None
+            points, point_weights = self.params[_top_positive(weights, sir.n_elite)], None
+            self.elite_refits += 1
+        self.kde = WeightedGaussianKDE(points, point_weights, sir.bandwidth_scale, sir.floor_std)
+
+    def _refit_current_iteration(self) -> None:
+        """K_{k+1} from the current iteration only: its weighted samples when their ESS is at least n_e,
+        else its elite (top n_e of positive weight), equally weighted; kept when none has positive
+        weight."""
+        start, sir = self.iteration_start, self.sir
+        weights = normalised_log_weights(self.log_weights[start:])
+        if not weights.any():
+            return
+        points = self.params[start:]
+        if effective_sample_size(weights) >= sir.n_elite:
+            positive = weights > 0.0
+            points, point_weights = points[positive], weights[positive]
+        else:
+            points, point_weights = points[_top_positive(weights, sir.n_elite)], None
             self.elite_refits += 1
         self.kde = WeightedGaussianKDE(points, point_weights, sir.bandwidth_scale, sir.floor_std)
 
@@ -299,6 +343,7 @@ class _SIRRun:
         weights = normalised_log_weights(self.log_weights)
         return {
             "filter": "sir",
+            "mode": self.sir.mode,
             "weighting": self.sir.weighting,
             "n_particles": self.sir.n_particles,
             "iterations": self.iterations,
@@ -310,3 +355,9 @@ class _SIRRun:
             "stopped_by": stopped_by,
             "budget_stopped": stopped_by == "cpu",
         }
+
+
+def _top_positive(weights: np.ndarray, n: int) -> np.ndarray:
+    """Indices of the (at most) ``n`` largest positive ``weights``, largest first."""
+    positive = np.flatnonzero(weights > 0.0)
+    return positive[np.argsort(weights[positive])[::-1]][:n]

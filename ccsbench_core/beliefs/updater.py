@@ -34,8 +34,10 @@ def sir_or_bootstrap(
     samples_per_iteration: int,
     max_cpu_seconds: float,
     decision_cpu_seconds: float | None = None,
+    mode: str = "paper",
 ) -> BeliefUpdater:
-    """SIR over θ when ``pomdp`` is a ReplayModel (SIR proposes θ), else the bootstrap filter.
+    """SIR over θ (its refit ``mode``) when ``pomdp`` is a ReplayModel (SIR proposes θ), else the
+    bootstrap filter.
 
     With a CPU budget per decision, an SIR update may use at most half of it.
     """
@@ -43,13 +45,25 @@ def sir_or_bootstrap(
         return BootstrapFilter(pomdp, n_particles)
     cap = update_cpu_cap(max_cpu_seconds, decision_cpu_seconds, share=0.5)
     return SIRFilter(
-        pomdp, n_particles=n_particles, samples_per_iteration=samples_per_iteration, max_cpu_seconds=cap
+        pomdp,
+        n_particles=n_particles,
+        samples_per_iteration=samples_per_iteration,
+        max_cpu_seconds=cap,
+        mode=mode,
     )
 
 
-#: The posterior updaters a solver can choose with its ``belief`` parameter: the paper's SIR filter (the
-#: default of the paper's solvers) and the calibrated SMC posterior (``docs/calibration.md``).
-POSTERIORS = ("paper-sir", "smc")
+#: The posterior updaters a solver can choose with its ``belief`` parameter (``docs/ccs-pomdp.md``):
+#:
+#: * ``paper-sir``: the paper's SIR filter as ccsbench published it (:class:`SIRFilter`, mode "paper");
+#: * ``sir-corrected``: the SIR filter with the refit of the paper's algorithm (mode "corrected");
+#: * ``paper-bootstrap``: the paper's basic filter (:class:`BootstrapFilter`, recovery from total
+#:   collapse only), the belief of the published ``pomcpow-basic``;
+#: * ``bootstrap``: the bootstrap filter that also refills from the prior when its ESS is near 1;
+#: * ``smc``: the calibrated SMC posterior (``docs/calibration.md``).
+#:
+#: SIR and SMC need a ReplayModel; on another POMDP each of them falls back to the bootstrap filter.
+POSTERIORS = ("paper-sir", "sir-corrected", "paper-bootstrap", "bootstrap", "smc")
 
 
 def posterior_updater(
@@ -60,14 +74,22 @@ def posterior_updater(
     max_cpu_seconds: float,
     decision_cpu_seconds: float | None = None,
 ) -> BeliefUpdater:
-    """The updater named ``kind`` (one of :data:`POSTERIORS`) for ``pomdp``: ``paper-sir`` is
-    :func:`sir_or_bootstrap`; ``smc`` is :class:`~ccsbench_core.beliefs.smc.SMCPosterior` with
-    ``n_particles`` on a ReplayModel (else the bootstrap filter). ValueError for another kind."""
+    """The updater named ``kind`` (one of :data:`POSTERIORS`) for ``pomdp`` with ``n_particles``.
+
+    ``paper-sir`` and ``sir-corrected`` are :func:`sir_or_bootstrap` (``samples_per_iteration``, the
+    CPU cap ``max_cpu_seconds``, at most half of ``decision_cpu_seconds``); ``paper-bootstrap`` and
+    ``bootstrap`` are :class:`BootstrapFilter` (without and with near-degeneracy recovery); ``smc`` is
+    :class:`~ccsbench_core.beliefs.smc.SMCPosterior` on a ReplayModel, else the bootstrap filter.
+    ValueError for another kind.
+    """
     if kind not in POSTERIORS:
         raise ValueError(f"belief: expected one of {', '.join(POSTERIORS)}, got {kind!r}")
-    if kind == "paper-sir" or not isinstance(pomdp, ReplayModel):
+    if kind in ("paper-bootstrap", "bootstrap"):
+        return BootstrapFilter(pomdp, n_particles, recover_near_degenerate=kind == "bootstrap")
+    if kind != "smc" or not isinstance(pomdp, ReplayModel):
+        mode = "corrected" if kind == "sir-corrected" else "paper"
         return sir_or_bootstrap(
-            pomdp, n_particles, samples_per_iteration, max_cpu_seconds, decision_cpu_seconds
+            pomdp, n_particles, samples_per_iteration, max_cpu_seconds, decision_cpu_seconds, mode
         )
     from ccsbench_core.beliefs.smc import SMCPosterior
 
