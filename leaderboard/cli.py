@@ -217,6 +217,12 @@ BUILTIN_SUBCOMMANDS: tuple[Subcommand, ...] = (
         configure="leaderboard.commands:configure_leaderboard",
     ),
     Subcommand(
+        "export",
+        "write a results database as tables (CSV or Parquet): one row per episode, optionally per step",
+        run="leaderboard.export:main",
+        configure="leaderboard.export:add_arguments",
+    ),
+    Subcommand(
         "secret",
         "reveal a results database's seed secret, or import a published one into a new database",
         run="leaderboard.commands:run_secret",

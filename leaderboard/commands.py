@@ -2,8 +2,9 @@
 
 ``ccsbench run --solver NAME[params] --scenarios SET`` evaluates solvers and stores every episode;
 ``ccsbench leaderboard`` first runs whatever is missing for the selected solvers (default: every installed
-solver on ``paper-v1``), then ranks them and prints or writes the report. Both skip episodes already in the
-database, so an interrupted run resumes where it stopped.
+solver on ``paper-v1``), then ranks them and prints or writes the report (``--out report.html``: that one
+file, in the format its suffix names; ``--out DIR``: every format in DIR). Both skip episodes already in
+the database, so an interrupted run resumes where it stopped.
 """
 
 from __future__ import annotations
@@ -82,9 +83,20 @@ def configure_leaderboard(parser: argparse.ArgumentParser) -> None:
         help="'all' installed solvers (default) or a comma-separated list of solver strings",
     )
     parser.add_argument(
-        "--out", type=Path, default=None, help="write every report format into this directory"
+        "--out",
+        type=Path,
+        default=None,
+        metavar="FILE|DIR",
+        help="a file name ending in .md, .json, .csv, .html or .txt (the table) writes that one report, in "
+        "the format its suffix names, instead of printing it; a directory (any other name) gets every "
+        "format (leaderboard.md, .json, .csv, .html) and --format is still printed",
     )
-    parser.add_argument("--format", choices=FORMATS, default="table", help="report printed to stdout")
+    parser.add_argument(
+        "--format",
+        choices=FORMATS,
+        default=None,
+        help="report format (default: table, or the one --out's suffix names)",
+    )
     parser.add_argument("--no-run", action="store_true", help="rank what is stored, run nothing")
     parser.add_argument(
         "--fault-penalty",
@@ -199,6 +211,7 @@ def run_leaderboard(args: argparse.Namespace) -> int:
 
     options = _options(args)
     checked = _checked_scenarios(args.scenarios)
+    single = _single_report(args.out, args.format)  # bad --out is refused before anything runs
     registry = sandboxed_registry(sandbox=options.sandbox)
     _report_broken(registry)
     if args.solvers == "all":  # a plugin that fails to load stays visible: its episodes become faults
@@ -224,14 +237,39 @@ def run_leaderboard(args: argparse.Namespace) -> int:
         public_set=scenario_set.public,
         secret_status=secret_status,
     )
+    if single is not None:
+        path = report.write_one(result, rows, args.out, single)
+        print(f"wrote {path}", file=sys.stderr)
+        return 0
     if args.out is not None:
         written = report.write_all(result, rows, args.out)
         print(f"wrote {', '.join(str(p) for p in written)}", file=sys.stderr)
-    if args.format == "table":
+    fmt = args.format or "table"
+    if fmt == "table":
         report.print_table(result)
     else:
-        print(report.render(result, rows, args.format))
+        print(report.render(result, rows, fmt))
     return 0
+
+
+def _single_report(out: Path | None, fmt: str | None) -> str | None:
+    """The format of the one file ``--out`` names (None: no --out, or a directory of every format).
+
+    A name with a report suffix (``report.FILE_SUFFIXES``) that is not an existing directory is one file;
+    ``--format``, if given, must agree with its suffix. Any other name is a directory."""
+    from leaderboard.report import FILE_SUFFIXES
+
+    if out is None or out.is_dir() or not out.suffix:
+        return None
+    named = FILE_SUFFIXES.get(out.suffix.lower())
+    if named is None:
+        accepted = ", ".join(FILE_SUFFIXES)
+        raise ValueError(f"--out: expected a directory or a file name ending in {accepted}, got {out}")
+    if fmt is not None and fmt != named:
+        raise ValueError(f"--out: {out} names the {named!r} format but --format is {fmt!r}")
+    if not out.resolve().parent.is_dir():
+        raise ValueError(f"--out: the directory {out.resolve().parent} does not exist")
+    return named
 
 
 def configure_secret(parser: argparse.ArgumentParser) -> None:

@@ -1,7 +1,8 @@
 """Reports of a leaderboard Ranking: terminal table, Markdown, JSON, CSV and a static HTML page.
 
-``render(ranking, rows, fmt)`` returns one format as text; ``write_all(ranking, rows, out_dir)`` writes
-``leaderboard.md``, ``leaderboard.json``, ``leaderboard.csv`` and ``leaderboard.html`` into ``out_dir``;
+``render(ranking, rows, fmt)`` returns one format as text; ``write_one(ranking, rows, path, fmt)`` writes
+it to one file; ``write_all(ranking, rows, out_dir)`` writes ``leaderboard.md``, ``leaderboard.json``,
+``leaderboard.csv`` and ``leaderboard.html`` into ``out_dir``;
 ``print_table(ranking)`` prints the rich table. ``rows`` are the stored episodes (only the HTML plots read
 them; rows outside the ranked group are ignored).
 """
@@ -18,6 +19,7 @@ from leaderboard.report.text import format_table, print_table, rich_table, to_cs
 
 __all__ = [
     "FILES",
+    "FILE_SUFFIXES",
     "FORMATS",
     "format_table",
     "print_table",
@@ -28,6 +30,7 @@ __all__ = [
     "to_json",
     "to_markdown",
     "write_all",
+    "write_one",
 ]
 
 #: Formats of :func:`render`.
@@ -39,6 +42,9 @@ FILES = {
     "csv": "leaderboard.csv",
     "html": "leaderboard.html",
 }
+
+#: Report format of a file name's suffix (``ccsbench leaderboard --out report.html``).
+FILE_SUFFIXES = {".md": "md", ".json": "json", ".csv": "csv", ".html": "html", ".txt": "table"}
 
 
 def render(ranking: Ranking, rows: Iterable[EpisodeRow] = (), fmt: str = "md") -> str:
@@ -66,11 +72,16 @@ def write_all(ranking: Ranking, rows: Iterable[EpisodeRow], out_dir: str | Path)
         raise ValueError(f"out_dir: expected a directory, got the file {out}")
     out.mkdir(parents=True, exist_ok=True)
     rows = list(rows)
-    written = []
-    for fmt, name in FILES.items():
-        path = out / name
-        partial = path.with_name(f".{name}.partial")
-        partial.write_text(render(ranking, rows, fmt), encoding="utf-8")
-        partial.replace(path)
-        written.append(path)
-    return written
+    return [write_one(ranking, rows, out / name, fmt) for fmt, name in FILES.items()]
+
+
+def write_one(ranking: Ranking, rows: Iterable[EpisodeRow], path: str | Path, fmt: str) -> Path:
+    """Write the report in format ``fmt`` to the file ``path``; returns the path.
+
+    The text goes to a temporary name first and is then renamed, so a reader never sees half a report."""
+    path = Path(path)
+    text = render(ranking, rows, fmt)
+    partial = path.with_name(f".{path.name}.partial")
+    partial.write_text(text, encoding="utf-8")
+    partial.replace(path)
+    return path
