@@ -223,8 +223,7 @@ def hidden_package_data() -> list[str]:
     realizations and the seed secrets published for reproduction)."""
     from importlib import resources
 
-    root = resources.files("ccsbench_core.data")
-    return [str(root), str(root.parent / "results")]
+    return [str(resources.files("ccsbench_core.data")), str(resources.files("leaderboard") / "results")]
 
 
 def _preload(solvers: Sequence[SolverRun]) -> tuple[str, ...]:
