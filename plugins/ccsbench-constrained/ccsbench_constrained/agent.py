@@ -1,0 +1,63 @@
+"""The CPOMCPOW agent: a particle-filter belief, the remaining cost budget, one CPOMCPOW search per decision.
+
+The belief update is deferred to the next ``act()`` as in every :class:`~ccsbench_core.planning.
+BeliefTrackingAgent`. With ``budget_update`` (the reference's CPOMCPOWBudgetUpdateWrapper) the remaining
+budget β̂ is updated at the same moment, before the belief: β̂ ← max(0, (β̂ − E[c]) / γ_c) + eps(Float64),
+E[c] the expected immediate cost of the policy the last search drew its action from.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Hashable
+from typing import Any
+
+import numpy as np
+
+from ccsbench_constrained.cpomcpow import CPOMCPOW, updated_budget
+from ccsbench_core.agent import Budget
+from ccsbench_core.beliefs import BeliefUpdater
+from ccsbench_core.planning import BeliefTrackingAgent
+
+
+class CPOMCPOWAgent(BeliefTrackingAgent):
+    """Acts by CPOMCPOW from a particle belief maintained by ``updater`` and a remaining cost budget."""
+
+    def __init__(
+        self,
+        planner: CPOMCPOW,
+        updater: BeliefUpdater,
+        budget: Budget,
+        rng: np.random.Generator,
+        budget_update: bool = True,
+    ) -> None:
+        super().__init__(updater, budget, rng)
+        self.planner = planner
+        self.budget_update = budget_update
+        self.remaining: tuple[float, ...] = planner.initial_budget
+        self._cost_memory: tuple[float, ...] | None = None
+
+    def absorb(self, action: Hashable, observation: Hashable) -> None:
+        """Update the remaining budget (when enabled, after a search), then the belief."""
+        if self.budget_update and self._cost_memory is not None:
+            self.remaining = updated_budget(self.remaining, self._cost_memory, self.planner.cost_discount)
+        super().absorb(action, observation)
+
+    def decide(self) -> tuple[Hashable, dict[str, Any]]:
+        """CPOMCPOW's draw from the updated belief under the remaining budget, with the search statistics."""
+        result = self.planner.search(
+            self.belief.particles,
+            self.belief.weights,
+            self.remaining,
+            self.rng,
+            tree_queries=self.budget.tree_queries,
+            cpu_seconds=self.search_cpu_seconds(),
+        )
+        self._cost_memory = result.cost_memory
+        return result.action, {
+            "action": repr(result.action),
+            "belief_update_seconds": self.update_seconds,
+            "belief": self.belief_info(),
+            "belief_particles": len(self.belief),
+            "remaining_budget": list(self.remaining),
+            "search": result.stats,
+        }

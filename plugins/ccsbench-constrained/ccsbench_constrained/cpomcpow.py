@@ -1,0 +1,500 @@
+"""CPOMCPOW: POMCPOW with dual ascent on the Lagrange multipliers of a cost constraint.
+
+Jamgochian, Corso & Kochenderfer (ICAPS 2023), with the semantics of CPOMCPOW.jl as committed in
+sisl/CPOMDPExperiments (``CPOMCPOW.jl/src/planner.jl``, ``types.jl``, ``updater.jl``). The tree is
+POMCPOW's (see :mod:`ccsbench_pomcpow.search`): belief nodes h, action nodes ha, progressive widening on
+actions and observations, weighted particle beliefs at observation nodes. Every action node keeps, next to
+the value estimate v(ha), a cost estimate cv(ha) ∈ R^m (the running mean of the discounted cost totals
+C = c + γ_c·C' backed up like the returns R = r + γ·R').
+
+One search, from the root belief and the current budget β̂:
+
+* λ ← λ_0 (``init_lambda``; the multipliers restart at every decision);
+* each tree query samples s ~ b (terminal samples are skipped, without a dual step) and descends from
+  the root with depth d = min(max_depth, ceil(log ε / log γ)):
+
+  - return (0, 0) when s is terminal or d <= 0;
+  - action widening: if |C(h)| <= k_a · N(h)^α_a, add a node for an action drawn uniformly from the legal
+    ones; like the reference (``check_repeat_act = false``) a repeated draw gets a node of its own;
+    without widening, every legal action is added at the first visit;
+  - selection by MaxCUCB(c, ν): score(ha) = v(ha) + c·sqrt(log N(h) / n(ha)) − λ·cv(ha), +inf for
+    n(ha) = 0; the maximisers and every node within ν of the maximum, one drawn uniformly;
+  - observation widening as POMCPOW (``check_repeat_obs`` false in the reference: every widening makes
+    a new node); a new node's value is (r + γ·V̂(s'), c + γ_c·0), V̂ = the leaf estimate, called on s' even
+    when s' is terminal, as the reference does;
+  - running means of n, v and cv; at the root also the running mean of the immediate cost c of each
+    action (``top_level_costs``);
+
+  then one **dual ascent** step: ha* = a maximiser of v − λ·cv at the root (ties at random, +inf for an
+  unvisited node), λ ← clip(λ + α·(cv(ha*) − β̂), 0, λ_max), with λ_max = (r_max − r_min) / (1 − γ) / β_0
+  (β_0 the initial budget; infinite for β_0 = 0, as Julia's x / 0);
+* the decision: a draw from MaxCUCB(0, ν_final) at the root with the final λ (ν_final = 0.1, the
+  reference's default final criterion), and the expected immediate cost of that choice,
+  ``cost_memory`` = Σ_a π(a) · top_level_cost(a).
+
+The agent's budget update after each step (CPOMCPOWBudgetUpdateWrapper): β̂ ← max(0, (β̂ − cost_memory) /
+γ_c) + 2.2e-16 (eps(Float64)). The costs are discounted with the constraint's γ_c, which is γ for the
+expected-cost variants (as the reference) and 1 for a chance constraint.
+
+The tree is kept in flat lists indexed by node id, as ccsbench's POMCPOW (``ccsbench_pomcpow.search``,
+whose structure this module follows without depending on that distribution).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from bisect import bisect_right
+from collections.abc import Callable, Hashable, Iterator, Sequence
+from dataclasses import dataclass
+from itertools import accumulate
+from typing import Any
+
+import numpy as np
+
+from ccsbench_core.planning import LeafEstimator, search_budget
+from ccsbench_core.pomdp import POMDP, constraint_of, step_cost
+
+#: eps(Float64): the reference keeps every budget strictly positive after an update.
+BUDGET_FLOOR = float(np.finfo(np.float64).eps)
+_UNIFORM_BLOCK = 4096
+
+
+class AllSamplesTerminalError(RuntimeError):
+    """Every state sampled from the root belief was terminal: there is nothing to plan."""
+
+
+def max_depth_from_eps(discount: float, eps: float) -> int:
+    """Depth after which γ^d < ε: ceil(log ε / log γ) (1000 when γ = 1, which never discounts)."""
+    if not 0.0 < eps < 1.0:
+        raise ValueError(f"eps: expected a value in (0, 1), got {eps!r}")
+    if not 0.0 < discount <= 1.0:
+        raise ValueError(f"discount: expected a value in (0, 1], got {discount!r}")
+    if discount == 1.0:
+        return 1000
+    return max(1, math.ceil(math.log(eps) / math.log(discount)))
+
+
+def uniform_stream(rng: np.random.Generator) -> Callable[[], float]:
+    """A function returning U(0, 1) draws from ``rng``, drawn in blocks (one numpy call per 4096)."""
+
+    def blocks() -> Iterator[float]:
+        while True:
+            yield from rng.random(_UNIFORM_BLOCK).tolist()
+
+    return blocks().__next__
+
+
+@dataclass(frozen=True)
+class CPOMCPOWConfig:
+    """Search parameters (CPOMCPOW.jl names; defaults are sisl/CPOMDPExperiments'
+    ``experiments/run_spillpoint.jl`` for the ICAPS 2023 CCS experiment).
+
+    ``tree_queries`` and ``cpu_seconds`` bound one search (at least one must be set). ``dual_step`` is
+    the constant α of ``ConstantAlphaSchedule``; ``init_lambda`` λ_0 for every cost component;
+    ``lambda_max`` of ``None`` is the reference's clip (r_max − r_min) / (1 − γ) / β_0.
+    """
+
+    tree_queries: int | None = 1000
+    cpu_seconds: float | None = None
+    c: float = 30.0
+    nu: float = 0.0
+    final_nu: float = 0.1
+    k_action: float = 10.0
+    alpha_action: float = 0.5
+    k_observation: float = 10.0
+    alpha_observation: float = 0.3
+    enable_action_pw: bool = True
+    check_repeat_obs: bool = False
+    eps: float = 0.01
+    max_depth: int | None = 10
+    dual_step: float = 1e4
+    init_lambda: float = 1000.0
+    lambda_max: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.tree_queries is None and self.cpu_seconds is None:
+            raise ValueError("tree_queries, cpu_seconds: at least one budget must be set")
+        if self.tree_queries is not None and (
+            not isinstance(self.tree_queries, int) or self.tree_queries < 1
+        ):
+            raise ValueError(f"tree_queries: expected an integer >= 1, got {self.tree_queries!r}")
+        if self.cpu_seconds is not None and not self.cpu_seconds > 0:
+            raise ValueError(f"cpu_seconds: expected a number > 0, got {self.cpu_seconds!r}")
+        for name in ("c", "nu", "final_nu", "k_action", "k_observation", "dual_step", "init_lambda"):
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
+                raise ValueError(f"{name}: expected a finite number >= 0, got {value!r}")
+        for name in ("alpha_action", "alpha_observation"):
+            value = getattr(self, name)
+            if not 0.0 <= value <= 1.0:
+                raise ValueError(f"{name}: expected a value in [0, 1], got {value!r}")
+        if not 0.0 < self.eps < 1.0:
+            raise ValueError(f"eps: expected a value in (0, 1), got {self.eps!r}")
+        if self.max_depth is not None and (not isinstance(self.max_depth, int) or self.max_depth < 1):
+            raise ValueError(f"max_depth: expected an integer >= 1 or None, got {self.max_depth!r}")
+        if self.lambda_max is not None and not self.lambda_max > 0:
+            raise ValueError(f"lambda_max: expected a number > 0 or None, got {self.lambda_max!r}")
+
+
+class CPOMCPOWTree:
+    """The search tree as parallel lists indexed by node id (belief nodes: ``total_n``, ``tried``,
+    ``o_labels``, the weighted beliefs ``b_states``/``b_rewards``/``b_costs``/``b_cumw``; action nodes:
+    ``n``, ``v``, ``cv``, ``a_labels``, ``generated``, ``lookup``, ``n_children``), plus the running mean
+    of the immediate cost of each root action (``top_level_costs``)."""
+
+    __slots__ = (
+        "a_labels", "b_costs", "b_cumw", "b_rewards", "b_states", "cv", "generated", "lookup", "n",
+        "n_children", "o_labels", "root_actions", "top_level_costs", "total_n", "tried", "v", "zero",
+    )  # fmt: skip
+
+    def __init__(self, root_actions: Sequence[Hashable], n_costs: int) -> None:
+        self.root_actions = list(root_actions)
+        self.zero: tuple[float, ...] = (0.0,) * n_costs
+        self.total_n: list[int] = [0]
+        self.tried: list[list[int]] = [[]]
+        self.o_labels: list[Hashable] = [None]
+        self.b_states: list[list[Any]] = [[]]
+        self.b_rewards: list[list[float]] = [[]]
+        self.b_costs: list[list[tuple[float, ...]]] = [[]]
+        self.b_cumw: list[list[float]] = [[]]
+        self.n: list[int] = []
+        self.v: list[float] = []
+        self.cv: list[tuple[float, ...]] = []
+        self.a_labels: list[Hashable] = []
+        self.generated: list[list[int]] = []
+        self.lookup: list[dict[Hashable, int] | None] = []
+        self.n_children: list[int] = []
+        self.top_level_costs: dict[int, tuple[float, ...]] = {}
+
+    def add_action(self, h: int, action: Hashable) -> int:
+        """A new action node for ``action`` under belief node ``h`` (n = 0, v = 0, cv = 0)."""
+        ha = len(self.n)
+        self.n.append(0)
+        self.v.append(0.0)
+        self.cv.append(self.zero)
+        self.a_labels.append(action)
+        self.generated.append([])
+        self.lookup.append(None)
+        self.n_children.append(0)
+        self.tried[h].append(ha)
+        return ha
+
+    def add_belief(
+        self, observation: Hashable, state: Any, reward: float, cost: tuple[float, ...], weight: float
+    ) -> int:
+        """A new belief node holding (state, reward, cost) with ``weight``."""
+        h = len(self.total_n)
+        self.total_n.append(0)
+        self.tried.append([])
+        self.o_labels.append(observation)
+        self.b_states.append([state])
+        self.b_rewards.append([reward])
+        self.b_costs.append([cost])
+        self.b_cumw.append([weight])
+        return h
+
+    def root_stats(self) -> list[dict[str, Any]]:
+        """Per root action node: label (repr), visits n, value v and cost estimate cv."""
+        return [
+            {"action": repr(self.a_labels[i]), "n": self.n[i], "q": self.v[i], "qc": list(self.cv[i])}
+            for i in self.tried[0]
+        ]
+
+
+def select_best(
+    tree: CPOMCPOWTree, h: int, lam: Sequence[float], c: float, nu: float
+) -> tuple[list[int], list[float]]:
+    """MaxCUCB(c, ν) at belief node h: the maximisers of v + c·sqrt(log N(h)/n) − λ·cv (+inf for n = 0,
+    the value itself when it is ±inf) and every node whose score is within ν below the maximum (ν > 2⁻²³,
+    the reference's eps(Float32) test); returns (nodes, their scores). The caller draws one uniformly."""
+    N = tree.total_n[h]
+    ltn = math.log(N) if N > 0 else 0.0  # N = 0 only while every child is unvisited (+inf)
+    n, v, cv = tree.n, tree.v, tree.cv
+    scores = []
+    for node in tree.tried[h]:
+        value = v[node]
+        if math.isinf(value):
+            score = value
+        elif n[node] == 0:
+            score = math.inf
+        else:
+            penalty = sum(lk * ck for lk, ck in zip(lam, cv[node], strict=True))
+            score = value + c * math.sqrt(ltn / n[node]) - penalty
+        scores.append(score)
+    best = max(scores)
+    chosen = [node for node, s in zip(tree.tried[h], scores, strict=True) if s == best]
+    if nu > 2.0**-23:
+        chosen += [node for node, s in zip(tree.tried[h], scores, strict=True) if 0 < best - s < nu]
+    return chosen, scores
+
+
+@dataclass(frozen=True)
+class CPOMCPOWResult:
+    """The decision of one search: the action, the policy it was drawn from (node ids, uniform), the
+    expected immediate cost of that policy (``cost_memory``), the final multipliers and statistics."""
+
+    action: Hashable
+    policy: tuple[int, ...]
+    cost_memory: tuple[float, ...]
+    lam: tuple[float, ...]
+    tree: CPOMCPOWTree
+    stats: dict[str, Any]
+
+
+class CPOMCPOW:
+    """CPOMCPOW over any ccsbench POMDP; the module docstring states the algorithm.
+
+    The cost vector comes from the steps' ``cost`` (:class:`~ccsbench_core.pomdp.CostStep`); a POMDP
+    without a constraint has m = 0 costs and the search is POMCPOW with the MaxCUCB selection rule.
+    """
+
+    def __init__(self, pomdp: POMDP, config: CPOMCPOWConfig, estimate: LeafEstimator | None = None) -> None:
+        if not isinstance(pomdp, POMDP):
+            raise ValueError(f"pomdp: expected a ccsbench POMDP, got {type(pomdp).__name__}")
+        self.pomdp = pomdp
+        self.config = config
+        self.estimate = estimate
+        self.constraint = constraint_of(pomdp)
+        self.n_costs = 0 if self.constraint is None else self.constraint.n_costs
+        self.cost_discount = 1.0 if self.constraint is None else self.constraint.cost_discount
+        self.initial_budget: tuple[float, ...] = () if self.constraint is None else self.constraint.budgets
+        depth_from_eps = max_depth_from_eps(pomdp.discount, config.eps)
+        self.max_depth = depth_from_eps if config.max_depth is None else min(config.max_depth, depth_from_eps)
+        self.lambda_max = self._lambda_max()
+
+    def _lambda_max(self) -> tuple[float, ...]:
+        """λ_max per component: the configured one, or (r_max − r_min) / (1 − γ) / β_0 (inf for β_0 = 0,
+        for γ = 1, and where the reward range is unknown)."""
+        if self.config.lambda_max is not None:
+            return (self.config.lambda_max,) * self.n_costs
+        span = reward_span(self.pomdp)
+        gamma = self.pomdp.discount
+        out = []
+        for beta in self.initial_budget:
+            if span is None or gamma >= 1.0 or beta <= 0.0:
+                out.append(math.inf)
+            else:
+                out.append(span / (1.0 - gamma) / beta)
+        return tuple(out)
+
+    def search(
+        self,
+        particles: Sequence[Any],
+        weights: Sequence[float] | np.ndarray | None,
+        budget: Sequence[float],
+        rng: np.random.Generator,
+        tree_queries: int | None = None,
+        cpu_seconds: float | None = None,
+    ) -> CPOMCPOWResult:
+        """Plan from the weighted particle belief under the remaining ``budget`` β̂ (one per cost)."""
+        if len(particles) == 0:
+            raise ValueError("particles: the root belief needs at least one particle")
+        if len(budget) != self.n_costs:
+            raise ValueError(f"budget: expected {self.n_costs} values (one per cost), got {list(budget)}")
+        queries, seconds = search_budget(
+            tree_queries, cpu_seconds, self.config.tree_queries, self.config.cpu_seconds
+        )
+        sample_root = _root_sampler(particles, weights)
+        tree = CPOMCPOWTree(self.pomdp.belief_actions(particles), self.n_costs)
+        uniform = uniform_stream(rng)
+        lam = [self.config.init_lambda] * self.n_costs
+        start = time.process_time()
+        done, terminal = self._grow(
+            tree, sample_root, rng, uniform, lam, tuple(budget), queries, seconds, start
+        )
+        elapsed = time.process_time() - start
+        if done == terminal:
+            raise AllSamplesTerminalError(f"all {done} states sampled from the root belief were terminal")
+        policy, _ = select_best(tree, 0, lam, 0.0, self.config.final_nu)
+        chosen = policy[int(uniform() * len(policy))]
+        cost_memory = tuple(
+            sum(tree.top_level_costs.get(node, tree.zero)[k] for node in policy) / len(policy)
+            for k in range(self.n_costs)
+        )
+        stats = {
+            "tree_queries": done,
+            "terminal_root_samples": terminal,
+            "belief_nodes": len(tree.total_n),
+            "action_nodes": len(tree.n),
+            "max_depth": self.max_depth,
+            "cpu_seconds": elapsed,
+            "queries_per_second": done / elapsed if elapsed > 0 else None,
+            "lambda": list(lam),
+            "budget": list(budget),
+            "policy": [repr(tree.a_labels[node]) for node in policy],
+            "cost_memory": list(cost_memory),
+            "root": tree.root_stats(),
+        }
+        return CPOMCPOWResult(tree.a_labels[chosen], tuple(policy), cost_memory, tuple(lam), tree, stats)
+
+    def _grow(
+        self,
+        tree: CPOMCPOWTree,
+        sample_root: Callable[[float], Any],
+        rng: np.random.Generator,
+        uniform: Callable[[], float],
+        lam: list[float],
+        budget: tuple[float, ...],
+        queries: int | None,
+        seconds: float | None,
+        start: float,
+    ) -> tuple[int, int]:
+        """Tree queries, each followed by a dual step on ``lam`` (in place); returns (queries, terminal)."""
+        limit = queries if queries is not None else math.inf
+        deadline = start + seconds if seconds is not None else math.inf
+        alpha, lam_max = self.config.dual_step, self.lambda_max
+        is_terminal, clock = self.pomdp.is_terminal, time.process_time
+        done = terminal = 0
+        while done < limit and (done == 0 or clock() < deadline):
+            done += 1
+            s = sample_root(uniform())
+            if is_terminal(s):
+                terminal += 1
+                continue  # the reference skips the dual step too
+            self._simulate(tree, 0, s, self.max_depth, rng, uniform, lam)
+            best, _ = select_best(tree, 0, lam, 0.0, 0.0)
+            ha = best[int(uniform() * len(best))]
+            for k in range(self.n_costs):
+                lam[k] = min(max(lam[k] + alpha * (tree.cv[ha][k] - budget[k]), 0.0), lam_max[k])
+        return done, terminal
+
+    def _simulate(
+        self,
+        tree: CPOMCPOWTree,
+        h: int,
+        s: Any,
+        d: int,
+        rng: np.random.Generator,
+        uniform: Callable[[], float],
+        lam: Sequence[float],
+    ) -> tuple[float, tuple[float, ...]]:
+        """One descent from belief node h with state s and depth budget d: (R, C) of the path below."""
+        pomdp, cfg = self.pomdp, self.config
+        if d <= 0 or pomdp.is_terminal(s):
+            return 0.0, tree.zero
+        self._widen_actions(tree, h, uniform)
+        if not tree.tried[h]:
+            raise ValueError(f"pomdp.belief_actions: no legal action for a non-terminal state {s!r}")
+        best, _ = select_best(tree, h, lam, cfg.c, cfg.nu)
+        ha = best[int(uniform() * len(best))]
+        a = tree.a_labels[ha]
+        step = pomdp.gen(s, a, rng)
+        sp, o, r = step
+        cost = step_cost(step) or tree.zero
+        gamma, gamma_c = pomdp.discount, self.cost_discount
+        child = None
+        if tree.n_children[ha] <= cfg.k_observation * tree.n[ha] ** cfg.alpha_observation:
+            table = tree.lookup[ha]
+            child = table.get(o) if table is not None and cfg.check_repeat_obs else None
+            if child is None:
+                child = tree.add_belief(o, sp, r, cost, pomdp.obs_weight(s, a, sp, o))
+                if cfg.check_repeat_obs:
+                    if table is None:
+                        tree.lookup[ha] = table = {}
+                    table[o] = child
+                tree.n_children[ha] += 1
+                tree.generated[ha].append(child)
+                leaf = self.estimate(sp) if self.estimate is not None else 0.0
+                return self._backup(tree, h, ha, r + gamma * leaf, cost, cost)
+            tree.generated[ha].append(child)
+        kids = tree.generated[ha]
+        child = kids[int(uniform() * len(kids))]
+        states, rewards, costs, cumw = (
+            tree.b_states[child],
+            tree.b_rewards[child],
+            tree.b_costs[child],
+            tree.b_cumw[child],
+        )
+        states.append(sp)
+        rewards.append(r)
+        costs.append(cost)
+        cumw.append(cumw[-1] + pomdp.obs_weight(s, a, sp, tree.o_labels[child]))
+        total = cumw[-1]
+        if total > 0.0:
+            k = min(bisect_right(cumw, uniform() * total), len(cumw) - 1)
+        else:  # every weight zero: no evidence either way, draw uniformly
+            k = int(uniform() * len(states))
+        r_k, c_k = rewards[k], costs[k]
+        value, cost_value = self._simulate(tree, child, states[k], d - 1, rng, uniform, lam)
+        total_cost = tuple(ck + gamma_c * cvk for ck, cvk in zip(c_k, cost_value, strict=True))
+        return self._backup(tree, h, ha, r_k + gamma * value, total_cost, c_k)
+
+    def _widen_actions(self, tree: CPOMCPOWTree, h: int, uniform: Callable[[], float]) -> None:
+        """Action progressive widening (repeats allowed, as ``check_repeat_act = false``), or every legal
+        action at the first visit without widening."""
+        cfg = self.config
+        tried = tree.tried[h]
+        legal = tree.root_actions if h == 0 else None
+        if cfg.enable_action_pw:
+            if len(tried) <= cfg.k_action * tree.total_n[h] ** cfg.alpha_action:
+                legal = legal if legal is not None else list(self.pomdp.belief_actions(tree.b_states[h]))
+                tree.add_action(h, legal[int(uniform() * len(legal))])
+        elif not tried:
+            legal = legal if legal is not None else list(self.pomdp.belief_actions(tree.b_states[h]))
+            for a in legal:
+                tree.add_action(h, a)
+
+    def _backup(
+        self,
+        tree: CPOMCPOWTree,
+        h: int,
+        ha: int,
+        R: float,
+        C: tuple[float, ...],
+        immediate: tuple[float, ...],
+    ) -> tuple[float, tuple[float, ...]]:
+        """Running means of n, v, cv at ha (and of the immediate cost at the root); returns (R, C)."""
+        n = tree.n[ha] + 1
+        tree.n[ha] = n
+        tree.total_n[h] += 1
+        if not math.isinf(tree.v[ha]):
+            tree.v[ha] += (R - tree.v[ha]) / n
+        tree.cv[ha] = tuple(cv + (ck - cv) / n for cv, ck in zip(tree.cv[ha], C, strict=True))
+        if h == 0:
+            previous = tree.top_level_costs.get(ha)
+            tree.top_level_costs[ha] = (
+                immediate
+                if previous is None
+                else tuple(p + (ck - p) / n for p, ck in zip(previous, immediate, strict=True))
+            )
+        return R, C
+
+
+def reward_span(pomdp: POMDP) -> float | None:
+    """r_max − r_min of one step where the POMDP states it (the reference's ``max_reward − min_reward``
+    for the CCS: λ_trapped · max rate · Δt minus the dearest observation), else None."""
+    config = getattr(pomdp, "config", None)
+    needed = ("lambda_trapped", "injection_rates", "dt", "lambda_obs", "observation_configurations")
+    if config is None or not all(hasattr(config, name) for name in needed):
+        return None
+    max_reward = config.lambda_trapped * max(config.injection_rates) * config.dt
+    min_reward = min(config.lambda_obs * len(c) for c in config.observation_configurations)
+    return float(max_reward - min(min_reward, 0.0))
+
+
+def updated_budget(
+    budget: Sequence[float], cost_memory: Sequence[float], cost_discount: float
+) -> tuple[float, ...]:
+    """The budget-update wrapper after a step: β̂ ← max(0, (β̂ − E[c]) / γ_c) + eps(Float64)."""
+    return tuple(
+        max(0.0, (b - c) / cost_discount) + BUDGET_FLOOR for b, c in zip(budget, cost_memory, strict=True)
+    )
+
+
+def _root_sampler(
+    particles: Sequence[Any], weights: Sequence[float] | np.ndarray | None
+) -> Callable[[float], Any]:
+    """Map u ~ U(0, 1) to a particle drawn by weight (inverse CDF on the cumulative weights)."""
+    items = list(particles)
+    m = len(items)
+    if weights is None:
+        return lambda u: items[int(u * m)]
+    w = np.asarray(weights, dtype=float)
+    if w.shape != (m,) or not np.all(np.isfinite(w)) or np.any(w < 0) or w.sum() <= 0:
+        raise ValueError("weights: expected one finite weight >= 0 per particle with a positive sum")
+    if np.all(w == w[0]):
+        return lambda u: items[int(u * m)]
+    cum = list(accumulate(w.tolist()))
+    total = cum[-1]
+    return lambda u: items[min(bisect_right(cum, u * total), m - 1)]
