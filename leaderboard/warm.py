@@ -5,7 +5,7 @@ plugin code runs only inside the sandbox (``leaderboard.agentserver``)."""
 import numpy as np
 
 import ccsbench_core.beliefs  # noqa: F401
-from ccsbench_core.ccs import CCSConfig, CCSObservation, Drill, Inject, Observe, SpillpointPOMDP
+from ccsbench_core.ccs import CCSConfig, CCSObservation, Drill, Inject, Observe, SpillpointPOMDP, compiled
 
 
 def _warm() -> None:
@@ -18,6 +18,7 @@ def _warm() -> None:
     history = [(Drill(0.5), CCSObservation(False, False, float(state.curve.h[25])))]
     pomdp.history_loglik(params, history)
     pomdp.max_capacity(state)
+    compiled.warm_up()  # the compiled tree search of CCS planners (ccsbench-pomcpow's search core)
 
 
 _warm()

@@ -38,6 +38,11 @@ import numpy as np
 
 from ccsbench_core.spillpoint import _kernels as k
 
+#: The compiled kernels themselves, for compiled code of other packages (the POMCPOW search core calls
+#: ``kernels.build``, ``kernels.tabulate`` and ``kernels.observe_points`` from its own numba functions, so
+#: its sensor model is this one bit for bit).
+kernels = k
+
 __all__ = [
     "DEFAULT_GRID",
     "FillCurve",

@@ -49,6 +49,9 @@ from ccsbench_core.pomdp import POMDP
 
 _UNIFORM_BLOCK = 4096
 
+#: values of ``POMCPOWConfig.search_core``
+SEARCH_CORES = ("auto", "generic", "compiled")
+
 
 class AllSamplesTerminalError(RuntimeError):
     """Every state sampled from the root belief was terminal: there is nothing to plan."""
@@ -83,6 +86,9 @@ class POMCPOWConfig:
     ``tree_queries`` and ``cpu_seconds`` bound one search (stop when either is spent; ``None`` = no
     bound, but at least one must be set). ``max_depth`` of ``None`` means ceil(log ε / log γ).
     With ``enable_action_pw`` false every legal action is added when a node is first visited.
+    ``search_core``: ``auto`` runs the compiled core (:mod:`ccsbench_pomcpow.ccs_core`) where it applies
+    (the CCS POMDP with the zero or capacity leaf value), the generic path elsewhere; ``generic`` always
+    runs the generic path; ``compiled`` requires the compiled core (ValueError where it does not apply).
     """
 
     tree_queries: int | None = 1000
@@ -96,8 +102,11 @@ class POMCPOWConfig:
     check_repeat_obs: bool = True
     eps: float = 0.01
     max_depth: int | None = None
+    search_core: str = "auto"
 
     def __post_init__(self) -> None:
+        if self.search_core not in SEARCH_CORES:
+            raise ValueError(f"search_core: expected one of {list(SEARCH_CORES)}, got {self.search_core!r}")
         if self.tree_queries is None and self.cpu_seconds is None:
             raise ValueError("tree_queries, cpu_seconds: at least one budget must be set")
         if self.tree_queries is not None and (
@@ -210,7 +219,7 @@ class SearchResult:
     """The decision of one search and its statistics."""
 
     action: Hashable
-    tree: POMCPOWTree
+    tree: Any  # POMCPOWTree, or ccs_core.CompiledTree from the compiled core
     stats: dict[str, Any]
 
 
@@ -231,6 +240,20 @@ class POMCPOW:
             if config.max_depth is not None
             else max_depth_from_eps(pomdp.discount, config.eps)
         )
+        self._compiled = self._compiled_search() if config.search_core != "generic" else None
+
+    def _compiled_search(self) -> Any:
+        """The compiled CCS search core when it applies to this POMDP and leaf value, else None."""
+        from ccsbench_pomcpow import ccs_core  # numba compiles (or loads) its kernels on first use only
+
+        reason = ccs_core.unsupported_reason(self.pomdp, self.estimate)
+        if reason is not None:
+            if self.config.search_core == "compiled":
+                raise ValueError(f"search_core: 'compiled' does not apply here: {reason}")
+            return None
+        factor = ccs_core.leaf_factor(self.pomdp, self.estimate)
+        assert factor is not None  # unsupported_reason checked it
+        return ccs_core.CompiledSearch(self.pomdp, factor)  # type: ignore[arg-type]
 
     def search(
         self,
@@ -249,10 +272,22 @@ class POMCPOW:
         queries, seconds = search_budget(
             tree_queries, cpu_seconds, self.config.tree_queries, self.config.cpu_seconds
         )
-        sample_root = _root_sampler(particles, weights)
-        tree = POMCPOWTree(self.pomdp.belief_actions(particles))
         start = time.process_time()
-        done, terminal, depth = self._grow(tree, sample_root, rng, queries, seconds, start)
+        packed = self._compiled.pack(particles, weights) if self._compiled is not None else None
+        tree: Any
+        if packed is not None:
+            tree, done, terminal, depth = self._compiled.run(
+                packed, self.config, self.max_depth, rng, queries, seconds, start
+            )
+            core = "compiled"
+        else:
+            if self.config.search_core == "compiled":
+                raise ValueError("search_core: 'compiled' cannot represent these particles")
+            sample_root = _root_sampler(particles, weights)
+            tree = POMCPOWTree(self.pomdp.belief_actions(particles))
+            start = time.process_time()
+            done, terminal, depth = self._grow(tree, sample_root, rng, queries, seconds, start)
+            core = "generic"
         elapsed = time.process_time() - start
         if done == terminal:
             raise AllSamplesTerminalError(
@@ -269,6 +304,7 @@ class POMCPOW:
             # None when too fast to time: JSON has no inf
             "queries_per_second": done / elapsed if elapsed > 0 else None,
             "root": tree.root_stats(),
+            "search_core": core,
         }
         return SearchResult(tree.best_action(), tree, stats)
 
