@@ -26,6 +26,10 @@ shows the agent only what the POMDP observes.
   also sets the observation-noise generator to the public environment stream of that episode
   (``ScenarioSet.public_seeds``, as ``ccsbench render`` without ``--db`` plays it), so the same actions
   reproduce the same observations and rewards.
+* **Variants**: ``variant="cpomdp-icaps23"`` (or any preset name, as ``config``) plays a published
+  constrained variant (docs/variants.md); its step cost vector c(s, a, s') is ``info["cost"]`` (a list, one
+  entry per ``env.pomdp.constraint.cost_names``; zeros after an illegal action) and ``episode_metrics``
+  gains ``discounted_cost`` and ``constraint_exceeded``. Unconstrained presets have no ``cost`` entry.
 * **Info**: ``action_mask``, ``step``, ``illegal_action``; at the last step also ``episode_metrics``, the
   leaderboard's metrics of the episode (:func:`ccsbench_core.ccs.metrics.episode_metrics`: return,
   observations, leaked, trap efficiency, ...) over its legal actions.
@@ -56,6 +60,7 @@ from ccsbench_core.ccs import (
     Stop,
     metrics,
 )
+from ccsbench_core.pomdp import step_cost
 
 __all__ = ["ENV_ID", "SpillpointEnv", "register"]
 
@@ -94,7 +99,12 @@ class SpillpointEnv(gymnasium.Env):
         render_mode: str | None = None,
         illegal_action: str = "ignore",
         illegal_action_reward: float = 0.0,
+        variant: str | None = None,
     ) -> None:
+        if variant is not None:
+            if config is not None:
+                raise ValueError("variant: give either config or variant (a preset name), not both")
+            config = variant
         if isinstance(config, str):
             config = CCSConfig.preset(config)
         if config is not None and not isinstance(config, CCSConfig):
@@ -177,8 +187,11 @@ class SpillpointEnv(gymnasium.Env):
         index = self._index(action)
         chosen = self.actions[index]
         self._steps += 1
+        cost: tuple[float, ...] = ()
         if self.pomdp.is_legal(self._state, chosen):
-            self._state, observation, reward = self.pomdp.gen(self._state, chosen, self.np_random)
+            result = self.pomdp.gen(self._state, chosen, self.np_random)
+            self._state, observation, reward = result
+            cost = step_cost(result)
             self._actions_taken.append(chosen)
             self._rewards.append(float(reward))
             self._records.append(self.pomdp.state_record(self._state))
@@ -197,6 +210,8 @@ class SpillpointEnv(gymnasium.Env):
         truncated = bool(not terminated and self._steps >= self.config.max_steps)
         self._done = terminated or truncated
         info = self._info(illegal)
+        if self.pomdp.constraint is not None:
+            info["cost"] = list(cost) or [0.0] * self.pomdp.constraint.n_costs
         if self._done:
             info["episode_metrics"] = self.episode_metrics()
         return self._encode(observation, shown), float(reward), terminated, truncated, info

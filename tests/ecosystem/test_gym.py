@@ -3,6 +3,7 @@ POMDP, the simulator and the leaderboard's seeds."""
 
 from __future__ import annotations
 
+import itertools
 import warnings
 
 import numpy as np
@@ -214,3 +215,31 @@ def test_render_rgb_array():
     assert before.shape == after.shape and not np.array_equal(before, after)
     with pytest.warns(UserWarning, match="render_mode"):
         assert SpillpointEnv().render() is None
+
+
+def test_a_constrained_variant_reports_the_step_costs():
+    env = gymnasium.make(ENV_ID, variant="cpomdp-icaps23").unwrapped
+    assert env.config == CCSConfig.preset("cpomdp-icaps23") and env.config.max_steps == 25
+    _, info = env.reset(seed=0, options={"realization": REALIZATION})
+    assert "cost" not in info
+    exited, costs = [0.0], []
+    for action in [Drill(0.5), *([Inject(0.07)] * 20), Stop()]:
+        _, _, terminated, truncated, info = env.step(_index(env, action))
+        costs.append(info["cost"][0])
+        exited.append(env._state.exited)
+        if terminated or truncated:
+            break
+    assert costs == [after - before for before, after in itertools.pairwise(exited)]
+    assert sum(costs) > 0  # the 20 injections overflow the capacity (about 0.08)
+    discounted = sum(0.9**t * c for t, c in enumerate(costs))
+    assert info["episode_metrics"]["discounted_cost"] == pytest.approx(discounted, rel=1e-12)
+    assert info["episode_metrics"]["constraint_exceeded"] == 1.0
+
+
+def test_unconstrained_env_has_no_cost_and_variant_excludes_config():
+    env = SpillpointEnv()
+    env.reset(seed=0)
+    *_, info = env.step(0)
+    assert "cost" not in info
+    with pytest.raises(ValueError, match="variant"):
+        SpillpointEnv(config="paper", variant="cobets-icra24")
