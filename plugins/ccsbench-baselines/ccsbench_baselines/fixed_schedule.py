@@ -10,10 +10,12 @@ Decision t = 0, 1, 2, ... (b_t the SIR belief after the first t observations):
   lowest) for which ``safety_samples`` states s_1..s_K ~ b_t all give R(s_k, Inject(u), s_k') >= 0,
   i.e. no sample predicts a leak; if no rate passes, ``Stop()``.
 
-Every observation updates the belief with the SIR filter of :mod:`ccsbench_core.beliefs`
-(``belief_particles`` particles, ``samples_per_iteration`` samples per iteration, at most
-``belief_cpu_seconds`` CPU seconds, lowered to the decision budget's ``cpu_seconds`` when one is
-given). The paper used N = 400 for this policy.
+The schedule of observations is open-loop, but every injection decision is a test on samples of the
+belief, so the belief matters. Every observation updates it with the posterior updater ``belief`` of
+:mod:`ccsbench_core.beliefs` (:data:`~ccsbench_core.beliefs.POSTERIORS`; default ``paper-sir``, the
+paper's SIR filter): ``belief_particles`` particles, for SIR ``samples_per_iteration`` samples per
+iteration and at most ``belief_cpu_seconds`` CPU seconds, lowered to the decision budget's
+``cpu_seconds`` when one is given. The paper used N = 400 for this policy.
 """
 
 from __future__ import annotations
@@ -25,6 +27,9 @@ import numpy as np
 from ccsbench_core.agent import Agent, Budget, Parameter
 from ccsbench_core.planning import leak_alarm, update_cpu_cap
 from ccsbench_core.pomdp import POMDP
+
+#: ``ccsbench_core.beliefs.POSTERIORS`` (spelled out: discovery must not import the beliefs).
+BELIEFS = ("paper-sir", "sir-corrected", "paper-bootstrap", "bootstrap", "smc")
 
 PARAMETERS: dict[str, Parameter] = {
     "drill_location": Parameter(float, 0.5, "where to drill the injector", low=0.0, high=1.0),
@@ -38,6 +43,14 @@ PARAMETERS: dict[str, Parameter] = {
     "belief_particles": Parameter(int, 400, "particles of the SIR belief", low=1),
     "samples_per_iteration": Parameter(int, 100, "SIR samples per iteration", low=1),
     "belief_cpu_seconds": Parameter(float, 60.0, "CPU seconds cap of one SIR update", low=1e-3),
+    "belief": Parameter(
+        str,
+        "paper-sir",
+        "posterior updater: paper-sir (the paper's SIR), sir-corrected (SIR refit as the paper's "
+        "algorithm), paper-bootstrap (the paper's basic filter), bootstrap (with near-degeneracy "
+        "refill), smc (calibrated SMC)",
+        choices=BELIEFS,
+    ),
 }
 
 
@@ -51,7 +64,7 @@ class FixedScheduleAgent(Agent):
         budget: Budget,
         rng: np.random.Generator,
     ) -> None:
-        from ccsbench_core.beliefs import SIRFilter
+        from ccsbench_core.beliefs import posterior_updater
         from ccsbench_core.ccs import Drill, Inject, Observe, Stop
 
         config = _ccs_config(pomdp)
@@ -63,7 +76,9 @@ class FixedScheduleAgent(Agent):
         self.stop = Stop()
         self.observe_every = int(params["observe_every"])
         self.safety_samples = int(params["safety_samples"])
-        self.filter = SIRFilter(
+        # The whole decision budget caps the update (no search shares it): no decision_cpu_seconds.
+        self.filter = posterior_updater(
+            str(params["belief"]),
             pomdp,
             n_particles=int(params["belief_particles"]),
             samples_per_iteration=int(params["samples_per_iteration"]),

@@ -2,7 +2,9 @@
 
 Defaults are the paper's experiment: drill at 0.5, SIR update (N = 200) with the drill observation,
 one posterior sample treated as the truth, UCT with 5000 iterations, depth 20, exploration 20 and the
-leaf value 0.1·λ_trapped·(capacity − trapped); Stop as soon as a leak sensor fires.
+leaf value 0.1·λ_trapped·(capacity − trapped); Stop as soon as a leak sensor fires. ``belief`` names
+the posterior updater the guess is drawn from (``ccsbench_core.beliefs.POSTERIORS``; default
+``paper-sir``, the published one).
 """
 
 from __future__ import annotations
@@ -17,6 +19,9 @@ from ccsbench_core.planning import LEAF_KINDS, leaf_estimator
 from ccsbench_core.plugins import hookimpl
 from ccsbench_core.pomdp import POMDP
 from ccsbench_mcts import __version__
+
+#: ``ccsbench_core.beliefs.POSTERIORS`` (spelled out: discovery must not import the beliefs).
+BELIEFS = ("paper-sir", "sir-corrected", "paper-bootstrap", "bootstrap", "smc")
 
 PARAMETERS: dict[str, Parameter] = {
     "iterations": Parameter(int, 5000, "UCT simulations per decision", low=1),
@@ -33,6 +38,14 @@ PARAMETERS: dict[str, Parameter] = {
     "n_particles": Parameter(int, 200, "particles of the belief the guess is drawn from", low=1),
     "samples_per_iteration": Parameter(int, 100, "SIR samples per iteration", low=1),
     "max_cpu_seconds": Parameter(float, 60.0, "SIR CPU cap per update", low=1e-3),
+    "belief": Parameter(
+        str,
+        "paper-sir",
+        "posterior updater the guess is drawn from: paper-sir (the paper's SIR), sir-corrected (SIR "
+        "refit as the paper's algorithm), paper-bootstrap (the paper's basic filter), bootstrap (with "
+        "near-degeneracy refill), smc (calibrated SMC)",
+        choices=BELIEFS,
+    ),
 }
 
 
@@ -54,15 +67,17 @@ def _ccs_actions(pomdp: POMDP, drill_location: float) -> tuple[Hashable | None, 
 def build_best_guess(
     pomdp: POMDP, params: Mapping[str, Any], budget: Budget, rng: np.random.Generator
 ) -> Agent:
-    """The best-guess MDP agent (SIR belief on a ReplayModel, bootstrap filter otherwise)."""
-    from ccsbench_core.beliefs import sir_or_bootstrap
+    """The best-guess MDP agent: its guess is one draw from the ``belief`` updater's posterior after the
+    drill (the paper's SIR by default; on a POMDP that is not a ReplayModel SIR and SMC fall back to
+    the bootstrap filter)."""
+    from ccsbench_core.beliefs import posterior_updater
     from ccsbench_mcts.agent import BestGuessMDPAgent
     from ccsbench_mcts.uct import UCT, UCTConfig
 
     first, stop = _ccs_actions(pomdp, params["drill_location"])
-    updater = sir_or_bootstrap(
-        pomdp, params["n_particles"], params["samples_per_iteration"], params["max_cpu_seconds"],
-        budget.cpu_seconds,
+    updater = posterior_updater(
+        params["belief"], pomdp, params["n_particles"], params["samples_per_iteration"],
+        params["max_cpu_seconds"], budget.cpu_seconds,
     )  # fmt: skip
     config = UCTConfig(
         iterations=params["iterations"],

@@ -3,7 +3,8 @@
 Defaults are the paper's experiment (Corso et al. 2022): 5000 tree queries, MaxUCB(20), k_obs 10,
 α_obs 0.3, k_act 10, α_act 0.5, leaf value 0.1·λ_trapped·(capacity − trapped) on the CCS POMDP (zero on
 problems without that bound); belief by the bootstrap filter with 2000 particles or the SIR filter with
-N = 200.
+N = 200. Both solvers take any posterior updater of ``ccsbench_core.beliefs.POSTERIORS`` with their
+``belief`` parameter; the defaults (``paper-bootstrap``, ``paper-sir``) are the published ones.
 """
 
 from __future__ import annotations
@@ -37,22 +38,30 @@ SEARCH_PARAMETERS: dict[str, Parameter] = {
     "rollout_depth": Parameter(int, 10, "steps of a random rollout leaf estimate", low=1),
 }
 
+#: ``ccsbench_core.beliefs.POSTERIORS`` (spelled out: discovery must not import the beliefs).
+BELIEFS = ("paper-sir", "sir-corrected", "paper-bootstrap", "bootstrap", "smc")
+BELIEF_DOC = (
+    "posterior updater: paper-sir (the paper's SIR), sir-corrected (SIR refit as the paper's "
+    "algorithm), paper-bootstrap (the paper's basic filter), bootstrap (with near-degeneracy "
+    "refill), smc (calibrated SMC)"
+)
+SIR_SETTINGS: dict[str, Parameter] = {
+    "samples_per_iteration": Parameter(int, 100, "SIR samples per iteration", low=1),
+    "max_cpu_seconds": Parameter(float, 60.0, "SIR CPU cap per update", low=1e-3),
+}
+
 BASIC_PARAMETERS: dict[str, Parameter] = {
     **SEARCH_PARAMETERS,
-    "n_particles": Parameter(int, 2000, "bootstrap filter particles", low=1),
+    "n_particles": Parameter(int, 2000, "particles of the belief", low=1),
+    **SIR_SETTINGS,
+    "belief": Parameter(str, "paper-bootstrap", BELIEF_DOC, choices=BELIEFS),
 }
 
 SIR_PARAMETERS: dict[str, Parameter] = {
     **SEARCH_PARAMETERS,
-    "n_particles": Parameter(int, 200, "SIR filter particles N", low=1),
-    "samples_per_iteration": Parameter(int, 100, "SIR samples per iteration", low=1),
-    "max_cpu_seconds": Parameter(float, 60.0, "SIR CPU cap per update", low=1e-3),
-    "belief": Parameter(
-        str,
-        "paper-sir",
-        "posterior updater: the paper's SIR filter, or the calibrated SMC posterior",
-        choices=("paper-sir", "smc"),
-    ),
+    "n_particles": Parameter(int, 200, "particles N of the belief", low=1),
+    **SIR_SETTINGS,
+    "belief": Parameter(str, "paper-sir", BELIEF_DOC, choices=BELIEFS),
 }
 
 
@@ -79,19 +88,13 @@ def build_planner(pomdp: POMDP, params: Mapping[str, Any], rng: np.random.Genera
     return POMCPOW(pomdp, config, estimate)
 
 
-def build_basic(pomdp: POMDP, params: Mapping[str, Any], budget: Budget, rng: np.random.Generator) -> Agent:
-    """POMCPOW with a bootstrap particle filter of ``n_particles``."""
-    from ccsbench_core.beliefs import BootstrapFilter
-    from ccsbench_pomcpow.agent import POMCPOWAgent
+def build_agent(pomdp: POMDP, params: Mapping[str, Any], budget: Budget, rng: np.random.Generator) -> Agent:
+    """POMCPOW with the posterior updater ``belief`` of ``n_particles`` (both solvers' factory).
 
-    updater = BootstrapFilter(pomdp, params["n_particles"])
-    return POMCPOWAgent(build_planner(pomdp, params, rng), updater, budget, rng)
-
-
-def build_sir(pomdp: POMDP, params: Mapping[str, Any], budget: Budget, rng: np.random.Generator) -> Agent:
-    """POMCPOW with the SIR filter; on a POMDP that is not a ReplayModel, a bootstrap filter.
-
-    With a CPU budget per decision, an SIR update may use at most half of it.
+    ``paper-bootstrap`` (the default of ``pomcpow-basic``) is the bootstrap filter the paper used;
+    ``paper-sir`` (the default of ``pomcpow-sir``) the paper's SIR filter, on a POMDP that is not a
+    ReplayModel a bootstrap filter. With a CPU budget per decision, an SIR update may use at most
+    half of it.
     """
     from ccsbench_core.beliefs import posterior_updater
     from ccsbench_pomcpow.agent import POMCPOWAgent
@@ -108,14 +111,14 @@ SPECS = [
         name="pomcpow-basic",
         version=__version__,
         description="POMCPOW (paper settings) with a 2000-particle bootstrap filter",
-        factory=build_basic,
+        factory=build_agent,
         parameters=BASIC_PARAMETERS,
     ),
     SolverSpec(
         name="pomcpow-sir",
         version=__version__,
         description="POMCPOW (paper settings) with the paper's SIR particle filter (N = 200)",
-        factory=build_sir,
+        factory=build_agent,
         parameters=SIR_PARAMETERS,
     ),
 ]
