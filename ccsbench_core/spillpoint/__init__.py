@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NoReturn
 
 import numpy as np
 
@@ -359,21 +360,74 @@ class FillCurve:
 # one-shot and batch functions
 
 
+def _one_surface(x: np.ndarray | None, h: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """(x, h) as contiguous float64 arrays when their shapes are those of one surface, else None (the
+    values are checked inside the kernels)."""
+    x = DEFAULT_GRID if x is None else np.ascontiguousarray(x, dtype=np.float64)
+    h = np.ascontiguousarray(h, dtype=np.float64)
+    if x.ndim != 1 or x.shape[0] < 3 or h.shape != x.shape:
+        return None
+    return x, h
+
+
+def _raise_surface_error(x: np.ndarray | None, h: np.ndarray, x_inj: float) -> NoReturn:
+    """Raise the ValueError of the first bad argument among (x, h, x_inj), in the checks' usual order."""
+    FillCurve(x, h, x_inj)  # type: ignore[arg-type]  # the full validation raises (x None: the grid)
+    raise AssertionError("unreachable: the kernel rejected a surface the validation accepts")
+
+
 def inject(x: np.ndarray, h: np.ndarray, x_inj: float, volume: float, porosity: float) -> Plume:
-    """Plume after injecting a cumulative CO2 ``volume`` at ``x_inj`` into a surface of ``porosity``."""
+    """Plume after injecting a cumulative CO2 ``volume`` at ``x_inj`` into a surface of ``porosity``.
+
+    One compiled call validates the surface, builds its fill sequence and the lakes (no lookup tables);
+    the result equals ``FillCurve(x, h, x_inj).plume(volume, porosity)`` exactly.
+    """
     volume, porosity = _volume(volume), _porosity(porosity)
-    return FillCurve(x, h, x_inj).plume(volume, porosity)
+    arrays = _one_surface(x, h)
+    x_inj = _finite_float("x_inj", x_inj)
+    if arrays is None:
+        _raise_surface_error(x, h, x_inj)
+    x, h = arrays
+    lakes = np.empty((x.shape[0] + 1, 5))
+    code, trapped, exited, side, count = k.plume_one(x, h, x_inj, volume, porosity, lakes)
+    if code:
+        _raise_surface_error(x, h, x_inj)
+    plume = _new(Plume)
+    plume.__dict__.update(
+        trapped=trapped,
+        exited=exited,
+        leak_side=_SIDE[side] if exited > 0 else None,
+        lakes=tuple(map(_lake_from_row, lakes[:count].tolist())),
+        porosity=porosity,
+        x=x,
+        h=h,
+    )
+    return plume
+
+
+_new = object.__new__
+
+
+def _lake_from_row(row: list[float]) -> Lake:
+    """The Lake of a kernel row (x_left, x_right, level, area, full): the frozen dataclass filled directly,
+    a third of the cost of its __init__ (which sets each field through object.__setattr__)."""
+    x_left, x_right, level, area, full = row
+    lake = _new(Lake)
+    lake.__dict__.update(x_left=x_left, x_right=x_right, level=level, area=area, full=full == 1.0)
+    return lake
 
 
 def capacity(x: np.ndarray, h: np.ndarray, x_inj: float, porosity: float) -> float:
-    """CO2 volume injectable at ``x_inj`` before any CO2 exits."""
+    """CO2 volume injectable at ``x_inj`` before any CO2 exits (one compiled call, no tables)."""
     porosity = _porosity(porosity)
-    x, h = validate_surface(x, h)
-    x_inj = _injector(x, x_inj)
-    cap = np.empty(1)
-    side = np.empty(1, np.int64)
-    k.capacity_batch(x, h[None, :], np.array([x_inj]), cap, side)
-    return porosity * float(cap[0])
+    arrays = _one_surface(x, h)
+    x_inj = _finite_float("x_inj", x_inj)
+    if arrays is None:
+        _raise_surface_error(x, h, x_inj)
+    code, pore_capacity = k.capacity_one(arrays[0], arrays[1], x_inj)
+    if code:
+        _raise_surface_error(x, h, x_inj)
+    return porosity * pore_capacity
 
 
 def max_capacity(x: np.ndarray, h: np.ndarray, porosity: float) -> float:

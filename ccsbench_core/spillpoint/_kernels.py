@@ -485,3 +485,112 @@ def observe_points(
     )
     for q in range(xq.shape[0]):
         out_top[q] = interpolate(x, h, xq[q])
+
+
+# ---------------------------------------------------------------------------------------------------------
+# lean one-shot queries: validation, fill sequence, level and lakes in one call, no tables
+
+SURFACE_OK = 0
+X_NOT_FINITE = 1
+X_NOT_INCREASING = 2
+H_NOT_FINITE = 3
+INJECTOR_OUTSIDE = 4
+
+
+@njit(cache=True)
+def check_surface(x, h, x_inj):
+    """0 when x is finite and strictly increasing, h finite and x_0 < x_inj < x_{n-1}; else the code of
+    the first violated condition (checked in that order)."""
+    n = x.shape[0]
+    for i in range(n):
+        if not math.isfinite(x[i]):
+            return X_NOT_FINITE
+    for i in range(n - 1):
+        if not x[i + 1] > x[i]:
+            return X_NOT_INCREASING
+    for i in range(n):
+        if not math.isfinite(h[i]):
+            return H_NOT_FINITE
+    if not x[0] < x_inj < x[n - 1]:
+        return INJECTOR_OUTSIDE
+    return SURFACE_OK
+
+
+@njit(cache=True)
+def _add_lake(x, h, a, b, level, full, out, count):
+    """Append the lake (x_left, x_right, level, area, full) of nodes a..b at ``level`` to out[count]
+    unless it holds no area or is narrower than the resolution of x; returns the new count."""
+    area = area_above(x, h, a, b, level)
+    if area <= 0.0:
+        return count
+    first = -1
+    last = -1
+    for i in range(a, b):
+        if max(h[i], h[i + 1]) > level:
+            if first < 0:
+                first = i
+            last = i
+    if h[first] >= level:
+        left = x[first]
+    else:
+        left = x[first] + (level - h[first]) / (h[first + 1] - h[first]) * (x[first + 1] - x[first])
+    if h[last + 1] >= level:
+        right = x[last + 1]
+    else:
+        right = x[last] + (level - h[last]) / (h[last + 1] - h[last]) * (x[last + 1] - x[last])
+    if right <= left:
+        return count
+    out[count, 0] = left
+    out[count, 1] = right
+    out[count, 2] = level
+    out[count, 3] = area
+    out[count, 4] = 1.0 if full else 0.0
+    return count + 1
+
+
+@njit(cache=True)
+def plume_one(x, h, x_inj, volume, porosity, lakes):
+    """The plume of one surface after a cumulative CO2 ``volume`` (the lean ``inject``).
+
+    Returns (code, trapped, exited, exit side, number of lakes); code is :func:`check_surface`'s and
+    nothing else is computed unless it is 0. The lakes, sorted by x_left (stably), go to the rows of
+    ``lakes`` (x_left, x_right, level, area, full), which needs n + 1 rows. The same arithmetic as
+    ``FillCurve(x, h, x_inj).plume(volume, porosity)``: the level by :func:`level_direct`, which equals
+    the tabulated one (same breakpoints, areas and bracket).
+    """
+    code = check_surface(x, h, x_inj)
+    if code != SURFACE_OK:
+        return code, 0.0, 0.0, 0, 0
+    (seg_a, seg_b, seg_top, seg_end, seg_area0, seg_cum0, seg_cum1, seg_head,
+     lake_a, lake_b, lake_level, lake_parent) = workspace = _workspace(x.shape[0])  # fmt: skip
+    nseg, side = fill_sequence(x, h, x_inj, *workspace)
+    k, level = level_direct(
+        x, h, volume / porosity, nseg, seg_a, seg_b, seg_top, seg_end, seg_area0, seg_cum0, seg_cum1
+    )
+    capacity = porosity * seg_cum1[nseg - 1]
+    trapped = capacity if capacity < volume else volume  # Python's min(volume, capacity)
+    exited = volume - trapped
+    full_active = exited > 0 or level <= seg_end[k]
+    count = _add_lake(x, h, seg_a[k], seg_b[k], level, full_active, lakes, 0)
+    j = seg_head[k]
+    while j >= 0:
+        count = _add_lake(x, h, lake_a[j], lake_b[j], lake_level[j], True, lakes, count)
+        j = lake_parent[j]
+    for i in range(1, count):  # stable insertion sort by x_left
+        m = i
+        while m > 0 and lakes[m - 1, 0] > lakes[m, 0]:
+            for f in range(5):
+                lakes[m - 1, f], lakes[m, f] = lakes[m, f], lakes[m - 1, f]
+            m -= 1
+    return code, trapped, exited, side, count
+
+
+@njit(cache=True)
+def capacity_one(x, h, x_inj):
+    """(code, pore capacity) of one surface and injector (the lean ``capacity``); see :func:`plume_one`."""
+    code = check_surface(x, h, x_inj)
+    if code != SURFACE_OK:
+        return code, 0.0
+    workspace = _workspace(x.shape[0])
+    nseg, _ = fill_sequence(x, h, x_inj, *workspace)
+    return code, workspace[6][nseg - 1]
