@@ -1,4 +1,5 @@
-"""The CPOMCPOW agent: a particle-filter belief, the remaining cost budget, one CPOMCPOW search per decision.
+"""The agent of the dual-ascent planners (CPOMCPOW, CPFT-DPW): a particle-filter belief, the remaining cost
+budget, one search per decision.
 
 The belief update is deferred to the next ``act()`` as in every :class:`~ccsbench_core.planning.
 BeliefTrackingAgent`. With ``budget_update`` (the reference's CPOMCPOWBudgetUpdateWrapper) the remaining
@@ -9,22 +10,42 @@ E[c] the expected immediate cost of the policy the last search drew its action f
 from __future__ import annotations
 
 from collections.abc import Hashable
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
-from ccsbench_constrained.cpomcpow import CPOMCPOW, updated_budget
+from ccsbench_constrained.cpomcpow import updated_budget
 from ccsbench_core.agent import Budget
 from ccsbench_core.beliefs import BeliefUpdater
 from ccsbench_core.planning import BeliefTrackingAgent
 
 
-class CPOMCPOWAgent(BeliefTrackingAgent):
-    """Acts by CPOMCPOW from a particle belief maintained by ``updater`` and a remaining cost budget."""
+class ConstrainedPlanner(Protocol):
+    """What the agent needs of a planner: the constraint's initial budgets and cost discount, and a search
+    from a weighted particle belief under a remaining budget whose result has ``action``, ``cost_memory``
+    (the expected immediate cost of the decision) and ``stats``."""
+
+    initial_budget: tuple[float, ...]
+    cost_discount: float
+
+    def search(
+        self,
+        particles: Any,
+        weights: Any,
+        budget: Any,
+        rng: np.random.Generator,
+        tree_queries: int | None = None,
+        cpu_seconds: float | None = None,
+    ) -> Any: ...
+
+
+class ConstrainedSearchAgent(BeliefTrackingAgent):
+    """Acts by a dual-ascent planner from a particle belief maintained by ``updater`` and a remaining cost
+    budget."""
 
     def __init__(
         self,
-        planner: CPOMCPOW,
+        planner: ConstrainedPlanner,
         updater: BeliefUpdater,
         budget: Budget,
         rng: np.random.Generator,
@@ -43,7 +64,7 @@ class CPOMCPOWAgent(BeliefTrackingAgent):
         super().absorb(action, observation)
 
     def decide(self) -> tuple[Hashable, dict[str, Any]]:
-        """CPOMCPOW's draw from the updated belief under the remaining budget, with the search statistics."""
+        """The planner's draw from the updated belief under the remaining budget, with its statistics."""
         result = self.planner.search(
             self.belief.particles,
             self.belief.weights,

@@ -1,4 +1,4 @@
-"""ccsbench entry point: the ``cpomcpow`` solver.
+"""ccsbench entry point: the ``cpomcpow`` and ``cpft-dpw`` solvers.
 
 Defaults are the CCS experiment of Jamgochian et al. (ICAPS 2023), sisl/CPOMDPExperiments
 ``experiments/run_spillpoint.jl``: 1000 tree queries, MaxCUCB(c = 30, ν = 0), final MaxCUCB(0, 0.1),
@@ -7,6 +7,10 @@ repeated observations, max depth 10, dual step 1e4, λ_0 = 1000, leaf value 0.1�
 capacity, the budget update after each step; belief by the paper's SIR filter with N = 200 and at most
 20 s per update. The COBeTS paper's CPOMCPOW baseline is
 ``cpomcpow[tree_queries=10000,k_observation=5,alpha_observation=0.25,enable_action_pw=false,max_depth=25,leaf_estimate=zero,budget_update=false,max_cpu_seconds=60]``.
+
+``cpft-dpw`` defaults are the same script's: 100 iterations, depth 10, c 30, ν 0, k_s 10, α_s 0.3, action
+widening k_a 10, α_a 0.5, a 10-particle bootstrap filter inside the search, dual step 1e4, λ_0 = 1000,
+the same leaf value (averaged over a node's particles), the budget update, the SIR belief.
 """
 
 from __future__ import annotations
@@ -22,6 +26,44 @@ from ccsbench_core.planning import LEAF_KINDS
 from ccsbench_core.plugins import hookimpl
 from ccsbench_core.pomdp import POMDP
 
+BELIEF_PARAMETERS: dict[str, Parameter] = {
+    "n_particles": Parameter(int, 200, "SIR filter particles N", low=1),
+    "samples_per_iteration": Parameter(int, 100, "SIR samples per iteration", low=1),
+    "max_cpu_seconds": Parameter(float, 20.0, "SIR CPU cap per update", low=1e-3),
+    "belief": Parameter(
+        str,
+        "paper-sir",
+        "posterior updater: the paper's SIR filter, or the calibrated SMC posterior",
+        choices=("paper-sir", "smc"),
+    ),
+}
+
+DUAL_PARAMETERS: dict[str, Parameter] = {
+    "dual_step": Parameter(float, 1e4, "constant dual ascent step alpha on lambda", low=0.0),
+    "init_lambda": Parameter(float, 1000.0, "initial Lagrange multiplier of every cost", low=0.0),
+    "lambda_max": Parameter(float, 0.0, "clip of lambda; 0 = (r_max - r_min)/(1 - gamma)/budget", low=0.0),
+    "budget_update": Parameter(bool, True, "update the remaining budget after each step"),
+    "leaf_estimate": Parameter(
+        str, "auto", "leaf value: auto (capacity on CCS, else zero)", choices=LEAF_KINDS
+    ),
+    "leaf_scale": Parameter(float, 0.1, "factor of the capacity leaf estimate", low=0.0),
+}
+
+CPFT_PARAMETERS: dict[str, Parameter] = {
+    "tree_queries": Parameter(int, 100, "search iterations per decision", low=1),
+    "depth": Parameter(int, 10, "search depth", low=1),
+    "c": Parameter(float, 30.0, "UCB exploration constant c", low=0.0),
+    "nu": Parameter(float, 0.0, "also draw among actions within nu of the best", low=0.0),
+    "k_action": Parameter(float, 10.0, "action widening: add while |C(b)| <= k * N^alpha", low=0.0),
+    "alpha_action": Parameter(float, 0.5, "action widening exponent alpha", low=0.0, high=1.0),
+    "enable_action_pw": Parameter(bool, True, "widen actions (false: add all legal actions)"),
+    "k_state": Parameter(float, 10.0, "belief widening factor k", low=0.0),
+    "alpha_state": Parameter(float, 0.3, "belief widening exponent alpha", low=0.0, high=1.0),
+    "search_particles": Parameter(int, 10, "particles of the bootstrap filter inside the search", low=1),
+    **DUAL_PARAMETERS,
+    **BELIEF_PARAMETERS,
+}
+
 PARAMETERS: dict[str, Parameter] = {
     "tree_queries": Parameter(int, 1000, "tree queries per decision", low=1),
     "c": Parameter(float, 30.0, "MaxCUCB exploration constant c", low=0.0),
@@ -35,23 +77,8 @@ PARAMETERS: dict[str, Parameter] = {
     "check_repeat_obs": Parameter(bool, False, "merge repeated observations into one node"),
     "eps": Parameter(float, 0.01, "depth cap ceil(log eps / log gamma)", low=1e-12, high=0.999999),
     "max_depth": Parameter(int, 10, "maximum tree depth (at most the eps cap); 0 = the eps cap", low=0),
-    "dual_step": Parameter(float, 1e4, "constant dual ascent step alpha on lambda", low=0.0),
-    "init_lambda": Parameter(float, 1000.0, "initial Lagrange multiplier of every cost", low=0.0),
-    "lambda_max": Parameter(float, 0.0, "clip of lambda; 0 = (r_max - r_min)/(1 - gamma)/budget", low=0.0),
-    "budget_update": Parameter(bool, True, "update the remaining budget after each step"),
-    "leaf_estimate": Parameter(
-        str, "auto", "leaf value: auto (capacity on CCS, else zero)", choices=LEAF_KINDS
-    ),
-    "leaf_scale": Parameter(float, 0.1, "factor of the capacity leaf estimate", low=0.0),
-    "n_particles": Parameter(int, 200, "SIR filter particles N", low=1),
-    "samples_per_iteration": Parameter(int, 100, "SIR samples per iteration", low=1),
-    "max_cpu_seconds": Parameter(float, 20.0, "SIR CPU cap per update", low=1e-3),
-    "belief": Parameter(
-        str,
-        "paper-sir",
-        "posterior updater: the paper's SIR filter, or the calibrated SMC posterior",
-        choices=("paper-sir", "smc"),
-    ),
+    **DUAL_PARAMETERS,
+    **BELIEF_PARAMETERS,
 }
 
 
@@ -80,16 +107,51 @@ def build_planner(pomdp: POMDP, params: Mapping[str, Any]) -> Any:
     return CPOMCPOW(pomdp, config, leaf_estimator(params["leaf_estimate"], pomdp, params["leaf_scale"]))
 
 
-def build(pomdp: POMDP, params: Mapping[str, Any], budget: Budget, rng: np.random.Generator) -> Agent:
-    """CPOMCPOW with the SIR filter (a bootstrap filter on a POMDP that is not a ReplayModel)."""
-    from ccsbench_constrained.agent import CPOMCPOWAgent
+def build_cpft_planner(pomdp: POMDP, params: Mapping[str, Any]) -> Any:
+    """A CPFT-DPW planner configured from resolved solver parameters."""
+    from ccsbench_constrained.cpft import CPFTDPW, CPFTConfig
+    from ccsbench_core.planning import leaf_estimator
+
+    config = CPFTConfig(
+        n_iterations=params["tree_queries"],
+        depth=params["depth"],
+        exploration_constant=params["c"],
+        nu=params["nu"],
+        k_action=params["k_action"],
+        alpha_action=params["alpha_action"],
+        k_state=params["k_state"],
+        alpha_state=params["alpha_state"],
+        enable_action_pw=params["enable_action_pw"],
+        search_particles=params["search_particles"],
+        dual_step=params["dual_step"],
+        init_lambda=params["init_lambda"],
+        lambda_max=params["lambda_max"] or None,
+    )
+    return CPFTDPW(pomdp, config, leaf_estimator(params["leaf_estimate"], pomdp, params["leaf_scale"]))
+
+
+def _agent(
+    planner: Any, pomdp: POMDP, params: Mapping[str, Any], budget: Budget, rng: np.random.Generator
+) -> Agent:
+    """The planner with the SIR filter (a bootstrap filter on a POMDP that is not a ReplayModel)."""
+    from ccsbench_constrained.agent import ConstrainedSearchAgent
     from ccsbench_core.beliefs import posterior_updater
 
     updater = posterior_updater(
         params["belief"], pomdp, params["n_particles"], params["samples_per_iteration"],
         params["max_cpu_seconds"], budget.cpu_seconds,
     )  # fmt: skip
-    return CPOMCPOWAgent(build_planner(pomdp, params), updater, budget, rng, params["budget_update"])
+    return ConstrainedSearchAgent(planner, updater, budget, rng, params["budget_update"])
+
+
+def build(pomdp: POMDP, params: Mapping[str, Any], budget: Budget, rng: np.random.Generator) -> Agent:
+    """CPOMCPOW with the SIR filter."""
+    return _agent(build_planner(pomdp, params), pomdp, params, budget, rng)
+
+
+def build_cpft(pomdp: POMDP, params: Mapping[str, Any], budget: Budget, rng: np.random.Generator) -> Agent:
+    """CPFT-DPW with the SIR filter."""
+    return _agent(build_cpft_planner(pomdp, params), pomdp, params, budget, rng)
 
 
 SPECS = [
@@ -99,6 +161,13 @@ SPECS = [
         description="CPOMCPOW (ICAPS 2023 settings): POMCPOW with dual ascent on the cost multiplier",
         factory=build,
         parameters=PARAMETERS,
+    ),
+    SolverSpec(
+        name="cpft-dpw",
+        version=__version__,
+        description="CPFT-DPW (ICAPS 2023 settings): particle-filter-tree DPW with dual ascent",
+        factory=build_cpft,
+        parameters=CPFT_PARAMETERS,
     ),
 ]
 

@@ -16,62 +16,23 @@ from ccsbench_constrained.cpomcpow import (
     updated_budget,
 )
 from ccsbench_constrained.plugin import SPECS
+from ccsbench_constrained.problems import Gamble, variant_problem
 
 from ccsbench_core.agent import Budget
 from ccsbench_core.ccs import CCSConfig, Drill, SpillpointPOMDP
 from ccsbench_core.models import Tiger
-from ccsbench_core.planning import leak_alarm
 from ccsbench_core.plugins import discover
-from ccsbench_core.pomdp import POMDP, ConstraintSpec, CostStep
-from ccsbench_core.testing import Problem, ccs_leaky_truths, conformance_tests
+from ccsbench_core.testing import conformance_tests
 
-(CPOMCPOW_SPEC,) = SPECS
+CPOMCPOW_SPEC = SPECS[0]
 SMALL = {"n_particles": 50, "samples_per_iteration": 50, "tree_queries": 50}
 # a query descends at most max_depth = 10 levels (one gen each); a bootstrap update costs one per particle
 TestConformance = conformance_tests("cpomcpow", overrides=SMALL, gen_per_query=10, gen_allowance=50)
 # and on a constrained variant, whose steps carry costs
-ICAPS_PROBLEM = Problem(
-    "cpomdp-icaps23",
-    lambda: SpillpointPOMDP(CCSConfig.preset("cpomdp-icaps23")),
-    max_steps=10,
-    is_alarm=leak_alarm,
-    alarm_truths=ccs_leaky_truths,
-)
+ICAPS_PROBLEM = variant_problem("cpomdp-icaps23")
 TestVariantConformance = conformance_tests(
     "cpomcpow", problems=[ICAPS_PROBLEM], overrides=SMALL, gen_per_query=10, gen_allowance=50
 )
-
-
-class Gamble(POMDP[str, str, str]):
-    """One decision: ``safe`` (reward 0, cost 0) or ``risky`` (reward 1, cost 1), then terminal."""
-
-    discount = 0.9
-
-    def __init__(self, budget: float | None) -> None:
-        self.constraint = (
-            None if budget is None else ConstraintSpec("expected-cost", ("risk",), (budget,), self.discount)
-        )
-
-    def initial_state(self, rng):
-        return "start"
-
-    def actions(self, state):
-        return () if state == "done" else ("safe", "risky")
-
-    def gen(self, state, action, rng):
-        reward = 1.0 if action == "risky" else 0.0
-        if self.constraint is None:
-            return CostStep("done", "o", reward, ())
-        return CostStep("done", "o", reward, (reward,))
-
-    def costs(self, state, action, next_state):
-        return (1.0 if action == "risky" else 0.0,)
-
-    def obs_weight(self, state, action, next_state, observation):
-        return 1.0
-
-    def is_terminal(self, state):
-        return state == "done"
 
 
 def _search(pomdp, budget, **config):
@@ -172,7 +133,7 @@ def test_agent_without_budget_update_keeps_the_budget():
 
 def test_the_solver_is_discovered():
     names = {entry.spec.name: entry.distribution for entry in discover().entries}
-    assert names.get("cpomcpow") == "ccsbench-constrained"
+    assert names.get("cpomcpow") == names.get("cpft-dpw") == "ccsbench-constrained"
 
 
 def test_bad_configuration_names_the_parameter():

@@ -1,0 +1,350 @@
+"""CPFT-DPW: particle-filter-tree double progressive widening with dual ascent on the cost multipliers.
+
+Jamgochian, Corso & Kochenderfer (ICAPS 2023), with the semantics of ``CMCTS.jl`` as committed in
+sisl/CPOMDPExperiments (``CMCTS.jl/src/cdpw_solver.jl``, ``belief_cmcts.jl`` and
+``CPOMDPs.jl/src/CPOMDPTools/gbcmdp.jl``). The search runs DPW on the belief MDP whose states are small
+particle beliefs:
+
+* the generative model of a belief node b and action a: draw s ~ b, (s', o, r, c) ~ G(s, a), and b' = the
+  bootstrap update of b by (a, o) with ``search_particles`` particles (every particle of b propagated
+  through G, weighted by Z(o | s_i, a, s'_i), low-variance resampled); the reward and cost of the edge
+  are those of the drawn s;
+* simulate(b, d): (0, 0) when every particle of b is terminal; (V̂(b), 0) at d = 0, V̂(b) the mean leaf
+  estimate of b's particles; action progressive widening |C(b)| <= k_a·N(b)^α_a with a uniformly drawn
+  legal action (repeats allowed, ``check_repeat_action = false``); the action by the UCB rule below;
+  state progressive widening: while |children(ba)| <= k_s·n(ba)^α_s (or there is none) a new belief
+  node is generated (``check_repeat_state = false``) and valued (r + γ·V̂(b'), c); otherwise a stored
+  transition is drawn uniformly and the search recurses; running means of n, q and qc; the root keeps the
+  running mean of each action's immediate cost;
+* the UCB rule (``action_policy_UCB``): q − λ·qc + c·sqrt(log N / n); an unvisited action scores
+  q − λ·qc = 0 while log N <= 0 and +inf afterwards (only when c > 0); the maximisers and the actions
+  within ν of the maximum, drawn uniformly;
+* one dual ascent step after every iteration at the root, with the greedy rule (c = 0, ν = 0):
+  λ ← clip(λ + α·(qc(a*) − β̂), 0, λ_max), λ_max = (r_max − r_min)/(1 − γ)/β_0;
+* the decision: a draw from the rule with c = 0 and ν = ``nu`` at the root, and its expected immediate
+  cost for the budget update (the same CMCTSBudgetUpdateWrapper as CPOMCPOW's).
+
+One deliberate difference: where every particle weight of a search update is zero (no particle explains
+the observation) the propagated particles are kept with equal weights; ParticleFilters.jl has no defined
+recovery there (docs/calibration.md).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Hashable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ccsbench_constrained.cpomcpow import _root_sampler, reward_span, uniform_stream
+from ccsbench_core.planning import LeafEstimator, search_budget
+from ccsbench_core.pomdp import POMDP, constraint_of, step_cost
+
+
+@dataclass(frozen=True)
+class CPFTConfig:
+    """Search parameters (CMCTS.jl names; defaults are sisl/CPOMDPExperiments'
+    ``experiments/run_spillpoint.jl``: 100 iterations, depth 10, c 30, ν 0, k_s 10, α_s 0.3, a
+    10-particle search filter, constant dual step 1e4, λ_0 = 1000)."""
+
+    n_iterations: int | None = 100
+    cpu_seconds: float | None = None
+    depth: int = 10
+    exploration_constant: float = 30.0
+    nu: float = 0.0
+    k_action: float = 10.0
+    alpha_action: float = 0.5
+    k_state: float = 10.0
+    alpha_state: float = 0.3
+    enable_action_pw: bool = True
+    search_particles: int = 10
+    dual_step: float = 1e4
+    init_lambda: float = 1000.0
+    lambda_max: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.n_iterations is None and self.cpu_seconds is None:
+            raise ValueError("n_iterations, cpu_seconds: at least one budget must be set")
+        if self.n_iterations is not None and (
+            not isinstance(self.n_iterations, int) or self.n_iterations < 1
+        ):
+            raise ValueError(f"n_iterations: expected an integer >= 1, got {self.n_iterations!r}")
+        if self.cpu_seconds is not None and not self.cpu_seconds > 0:
+            raise ValueError(f"cpu_seconds: expected a number > 0, got {self.cpu_seconds!r}")
+        if not isinstance(self.depth, int) or self.depth < 1:
+            raise ValueError(f"depth: expected an integer >= 1, got {self.depth!r}")
+        if not isinstance(self.search_particles, int) or self.search_particles < 1:
+            raise ValueError(f"search_particles: expected an integer >= 1, got {self.search_particles!r}")
+        for name in ("exploration_constant", "nu", "k_action", "k_state", "dual_step", "init_lambda"):
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
+                raise ValueError(f"{name}: expected a finite number >= 0, got {value!r}")
+        for name in ("alpha_action", "alpha_state"):
+            value = getattr(self, name)
+            if not 0.0 <= value <= 1.0:
+                raise ValueError(f"{name}: expected a value in [0, 1], got {value!r}")
+        if self.lambda_max is not None and not self.lambda_max > 0:
+            raise ValueError(f"lambda_max: expected a number > 0 or None, got {self.lambda_max!r}")
+
+
+@dataclass(frozen=True)
+class CPFTResult:
+    """The decision of one search (as :class:`~ccsbench_constrained.cpomcpow.CPOMCPOWResult`)."""
+
+    action: Hashable
+    policy: tuple[int, ...]
+    cost_memory: tuple[float, ...]
+    lam: tuple[float, ...]
+    stats: dict[str, Any]
+
+
+class _Tree:
+    """Belief nodes (particles, weights, visit count N, action children) and action nodes (n, q, qc,
+    label, stored transitions (child, r, c))."""
+
+    def __init__(self, n_costs: int) -> None:
+        self.zero: tuple[float, ...] = (0.0,) * n_costs
+        self.particles: list[list[Any]] = []
+        self.weights: list[list[float] | None] = []
+        self.total_n: list[int] = []
+        self.children: list[list[int]] = []
+        self.n: list[int] = []
+        self.q: list[float] = []
+        self.qc: list[tuple[float, ...]] = []
+        self.a_labels: list[Hashable] = []
+        self.transitions: list[list[tuple[int, float, tuple[float, ...]]]] = []
+        self.top_level_costs: dict[int, tuple[float, ...]] = {}
+
+    def add_belief(self, particles: list[Any], weights: list[float] | None) -> int:
+        self.particles.append(particles)
+        self.weights.append(weights)
+        self.total_n.append(0)
+        self.children.append([])
+        return len(self.particles) - 1
+
+    def add_action(self, b: int, action: Hashable) -> int:
+        self.n.append(0)
+        self.q.append(0.0)
+        self.qc.append(self.zero)
+        self.a_labels.append(action)
+        self.transitions.append([])
+        self.children[b].append(len(self.n) - 1)
+        return len(self.n) - 1
+
+
+def action_policy_ucb(tree: _Tree, b: int, lam: Sequence[float], c: float, nu: float) -> list[int]:
+    """The nodes ``action_policy_UCB`` draws from (see the module docstring)."""
+    N = tree.total_n[b]
+    ltn = math.log(N) if N > 0 else -math.inf
+    scores = []
+    for node in tree.children[b]:
+        n = tree.n[node]
+        value = tree.q[node] - sum(lk * ck for lk, ck in zip(lam, tree.qc[node], strict=True))
+        if n == 0 and ltn <= 0.0:
+            score = value
+        elif n == 0 and tree.q[node] == -math.inf:
+            score = math.inf
+        elif c > 0:
+            score = value + c * math.sqrt(ltn / n) if n > 0 else math.inf
+        else:
+            score = value
+        scores.append(score)
+    best = max(scores)
+    chosen = [node for node, s in zip(tree.children[b], scores, strict=True) if s == best]
+    if nu > 0.0:
+        chosen += [node for node, s in zip(tree.children[b], scores, strict=True) if 0 < best - s < nu]
+    return chosen
+
+
+class CPFTDPW:
+    """CPFT-DPW over any ccsbench POMDP (module docstring); ``estimate`` is the per-state leaf value."""
+
+    def __init__(self, pomdp: POMDP, config: CPFTConfig, estimate: LeafEstimator | None = None) -> None:
+        if not isinstance(pomdp, POMDP):
+            raise ValueError(f"pomdp: expected a ccsbench POMDP, got {type(pomdp).__name__}")
+        self.pomdp = pomdp
+        self.config = config
+        self.estimate = estimate
+        constraint = constraint_of(pomdp)
+        self.n_costs = 0 if constraint is None else constraint.n_costs
+        self.cost_discount = 1.0 if constraint is None else constraint.cost_discount
+        self.initial_budget: tuple[float, ...] = () if constraint is None else constraint.budgets
+        span, gamma = reward_span(pomdp), pomdp.discount
+        self.lambda_max = tuple(
+            config.lambda_max
+            if config.lambda_max is not None
+            else (math.inf if span is None or gamma >= 1.0 or beta <= 0.0 else span / (1.0 - gamma) / beta)
+            for beta in self.initial_budget
+        )
+
+    def search(
+        self,
+        particles: Sequence[Any],
+        weights: Sequence[float] | np.ndarray | None,
+        budget: Sequence[float],
+        rng: np.random.Generator,
+        tree_queries: int | None = None,
+        cpu_seconds: float | None = None,
+    ) -> CPFTResult:
+        """Plan from the weighted particle belief under the remaining ``budget`` β̂ (one per cost)."""
+        if len(particles) == 0:
+            raise ValueError("particles: the root belief needs at least one particle")
+        if len(budget) != self.n_costs:
+            raise ValueError(f"budget: expected {self.n_costs} values (one per cost), got {list(budget)}")
+        queries, seconds = search_budget(
+            tree_queries, cpu_seconds, self.config.n_iterations, self.config.cpu_seconds
+        )
+        if all(self.pomdp.is_terminal(s) for s in particles):
+            raise ValueError("particles: every particle of the root belief is terminal: nothing to plan")
+        tree = _Tree(self.n_costs)
+        w = None if weights is None else [float(x) for x in np.asarray(weights, dtype=float)]
+        root = tree.add_belief(list(particles), w)
+        uniform = uniform_stream(rng)
+        lam = [self.config.init_lambda] * self.n_costs
+        limit = queries if queries is not None else math.inf
+        start = time.process_time()
+        deadline = start + seconds if seconds is not None else math.inf
+        done = 0
+        while done < limit and (done == 0 or time.process_time() < deadline):
+            done += 1
+            self._simulate(tree, root, self.config.depth, rng, uniform, lam)
+            greedy = action_policy_ucb(tree, root, lam, 0.0, 0.0)
+            sa = greedy[int(uniform() * len(greedy))]
+            for k in range(self.n_costs):
+                step = self.config.dual_step * (tree.qc[sa][k] - budget[k])
+                lam[k] = min(max(lam[k] + step, 0.0), self.lambda_max[k])
+        elapsed = time.process_time() - start
+        policy = action_policy_ucb(tree, root, lam, 0.0, self.config.nu)
+        chosen = policy[int(uniform() * len(policy))]
+        cost_memory = tuple(
+            sum(tree.top_level_costs.get(node, tree.zero)[k] for node in policy) / len(policy)
+            for k in range(self.n_costs)
+        )
+        stats = {
+            "tree_queries": done,
+            "belief_nodes": len(tree.particles),
+            "action_nodes": len(tree.n),
+            "cpu_seconds": elapsed,
+            "lambda": list(lam),
+            "budget": list(budget),
+            "policy": [repr(tree.a_labels[node]) for node in policy],
+            "cost_memory": list(cost_memory),
+            "root": [
+                {"action": repr(tree.a_labels[i]), "n": tree.n[i], "q": tree.q[i], "qc": list(tree.qc[i])}
+                for i in tree.children[root]
+            ],
+        }
+        return CPFTResult(tree.a_labels[chosen], tuple(policy), cost_memory, tuple(lam), stats)
+
+    def _simulate(
+        self,
+        tree: _Tree,
+        b: int,
+        d: int,
+        rng: np.random.Generator,
+        uniform: Callable[[], float],
+        lam: Sequence[float],
+    ) -> tuple[float, tuple[float, ...]]:
+        cfg, pomdp = self.config, self.pomdp
+        particles = tree.particles[b]
+        if all(pomdp.is_terminal(s) for s in particles):
+            return 0.0, tree.zero
+        if d == 0:
+            return self._leaf(particles, tree.weights[b]), tree.zero
+        children = tree.children[b]
+        if cfg.enable_action_pw:
+            if len(children) <= cfg.k_action * tree.total_n[b] ** cfg.alpha_action:
+                legal = pomdp.belief_actions(particles)
+                tree.add_action(b, legal[int(uniform() * len(legal))])
+        elif not children:
+            for a in pomdp.belief_actions(particles):
+                tree.add_action(b, a)
+        acts = action_policy_ucb(tree, b, lam, cfg.exploration_constant, cfg.nu)
+        sa = acts[int(uniform() * len(acts))]
+        a = tree.a_labels[sa]
+        transitions = tree.transitions[sa]
+        if not transitions or len(transitions) <= cfg.k_state * tree.n[sa] ** cfg.alpha_state:
+            bp_particles, bp_weights, r, c = self._belief_gen(particles, tree.weights[b], a, rng, uniform)
+            child = tree.add_belief(bp_particles, bp_weights)
+            transitions.append((child, r, c))
+            value, cost_value = self._leaf(bp_particles, bp_weights), tree.zero
+        else:
+            child, r, c = transitions[int(uniform() * len(transitions))]
+            value, cost_value = self._simulate(tree, child, d - 1, rng, uniform, lam)
+        q = r + pomdp.discount * value
+        qc = tuple(ck + self.cost_discount * cvk for ck, cvk in zip(c, cost_value, strict=True))
+        n = tree.n[sa] + 1
+        tree.n[sa] = n
+        tree.total_n[b] += 1
+        tree.q[sa] += (q - tree.q[sa]) / n
+        tree.qc[sa] = tuple(old + (new - old) / n for old, new in zip(tree.qc[sa], qc, strict=True))
+        if d == cfg.depth:
+            previous = tree.top_level_costs.get(sa)
+            tree.top_level_costs[sa] = (
+                c if previous is None else tuple(p + (ck - p) / n for p, ck in zip(previous, c, strict=True))
+            )
+        return q, qc
+
+    def _leaf(self, particles: Sequence[Any], weights: Sequence[float] | None) -> float:
+        """V̂(b): the (weighted) mean of the per-state leaf estimate over b's particles."""
+        if self.estimate is None:
+            return 0.0
+        values = [self.estimate(s) for s in particles]
+        if weights is None:
+            return sum(values) / len(values)
+        return sum(v * w for v, w in zip(values, weights, strict=True)) / sum(weights)
+
+    def _belief_gen(
+        self,
+        particles: Sequence[Any],
+        weights: Sequence[float] | None,
+        action: Hashable,
+        rng: np.random.Generator,
+        uniform: Callable[[], float],
+    ) -> tuple[list[Any], None, float, tuple[float, ...]]:
+        """(b', r, c): s ~ b, (s', o, r, c) ~ G(s, a), b' = the bootstrap update of b by (a, o)."""
+        pomdp = self.pomdp
+        # terminal particles have no transition: the belief continues on the others (the caller made sure
+        # there is one)
+        live = [i for i, particle in enumerate(particles) if not pomdp.is_terminal(particle)]
+        live_particles = [particles[i] for i in live]
+        live_weights = None if weights is None else [weights[i] for i in live]
+        if live_weights is not None and not sum(live_weights) > 0:
+            live_weights = None
+        s = _root_sampler(live_particles, live_weights)(uniform())
+        step = pomdp.gen(s, action, rng)
+        observation, reward = step.observation, step.reward
+        cost = step_cost(step) or (0.0,) * self.n_costs
+        propagated, new_weights = [], []
+        for i, particle in enumerate(live_particles):
+            sp = pomdp.gen(particle, action, rng).next_state
+            prior = 1.0 if live_weights is None else live_weights[i]
+            propagated.append(sp)
+            new_weights.append(prior * pomdp.obs_weight(particle, action, sp, observation))
+        return (
+            _low_variance(propagated, new_weights, self.config.search_particles, uniform),
+            None,
+            reward,
+            cost,
+        )
+
+
+def _low_variance(states: list[Any], weights: list[float], n: int, uniform: Callable[[], float]) -> list[Any]:
+    """n states by low-variance resampling (one offset, n evenly spaced pointers); equal weights when
+    every weight is zero."""
+    total = sum(weights)
+    if not total > 0.0:
+        weights, total = [1.0] * len(states), float(len(states))
+    step = total / n
+    pointer = uniform() * step
+    out, cumulative, i = [], weights[0], 0
+    for _ in range(n):
+        while pointer > cumulative and i < len(states) - 1:
+            i += 1
+            cumulative += weights[i]
+        out.append(states[i])
+        pointer += step
+    return out
