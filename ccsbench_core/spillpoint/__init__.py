@@ -240,6 +240,8 @@ class FillCurve:
     """
 
     __slots__ = (
+        "_floats",
+        "_ints",
         "_tables",
         "area0",
         "cum0",
@@ -279,6 +281,13 @@ class FillCurve:
         self._tables: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray] = k.tabulate(
             x, h, self.n_segments, self.seg_a, self.seg_b, self.top, self.end
         )
+        # the arrays observe() needs, packed into two (layout: ``k.observe_packed``)
+        self._ints = np.concatenate(
+            (self.seg_a, self.seg_b, self.head, self.lake_a, self.lake_b, self.lake_parent, self._tables[0])
+        )
+        self._floats = np.concatenate(
+            (self.end, self.area0, self.cum0, self.cum1, self.lake_level, *self._tables[1:])
+        )
 
     def capacity(self, porosity: float) -> float:
         """CO2 volume injectable before any exits: ρ × pore capacity."""
@@ -308,10 +317,9 @@ class FillCurve:
         x_obs = np.ascontiguousarray(x_obs, dtype=np.float64)
         top = np.empty(x_obs.shape[0])
         thickness = np.empty(x_obs.shape[0])
-        k.observe_points(
-            self.x, self.h, area, self.seg_a, self.seg_b, self.end, self.area0, self.cum0, self.cum1,
-            self.head, self.lake_a, self.lake_b, self.lake_level, self.lake_parent, *self._tables, x_obs,
-            top, thickness,
+        k.observe_packed(
+            self.x, self.h, area, self.n_segments, self.lake_a.shape[0], self._ints, self._floats, x_obs, top,
+            thickness,
         )  # fmt: skip
         return top, thickness
 

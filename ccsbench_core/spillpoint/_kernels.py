@@ -594,3 +594,25 @@ def capacity_one(x, h, x_inj):
     workspace = _workspace(x.shape[0])
     nseg, _ = fill_sequence(x, h, x_inj, *workspace)
     return code, workspace[6][nseg - 1]
+
+
+@njit(cache=True)
+def observe_packed(x, h, area, nseg, nlake, ints, floats, xq, out_top, out_thickness):
+    """:func:`observe_points` on a fill curve packed into one int and one float array (fewer arguments
+    to unbox per call: the sensor model is called millions of times by planners).
+
+    ``ints`` = seg_a, seg_b, seg_head (nseg each), lake_a, lake_b, lake_parent (nlake each), offsets
+    (nseg + 1); ``floats`` = seg_end, seg_area0, seg_cum0, seg_cum1 (nseg each), lake_level (nlake), then
+    the table columns levels, areas, widths, curvatures (equal lengths).
+    """
+    s, m = nseg, nlake
+    lk = 3 * s
+    ntab = (floats.shape[0] - 4 * s - m) // 4
+    t = 4 * s + m
+    observe_points(
+        x, h, area, ints[0:s], ints[s : 2 * s], floats[0:s], floats[s : 2 * s], floats[2 * s : 3 * s],
+        floats[3 * s : 4 * s], ints[2 * s : 3 * s], ints[lk : lk + m], ints[lk + m : lk + 2 * m],
+        floats[4 * s : 4 * s + m], ints[lk + 2 * m : lk + 3 * m], ints[lk + 3 * m : lk + 3 * m + s + 1],
+        floats[t : t + ntab], floats[t + ntab : t + 2 * ntab], floats[t + 2 * ntab : t + 3 * ntab],
+        floats[t + 3 * ntab : t + 4 * ntab], xq, out_top, out_thickness,
+    )  # fmt: skip

@@ -10,7 +10,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from ccsbench_core.physics_kit import FAMILIES
-from ccsbench_core.spillpoint import FillCurve, Lake, Plume, capacity, inject
+from ccsbench_core.spillpoint import FillCurve, Lake, Plume, capacity, inject, kernels
 
 over_families = pytest.mark.parametrize("family", list(FAMILIES))
 
@@ -49,3 +49,22 @@ def test_lean_inject_on_a_hand_solved_surface():
     assert capacity(x, h, 0.5, 2.0) == pytest.approx(2.0 * 0.5**2 / 2, abs=1e-12)
     with pytest.raises(AttributeError):
         lake.level = 0.0  # type: ignore[misc]
+
+
+@over_families
+@given(data=st.data())
+def test_packed_observe_is_the_unpacked_kernel(family, data):
+    """FillCurve.observe (two packed arrays) reads the same fill curve as observe_points (22 arrays)."""
+    case = data.draw(FAMILIES[family], label="case")
+    curve = FillCurve(case.x, case.h, case.x_inj)
+    area = data.draw(st.floats(0.0, 1.5), label="fraction") * max(curve.pore_capacity, 1e-6)
+    points = np.linspace(case.x[0], case.x[-1], 9)
+    top, thickness = np.empty(9), np.empty(9)
+    kernels.observe_points(
+        curve.x, curve.h, area, curve.seg_a, curve.seg_b, curve.end, curve.area0, curve.cum0, curve.cum1,
+        curve.head, curve.lake_a, curve.lake_b, curve.lake_level, curve.lake_parent, *curve._tables, points,
+        top, thickness,
+    )  # fmt: skip
+    packed_top, packed_thickness = curve.observe(area, 1.0, points)
+    np.testing.assert_array_equal(packed_top, top)
+    np.testing.assert_array_equal(packed_thickness, thickness)
