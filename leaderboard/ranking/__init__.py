@@ -46,6 +46,14 @@ solvers share the rank number of the one above (ties chain down a run of tied so
 of a tie group gets the label ``"<rank>="``, e.g. ranks 1, 2=, 2=, 4. Solvers without completed episodes
 share one tie group after the others.
 
+**Constrained POMDPs** (a preset with a cost model, docs/variants.md). Each solver also gets
+:class:`ConstraintStats` from its scored episodes' ``discounted_cost`` and ``constraint_exceeded``
+(:func:`ccsbench_core.metrics.constraint_summary`): it is *over budget* when its violation is
+significantly above the budget (chance constraint: the Wilson interval of the failure fraction lies above
+Δ; cost budget: the mean discounted cost exceeds β by more than z standard errors). Solvers within budget
+are ranked first, by return as above; the solvers over budget follow, ranked by return among themselves
+and marked; no tie is claimed across the two groups.
+
 **Probability of improvement.** P(X > Y) = mean over common scenarios of [m_s(X) > m_s(Y)] + ½[m_s(X) =
 m_s(Y)], with its paired bootstrap CI; NaN on the diagonal and for pairs without common scenarios.
 """
@@ -60,7 +68,20 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from leaderboard.ranking.model import COLUMNS, Comparison, Exclusion, Improvement, Ranking, SolverStats
+from ccsbench_core.ccs import CCSConfig
+from ccsbench_core.ccs.model import constraint_spec
+from ccsbench_core.metrics import constraint_summary
+from ccsbench_core.pomdp import ConstraintSpec
+from leaderboard.ranking.model import (
+    COLUMNS,
+    CONSTRAINT_COLUMNS,
+    Comparison,
+    ConstraintStats,
+    Exclusion,
+    Improvement,
+    Ranking,
+    SolverStats,
+)
 from leaderboard.ranking.selection import latest, select_group
 from leaderboard.ranking.statistics import (
     bootstrap_ci,
@@ -74,8 +95,10 @@ from leaderboard.records import EpisodeRow
 __all__ = [
     "BOOTSTRAP_SEED",
     "COLUMNS",
+    "CONSTRAINT_COLUMNS",
     "DEFAULT_BOOTSTRAP",
     "Comparison",
+    "ConstraintStats",
     "Exclusion",
     "Improvement",
     "Ranking",
@@ -131,6 +154,7 @@ class _Figures:
     rows: list[EpisodeRow]
     per_scenario: np.ndarray
     return_ci: tuple[float, float] = (math.nan, math.nan)
+    constraint: ConstraintStats | None = None
 
     @property
     def scored(self) -> list[EpisodeRow]:
@@ -143,6 +167,45 @@ class _Figures:
     @property
     def return_mean(self) -> float:
         return float(np.nanmean(self.per_scenario)) if self.has_data else math.nan
+
+
+def pomdp_constraint(pomdp_config: dict) -> ConstraintSpec | None:
+    """The constraint of a stored row's POMDP config (None without a cost model)."""
+    cost_model = pomdp_config.get("cost_model", "none")
+    if cost_model == "none":
+        return None
+    config = CCSConfig(
+        cost_model=cost_model,
+        constraint_budget=float(pomdp_config["constraint_budget"]),
+        discount=float(pomdp_config["discount"]),
+    )
+    return constraint_spec(config)
+
+
+def _constraint_stats(
+    spec: ConstraintSpec, rows: Sequence[EpisodeRow], confidence: float
+) -> ConstraintStats | None:
+    """:class:`ConstraintStats` of the scored rows that carry the constraint metrics (None if none do)."""
+    names = ("discounted_cost", "constraint_exceeded")
+    metrics = [
+        {name: _metric(row, name) for name in names}
+        for row in rows
+        if row.scored and all(math.isfinite(_metric(row, name)) for name in names)
+    ]
+    if not metrics:
+        return None
+    summary = constraint_summary(spec, metrics, confidence)
+    return ConstraintStats(
+        kind=spec.kind,
+        budget=spec.budgets[0],
+        cost_mean=summary["mean_cost"][0],
+        cost_se=summary["cost_se"][0],
+        exceeded=summary["exceeded"],
+        episodes=summary["episodes"],
+        exceeded_fraction=summary["exceeded_fraction"],
+        exceeded_ci=summary["exceeded_ci"],
+        over_budget=summary["significantly_above"],
+    )
 
 
 def _per_decision(rows: Sequence[EpisodeRow], name: str) -> float:
@@ -206,6 +269,7 @@ def _stats(
         solver_names=tuple(sorted({r.solver_name for r in figures.rows})),
         versions=tuple(sorted({r.solver_version for r in figures.rows})),
         distributions=tuple(sorted({r.distribution for r in figures.rows})),
+        constraint=figures.constraint,
     )
 
 
@@ -294,7 +358,9 @@ def _ranks(order: Sequence[_Figures], diffs: dict[int, Comparison]) -> list[tupl
     """(rank, label, tied with the one above) per position; see "Rank and ties" in the module docstring."""
     tied = [False] * len(order)
     for i in range(1, len(order)):
-        if order[i].has_data:
+        if _over_budget(order[i]) != _over_budget(order[i - 1]):
+            tied[i] = False  # within budget and over budget are never tied
+        elif order[i].has_data:
             tied[i] = not diffs[i].significant
         else:  # no data: tied only with other solvers without data
             tied[i] = not order[i - 1].has_data
@@ -303,6 +369,10 @@ def _ranks(order: Sequence[_Figures], diffs: dict[int, Comparison]) -> list[tupl
         ranks.append(ranks[-1] if tied[i] else i + 1)
     sizes = Counter(ranks)
     return [(r, f"{r}=" if sizes[r] > 1 else str(r), t) for r, t in zip(ranks, tied, strict=True)]
+
+
+def _over_budget(figures: _Figures) -> bool:
+    return figures.constraint is not None and figures.constraint.over_budget
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -349,7 +419,15 @@ def rank(
     figures = [
         _Figures(s, rs, _per_scenario_means(rs, scenarios, fault_penalty)) for s, rs in by_solver.items()
     ]
-    with_data = sorted((f for f in figures if f.has_data), key=lambda f: (-f.return_mean, f.solver))
+    newest = latest(group)
+    spec = pomdp_constraint(dict(newest.pomdp_config))
+    if spec is not None:
+        for f in figures:
+            f.constraint = _constraint_stats(spec, f.rows, confidence)
+    # within budget first (always, without a constraint), then by return
+    with_data = sorted(
+        (f for f in figures if f.has_data), key=lambda f: (_over_budget(f), -f.return_mean, f.solver)
+    )
     order = with_data + sorted((f for f in figures if not f.has_data), key=lambda f: f.solver)
 
     weights = bootstrap_weights(len(scenarios), n_bootstrap, np.random.default_rng(seed))
@@ -364,7 +442,6 @@ def rank(
         _with_bound(_stats(f, r, label, tied, diffs.get(i), confidence, fault_penalty), f, bound)
         for i, (f, (r, label, tied)) in enumerate(zip(order, _ranks(order, diffs), strict=True))
     )
-    newest = latest(group)
     return Ranking(
         scenario_set=name,
         scenario_set_hash=set_hash,
@@ -383,6 +460,7 @@ def rank(
         public_set=public_set,
         secret_status=secret_status,
         omniscient_bound=float(np.mean(bound)) if bound is not None else math.nan,
+        constraint_description=spec.description if spec is not None else "",
     )
 
 

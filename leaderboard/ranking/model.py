@@ -54,6 +54,50 @@ COLUMNS: tuple[str, ...] = (
     "faults_other",
 )
 
+#: Columns added after :data:`COLUMNS` when the ranked POMDP has a constraint (a constrained variant).
+CONSTRAINT_COLUMNS: tuple[str, ...] = (
+    "constraint_kind",
+    "constraint_budget",
+    "cost_mean",
+    "cost_se",
+    "exceeded_episodes",
+    "exceeded_fraction",
+    "exceeded_ci_low",
+    "exceeded_ci_high",
+    "over_budget",
+)
+
+
+@dataclass(frozen=True)
+class ConstraintStats:
+    """One solver's constraint figures (:func:`ccsbench_core.metrics.constraint_summary` of its scored
+    episodes): mean discounted cost and its standard error, the episodes over budget (for a chance
+    constraint: that failed) with a Wilson interval, and ``over_budget``: the violation is significantly
+    above the budget."""
+
+    kind: str
+    budget: float
+    cost_mean: float
+    cost_se: float
+    exceeded: int
+    episodes: int
+    exceeded_fraction: float
+    exceeded_ci: tuple[float, float]
+    over_budget: bool
+
+    def to_row(self) -> dict[str, Any]:
+        return {
+            "constraint_kind": self.kind,
+            "constraint_budget": self.budget,
+            "cost_mean": self.cost_mean,
+            "cost_se": self.cost_se,
+            "exceeded_episodes": self.exceeded,
+            "exceeded_fraction": self.exceeded_fraction,
+            "exceeded_ci_low": self.exceeded_ci[0],
+            "exceeded_ci_high": self.exceeded_ci[1],
+            "over_budget": self.over_budget,
+        }
+
 
 @dataclass(frozen=True)
 class Comparison:
@@ -107,6 +151,12 @@ class SolverStats:
     solver_names: tuple[str, ...] = ()
     versions: tuple[str, ...] = ()
     distributions: tuple[str, ...] = ()
+    constraint: ConstraintStats | None = None  # on a constrained POMDP only
+
+    @property
+    def over_budget(self) -> bool:
+        """The solver's constraint violation is significantly above the budget (constrained POMDPs)."""
+        return self.constraint is not None and self.constraint.over_budget
 
     @property
     def faulted(self) -> int:
@@ -173,6 +223,8 @@ class SolverStats:
         for kind in FAULT_KINDS:
             row[f"faults_{kind.replace('-', '_')}"] = self.faults.get(kind, 0)
         row["faults_other"] = sum(n for kind, n in self.faults.items() if kind not in FAULT_KINDS)
+        if self.constraint is not None:
+            row |= self.constraint.to_row()
         return row
 
     def to_dict(self) -> dict[str, Any]:
@@ -248,6 +300,16 @@ class Ranking:
     public_set: bool | None = None  # True: a registered set whose realizations are published
     secret_status: str = ""  # how the store's seed secret came about, and whether it was revealed
     omniscient_bound: float = math.nan  # mean return of the omniscient reference policy over the scenarios
+    constraint_description: str = ""  # the ranked POMDP's constraint, "" for an unconstrained one
+
+    @property
+    def constrained(self) -> bool:
+        return bool(self.constraint_description)
+
+    @property
+    def columns(self) -> tuple[str, ...]:
+        """The columns of one entry's row: :data:`COLUMNS`, plus :data:`CONSTRAINT_COLUMNS` if constrained."""
+        return COLUMNS + CONSTRAINT_COLUMNS if self.constrained else COLUMNS
 
     def selects(self, row: EpisodeRow) -> bool:
         """True for a row of the ranked group (same scenario set, content hash and config hash)."""
@@ -276,7 +338,7 @@ class Ranking:
             "confidence": self.confidence,
             "n_bootstrap": self.n_bootstrap,
             "bootstrap_seed": self.bootstrap_seed,
-            "columns": list(COLUMNS),
+            "columns": list(self.columns),
             "entries": [entry.to_dict() for entry in self.entries],
             "improvement": self.improvement.to_dict(),
             "excluded": [ex.to_dict() for ex in self.excluded],
@@ -285,7 +347,7 @@ class Ranking:
             "public_set": self.public_set,
             "secret_status": self.secret_status,
             "omniscient_bound": _json_safe(self.omniscient_bound),
-        }
+        } | ({"constraint": self.constraint_description} if self.constrained else {})
 
 
 def _json_safe(value: Any) -> Any:

@@ -74,6 +74,8 @@ def _leaderboard_table(ranking: Ranking) -> str:
         "Observations", "Leak fraction", f"Leak {pct} CI", "Trap efficiency", "Decision time",
         "CPU per decision", "Episodes", "Faults",
     ]  # fmt: skip
+    if ranking.constrained:
+        names += ["Discounted cost", f"Over budget [{pct} CI]"]
     body = "".join(
         _row(
             [
@@ -92,7 +94,8 @@ def _leaderboard_table(ranking: Ranking) -> str:
                 text.seconds(e.mean_decision_cpu_seconds),
                 f"{e.completed}/{e.episodes}",
                 text.faults(e.faults),
-            ],
+            ]
+            + ([text.cost_cell(e), text.over_budget_cell(e)] if ranking.constrained else []),
             cls="nodata" if e.scored == 0 else "",
         )
         for e in ranking.entries
@@ -139,6 +142,8 @@ def _figure(image: plots.Image) -> str:
 def _plots(ranking: Ranking, rows: list[EpisodeRow]) -> str:
     sections = [("Return distribution", [plots.return_distribution(ranking, rows)])]
     sections.append(("Leak fraction vs trap efficiency", [plots.leak_vs_trap(ranking)]))
+    if ranking.constrained:
+        sections.append(("Return vs constraint violation", [plots.return_vs_violation(ranking)]))
     co2 = plots.co2_over_steps(ranking, rows)
     if co2:
         sections.append(("Trapped and exited CO2 over the steps", co2))

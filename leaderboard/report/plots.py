@@ -224,6 +224,68 @@ def leak_vs_trap(ranking: Ranking) -> Image:
 
 
 # ---------------------------------------------------------------------------------------------------------
+# return vs constraint violation (constrained variants)
+
+
+def pareto_front(points: Sequence[tuple[float, float]]) -> list[int]:
+    """Indices of the points (violation, return) that no other point dominates (violation <= and return >=,
+    one of them strictly), sorted by violation."""
+    front = [
+        i
+        for i, (v, r) in enumerate(points)
+        if not any((v2 <= v and r2 >= r) and (v2 < v or r2 > r) for v2, r2 in points)
+    ]
+    return sorted(front, key=lambda i: (points[i][0], -points[i][1]))
+
+
+def return_vs_violation(ranking: Ranking) -> Image:
+    """Mean return (bootstrap CI) against the fraction of episodes over budget (Wilson interval), one point
+    per solver, with the Pareto front of (low violation, high return) and the budget of a chance
+    constraint."""
+    colors = _colors(ranking)
+    fig = Figure(figsize=(7, 5), layout="constrained")
+    ax = fig.subplots()
+    shown = [e for e in ranking.entries if e.constraint is not None and math.isfinite(e.return_mean)]
+    for e in shown:
+        c = e.constraint
+        assert c is not None
+        low, high = c.exceeded_ci
+        r_low, r_high = e.return_ci
+        yerr = [[e.return_mean - r_low], [r_high - e.return_mean]] if math.isfinite(r_low) else None
+        ax.errorbar(
+            c.exceeded_fraction,
+            e.return_mean,
+            xerr=[[c.exceeded_fraction - low], [high - c.exceeded_fraction]],
+            yerr=yerr,
+            fmt="x" if c.over_budget else "o",
+            color=colors[e.solver],
+            capsize=4,
+            label=f"{e.rank_label} {e.solver}" + (" (over budget)" if c.over_budget else ""),
+        )
+    points = [(e.constraint.exceeded_fraction, e.return_mean) for e in shown if e.constraint is not None]
+    front = pareto_front(points)
+    if len(front) > 1:
+        ax.plot(
+            [points[i][0] for i in front], [points[i][1] for i in front], "k--", lw=1, label="Pareto front"
+        )
+    if shown and shown[0].constraint is not None and shown[0].constraint.kind == "chance":
+        ax.axvline(shown[0].constraint.budget, color="red", lw=1, ls=":", label="budget")
+    ax.set_xlim(-0.05, 1.05)
+    ax.set_xlabel(f"fraction of episodes over budget ({ranking.confidence:.0%} Wilson interval)")
+    ax.set_ylabel("return (mean, bootstrap CI)")
+    ax.set_title("Return vs constraint violation: top left is best")
+    ax.grid(alpha=0.3)
+    if shown:
+        ax.legend(fontsize=8, loc="best")
+    alt = "Scatter plot of mean return against the fraction of episodes over budget per solver: " + "; ".join(
+        f"{e.solver}: over budget {e.constraint.exceeded_fraction:.2f}, return {e.return_mean:.2f}"
+        for e in shown
+        if e.constraint is not None
+    )
+    return Image(_png(fig), alt, "Return vs constraint violation (Pareto front dashed)")
+
+
+# ---------------------------------------------------------------------------------------------------------
 # trapped and exited CO2 over the steps
 
 

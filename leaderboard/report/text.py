@@ -18,13 +18,15 @@ from rich.console import Console
 from rich.table import Table
 from rich.text import Text
 
-from leaderboard.ranking import COLUMNS, Ranking, SolverStats
+from leaderboard.ranking import Ranking, SolverStats
 
 __all__ = ["format_table", "print_table", "rich_table", "to_csv", "to_json", "to_markdown"]
 
 DASH = "—"
 #: Marks a solver with episodes that a fault of its own ended.
 FLAG = "⚠"
+#: Marks a solver whose constraint violation is significantly above the budget (constrained variants).
+OVER_BUDGET = "✗"
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -99,6 +101,15 @@ def summary_lines(ranking: Ranking) -> list[str]:
         "Decision time: wall clock of act(); CPU per decision: measured by the environment over the agent's "
         "whole process tree, its observe() before the decision included.",
     ]
+    if ranking.constrained:
+        lines.append(
+            f"Constraint: {ranking.constraint_description}. Cost: the mean discounted cost "
+            "(sum over steps of gamma^t c_t) ± its standard error; over budget: episodes whose cost "
+            "exceeds the budget (chance constraint: that failed), with the "
+            f"{level(ranking)} Wilson interval. Solvers whose violation is significantly above the "
+            "budget (Wilson interval above it; cost mean above it by more than z standard errors) are "
+            f"ranked after the others and marked {OVER_BUDGET}."
+        )
     if ranking.public_set is True:
         lines.append(
             "A public scenario set: its realizations are published, so a solver could have memorized them; "
@@ -119,8 +130,28 @@ def summary_lines(ranking: Ranking) -> list[str]:
 
 
 def solver_label(entry: SolverStats) -> str:
-    """The solver string, marked when a fault of the solver ended one of its episodes."""
-    return f"{entry.solver} {FLAG}" if entry.flagged else entry.solver
+    """The solver string, marked when a fault of the solver ended one of its episodes (and when it is over
+    the budget of a constrained variant)."""
+    marks = ([FLAG] if entry.flagged else []) + ([OVER_BUDGET] if entry.over_budget else [])
+    return " ".join([entry.solver, *marks])
+
+
+def cost_cell(entry: SolverStats) -> str:
+    """Mean discounted cost ± its standard error (constrained variants)."""
+    c = entry.constraint
+    if c is None:
+        return DASH
+    return f"{c.cost_mean:.2e} ± {c.cost_se:.1e}" if math.isfinite(c.cost_se) else f"{c.cost_mean:.2e}"
+
+
+def over_budget_cell(entry: SolverStats) -> str:
+    """k/n episodes over the budget with the Wilson interval (constrained variants)."""
+    c = entry.constraint
+    return DASH if c is None else f"{c.exceeded}/{c.episodes} {interval(c.exceeded_ci)}"
+
+
+#: The constraint columns of the tables of a constrained variant.
+CONSTRAINT_TABLE_COLUMNS = (("Cost", cost_cell), ("Over budget [{pct}]", over_budget_cell))
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -170,12 +201,15 @@ def rich_table(ranking: Ranking, compact: bool = False) -> Table:
     pct = level(ranking)
     table = Table(
         title=f"ccsbench leaderboard · {ranking.scenario_set} · {ranking.n_scenarios} scenarios",
-        caption=f"{pct} CIs: paired bootstrap over scenarios (return), Wilson (leaks); = marks a tie",
+        caption=f"{pct} CIs: paired bootstrap over scenarios (return), Wilson (leaks); = marks a tie"
+        + (f"; {OVER_BUDGET}: over budget, ranked after the others" if ranking.constrained else ""),
         box=box.SIMPLE_HEAD if compact else box.HEAVY_HEAD,
         padding=(0, 0) if compact else (0, 1),  # the box's blank separator is the one space between columns
         show_edge=not compact,
     )
     columns = _COMPACT if compact else _WIDE
+    if ranking.constrained:
+        columns = (*columns[:-1], *CONSTRAINT_TABLE_COLUMNS, columns[-1])
     for header, _ in columns:
         left = header in ("Solver", "Faults")
         # numbers never wrap at their inner spaces; the solver string and the fault list fold instead
@@ -252,7 +286,9 @@ def _md_ranking(ranking: Ranking) -> list[str]:
     rows = [
         [
             e.rank_label,
-            f"`{e.solver}`" + (f" {FLAG}" if e.flagged else ""),
+            f"`{e.solver}`"
+            + (f" {FLAG}" if e.flagged else "")
+            + (f" {OVER_BUDGET}" if e.over_budget else ""),
             pm(e.return_mean, e.return_std),
             interval(e.return_ci),
             num(e.return_fraction_of_bound),
@@ -267,8 +303,11 @@ def _md_ranking(ranking: Ranking) -> list[str]:
             f"{e.completed}/{e.episodes}",
             faults(e.faults),
         ]
+        + ([cost_cell(e), over_budget_cell(e)] if ranking.constrained else [])
         for e in ranking.entries
     ]
+    if ranking.constrained:
+        header += ["Discounted cost", f"Over budget [{pct} CI]"]
     return _md_table(header, rows)
 
 
@@ -333,15 +372,16 @@ def _csv_value(value: object) -> str:
 
 
 def to_csv(ranking: Ranking) -> str:
-    """One row per solver in rank order with the columns :data:`leaderboard.ranking.COLUMNS`.
+    """One row per solver in rank order with the columns :data:`leaderboard.ranking.COLUMNS` (and
+    :data:`~leaderboard.ranking.CONSTRAINT_COLUMNS` on a constrained variant).
 
     Booleans are ``true``/``false``; a value that cannot be computed is an empty cell; floats keep full
     precision (shortest round-trip form).
     """
     buffer = io.StringIO()
     writer = csv.writer(buffer, lineterminator="\n")
-    writer.writerow(COLUMNS)
+    writer.writerow(ranking.columns)
     for entry in ranking.entries:
         row = entry.to_row()
-        writer.writerow([_csv_value(row[c]) for c in COLUMNS])
+        writer.writerow([_csv_value(row[c]) for c in ranking.columns])
     return buffer.getvalue()
