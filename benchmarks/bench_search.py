@@ -5,7 +5,11 @@ Run: ``.venv/bin/pytest benchmarks/bench_search.py --benchmark-only --benchmark-
 
 * **CCS**: POMCPOW with the paper's settings (5000 tree queries, c = 20, k_obs 10, α_obs 0.3, k_act 10,
   α_act 0.5, capacity leaf estimate) from the 200-particle SIR posterior after Drill(0.5) on
-  θ = (0.15, 0.3, 0.25, 1.0). Target: >= 10,000 tree queries per second on one core.
+  θ = (0.15, 0.3, 0.25, 1.0), once per search core (``generic``: the pure-Python oracle; ``compiled``:
+  ``ccsbench_core.ccs.compiled``). ``test_ccs_search_core_ratio`` times both interleaved in one run
+  (same seeds, so both build the same trees, which it checks) and reports the ratio; it also times the
+  first decision of an episode (the undrilled prior, where 200 × 9 fill curves are packed).
+  Target: >= 50,000 tree queries per second with the compiled core on one core.
 * **Tiger** at depth 10 with 5000 simulations from the uniform belief, c = 50, γ = 0.95:
   our POMCPOW (action widening, zero leaf value), a POMCP-equivalent configuration of it (all actions,
   observation widening unbounded, random-rollout leaf value of 10 steps) and pomdp-py's POMCP (random
@@ -51,20 +55,58 @@ def ccs_belief():
     return pomdp, belief
 
 
-def test_pomcpow_ccs_tree_queries_per_second(benchmark, ccs_belief):
-    pomdp, belief = ccs_belief
+def _ccs_planner(pomdp, core: str) -> POMCPOW:
     config = POMCPOWConfig(
-        tree_queries=5000, c=20.0, k_observation=10.0, alpha_observation=0.3, k_action=10.0
+        tree_queries=5000, c=20.0, k_observation=10.0, alpha_observation=0.3, k_action=10.0, search_core=core
     )
-    planner = POMCPOW(pomdp, config, capacity_estimator(pomdp))
+    return POMCPOW(pomdp, config, capacity_estimator(pomdp))
+
+
+@pytest.mark.parametrize("core", ["generic", "compiled"])
+def test_pomcpow_ccs_tree_queries_per_second(benchmark, ccs_belief, core):
+    pomdp, belief = ccs_belief
+    planner = _ccs_planner(pomdp, core)
     seeds = iter(range(1000))
 
     def run():
         return planner.search(belief.particles, belief.weights, np.random.default_rng(next(seeds))).stats
 
     stats = benchmark.pedantic(run, rounds=5, iterations=1, warmup_rounds=1)
+    assert stats["search_core"] == core
     benchmark.extra_info.update(_summary(stats, "tree_queries"))
-    print(f"\nCCS POMCPOW: {stats['queries_per_second']:.0f} tree queries/s (CPU)")
+    print(f"\nCCS POMCPOW ({core}): {stats['queries_per_second']:.0f} tree queries/s (CPU)")
+
+
+def test_ccs_search_core_ratio(benchmark, ccs_belief):
+    """Generic and compiled interleaved, 5 rounds of the same seeds: median tree queries/s (CPU) of the
+    search after drilling, of the first decision (undrilled prior, packing included), and the ratios."""
+    pomdp, belief = ccs_belief
+    prior = SIRFilter(pomdp, n_particles=200).initial_belief(np.random.default_rng(3))
+    cases = {"drilled": belief, "prior": prior}
+    planners = {core: _ccs_planner(pomdp, core) for core in ("generic", "compiled")}
+    rates: dict[str, list[float]] = {f"{c}/{k}": [] for c in planners for k in cases}
+    seeds = iter(range(1000))
+
+    def interleaved() -> None:
+        seed = next(seeds)
+        for case, b in cases.items():
+            roots = {}
+            for core, planner in planners.items():
+                start = time.process_time()
+                result = planner.search(b.particles, b.weights, np.random.default_rng(seed))
+                rates[f"{core}/{case}"].append(5000 / (time.process_time() - start))
+                roots[core] = result.stats["root"]
+            assert roots["generic"] == roots["compiled"]  # the same tree, so the same root statistics
+
+    benchmark.pedantic(interleaved, rounds=5, iterations=1, warmup_rounds=1)
+    median = {name: statistics.median(values[1:] or values) for name, values in rates.items()}
+    ratios = {f"compiled_over_generic/{k}": median[f"compiled/{k}"] / median[f"generic/{k}"] for k in cases}
+    benchmark.extra_info.update({"median_tree_queries_per_second": median, **ratios})
+    print("\nCCS POMCPOW, paper settings, 200 particles, 5000 queries, median tree queries/s (CPU):")
+    for name, value in median.items():
+        print(f"  {name:20s} {value:9.0f}")
+    for name, value in ratios.items():
+        print(f"  {name:30s} {value:5.2f}x")
 
 
 def _pomcpow_tiger(pomcp_like: bool):

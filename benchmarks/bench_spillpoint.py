@@ -5,9 +5,13 @@ pytest-benchmark numbers, never pass/fail gates; see ``benchmarks/README.md`` fo
 Workload: surfaces from the paper's prior (lobe ~ U(0.05, 0.25), center ~ U(0.05, 0.5), elev ~ U(0.05, 0.5),
 ρ ~ U(0.5, 1.5)) on the 51-node grid, injectors at the drill locations 0.1, ..., 0.9, seeded.
 
-* ``inject`` on a new surface: each call takes the next surface of a pool, so nothing is reused;
-* ``capacity`` on a new surface (the volumes-only path of the same segmentation and fill sequence);
-* a query on a known surface: ``FillCurve.split`` and ``FillCurve.thickness`` at the 7 sensors;
+* ``inject`` on a new surface: each call takes the next surface of a pool, so nothing is reused
+  (target <= 15 µs); next to it the path it replaced (``inject_before``: validation in numpy, a
+  ``FillCurve`` with all its lookup tables, then ``plume``), for the before/after ratio of one run;
+* ``capacity`` on a new surface (the volumes-only path of the same segmentation and fill sequence;
+  target <= 15 µs), next to the path it replaced (``capacity_before``: numpy validation, batch kernel);
+* a query on a known surface: ``FillCurve.split`` and ``FillCurve.thickness`` at the 7 sensors, and
+  ``FillCurve.observe`` next to its previous form (``observe_before``: the kernel unboxing 19 arrays);
 * ``inject_batch`` over 10,000 surfaces (target >= 100,000 surfaces/s on one core);
 * the paper's method (``baseline_optimizer``) on a new surface (target: ``inject`` >= 500x faster).
 
@@ -23,7 +27,16 @@ import baseline_optimizer as baseline
 import numpy as np
 import pytest
 
-from ccsbench_core.spillpoint import DEFAULT_GRID, FillCurve, capacity, inject, inject_batch, paper_surfaces
+from ccsbench_core.spillpoint import (
+    DEFAULT_GRID,
+    FillCurve,
+    capacity,
+    inject,
+    inject_batch,
+    kernels,
+    paper_surfaces,
+    validate_surface,
+)
 
 DRILL_LOCATIONS = np.arange(1, 10) / 10
 SENSORS = np.linspace(0.125, 0.875, 7)
@@ -58,6 +71,51 @@ def test_inject_new_surface(benchmark, pool, derived):
     derived.record("inject", benchmark)
 
 
+def _inject_before(x, h, x_inj, volume, porosity):
+    """The previous ``inject``: scalar checks, then a FillCurve (numpy validation, 13 arrays, tables)."""
+    volume, porosity = float(volume), float(porosity)
+    if not (np.isfinite(volume) and volume >= 0 and np.isfinite(porosity) and porosity > 0):
+        raise ValueError("volume, porosity: out of range")
+    return FillCurve(x, h, x_inj).plume(volume, porosity)
+
+
+def _capacity_before(x, h, x_inj, porosity):
+    """The previous ``capacity``: numpy validation, then the batch kernel on a batch of one."""
+    porosity = float(porosity)
+    x, h = validate_surface(x, h)
+    if not x[0] < float(x_inj) < x[-1]:
+        raise ValueError("x_inj: outside the domain")
+    cap = np.empty(1)
+    side = np.empty(1, np.int64)
+    kernels.capacity_batch(x, h[None, :], np.array([float(x_inj)]), cap, side)
+    return porosity * float(cap[0])
+
+
+def test_inject_before_new_surface(benchmark, pool, derived):
+    h, x_inj, rho = next(pool)
+    first = _inject_before(DEFAULT_GRID, h, x_inj, VOLUME, rho)
+    lean = inject(DEFAULT_GRID, h, x_inj, VOLUME, rho)
+    assert (first.trapped, first.exited, first.lakes) == (lean.trapped, lean.exited, lean.lakes)
+
+    def new_surface():
+        h, x_inj, rho = next(pool)
+        return _inject_before(DEFAULT_GRID, h, x_inj, VOLUME, rho)
+
+    benchmark(new_surface)
+    derived.record("inject_before", benchmark)
+
+
+def test_capacity_before_new_surface(benchmark, pool, derived):
+    args = next(pool)
+    assert _capacity_before(DEFAULT_GRID, *args) == capacity(DEFAULT_GRID, *args)
+
+    def new_surface():
+        return _capacity_before(DEFAULT_GRID, *next(pool))
+
+    benchmark(new_surface)
+    derived.record("capacity_before", benchmark)
+
+
 def test_capacity_new_surface(benchmark, pool, derived):
     capacity(DEFAULT_GRID, *next(pool))
 
@@ -79,6 +137,33 @@ def test_fill_curve_query_known_surface(benchmark, derived):
     query()
     benchmark(query)
     derived.record("query", benchmark)
+
+
+def _observe_before(fc, volume, porosity, x_obs):
+    """The previous ``FillCurve.observe``: the same kernel fed the fill curve as 19 separate arrays."""
+    if not (np.isfinite(volume) and volume >= 0 and np.isfinite(porosity) and porosity > 0):
+        raise ValueError("volume, porosity: out of range")
+    x_obs = np.ascontiguousarray(x_obs, dtype=np.float64)
+    top = np.empty(x_obs.shape[0])
+    thickness = np.empty(x_obs.shape[0])
+    kernels.observe_points(
+        fc.x, fc.h, volume / porosity, fc.seg_a, fc.seg_b, fc.end, fc.area0, fc.cum0, fc.cum1, fc.head,
+        fc.lake_a, fc.lake_b, fc.lake_level, fc.lake_parent, *fc._tables, x_obs, top, thickness,
+    )  # fmt: skip
+    return top, thickness
+
+
+@pytest.mark.parametrize("version", ["observe", "observe_before"])
+def test_fill_curve_observe_known_surface(benchmark, derived, version):
+    H, x_inj, porosity = prior_draws(1, seed=2)
+    fc = FillCurve(DEFAULT_GRID, H[0], float(x_inj[0]))
+    rho = float(porosity[0])
+    np.testing.assert_array_equal(
+        fc.observe(VOLUME, rho, SENSORS)[1], _observe_before(fc, VOLUME, rho, SENSORS)[1]
+    )
+    query = fc.observe if version == "observe" else lambda v, r, q: _observe_before(fc, v, r, q)
+    benchmark(query, VOLUME, rho, SENSORS)
+    derived.record(version, benchmark)
 
 
 def test_inject_batch_10000_surfaces(benchmark, derived):

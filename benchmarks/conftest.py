@@ -13,6 +13,9 @@ _NOTES: dict[str, float] = {}
 
 #: (label, numerator, denominator, target): speed-ups are median(numerator) / median(denominator).
 SPEEDUPS = (
+    ("inject (new surface): lean one-shot vs the previous path", "inject_before", "inject", None),
+    ("capacity (new surface): lean one-shot vs the previous path", "capacity_before", "capacity", None),
+    ("FillCurve.observe: two packed arrays vs 19 arrays", "observe_before", "observe", None),
     ("inject (new surface) vs the paper's method", "baseline_inject", "inject", 500.0),
     ("capacity (new surface) vs the paper's method", "baseline_inject", "capacity", None),
     ("inject_batch per surface vs the paper's method", "baseline_inject", "inject_batch", None),
@@ -46,6 +49,10 @@ def pytest_terminal_summary(terminalreporter) -> None:
     terminalreporter.section("spillpoint: derived figures (medians of this run)")
     for name, seconds in _MEDIANS.items():
         write(f"{name:>16}: {seconds * 1e6:12.3f} µs per surface/query")
+    for name in ("inject", "capacity"):
+        if name in _MEDIANS:
+            verdict = "ok" if _MEDIANS[name] <= 15e-6 else "MISSED"
+            write(f"{name} (new surface): {_MEDIANS[name] * 1e6:.1f} µs (target <= 15 µs) {verdict}")
     if "inject_batch" in _MEDIANS:
         rate = 1.0 / _MEDIANS["inject_batch"]
         write(f"inject_batch: {rate:,.0f} surfaces/s (target >= 100,000) {'ok' if rate >= 1e5 else 'MISSED'}")

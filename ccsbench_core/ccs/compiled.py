@@ -80,44 +80,81 @@ DONE_OK, NEED_ROOM, NO_LEGAL_ACTION = 0, 1, 2
 
 
 @njit(cache=True)
-def _curve_sizes(x, H, rows, x_inj):
-    """Segments and table entries of each curve (row of H, injector) for the packed layout."""
+def _curve_sizes(x, H, rows, x_inj, tabulated):
+    """Segments, lakes and table entries of each curve (row of H, injector) for the packed layout; the
+    table entries (0 unless ``tabulated``) are counted (breakpoints per segment), not computed."""
     m = rows.shape[0]
     nseg = np.empty(m, np.int64)
     nlake = np.empty(m, np.int64)
     ntab = np.empty(m, np.int64)
+    workspace = sk._workspace(x.shape[0])
+    seg_a, seg_b, seg_top, seg_end, seg_head = (
+        workspace[0],
+        workspace[1],
+        workspace[2],
+        workspace[3],
+        workspace[7],
+    )
     for c in range(m):
-        parts = sk.build(x, H[rows[c]], x_inj[c])
-        nseg[c] = parts[0].shape[0]
-        nlake[c] = parts[8].shape[0]
-        tables = sk.tabulate(x, H[rows[c]], nseg[c], parts[0], parts[1], parts[2], parts[3])
-        ntab[c] = tables[1].shape[0]
+        h = H[rows[c]]
+        n, _ = sk.fill_sequence(x, h, x_inj[c], *workspace)
+        lakes = 0
+        entries = 0
+        for i in range(n):
+            lakes = max(lakes, seg_head[i] + 1)
+            if tabulated:
+                entries += sk._breakpoints(h, seg_a[i], seg_b[i], seg_end[i], seg_top[i]).shape[0]
+        nseg[c] = n
+        nlake[c] = lakes
+        ntab[c] = entries
     return nseg, nlake, ntab
 
 
 @njit(cache=True)
-def _pack(x, H, rows, x_inj, seg_lo, lake_lo, tab_lo, ints, floats, lakes_i, lake_level, tab, offsets, side):
-    """Fill the packed arrays (layout in :func:`pack_curves`)."""
+def _pack(
+    x,
+    H,
+    rows,
+    x_inj,
+    tabulated,
+    seg_lo,
+    lake_lo,
+    tab_lo,
+    ints,
+    floats,
+    lakes_i,
+    lake_level,
+    tab,
+    offsets,
+    side,
+):
+    """Fill the packed arrays (layout: :class:`PackedCurves`)."""
+    workspace = sk._workspace(x.shape[0])
+    (seg_a, seg_b, seg_top, seg_end, seg_area0, seg_cum0, seg_cum1, seg_head,
+     lake_a, lake_b, lake_level_w, lake_parent) = workspace  # fmt: skip
     for c in range(rows.shape[0]):
         h = H[rows[c]]
-        parts = sk.build(x, h, x_inj[c])
-        n = parts[0].shape[0]
+        n, exit_side = sk.fill_sequence(x, h, x_inj[c], *workspace)
         s0 = seg_lo[c]
         for i in range(n):
-            ints[0, s0 + i] = parts[0][i]
-            ints[1, s0 + i] = parts[1][i]
-            ints[2, s0 + i] = parts[7][i]
-            floats[0, s0 + i] = parts[3][i]
-            floats[1, s0 + i] = parts[4][i]
-            floats[2, s0 + i] = parts[5][i]
-            floats[3, s0 + i] = parts[6][i]
+            ints[0, s0 + i] = seg_a[i]
+            ints[1, s0 + i] = seg_b[i]
+            ints[2, s0 + i] = seg_head[i]
+            floats[0, s0 + i] = seg_end[i]
+            floats[1, s0 + i] = seg_area0[i]
+            floats[2, s0 + i] = seg_cum0[i]
+            floats[3, s0 + i] = seg_cum1[i]
+            floats[4, s0 + i] = seg_top[i]
         l0 = lake_lo[c]
-        for i in range(parts[8].shape[0]):
-            lakes_i[0, l0 + i] = parts[8][i]
-            lakes_i[1, l0 + i] = parts[9][i]
-            lakes_i[2, l0 + i] = parts[11][i]
-            lake_level[l0 + i] = parts[10][i]
-        tables = sk.tabulate(x, h, n, parts[0], parts[1], parts[2], parts[3])
+        for i in range(lake_lo[c + 1] - l0):
+            lakes_i[0, l0 + i] = lake_a[i]
+            lakes_i[1, l0 + i] = lake_b[i]
+            lakes_i[2, l0 + i] = lake_parent[i]
+            lake_level[l0 + i] = lake_level_w[i]
+        side[c] = exit_side
+        if not tabulated:
+            continue
+        tables = sk.tabulate(x, h, n, seg_a[:n], seg_b[:n], seg_top[:n], seg_end[:n])
         t0 = tab_lo[c]
         for i in range(n + 1):
             offsets[s0 + c + i] = tables[0][i]
@@ -127,37 +164,44 @@ def _pack(x, H, rows, x_inj, seg_lo, lake_lo, tab_lo, ints, floats, lakes_i, lak
             tab[1, t0 + i] = areas[i]
             tab[2, t0 + i] = widths[i]
             tab[3, t0 + i] = curvatures[i]
-        side[c] = parts[12]
 
 
 class PackedCurves:
     """The fill curves of (surface row, injector) pairs in flat arrays.
 
     Curve c owns segments ``seg_lo[c] : seg_lo[c+1]`` of ``seg_ints`` (a, b, head) and ``seg_floats``
-    (end, area0, cum0, cum1), lakes ``lake_lo[c] : lake_lo[c+1]`` of ``lake_ints`` (a, b, parent) and
-    ``lake_level``, breakpoint tables ``tab_lo[c] : tab_lo[c+1]`` of ``tables`` (levels, areas, widths,
-    curvatures) and table offsets ``seg_lo[c] + c`` onward (n_segments + 1 of them, relative to the
-    curve's tables), exactly the arrays a :class:`~ccsbench_core.spillpoint.FillCurve` of the same surface
-    and injector holds. ``row[c]`` is the surface row, ``side[c]`` the exit side, ``pore[c]`` the pore
-    capacity.
+    (end, area0, cum0, cum1, top), lakes ``lake_lo[c] : lake_lo[c+1]`` of ``lake_ints`` (a, b, parent) and
+    ``lake_level``, and when ``tabulated`` breakpoint tables ``tab_lo[c] : tab_lo[c+1]`` of ``tables``
+    (levels, areas, widths, curvatures) and table offsets ``seg_lo[c] + c`` onward (n_segments + 1 of
+    them, relative to the curve's tables): exactly the arrays a
+    :class:`~ccsbench_core.spillpoint.FillCurve` of the same surface and injector holds. ``row[c]`` is the
+    surface row, ``side[c]`` the exit side, ``pore[c]`` the pore capacity.
+
+    Without tables the contact level comes from ``kernels.level_direct``, which returns the tabulated
+    level bit for bit (same breakpoints, areas and bracket; tested) at a higher cost per query: worth it
+    where most curves are never queried (before drilling, 9 curves per particle, one of which is drilled).
     """
 
-    def __init__(self, x: np.ndarray, H: np.ndarray, rows: np.ndarray, x_inj: np.ndarray) -> None:
+    def __init__(
+        self, x: np.ndarray, H: np.ndarray, rows: np.ndarray, x_inj: np.ndarray, tabulated: bool = True
+    ) -> None:
         rows = np.ascontiguousarray(rows, dtype=np.int64)
         x_inj = np.ascontiguousarray(x_inj, dtype=np.float64)
-        nseg, nlake, ntab = _curve_sizes(x, H, rows, x_inj)
+        self.tabulated = bool(tabulated)
+        nseg, nlake, ntab = _curve_sizes(x, H, rows, x_inj, self.tabulated)
         self.seg_lo = np.concatenate(([0], np.cumsum(nseg)))
         self.lake_lo = np.concatenate(([0], np.cumsum(nlake)))
         self.tab_lo = np.concatenate(([0], np.cumsum(ntab)))
         self.seg_ints = np.zeros((3, self.seg_lo[-1]), np.int64)
-        self.seg_floats = np.zeros((4, self.seg_lo[-1]))
+        self.seg_floats = np.zeros((5, self.seg_lo[-1]))
         self.lake_ints = np.zeros((3, max(int(self.lake_lo[-1]), 1)), np.int64)
         self.lake_level = np.zeros(max(int(self.lake_lo[-1]), 1))
         self.tables = np.zeros((4, self.tab_lo[-1]))
         self.offsets = np.zeros(self.seg_lo[-1] + rows.shape[0], np.int64)
         self.side = np.zeros(rows.shape[0], np.int64)
         _pack(
-            x, H, rows, x_inj, self.seg_lo, self.lake_lo, self.tab_lo, self.seg_ints, self.seg_floats,
+            x, H, rows, x_inj, self.tabulated, self.seg_lo, self.lake_lo, self.tab_lo, self.seg_ints,
+            self.seg_floats,
             self.lake_ints, self.lake_level, self.tables, self.offsets, self.side,
         )  # fmt: skip
         self.row = rows
@@ -167,7 +211,7 @@ class PackedCurves:
         """The arrays in the order the kernel unpacks them."""
         return (
             self.seg_lo, self.lake_lo, self.tab_lo, self.seg_ints, self.seg_floats, self.lake_ints,
-            self.lake_level, self.tables, self.offsets, self.side, self.row, self.pore,
+            self.lake_level, self.tables, self.offsets, self.side, self.row, self.pore, self.tabulated,
         )  # fmt: skip
 
 
@@ -178,9 +222,24 @@ class PackedCurves:
 @njit(cache=True)
 def _predict_sensors(x, H, curves, c, area, points, out_top, out_thickness):
     """Top height and CO2 thickness at ``points`` for curve c after the pore volume ``area``."""
-    seg_lo, lake_lo, tab_lo, seg_ints, seg_floats, lake_ints, lake_level, tables, offsets, _, row, _ = curves
+    seg_lo, lake_lo, tab_lo, seg_ints, seg_floats, lake_ints, lake_level, tables, offsets = curves[:9]
+    row, tabulated = curves[10], curves[12]
     s0, s1 = seg_lo[c], seg_lo[c + 1]
     l0, l1 = lake_lo[c], lake_lo[c + 1]
+    if not tabulated:  # observe_points with level_direct in place of the tables (the same level)
+        h = H[row[c]]
+        seg_a, seg_b, seg_head = seg_ints[0, s0:s1], seg_ints[1, s0:s1], seg_ints[2, s0:s1]
+        k, level = sk.level_direct(
+            x, h, area, s1 - s0, seg_a, seg_b, seg_floats[4, s0:s1], seg_floats[0, s0:s1],
+            seg_floats[1, s0:s1], seg_floats[2, s0:s1], seg_floats[3, s0:s1],
+        )  # fmt: skip
+        sk.thickness_at(
+            x, h, k, level, seg_a, seg_b, seg_head, lake_ints[0, l0:l1], lake_ints[1, l0:l1],
+            lake_level[l0:l1], lake_ints[2, l0:l1], points, out_thickness,
+        )  # fmt: skip
+        for q in range(points.shape[0]):
+            out_top[q] = sk.interpolate(x, h, points[q])
+        return
     t0, t1 = tab_lo[c], tab_lo[c + 1]
     o0 = s0 + c
     sk.observe_points(
@@ -758,7 +817,9 @@ class PackedBelief:
                 curve_of[i, jj] = len(rows)
                 rows.append(i)
                 x_inj.append(model.drill_locations[jj])
-        self.curves = PackedCurves(pomdp.x, H, np.array(rows, np.int64), np.array(x_inj))
+        # tables pay off where every curve is queried often: one per particle, after drilling
+        tabulated = len(rows) <= m
+        self.curves = PackedCurves(pomdp.x, H, np.array(rows, np.int64), np.array(x_inj), tabulated)
         self.model_arrays = (
             pomdp.x, H, porosity, curve_of, model.kind, model.drill, model.rate, model.cfg, model.points,
             model.n_points, model.drill_node, model.scalars,

@@ -107,27 +107,30 @@ def test_weighted_root_beliefs_draw_by_weight(pomdp, beliefs):
     assert fast.tree.as_lists() == _generic_lists(generic.tree)
 
 
-def test_packed_curves_are_the_fill_curves(pomdp, beliefs):
+@pytest.mark.parametrize("tabulated", [True, False])
+def test_packed_curves_are_the_fill_curves(pomdp, beliefs, tabulated):
     """Every packed array equals the one of the POMDP's own FillCurve of the same surface and injector."""
     particles, _ = beliefs["prior"]
-    model = compiled.CCSModel(pomdp)
-    packed = compiled.PackedBelief(model, particles[:5], None)
-    curves = packed.curves
-    for c in range(curves.row.shape[0]):
-        state = particles[int(curves.row[c])]
-        curve_of = packed.model_arrays[3]
-        x_inj = pomdp.config.drill_locations[int(np.nonzero(curve_of[curves.row[c]] == c)[0][0])]
-        fc = pomdp.fill_curve(state.params, x_inj)
+    H = np.array([pomdp.surface(s.params) for s in particles[:5]])
+    rows = np.repeat(np.arange(5), 3)
+    x_inj = np.tile([0.1, 0.5, 0.9], 5)
+    curves = compiled.PackedCurves(pomdp.x, H, rows, x_inj, tabulated)
+    for c in range(rows.shape[0]):
+        fc = pomdp.fill_curve(particles[int(rows[c])].params, float(x_inj[c]))
         s0, s1 = curves.seg_lo[c], curves.seg_lo[c + 1]
-        np.testing.assert_array_equal(curves.seg_ints[0, s0:s1], fc.seg_a)
-        np.testing.assert_array_equal(curves.seg_floats[3, s0:s1], fc.cum1)
-        np.testing.assert_array_equal(curves.seg_ints[2, s0:s1], fc.head)
+        for packed, own in zip(curves.seg_ints, (fc.seg_a, fc.seg_b, fc.head), strict=True):
+            np.testing.assert_array_equal(packed[s0:s1], own)
+        for packed, own in zip(curves.seg_floats, (fc.end, fc.area0, fc.cum0, fc.cum1, fc.top), strict=True):
+            np.testing.assert_array_equal(packed[s0:s1], own)
         l0, l1 = curves.lake_lo[c], curves.lake_lo[c + 1]
+        for packed, own in zip(curves.lake_ints, (fc.lake_a, fc.lake_b, fc.lake_parent), strict=True):
+            np.testing.assert_array_equal(packed[l0:l1], own)
         np.testing.assert_array_equal(curves.lake_level[l0:l1], fc.lake_level)
-        t0, t1 = curves.tab_lo[c], curves.tab_lo[c + 1]
-        for f in range(4):
-            np.testing.assert_array_equal(curves.tables[f, t0:t1], fc._tables[1 + f])
-        np.testing.assert_array_equal(curves.offsets[s0 + c : s1 + c + 1], fc._tables[0])
+        if tabulated:
+            t0, t1 = curves.tab_lo[c], curves.tab_lo[c + 1]
+            for f in range(4):
+                np.testing.assert_array_equal(curves.tables[f, t0:t1], fc._tables[1 + f])
+            np.testing.assert_array_equal(curves.offsets[s0 + c : s1 + c + 1], fc._tables[0])
         assert curves.pore[c] == fc.pore_capacity
         assert {-1: "left", 1: "right"}[int(curves.side[c])] == fc.exit_side
 
