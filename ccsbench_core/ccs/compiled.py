@@ -207,8 +207,8 @@ class PackedCurves:
         self.row = rows
         self.pore = self.seg_floats[3, self.seg_lo[1:] - 1].copy()
 
-    def as_tuple(self) -> tuple[np.ndarray, ...]:
-        """The arrays in the order the kernel unpacks them."""
+    def as_tuple(self) -> tuple[Any, ...]:
+        """The arrays (and the tabulated flag) in the order the kernel unpacks them."""
         return (
             self.seg_lo, self.lake_lo, self.tab_lo, self.seg_ints, self.seg_floats, self.lake_ints,
             self.lake_level, self.tables, self.offsets, self.side, self.row, self.pore, self.tabulated,
