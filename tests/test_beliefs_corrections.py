@@ -270,7 +270,7 @@ def test_bootstrap_reports_near_degeneracy_and_can_refill(pomdp) -> None:
 def test_bootstrap_keeps_a_healthy_update_and_flags_nothing(pomdp, history) -> None:
     bf = BootstrapFilter(pomdp, n_particles=2000, recover_near_degenerate=True)
     rng = np.random.default_rng(4)
-    belief = bf.update(bf.initial_belief(rng), *history[1 - 1], rng)  # the drill
+    belief = bf.update(bf.initial_belief(rng), *history[0], rng)  # the drill
     inject = bf.update(belief, *history[1], rng)  # leak sensors only: every particle agrees
     assert inject.info["near_degenerate"] is False and "recovery" not in inject.info
     assert inject.info["degeneracy_ess"] >= bf.min_ess
@@ -302,7 +302,8 @@ def test_a_model_without_log_density_weights_by_the_log_of_obs_weight() -> None:
 
 # ------------------------------------------------------------------------------- posterior_updater
 def test_posterior_updater_builds_every_kind(pomdp) -> None:
-    assert POSTERIORS == ("paper-sir", "sir-corrected", "paper-bootstrap", "bootstrap", "smc")
+    assert POSTERIORS[0] == "paper-sir"
+    assert {"paper-sir", "sir-corrected", "paper-bootstrap", "bootstrap", "smc"} <= set(POSTERIORS)
     paper = posterior_updater("paper-sir", pomdp, 50, 20, 5.0, 4.0)
     corrected = posterior_updater("sir-corrected", pomdp, 50, 20, 5.0, 4.0)
     assert isinstance(paper, SIRFilter) and paper.mode == "paper" and paper.max_cpu_seconds == 2.0

@@ -217,8 +217,8 @@ class BootstrapFilter:
             return float(self.pomdp.obs_logweight(action, next_state, observation))  # type: ignore[attr-defined]
         weight = float(self.pomdp.obs_weight(state, action, next_state, observation))
         if weight > 0.0 or math.isnan(weight):
-            return math.log(weight) if weight != math.inf else math.inf
-        return -math.inf  # zero, or a (invalid) negative density: impossible
+            return math.log(weight)  # log(inf) = inf, log(nan) = nan: reported as non-finite weights
+        return -math.inf  # zero, or an (invalid) negative density: impossible
 
     def _recover(
         self,

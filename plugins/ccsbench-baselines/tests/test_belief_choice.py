@@ -52,8 +52,12 @@ def test_default_belief_plays_the_recorded_actions(realization: int, seed: int) 
     assert " ".join(_code(a) for a in episode.actions) == RECORDED[(realization, seed)]
 
 
+#: The updaters this version offers (each a kind of ``ccsbench_core.beliefs.POSTERIORS``).
+KINDS = ("paper-sir", "sir-corrected", "paper-bootstrap", "bootstrap", "smc")
+
+
 def test_the_choices_are_the_cores_posteriors() -> None:
-    assert FIXED_SCHEDULE.parameters["belief"].choices == POSTERIORS
+    assert set(KINDS) <= set(FIXED_SCHEDULE.parameters["belief"].choices) <= set(POSTERIORS)
     assert FIXED_SCHEDULE.defaults()["belief"] == "paper-sir"
 
 

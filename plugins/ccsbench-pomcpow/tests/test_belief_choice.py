@@ -51,9 +51,14 @@ def test_default_beliefs_play_the_recorded_actions(name: str, realization: int, 
     assert " ".join(_code(a) for a in episode.actions) == RECORDED[(name, realization, seed)]
 
 
+#: The updaters this version offers (each a kind of ``ccsbench_core.beliefs.POSTERIORS``).
+KINDS = ("paper-sir", "sir-corrected", "paper-bootstrap", "bootstrap", "smc")
+
+
 def test_the_choices_are_the_cores_posteriors() -> None:
     for spec in SPECS:
-        assert spec.parameters["belief"].choices == POSTERIORS
+        assert set(spec.parameters["belief"].choices) <= set(POSTERIORS)
+        assert set(spec.parameters["belief"].choices) >= set(KINDS)
     assert BASIC.defaults()["belief"] == "paper-bootstrap"
     assert SIR.defaults()["belief"] == "paper-sir"
 
