@@ -13,6 +13,7 @@ Workload: surfaces from the paper's prior (lobe ~ U(0.05, 0.25), center ~ U(0.05
 * a query on a known surface: ``FillCurve.split`` and ``FillCurve.thickness`` at the 7 sensors, and
   ``FillCurve.observe`` next to its previous form (``observe_before``: the kernel unboxing 19 arrays);
 * ``inject_batch`` over 10,000 surfaces (target >= 100,000 surfaces/s on one core);
+* the CCS POMDP's ``gen`` on a known drilled state: Inject, and Observe at 7 sensors (target <= 10 µs);
 * the paper's method (``baseline_optimizer``) on a new surface (target: ``inject`` >= 500x faster).
 
 The derived figures (surfaces/s, speed-up over the baseline) are printed at the end of the run and stored in
@@ -207,3 +208,19 @@ def _baseline_accuracy(n: int = 60) -> dict[str, float]:
         "baseline_chain_capacity": baseline.capacity(DEFAULT_GRID, chain, 0.1, 1.0),
         "exact_chain_capacity": capacity(DEFAULT_GRID, chain, 0.1, 1.0),
     }
+
+
+@pytest.mark.parametrize("action", ["inject", "observe"])
+def test_ccs_gen_known_state(benchmark, derived, action):
+    """The CCS POMDP's ``gen`` on a drilled state with CO2 in place: Inject(0.07), or Observe at the
+    7 sensors (the sensor model is ``FillCurve.observe``; target <= 10 µs)."""
+    from ccsbench_core.ccs import Drill, Inject, Observe, SpillpointPOMDP
+
+    pomdp = SpillpointPOMDP()
+    rng = np.random.default_rng(5)
+    state = pomdp.gen(pomdp.state_from_realization(0.15, 0.3, 0.25, 1.0), Drill(0.5), rng)[0]
+    state = pomdp.gen(state, Inject(0.07), rng)[0]
+    chosen = Inject(0.07) if action == "inject" else Observe(pomdp.config.observation_configurations[1])
+    pomdp.gen(state, chosen, rng)
+    benchmark(pomdp.gen, state, chosen, rng)
+    derived.record(f"gen_{action}", benchmark)

@@ -53,6 +53,11 @@ def pytest_terminal_summary(terminalreporter) -> None:
         if name in _MEDIANS:
             verdict = "ok" if _MEDIANS[name] <= 15e-6 else "MISSED"
             write(f"{name} (new surface): {_MEDIANS[name] * 1e6:.1f} µs (target <= 15 µs) {verdict}")
+    if "gen_observe" in _MEDIANS:
+        verdict = "ok" if _MEDIANS["gen_observe"] <= 10e-6 else "MISSED"
+        write(
+            f"CCS gen Observe (7 sensors): {_MEDIANS['gen_observe'] * 1e6:.1f} µs (target <= 10 µs) {verdict}"
+        )
     if "inject_batch" in _MEDIANS:
         rate = 1.0 / _MEDIANS["inject_batch"]
         write(f"inject_batch: {rate:,.0f} surfaces/s (target >= 100,000) {'ok' if rate >= 1e5 else 'MISSED'}")
@@ -64,6 +69,6 @@ def pytest_terminal_summary(terminalreporter) -> None:
                 if target is None
                 else f" (target >= {target:.0f}x) {'ok' if ratio >= target else 'MISSED'}"
             )
-            write(f"{label}: {ratio:,.0f}x{verdict}")
+            write(f"{label}: {ratio:,.1f}x{verdict}")
     for name, value in _NOTES.items():
         write(f"{name}: {value:.6g}")

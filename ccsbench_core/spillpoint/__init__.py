@@ -66,6 +66,7 @@ DEFAULT_GRID.setflags(write=False)
 
 LEFT = "left"
 RIGHT = "right"
+_INF = math.inf
 _SIDE = {k.EXIT_LEFT: LEFT, k.EXIT_RIGHT: RIGHT}
 
 
@@ -313,7 +314,15 @@ class FillCurve:
     def observe(self, volume: float, porosity: float, x_obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(top-surface height, CO2 column thickness) at each point of ``x_obs`` after ``volume`` of CO2,
         in one compiled call; the thickness is exactly 0.0 where dry."""
-        area = _volume(volume) / _porosity(porosity)
+        if (
+            type(volume) is float
+            and type(porosity) is float
+            and 0.0 <= volume < _INF
+            and 0.0 < porosity < _INF
+        ):
+            area = volume / porosity  # the planners' hot path: plain floats in range
+        else:
+            area = _volume(volume) / _porosity(porosity)
         x_obs = np.ascontiguousarray(x_obs, dtype=np.float64)
         top = np.empty(x_obs.shape[0])
         thickness = np.empty(x_obs.shape[0])
