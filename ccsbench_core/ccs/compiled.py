@@ -5,10 +5,12 @@ What this module holds, for a compiled planner such as the one of ``ccsbench-pom
 
 * a state is packed as (θ index p, drill-location index j or -1, injected, trapped, exited, stopped);
   θ index p is the root particle whose surface and porosity the state carries (CCS states never change θ);
-* the fill curves of the root particles (one per particle at its injector, or one per particle and drill
-  location before drilling) are packed once per decision into flat arrays (:class:`PackedBelief`), and the
-  sensor model runs on them with the physics' own kernels (``spillpoint.kernels.observe_points``), so the
-  predicted thicknesses are bit for bit those of :meth:`FillCurve.observe`;
+* the fill curves of the root particles are packed once per decision into flat arrays
+  (:class:`PackedBelief`): after drilling the particles' own :class:`FillCurve` objects, each distinct one
+  once; before drilling one curve per particle and drill location, built by the physics kernels without
+  lookup tables. The sensor model runs on them with the physics' own kernels
+  (``spillpoint.kernels.observe_points``, or ``level_direct`` without tables), so the predicted
+  thicknesses are bit for bit those of :meth:`FillCurve.observe`;
 * ``gen``, ``obs_weight``, the reward and the capacity leaf value are compiled functions that evaluate the
   same floating-point expressions in the same order as :mod:`ccsbench_core.ccs.model`;
 * :func:`grow` is POMCPOW's tree query loop (``ccsbench_pomcpow.search.POMCPOW._grow``) on these, with the
@@ -46,7 +48,11 @@ from ccsbench_core.ccs.config import Drill, Inject, Observe
 from ccsbench_core.ccs.model import CCSState, SpillpointPOMDP
 from ccsbench_core.ccs.replay import LOG_SQRT_2PI
 from ccsbench_core.planning import best_root_action, root_statistics
+from ccsbench_core.spillpoint import FillCurve, paper_surfaces
 from ccsbench_core.spillpoint import kernels as sk
+
+#: exit side names of FillCurve to the kernels' codes
+EXIT_CODE = {"left": sk.EXIT_LEFT, "right": sk.EXIT_RIGHT}
 
 DRILL, STOP, INJECT, OBSERVE = 0, 1, 2, 3
 
@@ -80,62 +86,43 @@ DONE_OK, NEED_ROOM, NO_LEGAL_ACTION = 0, 1, 2
 
 
 @njit(cache=True)
-def _curve_sizes(x, H, rows, x_inj, tabulated):
-    """Segments, lakes and table entries of each curve (row of H, injector) for the packed layout; the
-    table entries (0 unless ``tabulated``) are counted (breakpoints per segment), not computed."""
-    m = rows.shape[0]
-    nseg = np.empty(m, np.int64)
-    nlake = np.empty(m, np.int64)
-    ntab = np.empty(m, np.int64)
-    workspace = sk._workspace(x.shape[0])
-    seg_a, seg_b, seg_top, seg_end, seg_head = (
-        workspace[0],
-        workspace[1],
-        workspace[2],
-        workspace[3],
-        workspace[7],
-    )
-    for c in range(m):
-        h = H[rows[c]]
-        n, _ = sk.fill_sequence(x, h, x_inj[c], *workspace)
-        lakes = 0
-        entries = 0
-        for i in range(n):
-            lakes = max(lakes, seg_head[i] + 1)
-            if tabulated:
-                entries += sk._breakpoints(h, seg_a[i], seg_b[i], seg_end[i], seg_top[i]).shape[0]
-        nseg[c] = n
-        nlake[c] = lakes
-        ntab[c] = entries
-    return nseg, nlake, ntab
+def _grown(array, size):
+    """``array`` (2-D, entries along axis 1) with room for at least ``size`` entries, copied."""
+    bigger = np.empty((array.shape[0], max(size, 2 * array.shape[1])), array.dtype)
+    bigger[:, : array.shape[1]] = array
+    return bigger
 
 
 @njit(cache=True)
-def _pack(
-    x,
-    H,
-    rows,
-    x_inj,
-    tabulated,
-    seg_lo,
-    lake_lo,
-    tab_lo,
-    ints,
-    floats,
-    lakes_i,
-    lake_level,
-    tab,
-    offsets,
-    side,
-):
-    """Fill the packed arrays (layout: :class:`PackedCurves`)."""
+def _pack_untabulated(x, H, rows, x_inj):
+    """The packed arrays without tables in one pass (one fill sequence per curve, arrays doubled as
+    needed): (seg_lo, lake_lo, seg_ints, seg_floats, lake_ints, lake_level, side)."""
+    m = rows.shape[0]
+    ints = np.empty((3, 8 * m + 16), np.int64)
+    floats = np.empty((5, 8 * m + 16))
+    lakes_i = np.empty((3, 4 * m + 16), np.int64)
+    levels = np.empty((1, 4 * m + 16))
+    seg_lo = np.empty(m + 1, np.int64)
+    lake_lo = np.empty(m + 1, np.int64)
+    side = np.empty(m, np.int64)
     workspace = sk._workspace(x.shape[0])
     (seg_a, seg_b, seg_top, seg_end, seg_area0, seg_cum0, seg_cum1, seg_head,
-     lake_a, lake_b, lake_level_w, lake_parent) = workspace  # fmt: skip
-    for c in range(rows.shape[0]):
-        h = H[rows[c]]
-        n, exit_side = sk.fill_sequence(x, h, x_inj[c], *workspace)
-        s0 = seg_lo[c]
+     lake_a, lake_b, lake_level, lake_parent) = workspace  # fmt: skip
+    s0 = 0
+    l0 = 0
+    for c in range(m):
+        n, side[c] = sk.fill_sequence(x, H[rows[c]], x_inj[c], *workspace)
+        n_lakes = 0
+        for i in range(n):
+            n_lakes = max(n_lakes, seg_head[i] + 1)
+        if s0 + n > ints.shape[1]:
+            ints = _grown(ints, s0 + n)
+            floats = _grown(floats, s0 + n)
+        if l0 + n_lakes > lakes_i.shape[1]:
+            lakes_i = _grown(lakes_i, l0 + n_lakes)
+            levels = _grown(levels, l0 + n_lakes)
+        seg_lo[c] = s0
+        lake_lo[c] = l0
         for i in range(n):
             ints[0, s0 + i] = seg_a[i]
             ints[1, s0 + i] = seg_b[i]
@@ -145,25 +132,19 @@ def _pack(
             floats[2, s0 + i] = seg_cum0[i]
             floats[3, s0 + i] = seg_cum1[i]
             floats[4, s0 + i] = seg_top[i]
-        l0 = lake_lo[c]
-        for i in range(lake_lo[c + 1] - l0):
+        for i in range(n_lakes):
             lakes_i[0, l0 + i] = lake_a[i]
             lakes_i[1, l0 + i] = lake_b[i]
             lakes_i[2, l0 + i] = lake_parent[i]
-            lake_level[l0 + i] = lake_level_w[i]
-        side[c] = exit_side
-        if not tabulated:
-            continue
-        tables = sk.tabulate(x, h, n, seg_a[:n], seg_b[:n], seg_top[:n], seg_end[:n])
-        t0 = tab_lo[c]
-        for i in range(n + 1):
-            offsets[s0 + c + i] = tables[0][i]
-        levels, areas, widths, curvatures = tables[1], tables[2], tables[3], tables[4]
-        for i in range(levels.shape[0]):
-            tab[0, t0 + i] = levels[i]
-            tab[1, t0 + i] = areas[i]
-            tab[2, t0 + i] = widths[i]
-            tab[3, t0 + i] = curvatures[i]
+            levels[0, l0 + i] = lake_level[i]
+        s0 += n
+        l0 += n_lakes
+    seg_lo[m] = s0
+    lake_lo[m] = l0
+    return (
+        seg_lo, lake_lo, ints[:, :s0].copy(), floats[:, :s0].copy(), lakes_i[:, : max(l0, 1)].copy(),
+        levels[0, : max(l0, 1)].copy(), side,
+    )  # fmt: skip
 
 
 class PackedCurves:
@@ -182,30 +163,50 @@ class PackedCurves:
     where most curves are never queried (before drilling, 9 curves per particle, one of which is drilled).
     """
 
-    def __init__(
-        self, x: np.ndarray, H: np.ndarray, rows: np.ndarray, x_inj: np.ndarray, tabulated: bool = True
-    ) -> None:
+    def __init__(self, x: np.ndarray, H: np.ndarray, rows: np.ndarray, x_inj: np.ndarray) -> None:
+        """The curves of surface rows ``rows`` of H with injectors ``x_inj``, built by the kernels, without
+        tables (see :meth:`from_fill_curves` for curves that have them)."""
         rows = np.ascontiguousarray(rows, dtype=np.int64)
         x_inj = np.ascontiguousarray(x_inj, dtype=np.float64)
-        self.tabulated = bool(tabulated)
-        nseg, nlake, ntab = _curve_sizes(x, H, rows, x_inj, self.tabulated)
-        self.seg_lo = np.concatenate(([0], np.cumsum(nseg)))
-        self.lake_lo = np.concatenate(([0], np.cumsum(nlake)))
-        self.tab_lo = np.concatenate(([0], np.cumsum(ntab)))
-        self.seg_ints = np.zeros((3, self.seg_lo[-1]), np.int64)
-        self.seg_floats = np.zeros((5, self.seg_lo[-1]))
-        self.lake_ints = np.zeros((3, max(int(self.lake_lo[-1]), 1)), np.int64)
-        self.lake_level = np.zeros(max(int(self.lake_lo[-1]), 1))
-        self.tables = np.zeros((4, self.tab_lo[-1]))
-        self.offsets = np.zeros(self.seg_lo[-1] + rows.shape[0], np.int64)
-        self.side = np.zeros(rows.shape[0], np.int64)
-        _pack(
-            x, H, rows, x_inj, self.tabulated, self.seg_lo, self.lake_lo, self.tab_lo, self.seg_ints,
-            self.seg_floats,
-            self.lake_ints, self.lake_level, self.tables, self.offsets, self.side,
-        )  # fmt: skip
+        self.tabulated = False
         self.row = rows
+        (self.seg_lo, self.lake_lo, self.seg_ints, self.seg_floats, self.lake_ints, self.lake_level,
+         self.side) = _pack_untabulated(x, H, rows, x_inj)  # fmt: skip
+        self.tab_lo = np.zeros(rows.shape[0] + 1, np.int64)
+        self.tables = np.zeros((4, 0))
+        self.offsets = np.zeros(self.seg_lo[-1] + rows.shape[0], np.int64)
         self.pore = self.seg_floats[3, self.seg_lo[1:] - 1].copy()
+
+    @classmethod
+    def from_fill_curves(cls, curves: Sequence[FillCurve]) -> PackedCurves:
+        """The given fill curves packed as they are (tables included); curve c's surface is row c of
+        ``np.stack([curve.h for curve in curves])``."""
+        packed = cls.__new__(cls)
+        packed.tabulated = True
+        packed.row = np.arange(len(curves), dtype=np.int64)
+
+        def lows(lengths: list[int]) -> np.ndarray:
+            return np.concatenate(([0], np.cumsum(lengths))).astype(np.int64)
+
+        def joined(*fields: str) -> np.ndarray:
+            return np.stack([np.concatenate([getattr(c, f) for c in curves]) for f in fields])
+
+        packed.seg_lo = lows([c.n_segments for c in curves])
+        packed.lake_lo = lows([c.lake_a.shape[0] for c in curves])
+        packed.tab_lo = lows([c._tables[1].shape[0] for c in curves])
+        packed.seg_ints = joined("seg_a", "seg_b", "head").astype(np.int64)
+        packed.seg_floats = joined("end", "area0", "cum0", "cum1", "top")
+        if packed.lake_lo[-1] > 0:
+            packed.lake_ints = joined("lake_a", "lake_b", "lake_parent").astype(np.int64)
+            packed.lake_level = np.concatenate([c.lake_level for c in curves])
+        else:
+            packed.lake_ints = np.zeros((3, 1), np.int64)
+            packed.lake_level = np.zeros(1)
+        packed.tables = np.stack([np.concatenate([c._tables[1 + f] for c in curves]) for f in range(4)])
+        packed.offsets = np.concatenate([c._tables[0] for c in curves]).astype(np.int64)
+        packed.side = np.array([EXIT_CODE[c.exit_side] for c in curves], np.int64)
+        packed.pore = np.array([c.pore_capacity for c in curves])
+        return packed
 
     def as_tuple(self) -> tuple[Any, ...]:
         """The arrays (and the tabulated flag) in the order the kernel unpacks them."""
@@ -787,7 +788,6 @@ class PackedBelief:
         pomdp = model.pomdp
         m = len(particles)
         n_drill = len(model.drill_locations)
-        H = np.empty((m, pomdp.x.shape[0]))
         self.p = np.arange(m, dtype=np.int64)
         self.j = np.full(m, -1, np.int64)
         self.injected = np.zeros(m)
@@ -795,31 +795,41 @@ class PackedBelief:
         self.exited = np.zeros(m)
         self.stopped = np.zeros(m, np.int64)
         porosity = np.empty(m)
-        rows: list[int] = []
-        x_inj: list[float] = []
-        curve_of = np.full((m, n_drill), -1, np.int64)
         for i, s in enumerate(particles):
             if type(s) is not CCSState:
                 raise UnpackableBeliefError(f"particle of type {type(s).__name__}")
             porosity[i] = s.params[3]
             self.injected[i], self.trapped[i], self.exited[i] = s.injected, s.trapped, s.exited
             self.stopped[i] = 1 if s.stopped else 0
-            if s.x_inj is None:
-                H[i] = pomdp.surface(s.params)
-                locations = range(n_drill)
-            else:
+            if s.x_inj is not None:
                 if s.x_inj not in model.drill_locations or s.curve is None:
                     raise UnpackableBeliefError(f"injector {s.x_inj!r} not at a drill location")
-                H[i] = s.curve.h
                 self.j[i] = model.drill_locations.index(s.x_inj)
-                locations = range(self.j[i], self.j[i] + 1)
-            for jj in locations:
-                curve_of[i, jj] = len(rows)
-                rows.append(i)
-                x_inj.append(model.drill_locations[jj])
-        # tables pay off where every curve is queried often: one per particle, after drilling
-        tabulated = len(rows) <= m
-        self.curves = PackedCurves(pomdp.x, H, np.array(rows, np.int64), np.array(x_inj), tabulated)
+        curve_of = np.full((m, n_drill), -1, np.int64)
+        if np.all(self.j >= 0):
+            # after drilling: the particles' own fill curves (tables included), each distinct one once
+            index: dict[int, int] = {}
+            unique: list[FillCurve] = []
+            for i, s in enumerate(particles):
+                c = index.setdefault(id(s.curve), len(unique))
+                if c == len(unique):
+                    unique.append(s.curve)
+                curve_of[i, self.j[i]] = c
+            H = np.stack([c.h for c in unique])
+            self.curves = PackedCurves.from_fill_curves(unique)
+        else:
+            # before drilling: one curve per particle and drill location, no tables (most are never
+            # queried); surfaces as SpillpointPOMDP.surface computes them (sin of the grid, then scaled)
+            H = paper_surfaces(np.array([s.params[:3] for s in particles], dtype=float), pomdp.x)
+            rows: list[int] = []
+            x_inj: list[float] = []
+            for i in range(m):
+                locations = range(n_drill) if self.j[i] < 0 else range(self.j[i], self.j[i] + 1)
+                for jj in locations:
+                    curve_of[i, jj] = len(rows)
+                    rows.append(i)
+                    x_inj.append(model.drill_locations[jj])
+            self.curves = PackedCurves(pomdp.x, H, np.array(rows, np.int64), np.array(x_inj))
         self.model_arrays = (
             pomdp.x, H, porosity, curve_of, model.kind, model.drill, model.rate, model.cfg, model.points,
             model.n_points, model.drill_node, model.scalars,

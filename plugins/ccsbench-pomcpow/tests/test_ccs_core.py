@@ -14,7 +14,7 @@ import pytest
 from ccsbench_pomcpow import POMCPOW, POMCPOWConfig
 from ccsbench_pomcpow.estimators import rollout_estimator
 
-from ccsbench_core.beliefs import SIRFilter
+from ccsbench_core.beliefs import BootstrapFilter, SIRFilter
 from ccsbench_core.ccs import CCSConfig, Drill, Inject, Observe, SpillpointPOMDP, compiled
 from ccsbench_core.models import Tiger
 from ccsbench_core.planning import capacity_estimator
@@ -30,7 +30,8 @@ def pomdp():
 @pytest.fixture(scope="module")
 def beliefs(pomdp):
     """Root beliefs: the SIR prior (undrilled), its posterior after Drill(0.5), and after some injection
-    (particles with CO2 in place, some of them leaking)."""
+    (particles with CO2 in place, some of them leaking); a weighted bootstrap belief after Drill(0.3)
+    whose resampled particles share fill curves."""
     rng = np.random.default_rng(0)
     truth = pomdp.state_from_realization(0.15, 0.3, 0.25, 1.0)
     sir = SIRFilter(pomdp, n_particles=60)
@@ -40,8 +41,12 @@ def beliefs(pomdp):
     injected = [p for p in drilled.particles]
     for _ in range(4):
         injected = [pomdp.gen(s, Inject(0.07), rng)[0] for s in injected]
+    bootstrap = BootstrapFilter(pomdp, 300)
+    booted = bootstrap.update(
+        bootstrap.initial_belief(rng), Drill(0.3), pomdp.gen(truth, Drill(0.3), rng)[1], rng
+    )
     return {"prior": (prior.particles, None), "drilled": (drilled.particles, drilled.weights),
-            "injected": (injected, None)}  # fmt: skip
+            "injected": (injected, None), "bootstrap": (booted.particles, booted.weights)}  # fmt: skip
 
 
 def _search(pomdp, core, particles, weights, seed, queries, estimate="capacity", **overrides):
@@ -69,6 +74,7 @@ CASES = [
     ("drilled", {}),
     ("prior", {}),
     ("injected", {}),
+    ("bootstrap", {}),
     ("drilled", {"enable_action_pw": False}),
     ("drilled", {"check_repeat_obs": False, "estimate": None}),
     ("injected", {"k_observation": 2.0, "alpha_observation": 0.1, "max_depth": 6}),
@@ -107,14 +113,21 @@ def test_weighted_root_beliefs_draw_by_weight(pomdp, beliefs):
     assert fast.tree.as_lists() == _generic_lists(generic.tree)
 
 
-@pytest.mark.parametrize("tabulated", [True, False])
-def test_packed_curves_are_the_fill_curves(pomdp, beliefs, tabulated):
-    """Every packed array equals the one of the POMDP's own FillCurve of the same surface and injector."""
+@pytest.mark.parametrize("packing", ["kernel", "fill-curves"])
+def test_packed_curves_are_the_fill_curves(pomdp, beliefs, packing):
+    """Every packed array equals the one of the POMDP's own FillCurve of the same surface and injector,
+    whether packed by the kernels (no tables) or from FillCurve objects (tables included)."""
     particles, _ = beliefs["prior"]
     H = np.array([pomdp.surface(s.params) for s in particles[:5]])
     rows = np.repeat(np.arange(5), 3)
     x_inj = np.tile([0.1, 0.5, 0.9], 5)
-    curves = compiled.PackedCurves(pomdp.x, H, rows, x_inj, tabulated)
+    tabulated = packing == "fill-curves"
+    if packing == "fill-curves":
+        own = [pomdp.fill_curve(particles[int(r)].params, float(x)) for r, x in zip(rows, x_inj, strict=True)]
+        curves = compiled.PackedCurves.from_fill_curves(own)
+    else:
+        curves = compiled.PackedCurves(pomdp.x, H, rows, x_inj)
+    assert curves.seg_ints.flags.c_contiguous and curves.seg_floats.flags.c_contiguous
     for c in range(rows.shape[0]):
         fc = pomdp.fill_curve(particles[int(rows[c])].params, float(x_inj[c]))
         s0, s1 = curves.seg_lo[c], curves.seg_lo[c + 1]
