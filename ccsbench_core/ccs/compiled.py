@@ -319,8 +319,12 @@ def _gen(model, curves, rng, p, j, injected, trapped, exited, a, obs, top, thick
 
 @njit(cache=True)
 def _obs_weight(model, curves, a, p, j, injected, exited, obs, top, thickness):
-    """Z(o | a, s') of ``obs`` for s' = (p, j, injected, ..., exited): ``SpillpointPOMDP.obs_weight``."""
-    x, H, porosity, curve_of, act_kind, _, _, act_cfg, points, n_points, drill_node, mp = model
+    """Z(o | a, s') of ``obs`` for s' = (p, j, injected, ..., exited): ``SpillpointPOMDP.obs_weight``.
+
+    For Observe, ``top`` and ``thickness`` must hold the sensor predictions of s', as :func:`_gen` of
+    the same step leaves them (Observe does not change the state, so s' is the state ``gen`` read).
+    """
+    _, H, _, curve_of, act_kind, _, _, act_cfg, _, n_points, drill_node, mp = model
     if j >= 0:
         left, right = _leak_flags(curves, curve_of[p, j], exited)
     else:
@@ -334,8 +338,6 @@ def _obs_weight(model, curves, a, p, j, injected, exited, obs, top, thickness):
     if kind == OBSERVE:
         cfg = act_cfg[a]
         m = n_points[cfg]
-        c = curve_of[p, j]
-        _predict_sensors(x, H, curves, c, injected / porosity[p], points[cfg, :m], top[:m], thickness[:m])
         total = 0.0
         for i in range(m):
             height = obs[2 + 2 * i]
