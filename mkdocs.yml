@@ -61,6 +61,7 @@ nav:
       - Solver API: solver-api.md
   - The benchmark:
       - The CCS POMDP: ccs-pomdp.md
+      - The published variants: variants.md
       - The physics kit: physics-kit.md
       - The leaderboard: leaderboard.md
       - Reliability: reliability.md
