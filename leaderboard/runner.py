@@ -30,13 +30,14 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import datetime as dt
+import json
 import multiprocessing
 import os
 import platform
 import signal
 import time
 import traceback
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from multiprocessing.connection import wait
 from typing import Any
@@ -186,6 +187,7 @@ def plan(
 ) -> list[EpisodeTask]:
     """The episodes of (solvers × scenarios × repetitions) not yet in the store, in a fixed order."""
     chash = config_hash(scenario_set.config)
+    check_provenance(store, scenario_set, chash, solvers, options.budget)
     done = store.keys(scenario_set.hash, chash)
     hidden = (*map(str, store.files), *hidden_package_data(), *options.hidden_paths)
     server = ServerOptions(
@@ -216,6 +218,31 @@ def plan(
                     )
                 )
     return tasks
+
+
+def check_provenance(
+    store: Store,
+    scenario_set: ScenarioSet,
+    chash: str,
+    solvers: Sequence[SolverRun],
+    budget: Mapping[str, Any],
+) -> None:
+    """ValueError when the store holds episodes of a solver string played by another solver version, other
+    resolved parameters (a changed default) or another budget: a rerun would skip those episodes and rank
+    the two configurations together under one name."""
+    stored = store.provenance(scenario_set.hash, chash)
+    budget_json = json.dumps(dict(budget), sort_keys=True)
+    for solver in solvers:
+        current = (solver.version, json.dumps(solver.parameters, sort_keys=True), budget_json)
+        for version, parameters, stored_budget in sorted(stored.get(solver.text, ())):
+            if (version, parameters, stored_budget) == current:
+                continue
+            raise ValueError(
+                f"--db: {store.path} holds {scenario_set.id} episodes of {solver.text!r} played by version "
+                f"{version} with parameters {parameters} and budget {stored_budget}; this run has version "
+                f"{current[0]} with parameters {current[1]} and budget {current[2]}. One name must mean one "
+                "configuration: use another --db, or a solver string that names the difference"
+            )
 
 
 def hidden_package_data() -> list[str]:

@@ -401,6 +401,23 @@ class Store:
         )
         return {(s, i, r) for s, i, r in rows}
 
+    def provenance(self, scenario_set_hash: str, config_hash_: str) -> dict[str, set[tuple[str, str, str]]]:
+        """Per solver string: the (solver version, parameters, budget) its stored episodes of a set and
+        config were played with (parameters and budget as canonical JSON); placeholders do not count."""
+        rows = self._db.execute(
+            "SELECT DISTINCT solver, solver_version, parameters, budget FROM episodes "
+            f"WHERE scenario_set_hash = ? AND config_hash = ? AND {_PLAYED}",
+            (scenario_set_hash, config_hash_),
+        )
+        out: dict[str, set[tuple[str, str, str]]] = {}
+        for solver, version, parameters, budget in rows:
+            canonical = (
+                json.dumps(json.loads(parameters), sort_keys=True),
+                json.dumps(json.loads(budget), sort_keys=True),
+            )
+            out.setdefault(solver, set()).add((version, *canonical))
+        return out
+
     def contains(self, key: EpisodeKey, config_hash_: str) -> bool:
         """True if episode ``key`` is stored (e.g. by another run on the same file meanwhile)."""
         row = self._db.execute(

@@ -77,3 +77,23 @@ def test_rerun_skips_stored_episodes(tmp_path, fakes_importable):
     first = _run(tmp_path, ["fake-good"])
     second = _run(tmp_path, ["fake-good"])
     assert first == second
+
+
+def test_a_changed_solver_configuration_is_not_mixed_into_stored_episodes(tmp_path, fakes_importable):
+    """Episodes stored under a solver string by another version, other parameters or another budget
+    make the next run refuse (a rerun would skip them and rank two configurations under one name)."""
+    _run(tmp_path, ["fake-good"])
+    db = tmp_path / "results.sqlite"
+    with Store(db) as store:
+        store._db.execute("UPDATE episodes SET solver_version = '9.9.9' WHERE scenario_index = 0")
+        store._db.commit()
+    with pytest.raises(ValueError, match=r"version 9\.9\.9.*another --db"):
+        _run(tmp_path, ["fake-good"])
+    with Store(db) as store:
+        store._db.execute(
+            "UPDATE episodes SET solver_version = (SELECT solver_version FROM episodes "
+            "WHERE scenario_index = 1), parameters = '{\"x\": 1}' WHERE scenario_index = 0"
+        )
+        store._db.commit()
+    with pytest.raises(ValueError, match=r"parameters \{\"x\": 1\}"):
+        _run(tmp_path, ["fake-good"])
