@@ -206,7 +206,7 @@ def evaluate_history(
         urng = np.random.default_rng([*seed, 2, k])
         belief = updater.initial_belief(urng)
         times, pits = [], {}
-        if isinstance(updater, SMCPosterior):  # from the prior over the whole history: time points only
+        if isinstance(updater, SMCPosterior) and updater.mode == "prior":  # from the prior: time points only
             for t in points:
                 prefix = ParticleBelief.uniform(belief.particles, tuple(history[: t - 1]))
                 b, cpu = _cpu(lambda u=updater, p=prefix, t=t, g=urng: u.update(p, *history[t - 1], g))
@@ -223,6 +223,9 @@ def evaluate_history(
             "pit": {t: {q: pit(pits[t][q], truths[t][q], pit_rng) for q in QUANTITIES} for t in points},
             "n": updater.n_particles,
         }
+    if reference_draws == 0:  # no reference for this history (``--reference-every``)
+        record["reference"] = None
+        return record
     ref_rng = np.random.default_rng([*seed, 3])
     ref: dict[str, Any] = {"pit": {}, "ess": {}}
     for t in points:
@@ -251,9 +254,11 @@ def aggregate(records: list[dict[str, Any]], names: list[str], min_ess: float) -
             "p99": float(np.percentile(cpu, 99)),
             "max": float(cpu.max()),
         }
-    usable = [(r, t) for r in records for t in r["points"] if r["reference"]["ess"][t] >= min_ess]
-    ess_all = np.array([r["reference"]["ess"][t] for r in records for t in r["points"]])
+    referenced = [r for r in records if r["reference"] is not None]
+    usable = [(r, t) for r in referenced for t in r["points"] if r["reference"]["ess"][t] >= min_ess]
+    ess_all = np.array([r["reference"]["ess"][t] for r in referenced for t in r["points"]])
     out["reference"] = {
+        "histories": len(referenced),
         "cases": int(ess_all.size),
         "usable_cases": len(usable),
         "ess_median": float(np.median(ess_all)),
@@ -356,7 +361,8 @@ def markdown(summary: dict[str, Any]) -> str:
         "",
         f"Binomial standard error of a coverage over {n} independent cases: {se} (the time points of "
         "one history are correlated; the ± in the table are cluster-robust standard errors by history).",
-        f"Reference: {ref['usable_cases']} of {ref['cases']} cases with ESS >= {ref['min_ess']:g} "
+        f"Reference (on {ref.get('histories', '?')} histories): {ref['usable_cases']} of {ref['cases']} "
+        f"cases with ESS >= {ref['min_ess']:g} "
         f"(ESS median {ref['ess_median']:.0f}, min {ref['ess_min']:.1f}).",
     ]
     return "\n".join(lines)
@@ -390,6 +396,9 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser.add_argument("--bootstrap-particles", type=int, default=2000)
     parser.add_argument("--reference-draws", type=int, default=100_000)
     parser.add_argument("--min-reference-ess", type=float, default=200.0)
+    parser.add_argument(
+        "--reference-every", type=int, default=1, help="the reference on every K-th history only (K >= 1)"
+    )
     parser.add_argument("--updaters", default="smc,sir,bootstrap", help="comma-separated subset")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--json", default=None, help="write the summary and every record here")
@@ -404,9 +413,12 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         summary["run"] = saved["summary"]["run"]
         print(markdown(summary))
         return summary
+    if args.reference_every < 1:
+        parser.error(f"--reference-every: expected an integer >= 1, got {args.reference_every}")
     pomdp = SpillpointPOMDP()
     factories = {
         "smc": lambda: SMCPosterior(pomdp, n_particles=args.particles),
+        "smc-incremental": lambda: SMCPosterior(pomdp, n_particles=args.particles, mode="incremental"),
         "sir": lambda: SIRFilter(pomdp, n_particles=200),
         "bootstrap": lambda: BootstrapFilter(pomdp, n_particles=args.bootstrap_particles),
     }
@@ -419,7 +431,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     records = []
     for h in range(args.histories):
         pname = policy_names[h % len(policy_names)]
-        record = evaluate_history(pomdp, policies[pname], (args.seed, h), updaters, args.reference_draws)
+        draws = args.reference_draws if h % args.reference_every == 0 else 0
+        record = evaluate_history(pomdp, policies[pname], (args.seed, h), updaters, draws)
         record["policy"] = pname
         records.append(record)
         print(
@@ -439,6 +452,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         "machine": machine_info() | {"load_average_start": load_start},
         "particles": {n: u.n_particles for n, u in updaters.items()},
         "reference_draws": args.reference_draws,
+        "reference_every": args.reference_every,
         "policies": policy_names,
         "time_points": list(TIME_POINTS),
     }

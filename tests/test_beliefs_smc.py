@@ -155,8 +155,18 @@ def _histories(pomdp: SpillpointPOMDP) -> dict[str, list]:
     }
 
 
+def _sequential(smc: SMCPosterior, history, seed: int) -> ParticleBelief:
+    """The belief after updating step by step from the initial belief (what an agent does)."""
+    rng = np.random.default_rng(seed)
+    belief = smc.initial_belief(rng)
+    for action, observation in history:
+        belief = smc.update(belief, action, observation, rng)
+    return belief
+
+
+@pytest.mark.parametrize("mode", ["prior", "incremental"])
 @pytest.mark.parametrize("case", ["drill-only", "observed", "leak", "early-stop"])
-def test_posterior_mean_and_spread_agree_with_importance_sampling(pomdp: SpillpointPOMDP, case) -> None:
+def test_posterior_mean_and_spread_agree_with_importance_sampling(pomdp: SpillpointPOMDP, case, mode) -> None:
     """Mean and standard deviation of each θ component against prior IS with 200,000 draws.
 
     Monte Carlo error: the reference mean has standard error sd/√ESS_ref; the SMC mean sd/√N_eff with
@@ -170,8 +180,10 @@ def test_posterior_mean_and_spread_agree_with_importance_sampling(pomdp: Spillpo
     assert ess_ref > 50  # the tolerances below grow with 1/ESS_ref
     ref_mean = w @ theta
     ref_sd = np.sqrt(w @ (theta - ref_mean) ** 2)
-    smc = SMCPosterior(pomdp, n_particles=400)
-    post = _params(_update(smc, history, seed=7))
+    smc = SMCPosterior(pomdp, n_particles=400, mode=mode)
+    post = _params(
+        _sequential(smc, history, seed=7) if mode == "incremental" else _update(smc, history, seed=7)
+    )
     n_eff = 400 / 4
     se_mean = ref_sd * math.sqrt(1 / ess_ref + 1 / n_eff)
     assert np.all(np.abs(post.mean(axis=0) - ref_mean) <= 4 * se_mean), (post.mean(axis=0), ref_mean)
@@ -253,3 +265,46 @@ def test_posterior_updater_names_the_solvers_belief_choices():
     assert isinstance(posterior_updater("smc", Tiger(), 50, 20, 5.0), BootstrapFilter)  # not a ReplayModel
     with pytest.raises(ValueError, match=r"belief: expected one of paper-sir, .*smc"):
         posterior_updater("kalman", ccs, 50, 20, 5.0)
+
+
+def test_extra_posterior_moves_are_draws_of_the_same_posterior(pomdp: SpillpointPOMDP) -> None:
+    """The populations of ``posterior_moves`` pooled (8 × 200 draws) agree with prior IS (200,000 draws)
+    in mean and spread per θ component (tolerances as in the IS test, N_eff = 1600 / 16)."""
+    history = _histories(pomdp)["observed"]
+    theta = pomdp.sample_prior_params(np.random.default_rng(123), 200_000)
+    w = normalised_log_weights(pomdp.history_loglik(theta, history))
+    ess_ref = effective_sample_size(w)
+    ref_mean = w @ theta
+    ref_sd = np.sqrt(w @ (theta - ref_mean) ** 2)
+    smc = SMCPosterior(pomdp, n_particles=200)
+    belief = _update(smc, history, seed=5)
+    populations = smc.posterior_moves(
+        _params(belief), history, np.random.default_rng(6), 8, belief.info["scales"]
+    )
+    assert len(populations) == 8 and all(p.shape == (200, 4) for p in populations)
+    assert np.all(np.isfinite(pomdp.history_loglik(populations[-1], history)))
+    pooled = np.concatenate(populations)
+    n_eff = pooled.shape[0] / 16
+    se_mean = ref_sd * math.sqrt(1 / ess_ref + 1 / n_eff)
+    assert np.all(np.abs(pooled.mean(axis=0) - ref_mean) <= 4 * se_mean), (pooled.mean(axis=0), ref_mean)
+    ratio = pooled.std(axis=0) / ref_sd
+    assert np.all(np.abs(ratio - 1.0) <= 4 * math.sqrt(1 / (2 * ess_ref) + 1 / (2 * n_eff))), ratio
+
+
+def test_incremental_update_falls_back_to_the_prior_when_the_particles_contradict_the_reading(
+    pomdp: SpillpointPOMDP,
+) -> None:
+    """After the drill reading of TRUTH, a leak alarm at the first small injection contradicts (almost)
+    every particle: the incremental update restarts from the prior and says so; an update the particles
+    explain stays incremental."""
+    from ccsbench_core.ccs import CCSObservation
+
+    smc = SMCPosterior(pomdp, n_particles=100, mode="incremental")
+    rng = np.random.default_rng(3)
+    history = _histories(pomdp)["observed"]
+    belief = smc.update(smc.initial_belief(rng), *history[0], rng)
+    assert "incremental" not in belief.info  # the first update always starts from the prior
+    second = smc.update(belief, *history[1], rng)
+    assert second.info["incremental"] is True and second.info["alive_fraction"] > 0.99
+    alarm = smc.update(belief, Inject(0.01), CCSObservation(True, False, None, ()), rng)
+    assert alarm.info["incremental_fallback"] is True and alarm.info["alive_fraction"] < 0.1

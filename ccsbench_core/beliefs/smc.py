@@ -28,6 +28,15 @@ prior over the whole history (kept in the belief), through the tempered targets
    After β = 1, ``final_moves`` more moves decorrelate the final population.
 5. The belief is the final population, equally weighted, with states ``states_from_params(θ, h)``.
 
+**Incremental mode** (``mode="incremental"``): instead of starting from the prior, an update starts from
+the previous belief's particles (draws of p(θ | h)) and tempers in only the new observation's factor
+L(θ; h') / L(θ; h) (iterated batch importance sampling, Chopin 2002), with the same schedule, resampling
+and moves; the first update, and any update after which less than ``min_alive`` of the weight survives the
+new observation, runs from the prior (``info["incremental_fallback"]``). Its cost does not grow with the
+prior draws a long history needs (a planner's update: about 4 times cheaper measured on the
+chance-constrained planner's episodes); its calibration is measured in docs/calibration.md.
+:meth:`SMCPosterior.posterior_moves` makes more moves at β = 1 from a belief, for tail probabilities.
+
 After ``max_stages`` stages the last one jumps to β = 1 (``info["forced_final"]``). If no prior draw has
 finite ℓ, the belief is depleted; recovery ``"predictive"`` as :class:`~.sir.SIRFilter`: the current
 particles' θ are replayed through h with their weights. Every draw comes from the ``rng`` passed in, so an
@@ -58,6 +67,8 @@ from ccsbench_core.pomdp import ReplayModel
 _PRIOR_SCALE_SAMPLES = 4096
 _PRIOR_SCALE_SEED = 20220101
 _BISECTION_STEPS = 60
+#: Update modes: from the prior over the whole history at every update, or from the previous particles.
+SMC_MODES = ("prior", "incremental")
 
 
 def _int_at_least(name: str, value: Any, low: int) -> int:
@@ -120,11 +131,13 @@ class SMCPosterior:
         n_initial: int | None = None,
         ess_target: float = 0.5,
         moves_per_stage: int = 4,
-        final_moves: int = 8,
+        final_moves: int = 16,
         acceptance_target: float = 0.3,
         max_stages: int = 100,
         max_prior_draws: int | None = None,
         cov_floor: float = 1e-4,
+        mode: str = "prior",
+        min_alive: float = 0.1,
     ) -> None:
         if not isinstance(pomdp, ReplayModel):
             raise ValueError(
@@ -144,6 +157,10 @@ class SMCPosterior:
         draws_cap = 50 * self.n_initial if max_prior_draws is None else max_prior_draws
         self.max_prior_draws = _int_at_least("max_prior_draws", draws_cap, self.n_initial)
         self.cov_floor = _positive("cov_floor", cov_floor)
+        if mode not in SMC_MODES:
+            raise ValueError(f"mode: expected one of {', '.join(SMC_MODES)}, got {mode!r}")
+        self.mode = mode
+        self.min_alive = _open_unit("min_alive", min_alive)
         draws = np.asarray(
             pomdp.sample_prior_params(np.random.default_rng(_PRIOR_SCALE_SEED), _PRIOR_SCALE_SAMPLES), float
         )
@@ -169,7 +186,15 @@ class SMCPosterior:
         rng = _check_rng(rng)
         start = time.process_time()
         history = (*belief.history, (action, observation))
-        theta, info = self.posterior_params(history, rng)
+        theta: np.ndarray | None = None
+        info: dict[str, Any] = {}
+        if self.mode == "incremental" and belief.history:
+            theta, info = self._incremental(belief, history, rng)
+        if theta is None:
+            fallback = info.get("alive_fraction")
+            theta, info = self.posterior_params(history, rng)
+            if fallback is not None:
+                info |= {"incremental_fallback": True, "alive_fraction": fallback}
         if theta is None:
             current = np.stack([self.pomdp.state_params(s) for s in belief.particles]).astype(float)
             info |= {"depleted": True, "depletion": "all-zero", "recovery": "predictive"}
@@ -179,6 +204,15 @@ class SMCPosterior:
         info["cpu_seconds"] = time.process_time() - start
         return ParticleBelief.uniform(particles, history, info)
 
+    def _incremental(
+        self, belief: ParticleBelief, history: tuple, rng: np.random.Generator
+    ) -> tuple[np.ndarray | None, dict[str, Any]]:
+        """The update from the belief's particles (:class:`_IncrementalRun`); None when too few survive."""
+        theta = np.stack([self.pomdp.state_params(s) for s in belief.particles]).astype(float)
+        run = _IncrementalRun(self, tuple(belief.history), history, self.min_alive)
+        out = run.run_from(theta, np.asarray(belief.weights, dtype=float), rng)
+        return out, run.info()
+
     def posterior_params(
         self, history: tuple[tuple[Hashable, Hashable], ...], rng: np.random.Generator
     ) -> tuple[np.ndarray | None, dict[str, Any]]:
@@ -186,6 +220,32 @@ class SMCPosterior:
         run = _SMCRun(self, history)
         theta = run.run(_check_rng(rng))
         return theta, run.info()
+
+    def posterior_moves(
+        self,
+        theta: np.ndarray,
+        history: tuple[tuple[Hashable, Hashable], ...],
+        rng: np.random.Generator,
+        moves: int,
+        scales: dict[str, float] | None = None,
+    ) -> list[np.ndarray]:
+        """``moves`` more Metropolis-Hastings moves at β = 1 from the rows ``theta`` (draws of
+        p(θ | history), e.g. a belief's θ) and the population after each move. Each population is again a
+        set of posterior draws (the moves leave the posterior invariant), correlated with the previous
+        one: together they resolve tail probabilities below 1/N. ``scales``: the proposal scales to start
+        from (an update's ``info["scales"]``)."""
+        moves = _int_at_least("moves", moves, 0)
+        run = _SMCRun(self, tuple(history))
+        run.beta = 1.0
+        run.scales.update(scales or {})
+        theta = np.asarray(theta, dtype=float)
+        lp = np.asarray(self.pomdp.prior_logpdf(theta), dtype=float)
+        ll = run._loglik(theta)
+        populations = []
+        for m in range(moves):
+            theta, lp, ll, _ = run._move(theta, lp, ll, "full" if m % 2 == 0 else "ridge", _check_rng(rng))
+            populations.append(theta)
+        return populations
 
 
 class _SMCRun:
@@ -263,10 +323,8 @@ class _SMCRun:
             theta = theta[low_variance_resample(np.ones(theta.shape[0]), smc.n_particles, rng)]
         return theta
 
-    def _move(
-        self, theta: np.ndarray, lp: np.ndarray, ll: np.ndarray, kind: str, rng: np.random.Generator
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
-        """One Metropolis-Hastings move of every particle with a proposal of ``kind``; adapts its scale."""
+    def _propose(self, theta: np.ndarray, kind: str, rng: np.random.Generator) -> np.ndarray:
+        """Symmetric random-walk proposals of ``kind`` (full or ridge) from the population's covariance."""
         n, d = theta.shape
         cov = np.cov(theta, rowvar=False).reshape(d, d) + np.diag(self.smc._floor_var)
         scale = self.scales[kind]
@@ -278,7 +336,22 @@ class _SMCRun:
             axis = rng.integers(0, d, size=n)
             step = (scale * np.sqrt(np.maximum(mu[axis], 0.0)) * rng.standard_normal(n))[:, None]
             step = step * vectors[:, axis].T
-        proposal = theta + step
+        return theta + step
+
+    def _accept(self, log_ratio: np.ndarray, kind: str, rng: np.random.Generator) -> tuple[np.ndarray, float]:
+        """Metropolis-Hastings acceptances of ``log_ratio`` and the adaptation of the scale of ``kind``."""
+        accept = np.log(rng.uniform(size=log_ratio.size)) < log_ratio
+        rate = float(accept.mean())
+        scale = self.scales[kind]
+        self.scales[kind] = float(np.clip(scale * math.exp(rate - self.smc.acceptance_target), 1e-3, 1e2))
+        return accept, rate
+
+    def _move(
+        self, theta: np.ndarray, lp: np.ndarray, ll: np.ndarray, kind: str, rng: np.random.Generator
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+        """One Metropolis-Hastings move of every particle with a proposal of ``kind``; adapts its scale."""
+        n = theta.shape[0]
+        proposal = self._propose(theta, kind, rng)
         lp_new = np.asarray(self.model.prior_logpdf(proposal), dtype=float)
         ll_new = np.full(n, -np.inf)
         inside = np.isfinite(lp_new)
@@ -287,9 +360,7 @@ class _SMCRun:
         ok = np.isfinite(ll_new)
         log_ratio = np.full(n, -np.inf)
         log_ratio[ok] = (lp_new[ok] + self.beta * ll_new[ok]) - (lp[ok] + self.beta * ll[ok])
-        accept = np.log(rng.uniform(size=n)) < log_ratio
-        rate = float(accept.mean())
-        self.scales[kind] = float(np.clip(scale * math.exp(rate - self.smc.acceptance_target), 1e-3, 1e2))
+        accept, rate = self._accept(log_ratio, kind, rng)
         theta, lp, ll = theta.copy(), lp.copy(), ll.copy()
         theta[accept], lp[accept], ll[accept] = proposal[accept], lp_new[accept], ll_new[accept]
         return theta, lp, ll, rate
@@ -312,3 +383,97 @@ class _SMCRun:
             "forced_final": self.forced_final,
             "depleted": self.depleted,
         }
+
+
+class _IncrementalRun(_SMCRun):
+    """One incremental update (iterated batch importance sampling, Chopin 2002): from draws of
+    p(θ | h) to p(θ | h') with h' = h + (a, o), tempering only the new factor
+    L(θ; h') / L(θ; h) = exp(ℓ'(θ) - ℓ(θ)):
+
+        π_β(θ) ∝ p0(θ) · exp(ℓ(θ) + β·(ℓ'(θ) - ℓ(θ))),   0 = β_0 < ... < β_K = 1,
+
+    with the same adaptive schedule, resampling and moves as the update from the prior. Particles whose
+    new factor is 0 (a leak or dry reading they contradict) are dropped first; when fewer than
+    ``min_alive`` of the weight survives, :meth:`run_from` returns None and the update starts from the prior.
+    """
+
+    def __init__(self, smc: SMCPosterior, base: tuple, history: tuple, min_alive: float) -> None:
+        super().__init__(smc, history)
+        self.base = base
+        self.min_alive = min_alive
+        self.alive_fraction = 0.0
+
+    def _loglik_pair(self, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(ℓ at h, ℓ at h'), NaN as -inf; ℓ at h only while β < 1 (the target needs it then)."""
+        self.evaluations += theta.shape[0]
+        new = np.asarray(self.model.history_loglik(theta, self.history), dtype=float)
+        new = np.where(np.isnan(new), -np.inf, new)
+        if self.beta >= 1.0:
+            return np.zeros_like(new), new
+        self.evaluations += theta.shape[0]
+        old = np.asarray(self.model.history_loglik(theta, self.base), dtype=float)
+        return np.where(np.isnan(old), -np.inf, old), new
+
+    def run_from(self, theta: np.ndarray, weights: np.ndarray, rng: np.random.Generator) -> np.ndarray | None:
+        smc = self.smc
+        lp = np.asarray(self.model.prior_logpdf(theta), dtype=float)
+        old, new = self._loglik_pair(theta)
+        alive = np.isfinite(lp) & np.isfinite(old) & np.isfinite(new)
+        w = np.asarray(weights, dtype=float) / np.sum(weights)
+        self.alive_fraction = float(w[alive].sum())
+        if self.alive_fraction < self.min_alive:
+            return None
+        idx = low_variance_resample(np.where(alive, w, 0.0), smc.n_particles, rng)
+        theta, lp, old, new = theta[idx], lp[idx], old[idx], new[idx]
+        stage = 0
+        while self.beta < 1.0:
+            stage += 1
+            increment = new - old
+            target = smc.ess_target * smc.n_particles
+            beta = 1.0 if stage >= smc.max_stages else next_temperature(increment, self.beta, target)
+            self.forced_final = stage >= smc.max_stages and beta == 1.0
+            log_w = (beta - self.beta) * increment
+            self.ess.append(ess_of_log_weights(log_w))
+            self.betas.append(beta)
+            idx = low_variance_resample(normalised_log_weights(log_w), smc.n_particles, rng)
+            theta, lp, old, new = theta[idx], lp[idx], old[idx], new[idx]
+            self.beta = beta
+            moves = smc.moves_per_stage + (smc.final_moves if beta == 1.0 else 0)
+            rates = []
+            for m in range(moves):
+                theta, lp, old, new, rate = self._move_pair(
+                    theta, lp, old, new, "full" if m % 2 == 0 else "ridge", rng
+                )
+                rates.append(rate)
+            self.acceptance.append(float(np.mean(rates)))
+        return theta
+
+    def _move_pair(self, theta, lp, old, new, kind: str, rng: np.random.Generator):
+        """One Metropolis-Hastings move leaving π_β invariant (log π_β = lp + (1 - β)·ℓ + β·ℓ')."""
+        n = theta.shape[0]
+        proposal = self._propose(theta, kind, rng)
+        lp_p = np.asarray(self.model.prior_logpdf(proposal), dtype=float)
+        old_p, new_p = np.full(n, -np.inf), np.full(n, -np.inf)
+        inside = np.isfinite(lp_p)
+        if inside.any():
+            old_p[inside], new_p[inside] = self._loglik_pair(proposal[inside])
+        b = self.beta
+
+        def score(lp_, old_, new_):
+            return lp_ + new_ if b >= 1.0 else lp_ + (1.0 - b) * old_ + b * new_
+
+        ok = np.isfinite(new_p) & np.isfinite(old_p)
+        log_ratio = np.full(n, -np.inf)
+        log_ratio[ok] = score(lp_p[ok], old_p[ok], new_p[ok]) - score(lp[ok], old[ok], new[ok])
+        accept, rate = self._accept(log_ratio, kind, rng)
+        theta, lp, old, new = theta.copy(), lp.copy(), old.copy(), new.copy()
+        theta[accept], lp[accept], old[accept], new[accept] = (
+            proposal[accept],
+            lp_p[accept],
+            old_p[accept],
+            new_p[accept],
+        )
+        return theta, lp, old, new, rate
+
+    def info(self) -> dict[str, Any]:
+        return super().info() | {"incremental": True, "alive_fraction": self.alive_fraction}

@@ -60,10 +60,12 @@ def sir_or_bootstrap(
 #: * ``paper-bootstrap``: the paper's basic filter (:class:`BootstrapFilter`, recovery from total
 #:   collapse only), the belief of the published ``pomcpow-basic``;
 #: * ``bootstrap``: the bootstrap filter that also refills from the prior when its ESS is near 1;
-#: * ``smc``: the calibrated SMC posterior (``docs/calibration.md``).
+#: * ``smc``: the calibrated SMC posterior (``docs/calibration.md``), rebuilt from the prior at every update;
+#: * ``smc-incremental``: the same posterior updated from the previous particles (the new observation's
+#:   likelihood tempered in), falling back to the prior when too few particles survive it.
 #:
 #: SIR and SMC need a ReplayModel; on another POMDP each of them falls back to the bootstrap filter.
-POSTERIORS = ("paper-sir", "sir-corrected", "paper-bootstrap", "bootstrap", "smc")
+POSTERIORS = ("paper-sir", "sir-corrected", "paper-bootstrap", "bootstrap", "smc", "smc-incremental")
 
 
 def posterior_updater(
@@ -78,19 +80,22 @@ def posterior_updater(
 
     ``paper-sir`` and ``sir-corrected`` are :func:`sir_or_bootstrap` (``samples_per_iteration``, the
     CPU cap ``max_cpu_seconds``, at most half of ``decision_cpu_seconds``); ``paper-bootstrap`` and
-    ``bootstrap`` are :class:`BootstrapFilter` (without and with near-degeneracy recovery); ``smc`` is
-    :class:`~ccsbench_core.beliefs.smc.SMCPosterior` on a ReplayModel, else the bootstrap filter.
+    ``bootstrap`` are :class:`BootstrapFilter` (without and with near-degeneracy recovery); ``smc`` and
+    ``smc-incremental`` are :class:`~ccsbench_core.beliefs.smc.SMCPosterior` (modes "prior" and
+    "incremental") on a ReplayModel, else the bootstrap filter.
     ValueError for another kind.
     """
     if kind not in POSTERIORS:
         raise ValueError(f"belief: expected one of {', '.join(POSTERIORS)}, got {kind!r}")
     if kind in ("paper-bootstrap", "bootstrap"):
         return BootstrapFilter(pomdp, n_particles, recover_near_degenerate=kind == "bootstrap")
-    if kind != "smc" or not isinstance(pomdp, ReplayModel):
+    if not kind.startswith("smc") or not isinstance(pomdp, ReplayModel):
         mode = "corrected" if kind == "sir-corrected" else "paper"
         return sir_or_bootstrap(
             pomdp, n_particles, samples_per_iteration, max_cpu_seconds, decision_cpu_seconds, mode
         )
     from ccsbench_core.beliefs.smc import SMCPosterior
 
-    return SMCPosterior(pomdp, n_particles=n_particles)
+    return SMCPosterior(
+        pomdp, n_particles=n_particles, mode="incremental" if kind == "smc-incremental" else "prior"
+    )

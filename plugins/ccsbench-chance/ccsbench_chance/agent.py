@@ -1,8 +1,9 @@
-"""``chance-constrained``: plan the injection as a risk-constrained LP over the SIR belief's particles.
+"""``chance-constrained``: plan the injection as a risk-constrained LP over the belief's particles.
 
-CCS only.
+CCS only. The belief is the SMC posterior (``belief``: incremental by default, or from the prior, or the
+paper's SIR filter).
 
-Decision t (b_t the SIR belief after the first t observations, particles s_i with weights w_i):
+Decision t (b_t the belief after the first t observations, particles s_i with weights w_i):
 
 * before drilling: for each drill location x, r_i(x) = capacity of particle i's surface at x (exact physics,
   one batch over the particles); solve the injection program (:mod:`ccsbench_chance.program`) for (r(x), w);
@@ -11,8 +12,18 @@ Decision t (b_t the SIR belief after the first t observations, particles s_i wit
 * otherwise r_i = remaining capacity of particle i (capacity at the injector minus what is trapped);
   solve the program for the next min(T, remaining steps) steps at risk level ε_t; compute the VOI of every
   observation configuration (:mod:`ccsbench_chance.voi`); observe with the configuration of the largest
-  positive VOI; else inject u_0 as the largest rate whose step volume rate·Δt <= u_0 + ``rate_tolerance``;
-  else (u_0 below the smallest rate's volume) ``Stop``.
+  positive VOI; else inject the largest rate whose step volume v = rate·Δt <= u_0 + ``rate_tolerance`` and
+  whose leak probability δ(v) fits the episode's remaining risk budget (``step_check="tail"``, below); else
+  ``Stop``.
+
+Step check (``step_check="tail"``, the default): N = 200 particles cannot see a leak probability below
+1/N, and the LP steps right up to the lowest particle's capacity. δ(v) is therefore the predictive tail
+probability of :mod:`ccsbench_chance.risk` over the belief's particles plus ``tail_moves`` populations of
+extra posterior moves (:meth:`~ccsbench_core.beliefs.SMCPosterior.posterior_moves`, 17·N draws in all),
+computed only when the particles alone leave δ above 1e-6. ``step_check="particles"`` is the rule of
+versions <= 0.3: the first volume's particle leak fraction, unchecked. ``info["claimed_episode_risk"]``
+is 1 - Π(1 - δ_t) over the episode's Injects: the planner's own probability of a leak, to be compared
+with the observed leak fraction.
 
 Risk allocation (``risk_allocation="episode"``, the default): re-planning every step with the same ε would
 let the risk add up over the episode (each small last injection is "safe" for a belief that has just been
@@ -22,10 +33,11 @@ since P(leak ever) = δ_t + (1 - δ_t)·P(leak later | no leak now). Under the b
 probability is then at most ε. The program is solved at level max(ε_t, 1e-4). ``"decision"`` uses ε at
 every decision.
 
-Capacity margin μ (``capacity_margin``): every particle's capacity is planned as (1 - μ)·capacity. The SIR
-posterior is often too narrow in its lower tail: on dev-v1 without a margin, every leak happened at a step
-where no particle predicted one (the true remaining capacity lay below every particle's), which no risk
-level ε can prevent. The margin trades a fraction μ of the storage for robustness to that misspecification.
+Capacity margin μ (``capacity_margin``, default 0): every particle's capacity is planned as
+(1 - μ)·capacity. The paper's SIR posterior is too narrow in its lower tail (docs/calibration.md): with it,
+on dev-v1 without a margin, every leak happened at a step where no particle predicted one. Versions <= 0.3
+used μ = 0.15 (chosen on dev-v1) with that belief; with the calibrated posterior and the step check the
+margin is 0 and ε is what bounds the risk.
 
 Robustness: an empty belief, every particle at zero remaining capacity, a failed belief update, or a program
 that no solver solved to optimality all end in ``Stop`` (before drilling, where Stop is illegal: the drill
@@ -33,9 +45,10 @@ location with the largest CVaR-safe volume) with the reason in ``info``; excepti
 and reported the same way.
 
 Budget: the agent makes no tree search; each VOI outcome is one generative simulation, so with
-``Budget(tree_queries=q)`` the VOI uses at most q simulations per decision. With ``Budget(cpu_seconds=c)`` the
-SIR update gets ``belief_share``·c, and planning stops drawing VOI outcomes (and evaluating drill locations,
-best mean capacity first) once the decision's CPU time reaches c.
+``Budget(tree_queries=q)`` the VOI uses at most q simulations per decision. With ``Budget(cpu_seconds=c)``
+the belief update gets ``belief_share``·c (the SIR filter's cap; the SMC posterior has none), and planning
+stops drawing VOI outcomes (and evaluating drill locations, best mean capacity first) once the decision's
+CPU time reaches c.
 """
 
 from __future__ import annotations
@@ -52,6 +65,7 @@ from ccsbench_core.planning import leak_alarm, update_cpu_cap
 from ccsbench_core.pomdp import POMDP
 
 from ccsbench_chance.program import FORMS, InjectionProgram, ProgramResult, cvar_safe_volume
+from ccsbench_chance.risk import PredictiveTail
 from ccsbench_chance.voi import VOIResult, value_of_information
 
 PARAMETERS: dict[str, Parameter] = {
@@ -65,9 +79,9 @@ PARAMETERS: dict[str, Parameter] = {
     ),
     "belief": Parameter(
         str,
-        "paper-sir",
-        "posterior updater: the paper's SIR filter, or the calibrated SMC posterior",
-        choices=("paper-sir", "smc"),
+        "smc-incremental",
+        "posterior updater: the SMC posterior (incremental, or from the prior), or the paper's SIR",
+        choices=("smc-incremental", "smc", "paper-sir"),
     ),
     "belief_particles": Parameter(int, 200, "particles N of the belief", low=2, high=100_000),
     "samples_per_iteration": Parameter(int, 500, "SIR samples per iteration", low=1, high=100_000),
@@ -80,7 +94,17 @@ PARAMETERS: dict[str, Parameter] = {
         float, 0.5, "share of a cpu_seconds budget given to the belief update", low=0.05, high=0.95
     ),
     "capacity_margin": Parameter(
-        float, 0.15, "fraction μ of every particle's capacity kept in reserve", low=0.0, high=0.9
+        float, 0.0, "fraction μ of every particle's capacity kept in reserve", low=0.0, high=0.9
+    ),
+    "step_check": Parameter(
+        str,
+        "tail",
+        "leak probability of an Inject checked against the risk budget: the predictive tail of the "
+        "belief plus extra posterior draws (tail), or the particles alone, unchecked (particles)",
+        choices=("tail", "particles"),
+    ),
+    "tail_moves": Parameter(
+        int, 16, "extra SMC posterior moves whose draws resolve the step's leak probability", low=0, high=1000
     ),
     "risk_allocation": Parameter(
         str,
@@ -93,6 +117,8 @@ PARAMETERS: dict[str, Parameter] = {
 #: Smallest risk level of a solve: once the episode's budget is spent the program is (almost) the robust one.
 MIN_RISK_LEVEL = 1e-4
 
+#: A step's leak probability below which no extra posterior draws are made to resolve it.
+_NEGLIGIBLE_RISK = 1e-6
 #: Zero remaining capacity: below this volume a particle is treated as full.
 _ZERO_CAPACITY = 1e-12
 #: Volume passed to the batch physics to read off a capacity (any volume above every capacity works).
@@ -122,6 +148,9 @@ class ChanceConstrainedAgent(Agent):
         self.risk_budget = float(params["eps"])
         self._step_risk = 0.0  # belief probability that the pending Inject leaks
         self.rate_tolerance = float(params["rate_tolerance"])
+        self.step_check = str(params["step_check"])
+        self.tail_moves = int(params["tail_moves"])
+        self.claimed_risk = 0.0  # 1 - Π(1 - δ_t) over the episode's Injects: the planner's own leak risk
         # A decision's CPU budget: the SIR update may use belief_share of it, planning what the update left.
         self.planning_cpu: float | None = None if budget.cpu_seconds is None else float(budget.cpu_seconds)
         self.filter = posterior_updater(
@@ -308,13 +337,65 @@ class ChanceConstrainedAgent(Agent):
         if index is not None and best > 0.0:
             self._note(reason="positive value of information")
             return self._Observe(self.configurations[index])
+        if self.step_check == "tail":
+            return self._checked_inject(now.first, r, w)
         rate = self._rate(now.first)
         if rate is not None:
             volume = rate * self.pomdp.config.dt
-            self._step_risk = float(w[volume > r].sum())  # P_b(this step leaks)
-            self._note(reason="program's first volume", step_risk=self._step_risk)
-            return self._Inject(rate)
+            return self._inject(rate, float(w[volume > r].sum()), "program's first volume")
         return self._stop("program's first volume below the smallest rate; no observation pays")
+
+    def _inject(self, rate: float, step_risk: float, reason: str) -> Hashable:
+        self._step_risk = step_risk  # P_b(this step leaks)
+        self.claimed_risk = 1.0 - (1.0 - self.claimed_risk) * (1.0 - step_risk)
+        self._note(reason=reason, step_risk=step_risk, claimed_episode_risk=self.claimed_risk)
+        return self._Inject(rate)
+
+    def _checked_inject(self, u0: float, r: np.ndarray, w: np.ndarray) -> Hashable:
+        """The largest rate with rate·Δt <= u0 whose leak probability (:mod:`ccsbench_chance.risk`) fits
+        the risk budget; Stop when none does. Extra posterior draws are made only when the particles alone
+        leave a probability above :data:`_NEGLIGIBLE_RISK`."""
+        candidates = np.flatnonzero(self.step_volumes <= u0 + self.rate_tolerance)[::-1]
+        if candidates.size == 0:
+            return self._stop("program's first volume below the smallest rate; no observation pays")
+        allowed = self.program.eps if self.risk_allocation == "decision" else self.risk_budget
+        tail = PredictiveTail(r, w)
+        draws = len(r)
+        if tail.probability_below(self.step_volumes[candidates[0]]) > _NEGLIGIBLE_RISK:
+            extra = self._tail_draws()
+            if extra.size:
+                tail = PredictiveTail(
+                    np.concatenate([r, extra]), np.concatenate([w * len(r), np.ones(extra.size)])
+                )
+                draws += extra.size
+        checks = []
+        for k in candidates:
+            risk = tail.probability_below(self.step_volumes[k])
+            checks.append({"rate": self.rates[k], "risk": risk})
+            if risk <= allowed:
+                self._note(step_checks=checks, tail_draws=draws)
+                return self._inject(self.rates[k], risk, "program's first volume, risk checked")
+        self._note(step_checks=checks, tail_draws=draws)
+        return self._stop("no rate within the risk budget")
+
+    def _tail_draws(self) -> np.ndarray:
+        """Remaining capacities of ``tail_moves`` extra posterior populations (SMC belief only): each is
+        (1 - μ)·capacity(θ, x_inj) - injected, the history having seen no leak (so nothing has exited)."""
+        from ccsbench_core import spillpoint
+        from ccsbench_core.beliefs import SMCPosterior
+
+        if not isinstance(self.filter, SMCPosterior) or self.tail_moves == 0:
+            return np.zeros(0)
+        pomdp, belief = self.pomdp, self.belief
+        theta = np.stack([pomdp.state_params(s) for s in belief.particles]).astype(float)
+        populations = self.filter.posterior_moves(
+            theta, belief.history, self.rng, self.tail_moves, belief.info.get("scales")
+        )
+        drawn = np.concatenate(populations)
+        first = belief.particles[0]
+        surfaces = spillpoint.paper_surfaces(drawn[:, :3], pomdp.x)
+        capacity = spillpoint.inject_batch(pomdp.x, surfaces, first.x_inj, _OVERFLOW_VOLUME, drawn[:, 3])[0]
+        return np.maximum((1.0 - self.margin) * capacity - first.injected, 0.0)
 
     def _risk_level(self) -> float:
         """ε_t: the episode's remaining risk budget (or ε itself per decision), at least MIN_RISK_LEVEL."""

@@ -295,3 +295,31 @@ def test_voi_of_a_revealing_observation_is_the_expected_gain():
     assert result.voi[0] == pytest.approx(expected, rel=1e-9)
     assert result.voi[0] > 0  # knowing the type lets the large half be filled
     assert result.best() == (0, result.voi[0])
+
+
+def test_the_step_check_holds_each_inject_to_the_remaining_risk_budget():
+    """With no budget left every rate is refused (the predictive tail gives any volume a positive leak
+    probability); with a budget of 0.5 the program's rate is taken and its δ becomes the claimed risk;
+    a smaller volume is never riskier."""
+    agent = build({"voi_samples": 0})
+    drilled(agent, 0.5)
+    agent.risk_budget = 0.0
+    assert agent.act() == Stop()
+    info = agent.info
+    assert info["reason"] == "no rate within the risk budget"
+    risks = [c["risk"] for c in info["step_checks"]]
+    assert all(r > 0 for r in risks) and risks == sorted(risks, reverse=True)
+    agent.risk_budget = 0.5
+    r = agent.remaining_capacities()
+    u0 = agent.program.solve(r, agent.belief.weights, agent._step_bounds(2), 0.5).first
+    action = agent.act()
+    assert action == Inject(agent._rate(u0))
+    assert agent.info["claimed_episode_risk"] == pytest.approx(agent.info["step_checks"][-1]["risk"])
+
+
+def test_the_particle_rule_of_earlier_versions_is_kept():
+    agent = build({"voi_samples": 0, "step_check": "particles"})
+    drilled(agent, 0.5)
+    agent.risk_budget = 0.0
+    action = agent.act()
+    assert isinstance(action, Inject) and "step_checks" not in agent.info

@@ -1,0 +1,60 @@
+"""The predictive tail of ccsbench_chance.risk against known distributions (independent of the code)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from ccsbench_chance.risk import PredictiveTail
+
+
+@pytest.mark.parametrize("dist", [stats.norm(0.0, 1.0), stats.gamma(2.0), stats.uniform(0.0, 1.0)])
+@pytest.mark.parametrize("q", [0.001, 0.005, 0.02])
+def test_tail_probability_is_conservative_and_close_in_the_tail(dist, q):
+    """E[F̂(v)] over samples of M = 200 draws: at least F(v) (no hidden risk below the lowest particle),
+    at most F(v) plus one predictive atom 1/(M+1) plus 15% (the interpolation's half-atom bias)."""
+    rng = np.random.default_rng(7)
+    v = float(dist.ppf(q))
+    estimates = [PredictiveTail(dist.rvs(200, random_state=rng)).probability_below(v) for _ in range(1000)]
+    mean = float(np.mean(estimates))
+    assert 0.95 * q <= mean <= 1.15 * q + 1.0 / 201
+
+
+def test_the_truth_below_the_lowest_particle_has_the_predictive_probability():
+    """For one more exchangeable draw r*, P(r* < r_(1)) = 1/(M+1): F̂ at the lowest draw says exactly that,
+    and the PIT F̂(r*) is uniform (coverage of [0, 0.05) within binomial error)."""
+    rng = np.random.default_rng(11)
+    m, reps = 50, 4000
+    samples = rng.gamma(2.0, size=(reps, m + 1))
+    pit = np.array([PredictiveTail(s[:m]).probability_below(s[m]) for s in samples])
+    assert PredictiveTail(samples[0, :m]).probability_below(samples[0, :m].min()) == pytest.approx(
+        1 / (m + 1)
+    )
+    assert abs(np.mean(pit < 0.05) - 0.05) < 3 * np.sqrt(0.05 * 0.95 / reps)
+    assert abs(np.mean(pit < 0.5) - 0.5) < 3 * np.sqrt(0.25 / reps)
+
+
+def test_weights_and_duplicates_are_pooled():
+    """Two copies of a value weigh as one value of twice the weight; zero weights are ignored."""
+    r = np.array([1.0, 1.0, 2.0, 3.0, 9.0])
+    w = np.array([0.25, 0.25, 0.25, 0.25, 0.0])
+    pooled = PredictiveTail(np.array([1.0, 2.0, 3.0]), np.array([0.5, 0.25, 0.25]))
+    tail = PredictiveTail(r, w)
+    for v in (0.5, 1.0, 1.5, 2.5, 3.5):
+        # the same distinct values and masses; M differs (4 draws against 3) only in the factor M/(M+1)
+        assert tail.probability_below(v) * 5 / 4 == pytest.approx(pooled.probability_below(v) * 4 / 3)
+
+
+@pytest.mark.parametrize(
+    "args, match",
+    [
+        ((np.array([]),), "r, w"),
+        ((np.array([1.0, np.nan]),), "finite"),
+        ((np.array([1.0, 2.0]), np.array([-1.0, 1.0])), "weights"),
+        ((np.array([1.0, 2.0]), None, 1), "tail_points"),
+    ],
+)
+def test_bad_input_names_the_argument(args, match):
+    with pytest.raises(ValueError, match=match):
+        PredictiveTail(*args)
