@@ -218,3 +218,17 @@ def test_sensor_noise_reaches_the_tree(pomdp, beliefs):
         children = set(lists["generated"][ha])
         assert len(children) > 1
         assert all(math.isfinite(w[0]) and w[0] >= 0 for w in (lists["b_cumw"][h] for h in children))
+
+
+def test_a_belief_of_stopped_states_has_nothing_to_plan(pomdp, beliefs):
+    from ccsbench_pomcpow import AllSamplesTerminalError
+
+    from ccsbench_core.ccs import Stop
+
+    particles, _ = beliefs["drilled"]
+    stopped = [pomdp.gen(s, Stop(), np.random.default_rng(0))[0] for s in particles[:5]]
+    planner = POMCPOW(
+        pomdp, POMCPOWConfig(tree_queries=20, search_core="compiled"), capacity_estimator(pomdp)
+    )
+    with pytest.raises(AllSamplesTerminalError):
+        planner.search(stopped, None, np.random.default_rng(0))
