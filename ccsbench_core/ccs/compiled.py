@@ -917,7 +917,7 @@ class CompiledTree:
         ``total_n``, ``tried``, ``n``, ``v``, ``a_labels``, ``generated``, ``b_rewards``, ``b_cumw``)."""
         bi, ai, av, pbf = self.arrays[0], self.arrays[2], self.arrays[3], self.arrays[5]
         nb, na = self.n_belief_nodes, self.n_action_nodes
-        tree = _tree_tuple(self.arrays)
+        tree = tuple(self.arrays)
         rewards, cumw = [], []
         for h in range(nb):
             slots = [_particle_at(tree, h, i) for i in range(bi[h, P_COUNT])] if h else []
@@ -933,10 +933,6 @@ class CompiledTree:
             "b_rewards": rewards,
             "b_cumw": cumw,
         }
-
-
-def _tree_tuple(arrays: list[np.ndarray]) -> tuple[np.ndarray, ...]:
-    return tuple(arrays)
 
 
 def search_scalars(
