@@ -25,11 +25,13 @@ from typing import Any
 
 import numpy as np
 from ccsbench_core.agent import Agent, Budget, Parameter
+from ccsbench_core.beliefs import POSTERIORS
 from ccsbench_core.planning import leak_alarm, update_cpu_cap
 from ccsbench_core.pomdp import POMDP
 
 #: ``ccsbench_core.beliefs.POSTERIORS`` (spelled out: discovery must not import the beliefs).
-BELIEFS = ("paper-sir", "sir-corrected", "paper-bootstrap", "bootstrap", "smc")
+#: The posterior updaters of the installed core (``ccsbench_core.beliefs.posterior_updater``).
+BELIEFS = POSTERIORS
 
 PARAMETERS: dict[str, Parameter] = {
     "drill_location": Parameter(float, 0.5, "where to drill the injector", low=0.0, high=1.0),

@@ -15,13 +15,15 @@ from typing import Any
 import numpy as np
 
 from ccsbench_core.agent import Agent, Budget, Parameter, SolverSpec
+from ccsbench_core.beliefs import POSTERIORS
 from ccsbench_core.planning import LEAF_KINDS, leaf_estimator
 from ccsbench_core.plugins import hookimpl
 from ccsbench_core.pomdp import POMDP
 from ccsbench_mcts import __version__
 
 #: ``ccsbench_core.beliefs.POSTERIORS`` (spelled out: discovery must not import the beliefs).
-BELIEFS = ("paper-sir", "sir-corrected", "paper-bootstrap", "bootstrap", "smc")
+#: The posterior updaters of the installed core (``ccsbench_core.beliefs.posterior_updater``).
+BELIEFS = POSTERIORS
 
 PARAMETERS: dict[str, Parameter] = {
     "iterations": Parameter(int, 5000, "UCT simulations per decision", low=1),

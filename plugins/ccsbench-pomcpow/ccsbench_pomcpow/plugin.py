@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from ccsbench_core.agent import Agent, Budget, Parameter, SolverSpec
+from ccsbench_core.beliefs import POSTERIORS
 from ccsbench_core.plugins import hookimpl
 from ccsbench_core.pomdp import POMDP
 from ccsbench_pomcpow import __version__
@@ -39,7 +40,8 @@ SEARCH_PARAMETERS: dict[str, Parameter] = {
 }
 
 #: ``ccsbench_core.beliefs.POSTERIORS`` (spelled out: discovery must not import the beliefs).
-BELIEFS = ("paper-sir", "sir-corrected", "paper-bootstrap", "bootstrap", "smc")
+#: The posterior updaters of the installed core (``ccsbench_core.beliefs.posterior_updater``).
+BELIEFS = POSTERIORS
 BELIEF_DOC = (
     "posterior updater: paper-sir (the paper's SIR), sir-corrected (SIR refit as the paper's "
     "algorithm), paper-bootstrap (the paper's basic filter), bootstrap (with near-degeneracy "
