@@ -71,6 +71,16 @@ class CostStep(Step[S, O]):
             f"reward={self.reward!r}, cost={self.cost!r})"
         )
 
+    def __getnewargs__(self) -> tuple[S, O, float, tuple[float, ...]]:
+        """Pickling (and copying) keeps the cost."""
+        return (self.next_state, self.observation, self.reward, self.cost)
+
+    def _replace(self, **changes: object) -> CostStep[S, O]:
+        """A copy with some fields changed (``cost`` included), still a CostStep."""
+        fields = {"next_state": self.next_state, "observation": self.observation, "reward": self.reward}
+        fields |= {"cost": self.cost} | changes
+        return CostStep(**fields)  # type: ignore[arg-type]
+
 
 def step_cost(step: Step) -> tuple[float, ...]:
     """The cost vector a step carries; () for the steps of an unconstrained POMDP."""

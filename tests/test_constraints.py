@@ -222,3 +222,15 @@ def test_variant_dev_sets_hold_the_realizations_of_dev_v1(variant):
     document = generate(scenario_set.id, scenario_set.description, 100, 7, variant)
     assert content_hash(document) == scenario_set.hash  # reproducible from its stated seed
     assert scenario_set.config.constrained
+
+
+def test_cost_step_survives_pickling_copying_and_replace():
+    import copy
+    import pickle
+
+    step = CostStep("s", "o", 2.0, (0.5,))
+    for clone in (pickle.loads(pickle.dumps(step)), copy.deepcopy(step), copy.copy(step)):
+        assert type(clone) is CostStep and tuple(clone) == ("s", "o", 2.0) and clone.cost == (0.5,)
+    changed = step._replace(reward=3.0)
+    assert type(changed) is CostStep and changed.reward == 3.0 and changed.cost == (0.5,)
+    assert step._replace(cost=(1.0,)).cost == (1.0,)
