@@ -6,7 +6,7 @@ k_obs 10, α_obs 0.3, k_act 10, α_act 0.5 with action widening and repeated act
 repeated observations, max depth 10, dual step 1e4, λ_0 = 1000, leaf value 0.1·λ_trapped·remaining
 capacity, the budget update after each step; belief by the paper's SIR filter with N = 200 and at most
 20 s per update. The COBeTS paper's CPOMCPOW baseline is
-``cpomcpow[tree_queries=10000,k_observation=5,alpha_observation=0.25,enable_action_pw=false,max_depth=25,leaf_estimate=zero,budget_update=false,max_cpu_seconds=60]``.
+``cpomcpow[tree_queries=10000,k_observation=5,alpha_observation=0.25,enable_action_pw=false,max_depth=25,leaf_estimate=zero,budget_update=false,max_cpu_seconds=60,init_lambda=0]``.
 
 ``cpft-dpw`` defaults are the same script's: 100 iterations, depth 10, c 30, ν 0, k_s 10, α_s 0.3, action
 widening k_a 10, α_a 0.5, a 10-particle bootstrap filter inside the search, dual step 1e4, λ_0 = 1000,
