@@ -13,8 +13,9 @@ Decision t (b_t the belief after the first t observations, particles s_i with we
   solve the program for the next min(T, remaining steps) steps at risk level ε_t; compute the VOI of every
   observation configuration (:mod:`ccsbench_chance.voi`); observe with the configuration of the largest
   positive VOI; else inject the largest rate whose step volume v = rate·Δt <= u_0 + ``rate_tolerance`` and
-  whose leak probability δ(v) fits the episode's remaining risk budget (``step_check="tail"``, below); else
-  ``Stop``.
+  whose leak probability δ(v) fits the episode's remaining risk budget (``step_check="tail"``, below) and
+  whose expected return (1 - δ)·J + δ·λ_leak beats stopping (``value_check``; J the program's value, λ_leak
+  the POMDP's leak penalty); else ``Stop``.
 
 Step check (``step_check="tail"``, the default): N = 200 particles cannot see a leak probability below
 1/N, and the LP steps right up to the lowest particle's capacity. δ(v) is therefore the predictive tail
@@ -103,6 +104,11 @@ PARAMETERS: dict[str, Parameter] = {
         "belief plus extra posterior draws (tail), or the particles alone, unchecked (particles)",
         choices=("tail", "particles"),
     ),
+    "value_check": Parameter(
+        bool,
+        False,
+        "Inject only when (1 - δ)·(program value) + δ·λ_leak > 0: the step's expected return beats Stop",
+    ),
     "tail_moves": Parameter(
         int, 16, "extra SMC posterior moves whose draws resolve the step's leak probability", low=0, high=1000
     ),
@@ -150,6 +156,7 @@ class ChanceConstrainedAgent(Agent):
         self.rate_tolerance = float(params["rate_tolerance"])
         self.step_check = str(params["step_check"])
         self.tail_moves = int(params["tail_moves"])
+        self.value_check = bool(params["value_check"])
         self.claimed_risk = 0.0  # 1 - Π(1 - δ_t) over the episode's Injects: the planner's own leak risk
         # A decision's CPU budget: the SIR update may use belief_share of it, planning what the update left.
         self.planning_cpu: float | None = None if budget.cpu_seconds is None else float(budget.cpu_seconds)
@@ -338,7 +345,7 @@ class ChanceConstrainedAgent(Agent):
             self._note(reason="positive value of information")
             return self._Observe(self.configurations[index])
         if self.step_check == "tail":
-            return self._checked_inject(now.first, r, w)
+            return self._checked_inject(now, r, w)
         rate = self._rate(now.first)
         if rate is not None:
             volume = rate * self.pomdp.config.dt
@@ -351,10 +358,14 @@ class ChanceConstrainedAgent(Agent):
         self._note(reason=reason, step_risk=step_risk, claimed_episode_risk=self.claimed_risk)
         return self._Inject(rate)
 
-    def _checked_inject(self, u0: float, r: np.ndarray, w: np.ndarray) -> Hashable:
-        """The largest rate with rate·Δt <= u0 whose leak probability (:mod:`ccsbench_chance.risk`) fits
-        the risk budget; Stop when none does. Extra posterior draws are made only when the particles alone
-        leave a probability above :data:`_NEGLIGIBLE_RISK`."""
+    def _checked_inject(self, now: ProgramResult, r: np.ndarray, w: np.ndarray) -> Hashable:
+        """The largest rate with rate·Δt <= u0 whose leak probability δ (:mod:`ccsbench_chance.risk`)
+        fits the risk budget and, with ``value_check``, whose expected return (1 - δ)·J + δ·λ_leak beats
+        stopping (J: the program's value; a leak ends the episode with the penalty λ_leak); Stop when none
+        does. Extra posterior draws are made only when the particles alone leave δ above
+        :data:`_NEGLIGIBLE_RISK`."""
+        u0 = now.first
+        leak_penalty = self.pomdp.config.lambda_leak
         candidates = np.flatnonzero(self.step_volumes <= u0 + self.rate_tolerance)[::-1]
         if candidates.size == 0:
             return self._stop("program's first volume below the smallest rate; no observation pays")
@@ -371,12 +382,15 @@ class ChanceConstrainedAgent(Agent):
         checks = []
         for k in candidates:
             risk = tail.probability_below(self.step_volumes[k])
-            checks.append({"rate": self.rates[k], "risk": risk})
-            if risk <= allowed:
+            worth = (1.0 - risk) * now.value + risk * leak_penalty
+            checks.append({"rate": self.rates[k], "risk": risk, "expected_return": worth})
+            if risk <= allowed and (worth > 0.0 or not self.value_check):
                 self._note(step_checks=checks, tail_draws=draws)
                 return self._inject(self.rates[k], risk, "program's first volume, risk checked")
         self._note(step_checks=checks, tail_draws=draws)
-        return self._stop("no rate within the risk budget")
+        if all(c["risk"] > allowed for c in checks):
+            return self._stop("no rate within the risk budget")
+        return self._stop("no rate within the risk budget whose expected return beats stopping")
 
     def _tail_draws(self) -> np.ndarray:
         """Remaining capacities of ``tail_moves`` extra posterior populations (SMC belief only): each is

@@ -323,3 +323,30 @@ def test_the_particle_rule_of_earlier_versions_is_kept():
     agent.risk_budget = 0.0
     action = agent.act()
     assert isinstance(action, Inject) and "step_checks" not in agent.info
+
+
+def _plan_worth(agent, value, monkeypatch):
+    """Let the program promise ``value`` for a full-rate plan (its first volume 0.007)."""
+    horizon = agent.program.horizon
+    result = ProgramResult(True, "optimal", value, np.full(horizon, 0.007))
+    monkeypatch.setattr(agent.program, "solve", lambda *a, **k: result)
+
+
+@pytest.mark.parametrize("value_check", [True, False])
+def test_the_value_check_stops_when_the_leak_penalty_outweighs_the_plan(monkeypatch, value_check):
+    """Particles whose lowest remaining capacity lies just above the full-rate step (0.0072 against
+    0.007) leave that step a leak probability δ of about 0.02 (predictive tail of the particles alone), so
+    a plan worth 0.01 has expected return 0.98·0.01 - 1000·δ < 0: with the value check the agent stops,
+    without it (within the budget ε = 0.4) it injects; a plan worth 100 is taken either way."""
+    agent = build({"voi_samples": 0, "value_check": value_check, "eps": 0.4, "tail_moves": 0})
+    drilled(agent, 0.5)
+    n = len(agent.belief)
+    monkeypatch.setattr(agent, "remaining_capacities", lambda: np.linspace(0.0072, 0.05, n))
+    _plan_worth(agent, 0.01, monkeypatch)
+    action = agent.act()
+    check = agent.info["step_checks"][0]
+    assert 0.005 < check["risk"] < 0.05
+    assert check["expected_return"] == pytest.approx((1 - check["risk"]) * 0.01 - 1000.0 * check["risk"])
+    assert action == (Stop() if value_check else Inject(0.07))
+    _plan_worth(agent, 100.0, monkeypatch)
+    assert agent.act() == Inject(0.07)
