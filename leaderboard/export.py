@@ -166,7 +166,9 @@ def step_records(rows: Iterable[EpisodeRow]) -> list[dict[str, Any]]:
         states = trajectory.get("state_records", [])
         for t, action in enumerate(actions):
             record = _key(row) | {"step": t}
-            record |= _flat("action", action) | _flat("observation", _at(trajectory["observations"], t))
+            record |= _flat("action", action) | _flat(
+                "observation", _at(trajectory.get("observations", []), t)
+            )
             record["reward"] = _at(trajectory.get("rewards", []), t)
             for timing in ("act_wall_seconds", "act_cpu_seconds", "observe_wall_seconds"):
                 record[timing] = _at(trajectory.get(timing, []), t)
