@@ -144,6 +144,8 @@ def _plots(ranking: Ranking, rows: list[EpisodeRow]) -> str:
     sections.append(("Leak fraction vs trap efficiency", [plots.leak_vs_trap(ranking)]))
     if ranking.constrained:
         sections.append(("Return vs constraint violation", [plots.return_vs_violation(ranking)]))
+    else:
+        sections.append(("Safety frontier: return vs leak fraction", [plots.safety_frontier(ranking)]))
     co2 = plots.co2_over_steps(ranking, rows)
     if co2:
         sections.append(("Trapped and exited CO2 over the steps", co2))

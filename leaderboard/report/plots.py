@@ -285,6 +285,59 @@ def return_vs_violation(ranking: Ranking) -> Image:
     return Image(_png(fig), alt, "Return vs constraint violation (Pareto front dashed)")
 
 
+def _family(solver: str) -> str:
+    """The solver name of a solver string: ``chance-constrained[eps=0.01]`` -> ``chance-constrained``."""
+    return solver.split("[", 1)[0]
+
+
+def safety_frontier(ranking: Ranking) -> Image:
+    """The safety frontier: mean return (bootstrap CI) against the leak fraction (Wilson interval), one
+    point per solver string; the configurations of one solver (e.g. its risk levels ε) joined by a line
+    in order of leak fraction, the Pareto front of (low leak fraction, high return) dashed, and the
+    omniscient bound as the ceiling. The return axis is symmetric-log so that a few leaks (each costs
+    about 1000) do not flatten the rest."""
+    colors = _colors(ranking)
+    fig = Figure(figsize=(8, 5.5), layout="constrained")
+    ax = fig.subplots()
+    shown = [e for e in ranking.entries if math.isfinite(e.leak_fraction) and math.isfinite(e.return_mean)]
+    families: dict[str, list[Any]] = {}
+    for e in shown:
+        families.setdefault(_family(e.solver), []).append(e)
+        low, high = e.leak_ci
+        r_low, r_high = e.return_ci
+        yerr = [[e.return_mean - r_low], [r_high - e.return_mean]] if math.isfinite(r_low) else None
+        ax.errorbar(
+            e.leak_fraction, e.return_mean,
+            xerr=[[e.leak_fraction - low], [high - e.leak_fraction]], yerr=yerr,
+            fmt="o", color=colors[e.solver], capsize=3, label=f"{e.rank_label} {e.solver}",
+        )  # fmt: skip
+    for members in families.values():
+        if len(members) > 1:
+            members = sorted(members, key=lambda e: e.leak_fraction)
+            ax.plot(
+                [e.leak_fraction for e in members], [e.return_mean for e in members], color="gray", lw=0.8
+            )
+    points = [(e.leak_fraction, e.return_mean) for e in shown]
+    front = pareto_front(points)
+    if len(front) > 1:
+        ax.plot(
+            [points[i][0] for i in front], [points[i][1] for i in front], "k--", lw=1, label="Pareto front"
+        )
+    if math.isfinite(ranking.omniscient_bound):
+        ax.axhline(ranking.omniscient_bound, color="green", lw=1, ls=":", label="omniscient bound")
+    ax.set_yscale("symlog", linthresh=10.0)
+    ax.set_xlabel(f"leak fraction ({ranking.confidence:.0%} Wilson interval)")
+    ax.set_ylabel("return (mean, bootstrap CI; symmetric log)")
+    ax.set_title("Safety frontier: top left is best")
+    ax.grid(alpha=0.3, which="both")
+    if shown:
+        ax.legend(fontsize=7, loc="best")
+    alt = "Scatter plot of mean return against leak fraction per solver: " + "; ".join(
+        f"{e.solver}: leak fraction {e.leak_fraction:.3f}, return {e.return_mean:.2f}" for e in shown
+    )
+    return Image(_png(fig), alt, "Safety frontier: return vs leak fraction (Pareto front dashed)")
+
+
 # ---------------------------------------------------------------------------------------------------------
 # trapped and exited CO2 over the steps
 

@@ -114,3 +114,17 @@ def test_pareto_front_and_plot():
     assert plots.pareto_front([(0.0, 1.0), (0.5, 3.0), (0.5, 2.0), (0.9, 2.5), (0.1, 0.5)]) == [0, 1]
     image = plots.return_vs_violation(rank(_rows(), n_bootstrap=B))
     assert image.png.startswith(b"\x89PNG") and "greedy: over budget 0.75" in image.alt
+
+
+def test_safety_frontier_plot_of_an_unconstrained_ranking():
+    """On the paper's (unconstrained) POMDP the report draws return against leak fraction instead: every
+    solver string a point, the alt text carrying the figures the ranking computed independently."""
+    rows = [_row("greedy[eps=0.1]", s, 5.0, 1e-3 if s < 5 else 0.0, "paper") for s in range(20)]
+    rows += [_row("greedy[eps=0.01]", s, 3.0, 0.0, "paper") for s in range(20)]
+    ranking = rank(rows, n_bootstrap=B)
+    assert not ranking.constrained
+    image = plots.safety_frontier(ranking)
+    assert image.png.startswith(b"\x89PNG")
+    assert "greedy[eps=0.1]: leak fraction 0.250, return 5.00" in image.alt
+    assert "greedy[eps=0.01]: leak fraction 0.000, return 3.00" in image.alt
+    assert plots._family("greedy[eps=0.1]") == plots._family("greedy") == "greedy"
