@@ -204,8 +204,8 @@ def test_html_has_one_leaderboard_row_per_solver_and_a_viewport(html_text, ranki
 def test_html_images_are_valid_png_data_uris_with_alt_text(html_text):
     page = _Page()
     page.feed(html_text)
-    # return distribution, leak vs trap, CO2 over the steps, episode pictures
-    assert len(page.images) == 4
+    # return distribution, leak vs trap, safety frontier, CO2 over the steps, episode pictures
+    assert len(page.images) == 5
     for image in page.images:
         assert image["alt"].strip()
         prefix = "data:image/png;base64,"
