@@ -217,6 +217,12 @@ BUILTIN_SUBCOMMANDS: tuple[Subcommand, ...] = (
         configure="leaderboard.commands:configure_leaderboard",
     ),
     Subcommand(
+        "profile",
+        "play one solver at several planning budgets: return, leak and trap efficiency against budget",
+        run="leaderboard.profiles:main",
+        configure="leaderboard.profiles:add_arguments",
+    ),
+    Subcommand(
         "export",
         "write a results database as tables (CSV or Parquet): one row per episode, optionally per step",
         run="leaderboard.export:main",

@@ -31,6 +31,7 @@ import contextlib
 import dataclasses
 import datetime as dt
 import json
+import math
 import multiprocessing
 import os
 import platform
@@ -69,11 +70,19 @@ DEFAULT_MEMORY_MB = 4096
 SANDBOX_ENV = "CCSBENCH_SANDBOX"
 
 
+#: Starts a budget label of a solver string: ``pomcpow-sir[c=10]@tree_queries=300``.
+BUDGET_LABEL = "@"
+_BUDGET_LIMITS = ("tree_queries", "cpu_seconds")
+
+
 @dataclass(frozen=True)
 class SolverRun:
-    """A solver as the leaderboard runs it: the solver string, its resolved parameters and provenance."""
+    """A solver as the leaderboard runs it: the solver string, its resolved parameters and provenance.
 
-    text: str  # canonical "name[k=v,...]": the identity of a leaderboard entry
+    ``budget``: the per-decision budget its label names (``NAME[params]@tree_queries=300``), which
+    replaces the run's; None when the string has no budget label (the run's budget applies)."""
+
+    text: str  # canonical "name[k=v,...]" (+ "@limit=value..."): the identity of a leaderboard entry
     name: str
     overrides: dict[str, Any]
     parameters: dict[str, Any]
@@ -81,35 +90,112 @@ class SolverRun:
     distribution: str
     broken: str = ""  # why its plugin failed to load: every episode is recorded as "plugin-broken"
     plugin: dict[str, str] = field(default_factory=dict)  # the one plugin its agent process loads
+    budget: dict[str, Any] | None = None
+
+
+def split_budget_label(text: str) -> tuple[str, dict[str, int | float] | None]:
+    """Split ``NAME[params]@limit=value(@limit=value)`` into the solver string and its budget.
+
+    Each ``@limit=value`` suffix sets one limit of the per-decision :class:`~ccsbench_core.agent.Budget`
+    (``tree_queries``, an integer >= 1, or ``cpu_seconds``, a number > 0). The budget is part of the
+    name of the leaderboard entry: the store keeps the episodes of each budget under their own solver
+    string. Returns (text, None) when there is no label; a malformed label is a ValueError.
+    """
+    if not isinstance(text, str):
+        raise ValueError(f"solver: expected a string like 'name[key=value]@tree_queries=100', got {text!r}")
+    at = _label_start(text)
+    if at < 0:
+        return text, None
+    solver, items = text[:at].strip(), text[at + 1 :].split(BUDGET_LABEL)
+    budget: dict[str, int | float] = {}
+    for item in items:
+        limit, eq, value = (part.strip() for part in item.partition("="))
+        if not eq or limit not in _BUDGET_LIMITS or not value:
+            raise ValueError(
+                f"solver: malformed budget label {BUDGET_LABEL}{item!r} in {text!r}: expected "
+                f"{BUDGET_LABEL}tree_queries=N or {BUDGET_LABEL}cpu_seconds=S"
+            )
+        if limit in budget:
+            raise ValueError(f"solver: the budget label of {text!r} sets {limit} twice")
+        budget[limit] = _budget_value(limit, value, text)
+    return solver, budget
+
+
+def _label_start(text: str) -> int:
+    """Index of the first ``@`` outside the brackets and quotes of a solver string, or -1."""
+    depth, quote = 0, ""
+    for i, char in enumerate(text):
+        if quote:
+            quote = "" if char == quote else quote
+        elif char in "'\"" and depth:
+            quote = char
+        elif char in "[]":
+            depth += 1 if char == "[" else -1
+        elif char == BUDGET_LABEL and depth == 0:
+            return i
+    return -1
+
+
+def _budget_value(limit: str, value: str, text: str) -> int | float:
+    from ccsbench_core.agent import Budget
+
+    try:
+        number: int | float = int(value) if limit == "tree_queries" else float(value)
+        if not math.isfinite(number):
+            raise ValueError(value)
+        Budget.from_dict({limit: number})
+    except ValueError:
+        kind = "an integer >= 1" if limit == "tree_queries" else "a finite number of seconds > 0"
+        raise ValueError(
+            f"solver: {limit} in the budget label of {text!r}: expected {kind}, got {value!r}"
+        ) from None
+    return number
+
+
+def format_budget_label(budget: Mapping[str, Any] | None) -> str:
+    """The canonical label of a budget: ``@cpu_seconds=0.5@tree_queries=300`` (limits sorted; '' for
+    None or an empty budget); the inverse of :func:`split_budget_label`'s second part."""
+    parts = []
+    for limit, value in sorted((budget or {}).items()):
+        if limit == "cpu_seconds":
+            text = f"{float(value):g}"
+            value = text if float(text) == float(value) else repr(float(value))
+        parts.append(f"{BUDGET_LABEL}{limit}={value}")
+    return "".join(parts)
 
 
 def resolve_solvers(texts: Sequence[str], registry: Registry) -> list[SolverRun]:
     """Parse and validate solver strings against the installed plugins (ValueError on bad input).
 
-    The entry-point name of a plugin that failed to load resolves to a broken :class:`SolverRun`: its
-    episodes are recorded as ``plugin-broken`` faults (visible in the leaderboard) instead of played.
+    A string may carry a budget label (:func:`split_budget_label`); its canonical form is the entry's
+    ``text``. The entry-point name of a plugin that failed to load resolves to a broken
+    :class:`SolverRun`: its episodes are recorded as ``plugin-broken`` faults (visible in the leaderboard)
+    instead of played.
     """
     runs = []
     broken = {b.name: b for b in registry.broken}
-    for text in texts:
+    for labelled in texts:
+        text, budget = split_budget_label(labelled)
         name, overrides = parse_solver(text)
+        label = format_budget_label(budget)
         try:
             entry = registry.get(name)
         except ValueError:
             if name not in broken:
                 raise
-            runs.append(_broken_run(broken[name], name, overrides))
+            runs.append(_broken_run(broken[name], name, overrides, budget))
             continue
         parameters = entry.spec.resolve(overrides)
         runs.append(
             SolverRun(
-                text=format_solver(name, overrides),
+                text=format_solver(name, overrides) + label,
                 name=entry.name,
                 overrides=overrides,
                 parameters=parameters,
                 version=entry.spec.version,
                 distribution=entry.distribution or "unknown",
                 plugin=dict(getattr(registry, "sources", {}).get(entry.plugin, {})),
+                budget=budget,
             )
         )
     if len({r.text for r in runs}) != len(runs):
@@ -117,16 +203,32 @@ def resolve_solvers(texts: Sequence[str], registry: Registry) -> list[SolverRun]
     return runs
 
 
-def _broken_run(plugin: BrokenPlugin, name: str, overrides: dict[str, Any]) -> SolverRun:
+def _broken_run(
+    plugin: BrokenPlugin, name: str, overrides: dict[str, Any], budget: dict[str, Any] | None
+) -> SolverRun:
     return SolverRun(
-        text=format_solver(name, overrides),
+        text=format_solver(name, overrides) + format_budget_label(budget),
         name=name,
         overrides=overrides,
         parameters=dict(overrides),
         version=plugin.distribution_version or "unknown",
         distribution=plugin.distribution or "unknown",
         broken=f"plugin {plugin.name!r} ({plugin.value}): {plugin.error}",
+        budget=budget,
     )
+
+
+def solver_budget(solver: SolverRun, run_budget: Mapping[str, Any]) -> dict[str, Any]:
+    """The budget ``solver``'s episodes are played with: its label's, else the run's. A label and a run
+    budget together are refused (one entry must not have two budgets)."""
+    if solver.budget is None:
+        return dict(run_budget)
+    if run_budget:
+        raise ValueError(
+            f"--tree-queries/--cpu-seconds: the solver string {solver.text!r} names its own budget; give "
+            "a budget either in the solver string or as an option, not both"
+        )
+    return dict(solver.budget)
 
 
 @dataclass(frozen=True)
@@ -187,6 +289,7 @@ def plan(
 ) -> list[EpisodeTask]:
     """The episodes of (solvers × scenarios × repetitions) not yet in the store, in a fixed order."""
     chash = config_hash(scenario_set.config)
+    budgets = {solver.text: solver_budget(solver, options.budget) for solver in solvers}
     check_provenance(store, scenario_set, chash, solvers, options.budget)
     done = store.keys(scenario_set.hash, chash)
     hidden = (*map(str, store.files), *hidden_package_data(), *options.hidden_paths)
@@ -207,7 +310,7 @@ def plan(
                     EpisodeTask(
                         key=key,
                         solver=solver,
-                        budget=dict(options.budget),
+                        budget=budgets[solver.text],
                         config_name=scenario_set.config_name,
                         config_hash=chash,
                         realization=realization.to_dict(),
@@ -229,10 +332,11 @@ def check_provenance(
 ) -> None:
     """ValueError when the store holds episodes of a solver string played by another solver version, other
     resolved parameters (a changed default) or another budget: a rerun would skip those episodes and rank
-    the two configurations together under one name."""
+    the two configurations together under one name. ``budget`` is the run's; a solver string with a budget
+    label is checked against its own (:func:`solver_budget`)."""
     stored = store.provenance(scenario_set.hash, chash)
-    budget_json = json.dumps(dict(budget), sort_keys=True)
     for solver in solvers:
+        budget_json = json.dumps(solver_budget(solver, budget), sort_keys=True)
         current = (solver.version, json.dumps(solver.parameters, sort_keys=True), budget_json)
         for version, parameters, stored_budget in sorted(stored.get(solver.text, ())):
             if (version, parameters, stored_budget) == current:
