@@ -37,6 +37,8 @@ plugins:
         python:
           paths: ["."]
           options:
+            extensions:
+              - docs/griffe_roles.py:SphinxRoles  # :func:`x` in docstrings becomes `x`
             docstring_style: sphinx
             show_source: false
             show_root_heading: true
