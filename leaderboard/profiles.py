@@ -29,6 +29,7 @@ BUDGET_KINDS = {"tree-queries": "tree_queries", "cpu-seconds": "cpu_seconds"}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options of ``ccsbench profile``."""
     parser.add_argument(
         "--solver",
         required=True,

@@ -286,8 +286,9 @@ def return_vs_violation(ranking: Ranking) -> Image:
 
 
 def _family(solver: str) -> str:
-    """The solver name of a solver string: ``chance-constrained[eps=0.01]`` -> ``chance-constrained``."""
-    return solver.split("[", 1)[0]
+    """The solver name of a solver string: ``chance-constrained[eps=0.01]`` -> ``chance-constrained``, and
+    ``pomcpow-sir@tree_queries=300`` (a budget of ``ccsbench profile``) -> ``pomcpow-sir``."""
+    return solver.split("[", 1)[0].split("@", 1)[0]
 
 
 def safety_frontier(ranking: Ranking) -> Image:

@@ -27,6 +27,9 @@ from leaderboard.report.text import DASH, FLAG, faults, interval, num, seconds
 
 __all__ = [
     "FILES",
+    "budget_text",
+    "change_text",
+    "headers",
     "plot",
     "print_table",
     "rich_table",
@@ -103,6 +106,7 @@ _COLUMNS: tuple[_Column, ...] = (
 
 
 def headers(profile: BudgetProfile) -> list[str]:
+    """The column names of the Markdown and HTML tables, with the profile's confidence level."""
     return [name.format(pct=_pct(profile)) for name, _ in _COLUMNS]
 
 
@@ -182,6 +186,7 @@ def rich_table(profile: BudgetProfile) -> Table:
 
 
 def print_table(profile: BudgetProfile, console: Console | None = None) -> None:
+    """Print :func:`rich_table` (to ``console``, default a new one on standard output)."""
     (console or Console()).print(rich_table(profile))
 
 

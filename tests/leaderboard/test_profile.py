@@ -80,6 +80,12 @@ def _solver_run(text: str, budget: dict | None) -> runner.SolverRun:
     return runner.SolverRun(text, "a", {}, {}, "1.0", "ccsbench-a", budget=budget)
 
 
+def test_the_safety_frontier_joins_the_budgets_of_one_solver():
+    from leaderboard.report.plots import _family
+
+    assert _family("pomcpow-sir[c=10]@tree_queries=300") == _family("pomcpow-sir") == "pomcpow-sir"
+
+
 def test_a_labelled_entry_plays_its_own_budget_and_refuses_a_second_one():
     assert runner.solver_budget(_solver_run("a", None), {"cpu_seconds": 1.0}) == {"cpu_seconds": 1.0}
     labelled = _solver_run("a@tree_queries=5", {"tree_queries": 5})
@@ -265,3 +271,12 @@ def test_ccsbench_profile_end_to_end(tmp_path, capsys):
                  "--solvers", ",".join(labels)]) == 0  # fmt: skip
     ranked = capsys.readouterr().out
     assert all(f"`{label}`" in ranked for label in labels)
+
+
+def test_the_documented_profile_figure_is_a_png_the_docs_show():
+    from pathlib import Path
+
+    docs = Path(__file__).resolve().parents[2] / "docs"
+    assert (docs / "img" / "budget-profile.png").read_bytes().startswith(b"\x89PNG\r\n\x1a\n")
+    page = (docs / "leaderboard.md").read_text()
+    assert "(img/budget-profile.png)" in page and "--budgets 100,1000" in page
