@@ -170,7 +170,9 @@ def evaluate(
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
-    columns = (TextColumn("{task.description:<40}"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn())
+    # solver strings such as 'pomcpow-sir[c=10]' are text, not rich markup
+    description = TextColumn("{task.description:<40}", markup=False)
+    columns = (description, BarColumn(), MofNCompleteColumn(), TimeRemainingColumn())
     with Progress(*columns, console=Console(stderr=True)) as progress:
         overall = progress.add_task(f"{scenario_set.id}: all episodes", total=len(tasks))
         per_solver = {

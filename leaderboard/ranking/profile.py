@@ -13,10 +13,11 @@ config hash are used, and the statistics follow the ranking's (:mod:`leaderboard
   mean of m_s(b) over the scenarios, with a percentile bootstrap CI over scenarios (for ``return`` this
   is the ranking's ``return_mean`` and ``return_ci``);
 * the leak fraction k / n over the scored episodes, with the Wilson score interval;
-* the change from the previous budget: d_s = m_s(b_k) − m_s(b_{k−1}) over the scenarios where both
-  budgets have a scored episode (the episodes of one store share seeds, so scenario s is the same truth
-  and the same observation noise at every budget: common random numbers), its mean and paired
-  percentile bootstrap CI; it is *significant* when the CI excludes 0;
+* the change from the previous budget: d_s = m_s(b_k) − m_s(b_{k−1}) (0 when within rounding,
+  :data:`TIE_TOLERANCE`) over the scenarios where both budgets have a scored episode (the episodes of
+  one store share seeds, so scenario s is the same truth and the same observation noise at every
+  budget: common random numbers), its mean and paired percentile bootstrap CI; it is *significant*
+  when the CI excludes 0;
 * one bootstrap weight matrix (B multinomial resamples of the S scenarios, ``bootstrap_weights``) serves
   every budget, metric and change, so they are resampled jointly, with the ranking's fixed seed by
   default: the same rows always give the same profile;
@@ -167,6 +168,20 @@ def _nanmean(values: np.ndarray) -> float:
     return float(finite.mean()) if finite.size else math.nan
 
 
+#: Relative size below which a per-scenario difference is rounding noise, a tie.
+TIE_TOLERANCE = 1e-9
+
+
+def _difference(upper: np.ndarray, lower: np.ndarray) -> np.ndarray:
+    """d_s = upper_s − lower_s, with differences within rounding (|d_s| <= TIE_TOLERANCE · max(1, |upper_s|,
+    |lower_s|)) set to 0: two episodes that played the same rewards in another order are a tie, and a
+    CI made of rounding noise must not exclude 0."""
+    diff = upper - lower
+    scale = np.maximum(1.0, np.maximum(np.abs(upper), np.abs(lower)))
+    with np.errstate(invalid="ignore"):
+        return np.where(np.abs(diff) <= TIE_TOLERANCE * scale, 0.0, diff)
+
+
 def _per_decision_cpu(rows: Sequence[EpisodeRow]) -> float:
     total = steps = 0.0
     for row in rows:
@@ -234,7 +249,7 @@ def budget_profile(
     order = list(budgets)
     columns = list(vectors.values())
     pairs = [(order[i - 1], order[i], metric) for i in range(1, len(order)) for metric in PROFILE_METRICS]
-    columns += [vectors[upper, metric] - vectors[lower, metric] for lower, upper, metric in pairs]
+    columns += [_difference(vectors[upper, metric], vectors[lower, metric]) for lower, upper, metric in pairs]
     weights = bootstrap_weights(len(scenarios), n_bootstrap, np.random.default_rng(seed))
     ci = bootstrap_ci(weights, np.column_stack(columns), confidence)
     interval = {key: (float(ci[0, k]), float(ci[1, k])) for k, key in enumerate(vectors)}

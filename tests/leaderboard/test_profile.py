@@ -180,6 +180,18 @@ def test_profile_statistics_match_a_direct_computation():
     assert report.change_text(change).endswith(" *") == (change.ci_low > 0)
 
 
+def test_differences_within_rounding_are_ties():
+    """The same rewards summed in another order differ in the last bits: a tie, not a significant change
+    (two scenarios: one tie and one change of -2; a quarter of the resamples hold only the tie)."""
+    low, high = "a@tree_queries=3", "a@tree_queries=6"
+    rows = [_row(low, 0, 3.200000000000002, 0, 0.5), _row(high, 0, 3.200000000000001, 0, 0.5)]
+    rows += [_row(low, 1, -998.9, 1, 0.9), _row(high, 1, -1000.9, 1, 0.9)]
+    entries = {3: low, 6: high}
+    profile = budget_profile(rows, "a", "tree_queries", entries, scenario_set_hash="h", config_hash="c")
+    change = profile.points[1].changes["return"]
+    assert change.mean == pytest.approx(-1.0) and change.ci_high == 0.0 and not change.significant
+
+
 def test_profile_refuses_bad_input():
     rows = [_row("a@tree_queries=1", 0, 1.0, 0, 0.5)]
     with pytest.raises(ValueError, match="no stored episodes"):
