@@ -52,7 +52,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--budget-kind",
         choices=tuple(BUDGET_KINDS),
         default="tree-queries",
-        help="what the budgets bound: tree queries per decision (default) or CPU seconds per decision",
+        help="what the budgets bound: tree queries per decision (default) or CPU seconds per decision (the "
+        "solver's own tree-query setting still ends a search: raise it in --solver for the CPU to bind)",
     )
     parser.add_argument(
         "--db", type=Path, default=DEFAULT_DB, help=f"results database (default {DEFAULT_DB})"
