@@ -153,14 +153,12 @@ def _value(row: EpisodeRow, metric: str) -> float:
 
 def _per_scenario(rows: Sequence[EpisodeRow], metric: str, scenarios: Sequence[int]) -> np.ndarray:
     """m_s: the mean of ``metric`` over the scored rows of each scenario (NaN where there is none)."""
-    sums: Counter[int] = Counter()
-    counts: Counter[int] = Counter()
+    values: dict[int, list[float]] = {}
     for row in rows:
         value = _value(row, metric)
         if row.scored and math.isfinite(value):
-            sums[row.key.scenario_index] += value
-            counts[row.key.scenario_index] += 1
-    return np.array([sums[s] / counts[s] if counts[s] else math.nan for s in scenarios])
+            values.setdefault(row.key.scenario_index, []).append(value)
+    return np.array([sum(values[s]) / len(values[s]) if s in values else math.nan for s in scenarios])
 
 
 def _nanmean(values: np.ndarray) -> float:
