@@ -27,6 +27,22 @@ from leaderboard.store import DEFAULT_DB, Store
 FORMATS = ("table", "md", "html", "json", "csv")
 
 
+def add_agent_limits(parser: argparse.ArgumentParser) -> None:
+    """``--deadline`` and ``--memory-mb``: the limits every agent process of a run is held to."""
+    parser.add_argument(
+        "--deadline",
+        type=float,
+        default=runner.DEFAULT_DEADLINE_SECONDS,
+        help="per-decision deadline in seconds; a slower agent is killed and the episode recorded as a fault",
+    )
+    parser.add_argument(
+        "--memory-mb",
+        type=int,
+        default=runner.DEFAULT_MEMORY_MB,
+        help="address-space cap of each agent process",
+    )
+
+
 def _add_run_options(parser: argparse.ArgumentParser, default_scenarios: str | None) -> None:
     parser.add_argument(
         "--scenarios",
@@ -44,18 +60,7 @@ def _add_run_options(parser: argparse.ArgumentParser, default_scenarios: str | N
     )
     parser.add_argument("--executor", choices=("local", "dask"), default="local", help="where episodes run")
     parser.add_argument("--scheduler", default=None, help="Dask scheduler address (default: a LocalCluster)")
-    parser.add_argument(
-        "--deadline",
-        type=float,
-        default=runner.DEFAULT_DEADLINE_SECONDS,
-        help="per-decision deadline in seconds; a slower agent is killed and the episode recorded as a fault",
-    )
-    parser.add_argument(
-        "--memory-mb",
-        type=int,
-        default=runner.DEFAULT_MEMORY_MB,
-        help="address-space cap of each agent process",
-    )
+    add_agent_limits(parser)
     parser.add_argument(
         "--tree-queries", type=int, default=None, help="planning budget: tree queries per decision"
     )

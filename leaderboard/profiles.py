@@ -21,7 +21,7 @@ from ccsbench_core.ccs import config_hash
 from ccsbench_core.scenarios import resolve
 from leaderboard import runner
 from leaderboard.catalog import sandboxed_registry
-from leaderboard.commands import _checked_scenarios, evaluate
+from leaderboard.commands import _checked_scenarios, add_agent_limits, evaluate
 from leaderboard.store import DEFAULT_DB, Store
 
 #: ``--budget-kind`` -> the budget limit it varies.
@@ -62,18 +62,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--workers", type=int, default=None, help="environment workers (default: one per core)"
     )
     parser.add_argument("--repetitions", type=int, default=1, help="episodes per budget and scenario")
-    parser.add_argument(
-        "--deadline",
-        type=float,
-        default=runner.DEFAULT_DEADLINE_SECONDS,
-        help="per-decision deadline in seconds; a slower agent is killed and the episode recorded as a fault",
-    )
-    parser.add_argument(
-        "--memory-mb",
-        type=int,
-        default=runner.DEFAULT_MEMORY_MB,
-        help="address-space cap of each agent process",
-    )
+    add_agent_limits(parser)
     parser.add_argument(
         "--out",
         type=Path,
