@@ -65,7 +65,8 @@ def _png(fig: Figure) -> bytes:
 def _colors(ranking: Ranking) -> dict[str, Any]:
     from matplotlib import colormaps
 
-    palette = colormaps["tab10"].colors
+    # tab10 while it lasts; beyond 10 solvers tab20, so that no two share a color up to 20
+    palette = colormaps["tab10" if len(ranking.entries) <= 10 else "tab20"].colors
     return {e.solver: palette[i % len(palette)] for i, e in enumerate(ranking.entries)}
 
 
