@@ -240,10 +240,12 @@ class SMCPosterior:
         run.scales.update(scales or {})
         theta = np.asarray(theta, dtype=float)
         lp = np.asarray(self.pomdp.prior_logpdf(theta), dtype=float)
-        ll = run._loglik(theta)
+        stats = run._stats(theta)
         populations = []
         for m in range(moves):
-            theta, lp, ll, _ = run._move(theta, lp, ll, "full" if m % 2 == 0 else "ridge", _check_rng(rng))
+            theta, lp, stats, _ = run._move(
+                theta, lp, stats, "full" if m % 2 == 0 else "ridge", _check_rng(rng)
+            )
             populations.append(theta)
         return populations
 
@@ -301,24 +303,7 @@ class _SMCRun:
             self.depleted = True
             return None
         theta, lp, ll = support
-        stage = 0
-        while self.beta < 1.0:
-            stage += 1
-            target = smc.ess_target * smc.n_particles
-            beta = 1.0 if stage >= smc.max_stages else next_temperature(ll, self.beta, target)
-            self.forced_final = stage >= smc.max_stages and self.beta < 1.0 and beta == 1.0
-            log_w = (beta - self.beta) * ll
-            self.ess.append(ess_of_log_weights(log_w))
-            self.betas.append(beta)
-            idx = low_variance_resample(normalised_log_weights(log_w), smc.n_particles, rng)
-            theta, lp, ll = theta[idx], lp[idx], ll[idx]
-            self.beta = beta
-            moves = smc.moves_per_stage + (smc.final_moves if beta == 1.0 else 0)
-            rates = []
-            for m in range(moves):
-                theta, lp, ll, rate = self._move(theta, lp, ll, "full" if m % 2 == 0 else "ridge", rng)
-                rates.append(rate)
-            self.acceptance.append(float(np.mean(rates)))
+        theta = self._temper(theta, lp, ll[:, None], rng)
         if theta.shape[0] != smc.n_particles:  # a history without data: β = 1 at once, no resample needed
             theta = theta[low_variance_resample(np.ones(theta.shape[0]), smc.n_particles, rng)]
         return theta
@@ -346,24 +331,67 @@ class _SMCRun:
         self.scales[kind] = float(np.clip(scale * math.exp(rate - self.smc.acceptance_target), 1e-3, 1e2))
         return accept, rate
 
+    # The population carries per-particle likelihood statistics (rows of ``stats``): here ℓ, one column;
+    # the incremental run keeps (ℓ at h, ℓ at h'). Three hooks say what they mean for tempering.
+
+    def _stats(self, theta: np.ndarray) -> np.ndarray:
+        """The likelihood statistics of rows θ (-inf where a likelihood is 0)."""
+        return self._loglik(theta)[:, None]
+
+    def _increment(self, stats: np.ndarray) -> np.ndarray:
+        """The log-likelihood that the temperature β multiplies."""
+        return stats[:, 0]
+
+    def _score(self, lp: np.ndarray, stats: np.ndarray) -> np.ndarray:
+        """log π_β up to a constant."""
+        return lp + self.beta * stats[:, 0]
+
+    def _temper(
+        self, theta: np.ndarray, lp: np.ndarray, stats: np.ndarray, rng: np.random.Generator
+    ) -> np.ndarray:
+        """Adaptive tempering from the current β to 1: per stage the next β by the ESS target, a
+        low-variance resample and the MCMC moves (module docstring, steps 2-4)."""
+        smc = self.smc
+        stage = 0
+        while self.beta < 1.0:
+            stage += 1
+            increment = self._increment(stats)
+            target = smc.ess_target * smc.n_particles
+            beta = 1.0 if stage >= smc.max_stages else next_temperature(increment, self.beta, target)
+            self.forced_final = stage >= smc.max_stages and beta == 1.0
+            log_w = (beta - self.beta) * increment
+            self.ess.append(ess_of_log_weights(log_w))
+            self.betas.append(beta)
+            idx = low_variance_resample(normalised_log_weights(log_w), smc.n_particles, rng)
+            theta, lp, stats = theta[idx], lp[idx], stats[idx]
+            self.beta = beta
+            moves = smc.moves_per_stage + (smc.final_moves if beta == 1.0 else 0)
+            rates = []
+            for m in range(moves):
+                theta, lp, stats, rate = self._move(theta, lp, stats, "full" if m % 2 == 0 else "ridge", rng)
+                rates.append(rate)
+            self.acceptance.append(float(np.mean(rates)))
+        return theta
+
     def _move(
-        self, theta: np.ndarray, lp: np.ndarray, ll: np.ndarray, kind: str, rng: np.random.Generator
+        self, theta: np.ndarray, lp: np.ndarray, stats: np.ndarray, kind: str, rng: np.random.Generator
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
-        """One Metropolis-Hastings move of every particle with a proposal of ``kind``; adapts its scale."""
+        """One Metropolis-Hastings move of every particle with a proposal of ``kind``, leaving π_β invariant
+        (proposals outside the prior or with a likelihood 0 are rejected); adapts the scale of ``kind``."""
         n = theta.shape[0]
         proposal = self._propose(theta, kind, rng)
         lp_new = np.asarray(self.model.prior_logpdf(proposal), dtype=float)
-        ll_new = np.full(n, -np.inf)
+        stats_new = np.full(stats.shape, -np.inf)
         inside = np.isfinite(lp_new)
         if inside.any():
-            ll_new[inside] = self._loglik(proposal[inside])
-        ok = np.isfinite(ll_new)
+            stats_new[inside] = self._stats(proposal[inside])
+        ok = np.all(np.isfinite(stats_new), axis=1)
         log_ratio = np.full(n, -np.inf)
-        log_ratio[ok] = (lp_new[ok] + self.beta * ll_new[ok]) - (lp[ok] + self.beta * ll[ok])
+        log_ratio[ok] = self._score(lp_new[ok], stats_new[ok]) - self._score(lp[ok], stats[ok])
         accept, rate = self._accept(log_ratio, kind, rng)
-        theta, lp, ll = theta.copy(), lp.copy(), ll.copy()
-        theta[accept], lp[accept], ll[accept] = proposal[accept], lp_new[accept], ll_new[accept]
-        return theta, lp, ll, rate
+        theta, lp, stats = theta.copy(), lp.copy(), stats.copy()
+        theta[accept], lp[accept], stats[accept] = proposal[accept], lp_new[accept], stats_new[accept]
+        return theta, lp, stats, rate
 
     def info(self) -> dict[str, Any]:
         """JSON-serialisable diagnostics of the run."""
@@ -403,77 +431,37 @@ class _IncrementalRun(_SMCRun):
         self.min_alive = min_alive
         self.alive_fraction = 0.0
 
-    def _loglik_pair(self, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(ℓ at h, ℓ at h'), NaN as -inf; ℓ at h only while β < 1 (the target needs it then)."""
+    def _stats(self, theta: np.ndarray) -> np.ndarray:
+        """(ℓ at h, ℓ at h'), NaN as -inf; ℓ at h only while β < 1 (the target needs it then, 0 after)."""
         self.evaluations += theta.shape[0]
         new = np.asarray(self.model.history_loglik(theta, self.history), dtype=float)
         new = np.where(np.isnan(new), -np.inf, new)
         if self.beta >= 1.0:
-            return np.zeros_like(new), new
+            return np.column_stack([np.zeros_like(new), new])
         self.evaluations += theta.shape[0]
         old = np.asarray(self.model.history_loglik(theta, self.base), dtype=float)
-        return np.where(np.isnan(old), -np.inf, old), new
+        return np.column_stack([np.where(np.isnan(old), -np.inf, old), new])
+
+    def _increment(self, stats: np.ndarray) -> np.ndarray:
+        return stats[:, 1] - stats[:, 0]
+
+    def _score(self, lp: np.ndarray, stats: np.ndarray) -> np.ndarray:
+        """log π_β = lp + (1 - β)·ℓ + β·ℓ' (lp + ℓ' at β = 1)."""
+        if self.beta >= 1.0:
+            return lp + stats[:, 1]
+        return lp + (1.0 - self.beta) * stats[:, 0] + self.beta * stats[:, 1]
 
     def run_from(self, theta: np.ndarray, weights: np.ndarray, rng: np.random.Generator) -> np.ndarray | None:
         smc = self.smc
         lp = np.asarray(self.model.prior_logpdf(theta), dtype=float)
-        old, new = self._loglik_pair(theta)
-        alive = np.isfinite(lp) & np.isfinite(old) & np.isfinite(new)
+        stats = self._stats(theta)
+        alive = np.isfinite(lp) & np.all(np.isfinite(stats), axis=1)
         w = np.asarray(weights, dtype=float) / np.sum(weights)
         self.alive_fraction = float(w[alive].sum())
         if self.alive_fraction < self.min_alive:
             return None
         idx = low_variance_resample(np.where(alive, w, 0.0), smc.n_particles, rng)
-        theta, lp, old, new = theta[idx], lp[idx], old[idx], new[idx]
-        stage = 0
-        while self.beta < 1.0:
-            stage += 1
-            increment = new - old
-            target = smc.ess_target * smc.n_particles
-            beta = 1.0 if stage >= smc.max_stages else next_temperature(increment, self.beta, target)
-            self.forced_final = stage >= smc.max_stages and beta == 1.0
-            log_w = (beta - self.beta) * increment
-            self.ess.append(ess_of_log_weights(log_w))
-            self.betas.append(beta)
-            idx = low_variance_resample(normalised_log_weights(log_w), smc.n_particles, rng)
-            theta, lp, old, new = theta[idx], lp[idx], old[idx], new[idx]
-            self.beta = beta
-            moves = smc.moves_per_stage + (smc.final_moves if beta == 1.0 else 0)
-            rates = []
-            for m in range(moves):
-                theta, lp, old, new, rate = self._move_pair(
-                    theta, lp, old, new, "full" if m % 2 == 0 else "ridge", rng
-                )
-                rates.append(rate)
-            self.acceptance.append(float(np.mean(rates)))
-        return theta
-
-    def _move_pair(self, theta, lp, old, new, kind: str, rng: np.random.Generator):
-        """One Metropolis-Hastings move leaving π_β invariant (log π_β = lp + (1 - β)·ℓ + β·ℓ')."""
-        n = theta.shape[0]
-        proposal = self._propose(theta, kind, rng)
-        lp_p = np.asarray(self.model.prior_logpdf(proposal), dtype=float)
-        old_p, new_p = np.full(n, -np.inf), np.full(n, -np.inf)
-        inside = np.isfinite(lp_p)
-        if inside.any():
-            old_p[inside], new_p[inside] = self._loglik_pair(proposal[inside])
-        b = self.beta
-
-        def score(lp_, old_, new_):
-            return lp_ + new_ if b >= 1.0 else lp_ + (1.0 - b) * old_ + b * new_
-
-        ok = np.isfinite(new_p) & np.isfinite(old_p)
-        log_ratio = np.full(n, -np.inf)
-        log_ratio[ok] = score(lp_p[ok], old_p[ok], new_p[ok]) - score(lp[ok], old[ok], new[ok])
-        accept, rate = self._accept(log_ratio, kind, rng)
-        theta, lp, old, new = theta.copy(), lp.copy(), old.copy(), new.copy()
-        theta[accept], lp[accept], old[accept], new[accept] = (
-            proposal[accept],
-            lp_p[accept],
-            old_p[accept],
-            new_p[accept],
-        )
-        return theta, lp, old, new, rate
+        return self._temper(theta[idx], lp[idx], stats[idx], rng)
 
     def info(self) -> dict[str, Any]:
         return super().info() | {"incremental": True, "alive_fraction": self.alive_fraction}
