@@ -366,7 +366,7 @@ class ChanceConstrainedAgent(Agent):
         :data:`_NEGLIGIBLE_RISK`."""
         u0 = now.first
         leak_penalty = self.pomdp.config.lambda_leak
-        candidates = np.flatnonzero(self.step_volumes <= u0 + self.rate_tolerance)[::-1]
+        candidates = self._fitting_rates(u0)[::-1]
         if candidates.size == 0:
             return self._stop("program's first volume below the smallest rate; no observation pays")
         allowed = self.program.eps if self.risk_allocation == "decision" else self.risk_budget
@@ -431,9 +431,13 @@ class ChanceConstrainedAgent(Agent):
         self._note(voi=result.summary())
         return result
 
+    def _fitting_rates(self, u0: float) -> np.ndarray:
+        """Indices (ascending) of the rates with rate·Δt <= u0 + tolerance."""
+        return np.flatnonzero(self.step_volumes <= u0 + self.rate_tolerance)
+
     def _rate(self, u0: float) -> float | None:
         """The largest rate with rate·Δt <= u0 + tolerance, None when even the smallest is too large."""
-        fits = np.flatnonzero(self.step_volumes <= u0 + self.rate_tolerance)
+        fits = self._fitting_rates(u0)
         return self.rates[int(fits[-1])] if fits.size else None
 
 
