@@ -106,7 +106,7 @@ def test_package_data_is_declared():
     data = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["package-data"]
     assert data == {"ccsbench_core": ["data/*.json"], "leaderboard": ["results/*.md"]}
     registered = {p.name for p in (ROOT / "ccsbench_core" / "data").glob("*.json")}
-    assert {"dev-v1.json", "paper-v1.json", "test-v1.json"} <= registered
+    assert {"dev-v1.json", "paper-v1.json", "test-v1.json", "test-v2.json"} <= registered
     assert (ROOT / "leaderboard" / "results" / "paper-v1.md").is_file()
 
 

@@ -21,6 +21,9 @@ def _document():
 def test_registered_sets():
     sets = registered()
     assert len(sets["paper-v1"]) == 10 and len(sets["dev-v1"]) == 100 and len(sets["test-v1"]) == 200
+    assert len(sets["test-v2"]) == 200
+    # test-v2 is the draw its description states (an independent regeneration, not the stored document)
+    assert sets["test-v2"].to_dict()["realizations"] == generate("x", "", 200, seed=20261216)["realizations"]
     assert sets["paper-v1"].config_name == "paper"
     assert sets["paper-v1"].hash == content_hash(sets["paper-v1"].to_dict())
     assert resolve("paper-v1") == sets["paper-v1"]

@@ -21,7 +21,8 @@ Step check (``step_check="tail"``, the default): N = 200 particles cannot see a 
 1/N, and the LP steps right up to the lowest particle's capacity. δ(v) is therefore the predictive tail
 probability of :mod:`ccsbench_chance.risk` over the belief's particles plus ``tail_moves`` populations of
 extra posterior moves (:meth:`~ccsbench_core.beliefs.SMCPosterior.posterior_moves`, 17·N draws in all),
-computed only when the particles alone leave δ above 1e-6. ``step_check="particles"`` is the rule of
+at every check (version 0.4 skipped the draws when the particles alone gave δ <= 1e-6, which hid the tail of
+a tight particle cluster: a held-out episode leaked at such a step). ``step_check="particles"`` is the rule of
 versions <= 0.3: the first volume's particle leak fraction, unchecked. ``info["claimed_episode_risk"]``
 is 1 - Π(1 - δ_t) over the episode's Injects: the planner's own probability of a leak, to be compared
 with the observed leak fraction.
@@ -32,7 +33,8 @@ conditioned on no leak so far). So ε is a budget for the whole episode: an Inje
 belief probability δ_t = P_b(v > r) of leaking; after it, the budget becomes ε_{t+1} = (ε_t - δ_t)/(1 - δ_t),
 since P(leak ever) = δ_t + (1 - δ_t)·P(leak later | no leak now). Under the belief model the episode's leak
 probability is then at most ε. The program is solved at level max(ε_t, 1e-4). ``"decision"`` uses ε at
-every decision.
+every decision. On a constrained variant (``risk_source="constraint"``, the default) ε is the variant's
+constraint level (:func:`risk_level`); ``risk_source="eps"`` keeps the ``eps`` parameter there too.
 
 Capacity margin μ (``capacity_margin``, default 0): every particle's capacity is planned as
 (1 - μ)·capacity. The paper's SIR posterior is too narrow in its lower tail (docs/calibration.md): with it,
@@ -112,6 +114,12 @@ PARAMETERS: dict[str, Parameter] = {
     "tail_moves": Parameter(
         int, 16, "extra SMC posterior moves whose draws resolve the step's leak probability", low=0, high=1000
     ),
+    "risk_source": Parameter(
+        str,
+        "constraint",
+        "where ε comes from: the POMDP's constraint when it has one, else eps (constraint); always eps (eps)",
+        choices=("constraint", "eps"),
+    ),
     "risk_allocation": Parameter(
         str,
         "episode",
@@ -123,12 +131,31 @@ PARAMETERS: dict[str, Parameter] = {
 #: Smallest risk level of a solve: once the episode's budget is spent the program is (almost) the robust one.
 MIN_RISK_LEVEL = 1e-4
 
-#: A step's leak probability below which no extra posterior draws are made to resolve it.
-_NEGLIGIBLE_RISK = 1e-6
 #: Zero remaining capacity: below this volume a particle is treated as full.
 _ZERO_CAPACITY = 1e-12
 #: Volume passed to the batch physics to read off a capacity (any volume above every capacity works).
 _OVERFLOW_VOLUME = 1e6
+
+
+def risk_level(pomdp: POMDP, eps: float, source: str) -> tuple[float, str]:
+    """The episode's risk level ε and where it came from.
+
+    With ``source="constraint"`` a constrained POMDP (:func:`ccsbench_core.pomdp.constraint_of`) sets it: a
+    chance constraint P(failure) <= β gives ε = β (the planner's leak is the CCS failure event: CO2 exits);
+    a budget β on the expected discounted exited volume gives ε = max(β, MIN_RISK_LEVEL), since an episode
+    without a leak costs nothing and one with a leak costs its exited volume, unbounded in advance: no ε > 0
+    guarantees the budget, and the smallest level is the closest the planner comes (documented as a
+    heuristic mapping in the plugin's README). An unconstrained POMDP, or ``source="eps"``, uses ``eps``.
+    """
+    from ccsbench_core.pomdp import constraint_of
+
+    constraint = constraint_of(pomdp)
+    if source == "eps" or constraint is None:
+        return eps, "eps"
+    budget = min(constraint.budgets)
+    if constraint.kind == "chance":
+        return max(budget, MIN_RISK_LEVEL), f"chance constraint P(failure) <= {budget:g}"
+    return max(budget, MIN_RISK_LEVEL), f"expected-cost budget {budget:g}, as the risk level"
 
 
 class ChanceConstrainedAgent(Agent):
@@ -151,8 +178,11 @@ class ChanceConstrainedAgent(Agent):
         self.voi_samples = int(params["voi_samples"])
         self.margin = float(params["capacity_margin"])
         self.risk_allocation = str(params["risk_allocation"])
-        self.risk_budget = float(params["eps"])
+        eps, self.risk_source = risk_level(pomdp, float(params["eps"]), str(params["risk_source"]))
+        self.risk_budget = eps
         self._step_risk = 0.0  # belief probability that the pending Inject leaks
+        # The predictive tail of the latest step check (None before one): read by calibration measurements.
+        self.step_tail: PredictiveTail | None = None
         self.rate_tolerance = float(params["rate_tolerance"])
         self.step_check = str(params["step_check"])
         self.tail_moves = int(params["tail_moves"])
@@ -172,7 +202,7 @@ class ChanceConstrainedAgent(Agent):
         self.program = InjectionProgram(
             n=int(params["belief_particles"]),
             horizon=int(params["horizon"]),
-            eps=float(params["eps"]),
+            eps=eps,
             lambda_trapped=config.lambda_trapped,
             lambda_exited=config.lambda_exited,
             discount=pomdp.discount,
@@ -307,6 +337,8 @@ class ChanceConstrainedAgent(Agent):
             values[str(locations[j])] = result.value if result.ok else -math.inf
         solved = {j: r for j, r in results.items() if r.ok}
         self._note(
+            risk_level=self.program.eps,
+            risk_source=self.risk_source,
             drill_values=values,
             drill_safe_volumes={str(locations[j]): r.safe_volume for j, r in results.items()},
         )
@@ -362,8 +394,8 @@ class ChanceConstrainedAgent(Agent):
         """The largest rate with rate·Δt <= u0 whose leak probability δ (:mod:`ccsbench_chance.risk`)
         fits the risk budget and, with ``value_check``, whose expected return (1 - δ)·J + δ·λ_leak beats
         stopping (J: the program's value; a leak ends the episode with the penalty λ_leak); Stop when none
-        does. Extra posterior draws are made only when the particles alone leave δ above
-        :data:`_NEGLIGIBLE_RISK`."""
+        does. The extra posterior draws are made at every check: a tight particle cluster can put the step
+        volume below every particle (δ = 0 from the particles alone) while the posterior's tail reaches it."""
         u0 = now.first
         leak_penalty = self.pomdp.config.lambda_leak
         candidates = self._fitting_rates(u0)[::-1]
@@ -372,13 +404,12 @@ class ChanceConstrainedAgent(Agent):
         allowed = self.program.eps if self.risk_allocation == "decision" else self.risk_budget
         tail = PredictiveTail(r, w)
         draws = len(r)
-        if tail.probability_below(self.step_volumes[candidates[0]]) > _NEGLIGIBLE_RISK:
-            extra = self._tail_draws()
-            if extra.size:
-                tail = PredictiveTail(
-                    np.concatenate([r, extra]), np.concatenate([w * len(r), np.ones(extra.size)])
-                )
-                draws += extra.size
+        extra = self._tail_draws()
+        if extra.size:
+            weights = np.concatenate([w * len(r), np.ones(extra.size)])
+            tail = PredictiveTail(np.concatenate([r, extra]), weights)
+            draws += extra.size
+        self.step_tail = tail
         checks = []
         for k in candidates:
             risk = tail.probability_below(self.step_volumes[k])

@@ -350,3 +350,44 @@ def test_the_value_check_stops_when_the_leak_penalty_outweighs_the_plan(monkeypa
     assert action == (Stop() if value_check else Inject(0.07))
     _plan_worth(agent, 100.0, monkeypatch)
     assert agent.act() == Inject(0.07)
+
+
+def test_the_extra_draws_are_made_when_the_particles_see_no_risk(monkeypatch):
+    """Particles far above the step volume give it δ < 1e-6 from the particles alone (where version 0.4
+    skipped the extra draws); the extra draws are still made, and 10 of them below the step volume lift δ
+    to at least the predictive share 10 / (N + M + 1) of draws below it."""
+    agent = build({"voi_samples": 0, "eps": 0.4})
+    drilled(agent, 0.5)
+    n = len(agent.belief)
+    monkeypatch.setattr(agent, "remaining_capacities", lambda: np.linspace(1.0, 2.0, n))
+    extra = np.concatenate([np.zeros(10), np.linspace(1.0, 2.0, 90)])
+    monkeypatch.setattr(agent, "_tail_draws", lambda: extra)
+    _plan_worth(agent, 100.0, monkeypatch)
+    alone = agent_module.PredictiveTail(np.linspace(1.0, 2.0, n)).probability_below(0.007)
+    assert alone < 1e-6
+    action = agent.act()
+    info = agent.info
+    assert action == Inject(0.07) and info["tail_draws"] == n + extra.size
+    assert info["step_checks"][0]["risk"] >= 10 / (n + extra.size + 1)
+    assert agent.step_tail is not None and agent.step_tail.probability_below(0.007) == info["step_risk"]
+
+
+@pytest.mark.parametrize(
+    ("preset", "source", "expected"),
+    [
+        ("paper", "constraint", 0.03),  # unconstrained: the eps parameter
+        ("ccpomdp-ijcai24", "constraint", 0.05),  # ConstrainedZero's target Δ0 = 0.05
+        ("cpomdp-icaps23", "constraint", 1e-4),  # budget 0 on the expected exited volume: the smallest level
+        ("cobets-icra24", "constraint", 1e-4),  # budget 1e-6: below the smallest level
+        ("ccpomdp-ijcai24", "eps", 0.03),
+    ],
+)
+def test_the_risk_level_comes_from_the_variants_constraint(preset, source, expected):
+    from ccsbench_core.ccs import CCSConfig
+
+    pomdp = SpillpointPOMDP(CCSConfig.preset(preset))
+    params = SMALL | {"eps": 0.03, "risk_source": source}
+    agent = CHANCE_CONSTRAINED.build(pomdp, params, Budget(), np.random.default_rng(0))
+    assert agent.risk_budget == pytest.approx(expected) and agent.program.eps == pytest.approx(expected)
+    agent.act()
+    assert agent.info["risk_level"] == pytest.approx(expected)
