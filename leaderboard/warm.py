@@ -5,7 +5,16 @@ plugin code runs only inside the sandbox (``leaderboard.agentserver``)."""
 import numpy as np
 
 import ccsbench_core.beliefs  # noqa: F401
-from ccsbench_core.ccs import CCSConfig, CCSObservation, Drill, Inject, Observe, SpillpointPOMDP, compiled
+from ccsbench_core.ccs import (
+    CCSConfig,
+    CCSObservation,
+    Drill,
+    Inject,
+    Observe,
+    SpillpointPOMDP,
+    compiled,
+    compiled_uct,
+)
 
 
 def _warm() -> None:
@@ -19,6 +28,7 @@ def _warm() -> None:
     pomdp.history_loglik(params, history)
     pomdp.max_capacity(state)
     compiled.warm_up()  # the compiled tree search of CCS planners (ccsbench-pomcpow's search core)
+    compiled_uct.warm_up()  # the compiled UCT on a CCS state (ccsbench-mcts's search core)
 
 
 _warm()

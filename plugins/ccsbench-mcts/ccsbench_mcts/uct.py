@@ -26,6 +26,11 @@ between equal states at equal depth, and the tree is a DAG without loops.
 The paper's best-guess MDP ran MCTS.jl on a state type that hashed by object identity, so there every
 generated state was a new node and the search was in effect a one-step UCB over the root actions plus
 the leaf estimate.
+
+Search cores (``UCTConfig.search_core``): on the CCS POMDP with the zero or capacity leaf value, ``auto``
+runs the compiled core (:mod:`ccsbench_mcts.ccs_core`, kernel :mod:`ccsbench_core.ccs.compiled_uct`),
+which builds the same tree as the generic loop below for the same random stream; elsewhere, and for a
+state the compiled model cannot represent, the generic loop runs.
 """
 
 from __future__ import annotations
@@ -41,13 +46,18 @@ import numpy as np
 from ccsbench_core.planning import LeafEstimator, best_root_action, root_statistics, search_budget
 from ccsbench_core.pomdp import POMDP
 
+#: values of ``UCTConfig.search_core``
+SEARCH_CORES = ("auto", "generic", "compiled")
+
 
 @dataclass(frozen=True)
 class UCTConfig:
     """``iterations`` and/or ``cpu_seconds`` bound a search; ``depth`` steps per simulation.
 
     ``share_across_depths``: key state nodes by the state alone (MCTS.jl) rather than by
-    (state, steps to go).
+    (state, steps to go). ``search_core``: ``auto`` runs the compiled core where it applies (the CCS
+    POMDP with the zero or capacity leaf value), the generic path elsewhere; ``generic`` always the
+    generic path; ``compiled`` requires the compiled core (ValueError where it does not apply).
     """
 
     iterations: int | None = 100
@@ -55,8 +65,11 @@ class UCTConfig:
     c: float = 1.0
     cpu_seconds: float | None = None
     share_across_depths: bool = True
+    search_core: str = "auto"
 
     def __post_init__(self) -> None:
+        if self.search_core not in SEARCH_CORES:
+            raise ValueError(f"search_core: expected one of {list(SEARCH_CORES)}, got {self.search_core!r}")
         if self.iterations is None and self.cpu_seconds is None:
             raise ValueError("iterations, cpu_seconds: at least one budget must be set")
         if self.iterations is not None and (not isinstance(self.iterations, int) or self.iterations < 1):
@@ -112,7 +125,7 @@ class UCTResult:
     """The decision of one search and its statistics."""
 
     action: Hashable
-    tree: UCTTree
+    tree: Any  # UCTTree, or compiled_uct.CompiledUCTTree from the compiled core
     stats: dict[str, Any]
 
 
@@ -128,6 +141,25 @@ class UCT:
         self.pomdp = pomdp
         self.config = config
         self.estimate = estimate
+        #: why the generic path runs instead of the compiled core (None where the compiled core applies)
+        self.generic_reason: str | None = "search_core='generic'"
+        self._compiled = self._compiled_uct() if config.search_core != "generic" else None
+
+    def _compiled_uct(self) -> Any:
+        """The compiled CCS core when it applies to this POMDP and leaf value, else None."""
+        try:
+            from ccsbench_mcts import ccs_core  # numba compiles (or loads) its kernels on first use only
+        except ImportError as error:  # a ccsbench 0.2 core older than ccsbench_core.ccs.compiled_uct
+            ccs_core, reason = None, f"the installed ccsbench has no compiled UCT core ({error})"
+        else:
+            reason = ccs_core.unsupported_reason(self.pomdp, self.estimate)
+        self.generic_reason = reason
+        if ccs_core is None or reason is not None:
+            if self.config.search_core == "compiled":
+                raise ValueError(f"search_core: 'compiled' does not apply here: {reason}")
+            return None
+        factor = ccs_core.leaf_factor(self.pomdp, self.estimate) if self.estimate is not None else None
+        return ccs_core.CompiledUCT(self.pomdp, factor)  # type: ignore[arg-type]
 
     def search(
         self,
@@ -145,23 +177,38 @@ class UCT:
         budget, seconds = search_budget(
             iterations, cpu_seconds, self.config.iterations, self.config.cpu_seconds, "iterations"
         )
-        tree = UCTTree()
-        depth = self.config.depth
-        tree.add_state(state if self.config.share_across_depths else (state, depth), state, legal)
-        start = time.process_time()
-        done, deepest = self._grow(tree, rng, budget, seconds, start)
+        start = time.process_time()  # packing the state counts in the compiled search's CPU time
+        packed = self._compiled.pack(state) if self._compiled is not None else None
+        tree: Any
+        if packed is not None:
+            tree, done, deepest = self._compiled.run(packed, self.config, rng, budget, seconds, start)
+            core, state_nodes, action_nodes = "compiled", tree.n_state_nodes, tree.n_action_nodes
+            reason = None
+        else:
+            reason = self.generic_reason or "the compiled model cannot represent this state"
+            if self.config.search_core == "compiled":
+                raise ValueError(f"search_core: 'compiled' cannot represent the state {state!r}")
+            tree = UCTTree()
+            depth = self.config.depth
+            tree.add_state(state if self.config.share_across_depths else (state, depth), state, legal)
+            start = time.process_time()
+            done, deepest = self._grow(tree, rng, budget, seconds, start)
+            core, state_nodes, action_nodes = "generic", len(tree.total_n), len(tree.n)
         elapsed = time.process_time() - start
         stats = {
             "iterations": done,
-            "state_nodes": len(tree.total_n),
-            "action_nodes": len(tree.n),
+            "state_nodes": state_nodes,
+            "action_nodes": action_nodes,
             "max_depth_reached": deepest,
             "depth": self.config.depth,
             "cpu_seconds": elapsed,
             # None when too fast to time: JSON has no inf
             "iterations_per_second": done / elapsed if elapsed > 0 else None,
             "root": tree.root_stats(),
+            "search_core": core,
         }
+        if reason is not None:
+            stats["search_core_reason"] = reason
         return UCTResult(tree.best_action(), tree, stats)
 
     def _grow(
