@@ -15,6 +15,7 @@ from ccsbench_core.ccs import (
     compiled,
     compiled_uct,
 )
+from ccsbench_core.finite import compiled as finite_compiled
 
 
 def _warm() -> None:
@@ -29,6 +30,7 @@ def _warm() -> None:
     pomdp.max_capacity(state)
     compiled.warm_up()  # the compiled tree search of CCS planners (ccsbench-pomcpow's search core)
     compiled_uct.warm_up()  # the compiled UCT on a CCS state (ccsbench-mcts's search core)
+    finite_compiled.warm_up()  # the compiled tree search of finite POMDPs such as Tiger (ccsbench-pomcpow)
 
 
 _warm()

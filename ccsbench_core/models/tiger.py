@@ -13,6 +13,8 @@ open a door:
 All labels are plain strings, so states, actions and observations are hashable by value and cheap
 to hash.
 :meth:`Tiger.optimal_value` solves the finite-horizon problem exactly, for validating planners.
+:meth:`Tiger.tables` states the model as arrays (a :class:`~ccsbench_core.finite.FiniteModel`), which
+lets compiled planners run it.
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ from functools import lru_cache
 
 import numpy as np
 
+from ccsbench_core.finite import POMDPTables, draw_table
 from ccsbench_core.pomdp import POMDP, Step
 
 TIGER_LEFT = "tiger-left"
@@ -112,6 +115,44 @@ class Tiger(POMDP[str, str, str]):
     def is_terminal(self, state: str) -> bool:
         """Tiger has no terminal state."""
         return False
+
+    def tables(self) -> POMDPTables:
+        """Tiger as arrays (:mod:`ccsbench_core.finite`); Z and R are this model's own ``obs_weight`` and
+        ``reward`` values. The draw table is ``gen``'s: listening hears the true side for u < p_correct;
+        opening a door gives (tiger-left, hear-left) for u < 1/4, (tiger-left, hear-right) for u < 1/2,
+        (tiger-right, hear-right) for u < 3/4, else (tiger-right, hear-left)."""
+        n_s, n_a = len(STATES), len(ACTIONS)
+        listen = ACTIONS.index(LISTEN)
+        left, right = STATES.index(TIGER_LEFT), STATES.index(TIGER_RIGHT)
+        hear_left, hear_right = OBSERVATIONS.index(HEAR_LEFT), OBSERVATIONS.index(HEAR_RIGHT)
+        transition = np.zeros((n_s, n_a, n_s))
+        transition[:, :, :] = 0.5  # opening a door resets the tiger uniformly
+        transition[:, listen, :] = np.eye(n_s)
+        observation = np.array(
+            [[[self.obs_weight(STATES[0], a, sp, o) for o in OBSERVATIONS] for sp in STATES] for a in ACTIONS]
+        )
+        reward = np.array([[[self.reward(s, a)] * n_s for a in ACTIONS] for s in STATES])
+        heard = {left: (hear_left, hear_right), right: (hear_right, hear_left)}
+        reset = [
+            (left, hear_left, 0.25),
+            (left, hear_right, 0.5),
+            (right, hear_right, 0.75),
+            (right, hear_left, 1.0),
+        ]
+        outcomes = [
+            [
+                [(s, heard[s][0], self.p_correct), (s, heard[s][1], 1.0)] if a == LISTEN else reset
+                for a in ACTIONS
+            ]
+            for s in (left, right)
+        ]
+        nxt, obs, cum, count = draw_table(outcomes, n_s, n_a)
+        return POMDPTables(
+            states=STATES, actions=ACTIONS, observations=OBSERVATIONS, transition=transition,
+            observation=observation, reward=reward, discount=self.discount, terminal=np.zeros(n_s, bool),
+            legal=np.ones((n_s, n_a), bool), outcome_next=nxt, outcome_obs=obs, outcome_cum=cum,
+            outcome_count=count,
+        )  # fmt: skip
 
     def update_belief(self, p_left: float, action: str, observation: str) -> float:
         """Exact Bayes update of b = P(tiger-left): b' ∝ Z(o | a, s') Σ_s T(s' | s, a) b(s)."""

@@ -86,9 +86,11 @@ class POMCPOWConfig:
     ``tree_queries`` and ``cpu_seconds`` bound one search (stop when either is spent; ``None`` = no
     bound, but at least one must be set). ``max_depth`` of ``None`` means ceil(log ε / log γ).
     With ``enable_action_pw`` false every legal action is added when a node is first visited.
-    ``search_core``: ``auto`` runs the compiled core (:mod:`ccsbench_pomcpow.ccs_core`) where it applies
-    (the CCS POMDP with the zero or capacity leaf value), the generic path elsewhere; ``generic`` always
-    runs the generic path; ``compiled`` requires the compiled core (ValueError where it does not apply).
+    ``search_core``: ``auto`` runs a compiled core where one applies (:mod:`ccsbench_pomcpow.ccs_core`:
+    the CCS POMDP with the zero or capacity leaf value; :mod:`ccsbench_pomcpow.finite_core`: a POMDP with
+    ``tables()``, such as Tiger, with the zero or random-rollout leaf value), the generic path elsewhere
+    (``POMCPOW.unsupported_reason`` says why); ``generic`` always runs the generic path; ``compiled``
+    requires a compiled core (ValueError where none applies).
     """
 
     tree_queries: int | None = 1000
@@ -227,6 +229,7 @@ class POMCPOW:
     """POMCPOW over any :class:`~ccsbench_core.pomdp.POMDP`; see the module docstring for the algorithm.
 
     ``estimate`` is the leaf value V̂(s) of a state at a new belief node (default: 0).
+    ``unsupported_reason`` is why no compiled core runs this planner's searches (None when one does).
     """
 
     def __init__(self, pomdp: POMDP, config: POMCPOWConfig, estimate: LeafEstimator | None = None) -> None:
@@ -240,20 +243,29 @@ class POMCPOW:
             if config.max_depth is not None
             else max_depth_from_eps(pomdp.discount, config.eps)
         )
+        self.unsupported_reason: str | None = "search_core is 'generic'"
         self._compiled = self._compiled_search() if config.search_core != "generic" else None
 
     def _compiled_search(self) -> Any:
-        """The compiled CCS search core when it applies to this POMDP and leaf value, else None."""
-        from ccsbench_pomcpow import ccs_core  # numba compiles (or loads) its kernels on first use only
+        """The compiled search core that applies to this POMDP and leaf value (the finite core for a
+        POMDP with tables, else the CCS core), or None with the reason in ``unsupported_reason``."""
+        # numba compiles (or loads) the kernels on first use only
+        from ccsbench_core.finite import FiniteModel
+        from ccsbench_pomcpow import ccs_core, finite_core
 
-        reason = ccs_core.unsupported_reason(self.pomdp, self.estimate)
-        if reason is not None:
-            if self.config.search_core == "compiled":
-                raise ValueError(f"search_core: 'compiled' does not apply here: {reason}")
-            return None
-        factor = ccs_core.leaf_factor(self.pomdp, self.estimate)
-        assert factor is not None  # unsupported_reason checked it
-        return ccs_core.CompiledSearch(self.pomdp, factor)  # type: ignore[arg-type]
+        search: Any = None
+        if isinstance(self.pomdp, FiniteModel):
+            search, reason = finite_core.compiled_search(self.pomdp, self.estimate)
+        else:
+            reason = ccs_core.unsupported_reason(self.pomdp, self.estimate)
+            if reason is None:
+                factor = ccs_core.leaf_factor(self.pomdp, self.estimate)
+                assert factor is not None  # unsupported_reason checked it
+                search = ccs_core.CompiledSearch(self.pomdp, factor)  # type: ignore[arg-type]
+        self.unsupported_reason = reason
+        if search is None and self.config.search_core == "compiled":
+            raise ValueError(f"search_core: 'compiled' does not apply here: {reason}")
+        return search
 
     def search(
         self,

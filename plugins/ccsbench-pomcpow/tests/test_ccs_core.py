@@ -16,7 +16,7 @@ from ccsbench_pomcpow.estimators import rollout_estimator
 
 from ccsbench_core.beliefs import BootstrapFilter, SIRFilter
 from ccsbench_core.ccs import CCSConfig, Drill, Inject, Observe, SpillpointPOMDP, compiled
-from ccsbench_core.models import Tiger
+from ccsbench_core.models import LightDark1D
 from ccsbench_core.planning import capacity_estimator
 
 PAPER = {"c": 20.0, "k_observation": 10.0, "alpha_observation": 0.3, "k_action": 10.0}
@@ -157,8 +157,11 @@ def test_auto_picks_the_compiled_core_only_where_it_applies(pomdp, beliefs):
     assert forced.search(particles, weights, rng).stats["search_core"] == "generic"
     rollout = POMCPOW(pomdp, POMCPOWConfig(tree_queries=50), rollout_estimator(pomdp, rng, 3))
     assert rollout.search(particles, weights, rng).stats["search_core"] == "generic"
-    tiger = POMCPOW(Tiger(), POMCPOWConfig(tree_queries=50))
-    assert tiger.search(["tiger-left", "tiger-right"], None, rng).stats["search_core"] == "generic"
+    lightdark = LightDark1D()
+    other_model = POMCPOW(lightdark, POMCPOWConfig(tree_queries=50))
+    start = [lightdark.initial_state(rng) for _ in range(5)]
+    assert other_model.search(start, None, rng).stats["search_core"] == "generic"
+    assert "not the CCS POMDP" in other_model.unsupported_reason
     # another POMDP's capacity estimator is not this one's leaf value
     other = SpillpointPOMDP(CCSConfig(lambda_trapped=50.0))
     borrowed = POMCPOW(pomdp, POMCPOWConfig(tree_queries=50), capacity_estimator(other))
@@ -167,7 +170,7 @@ def test_auto_picks_the_compiled_core_only_where_it_applies(pomdp, beliefs):
 
 def test_forcing_the_compiled_core_where_it_does_not_apply_is_an_error():
     with pytest.raises(ValueError, match="search_core"):
-        POMCPOW(Tiger(), POMCPOWConfig(tree_queries=10, search_core="compiled"))
+        POMCPOW(LightDark1D(), POMCPOWConfig(tree_queries=10, search_core="compiled"))
     with pytest.raises(ValueError, match="search_core"):
         POMCPOWConfig(search_core="fast")
 

@@ -1,4 +1,8 @@
-"""Unit and validation tests of the POMCPOW search (on Tiger, where exact values are known)."""
+"""Unit and validation tests of the POMCPOW search (on Tiger, where exact values are known).
+
+Tests that read the tree's lists run the generic path (``GENERIC``); the others run ``search_core="auto"``,
+which on Tiger is the compiled finite core (identical trees for the same seed, tests/test_finite_core.py).
+"""
 
 from __future__ import annotations
 
@@ -22,6 +26,8 @@ from ccsbench_core.models.tiger import (
 )
 
 BOTH = [TIGER_LEFT, TIGER_RIGHT]
+#: the generic path, whose tree is a POMCPOWTree of lists
+GENERIC = "generic"
 
 
 def search(config: POMCPOWConfig, particles=BOTH, weights=None, seed=0, pomdp=None):
@@ -112,7 +118,7 @@ def test_max_depth_from_eps_matches_pomcpow_jl():
 
 
 def test_repeated_observations_share_nodes_and_beliefs_are_weighted():
-    result = search(POMCPOWConfig(tree_queries=3000, c=20.0, max_depth=3), seed=4)
+    result = search(POMCPOWConfig(tree_queries=3000, c=20.0, max_depth=3, search_core=GENERIC), seed=4)
     tree = result.tree
     (listen,) = [ha for ha in tree.tried[0] if tree.a_labels[ha] == LISTEN]
     # Tiger has two observations: at most two distinct children, however often each was drawn,
@@ -128,21 +134,27 @@ def test_repeated_observations_share_nodes_and_beliefs_are_weighted():
 
 def test_observation_widening_limits_children():
     tree = search(
-        POMCPOWConfig(tree_queries=500, k_observation=1.0, alpha_observation=0.0, check_repeat_obs=False)
+        POMCPOWConfig(
+            tree_queries=500,
+            k_observation=1.0,
+            alpha_observation=0.0,
+            check_repeat_obs=False,
+            search_core=GENERIC,
+        )
     ).tree
     # k · n^0 = 1: a second child is allowed (1 <= 1), a third never.
     assert max(tree.n_children) == 2
 
 
 def test_action_widening_limits_children_and_full_expansion_adds_all():
-    narrow = search(POMCPOWConfig(tree_queries=200, k_action=1.0, alpha_action=0.0)).tree
+    narrow = search(POMCPOWConfig(tree_queries=200, k_action=1.0, alpha_action=0.0, search_core=GENERIC)).tree
     assert len(narrow.tried[0]) == 2
-    wide = search(POMCPOWConfig(tree_queries=200, enable_action_pw=False)).tree
+    wide = search(POMCPOWConfig(tree_queries=200, enable_action_pw=False, search_core=GENERIC)).tree
     assert sorted(wide.a_labels[ha] for ha in wide.tried[0]) == sorted(Tiger().actions(TIGER_LEFT))
 
 
 def test_running_mean_backup_and_root_counts():
-    result = search(POMCPOWConfig(tree_queries=400, max_depth=1))
+    result = search(POMCPOWConfig(tree_queries=400, max_depth=1, search_core=GENERIC))
     tree = result.tree
     assert tree.total_n[0] == 400 == sum(tree.n[ha] for ha in tree.tried[0])
     # Depth 1: Q(a) is the mean immediate reward of a; the tiger's side is a fair coin.
@@ -160,9 +172,9 @@ def test_weights_steer_the_root_samples():
 
 
 def test_same_seed_same_tree():
-    a = search(POMCPOWConfig(tree_queries=500), seed=9)
-    b = search(POMCPOWConfig(tree_queries=500), seed=9)
-    c = search(POMCPOWConfig(tree_queries=500), seed=10)
+    a = search(POMCPOWConfig(tree_queries=500, search_core=GENERIC), seed=9)
+    b = search(POMCPOWConfig(tree_queries=500, search_core=GENERIC), seed=9)
+    c = search(POMCPOWConfig(tree_queries=500, search_core=GENERIC), seed=10)
     assert a.tree.v == b.tree.v and a.tree.a_labels == b.tree.a_labels
     assert a.tree.v != c.tree.v
 
@@ -238,7 +250,9 @@ def test_bad_input_is_rejected():
 
 def test_unbounded_widening_is_pomcp_like():
     """k = inf: every query generates a fresh (s', o, r) and all actions are tried."""
-    config = POMCPOWConfig(tree_queries=300, k_action=math.inf, k_observation=math.inf, max_depth=4)
+    config = POMCPOWConfig(
+        tree_queries=300, k_action=math.inf, k_observation=math.inf, max_depth=4, search_core=GENERIC
+    )
     result = search(config)
     assert len(result.tree.tried[0]) == 3
     assert result.stats["tree_queries"] == 300
