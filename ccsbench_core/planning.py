@@ -7,7 +7,9 @@
 * budgets: :func:`search_budget` (the caller's bound, else the solver's own), :func:`search_cpu_seconds`
   (the decision's CPU budget minus its belief update), :func:`update_cpu_cap` (the CPU cap of a belief
   update under a decision budget);
-* tree searches: :func:`best_root_action` (the decision) and :func:`root_statistics` (its diagnostics);
+* tree searches: :func:`uniform_stream` (block-drawn uniforms), :func:`root_sampler` (a root state by
+  weight), :func:`max_depth_from_eps`, :class:`AllSamplesTerminalError`, :func:`best_root_action` (the
+  decision) and :func:`root_statistics` (its diagnostics);
 * leaf values V̂(s): :data:`LEAF_KINDS`, :func:`offers_capacity_bound`, :func:`capacity_estimator` (the
   paper's optimistic 0.1·λ_trapped·(capacity − trapped)) and :func:`leaf_estimator`.
 
@@ -18,9 +20,12 @@ only (no leaderboard, no plugin).
 
 from __future__ import annotations
 
+import math
 import time
 from abc import abstractmethod
-from collections.abc import Callable, Hashable, Sequence
+from bisect import bisect_right
+from collections.abc import Callable, Hashable, Iterator, Sequence
+from itertools import accumulate
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -168,6 +173,61 @@ class BeliefTrackingAgent(Agent):
     def info(self) -> dict[str, Any]:
         """The diagnostics :meth:`decide` returned for the last decision."""
         return self._info
+
+
+# ---------------------------------------------------------------------------------------------------------
+# tree search sampling
+
+#: U(0, 1) draws per numpy call of :func:`uniform_stream`
+UNIFORM_BLOCK = 4096
+
+
+class AllSamplesTerminalError(RuntimeError):
+    """Every state sampled from the root belief was terminal: there is nothing to plan."""
+
+
+def max_depth_from_eps(discount: float, eps: float) -> int:
+    """Depth after which γ^d < ε: ceil(log ε / log γ) (1000 when γ = 1, which never discounts)."""
+    if not 0.0 < eps < 1.0:
+        raise ValueError(f"eps: expected a value in (0, 1), got {eps!r}")
+    if not 0.0 < discount <= 1.0:
+        raise ValueError(f"discount: expected a value in (0, 1], got {discount!r}")
+    if discount == 1.0:
+        return 1000
+    return max(1, math.ceil(math.log(eps) / math.log(discount)))
+
+
+def uniform_stream(rng: np.random.Generator) -> Callable[[], float]:
+    """A function returning U(0, 1) draws from ``rng``, drawn in blocks (one numpy call per
+    :data:`UNIFORM_BLOCK`); the compiled search cores draw the same blocks in the same order."""
+
+    def blocks() -> Iterator[float]:
+        while True:
+            yield from rng.random(UNIFORM_BLOCK).tolist()
+
+    return blocks().__next__
+
+
+def root_sampler(
+    particles: Sequence[Any], weights: Sequence[float] | np.ndarray | None
+) -> Callable[[float], Any]:
+    """Map u ~ U(0, 1) to a particle drawn by weight: particle i with P(i) = w_i / Σw, by the inverse CDF
+    min{i : u·Σw < W_i} on the cumulative weights W (i = floor(u·m) when the weights are absent or equal).
+
+    ValueError unless ``weights`` is None or one finite weight >= 0 per particle with a positive sum.
+    """
+    items = list(particles)
+    m = len(items)
+    if weights is None:
+        return lambda u: items[int(u * m)]
+    w = np.asarray(weights, dtype=float)
+    if w.shape != (m,) or not np.all(np.isfinite(w)) or np.any(w < 0) or w.sum() <= 0:
+        raise ValueError("weights: expected one finite weight >= 0 per particle with a positive sum")
+    if np.all(w == w[0]):
+        return lambda u: items[int(u * m)]
+    cumulative = list(accumulate(w.tolist()))
+    total = cumulative[-1]
+    return lambda u: items[min(bisect_right(cumulative, u * total), m - 1)]
 
 
 # ---------------------------------------------------------------------------------------------------------

@@ -17,8 +17,10 @@ Problems whose hidden part is a fixed parameter vector θ (the CCS surface and p
 can also implement :class:`ReplayModel`, which lets the SIR filter propose θ directly and weight it by the
 likelihood of the whole action-observation history. Problems that store a volume in a reservoir of limited
 capacity (the CCS POMDP) implement :class:`CapacityModel`, which gives tree searches an optimistic leaf value.
-Solvers test these capabilities with ``isinstance(pomdp, ReplayModel)`` / ``isinstance(pomdp, CapacityModel)``
-rather than with the concrete class, so any problem offering them gets the same treatment.
+Problems that can move many states under one action at once implement :class:`BatchTransitionModel`
+(the next states of successive ``gen`` calls, with the same random draws). Solvers test these capabilities
+with ``isinstance(pomdp, ReplayModel)`` / ``isinstance(pomdp, CapacityModel)`` rather than with the
+concrete class, so any problem offering them gets the same treatment.
 
 Constrained POMDPs (CPOMDPs) add a cost vector c(s, a, s') in R^m to each step and a
 :class:`ConstraintSpec`: budgets β on the expected cost totals, E[Σ_t γ_c^t c_t] <= β component-wise. A
@@ -35,7 +37,7 @@ import math
 from abc import ABC, abstractmethod
 from collections.abc import Hashable, Sequence
 from dataclasses import dataclass
-from typing import Generic, NamedTuple, Protocol, TypeVar, runtime_checkable
+from typing import Any, Generic, NamedTuple, Protocol, TypeVar, runtime_checkable
 
 import numpy as np
 
@@ -241,6 +243,18 @@ class CapacityModel(Protocol):
 
     def remaining_capacity(self, state: Hashable) -> float:
         """Volume still storable from ``state`` before any loss (>= 0)."""
+        ...
+
+
+@runtime_checkable
+class BatchTransitionModel(Protocol):
+    """A POMDP that moves many states under one action at once: ``propagate(states, a, rng)`` returns
+    ``[gen(s, a, rng).next_state for s in states]`` and leaves ``rng`` where those calls leave it, without
+    building the observations, rewards and costs (particle filters inside a search need the next states
+    only). On a ValueError (an action illegal in one of the states) the state of ``rng`` is unspecified."""
+
+    def propagate(self, states: Sequence[Any], action: Any, rng: np.random.Generator) -> list[Any]:
+        """The next states of ``states`` under ``action`` (see the class docstring)."""
         ...
 
 

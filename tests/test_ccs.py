@@ -283,3 +283,28 @@ def test_state_from_realization_validates(pomdp):
     for args, name in [((math.nan, 0.2, 0.2, 1.0), "lobe"), ((0.1, 0.2, 0.2, 0.0), "porosity")]:
         with pytest.raises(ValueError, match=name):
             pomdp.state_from_realization(*args)
+
+
+@pytest.mark.parametrize("preset", ["paper", "cpomdp-icaps23"])
+def test_propagate_is_successive_gen_next_states_with_the_same_draws(preset):
+    """propagate(states, a, rng) == [gen(s, a, rng).next_state ...] field by field (curve included), for
+    every action kind, and leaves the generator where the successive gen calls leave it."""
+    model = SpillpointPOMDP(CCSConfig.preset(preset))
+    rng = np.random.default_rng(5)
+    fresh = [model.initial_state(rng) for _ in range(12)]
+    drilled = [
+        model.gen(s, Drill(model.config.drill_locations[i % 3]), rng).next_state for i, s in enumerate(fresh)
+    ]
+    # and half of them after one injection at the largest rate
+    filled = [model.gen(s, Inject(max(model.config.injection_rates)), rng).next_state for s in drilled[::2]]
+    cases = [(fresh, Drill(model.config.drill_locations[0]))]
+    cases += [(drilled + filled, action) for action in model.actions(drilled[0])]
+    for states, action in cases:
+        by_gen, by_propagate = np.random.default_rng(9), np.random.default_rng(9)
+        expected = [model.gen(s, action, by_gen).next_state for s in states]
+        got = model.propagate(states, action, by_propagate)
+        assert [tuple(s[:6]) for s in got] == [tuple(s[:6]) for s in expected]
+        assert all(a.curve is b.curve for a, b in zip(got, expected, strict=True))
+        assert by_gen.random() == by_propagate.random()  # the same number of draws were taken
+    with pytest.raises(ValueError, match="action"):
+        model.propagate(fresh, Stop(), np.random.default_rng(0))

@@ -372,3 +372,24 @@ def test_the_search_agents_are_belief_tracking_agents(module: str, name: str):
     cls = getattr(pytest.importorskip(module), name)
     assert issubclass(cls, BeliefTrackingAgent)
     assert cls.act is BeliefTrackingAgent.act and cls.observe is BeliefTrackingAgent.observe
+
+
+def test_root_sampler_draws_by_the_cumulative_weights():
+    from ccsbench_core.planning import root_sampler
+
+    draw = root_sampler(["a", "b", "c"], [1.0, 0.0, 3.0])
+    # inverse CDF on W = (1, 1, 4): u·4 < 1 -> a; [1, 4) -> c; b has no mass
+    assert [draw(u) for u in (0.0, 0.2499, 0.25, 0.9999)] == ["a", "a", "c", "c"]
+    assert [root_sampler(["a", "b"], None)(u) for u in (0.49, 0.5)] == ["a", "b"]
+    for bad in ([1.0], [1.0, -1.0], [0.0, 0.0], [1.0, float("nan")]):
+        with pytest.raises(ValueError, match="weights"):
+            root_sampler(["a", "b"], bad)
+
+
+def test_uniform_stream_is_the_generators_block_draws():
+    from ccsbench_core.planning import UNIFORM_BLOCK, uniform_stream
+
+    draw = uniform_stream(np.random.default_rng(3))
+    got = [draw() for _ in range(UNIFORM_BLOCK + 2)]
+    reference = np.random.default_rng(3)
+    assert got == reference.random(UNIFORM_BLOCK).tolist() + reference.random(UNIFORM_BLOCK).tolist()[:2]

@@ -179,6 +179,40 @@ class SpillpointPOMDP(POMDP[CCSState, Action, CCSObservation]):
             return Step(next_state, observation, reward)
         return CostStep(next_state, observation, reward, self.exit_costs(state.exited, next_state.exited))
 
+    def propagate(
+        self, states: Sequence[CCSState], action: Action, rng: np.random.Generator
+    ) -> list[CCSState]:
+        """``[gen(s, action, rng).next_state for s in states]`` without observations, rewards and costs
+        (:class:`~ccsbench_core.pomdp.BatchTransitionModel`), with the same random draws: an Observe of k
+        sensors draws 2·k normals per state and a Drill one normal per state, as one array in the order of
+        the successive calls; Inject and Stop draw nothing. ValueError for an action illegal in a state."""
+        drill = type(action) is Drill
+        for state in states:
+            if state.stopped or drill != (state.x_inj is None) or action not in self._legal_all:
+                raise ValueError(
+                    f"action: {action!r} is not legal in this state (legal: {self.actions(state)})"
+                )
+        if type(action) is Inject:
+            volume = action.rate * self.config.dt
+            out = []
+            for state in states:
+                assert state.curve is not None  # drilled (checked above), so it carries its curve
+                injected = state.injected + volume
+                trapped, exited = state.curve.split(injected, state.params[3])
+                out.append(
+                    _new_state(CCSState, (state[0], state[1], injected, trapped, exited, False, state[6]))
+                )
+            return out
+        if type(action) is Observe:
+            rng.standard_normal((len(states), len(action.locations), 2))  # the sensor noise, discarded
+            return list(states)
+        if type(action) is Drill:
+            x = action.x
+            out = [state._replace(x_inj=x, curve=self.fill_curve(state.params, x)) for state in states]
+            rng.standard_normal(len(states))  # the drill reading's noise, discarded
+            return out
+        return [state._replace(stopped=True) for state in states]
+
     def costs(self, state: CCSState, action: Action, next_state: CCSState) -> tuple[float, ...]:
         """c(s, a, s') of the config's cost model (() without one); see :meth:`exit_costs`."""
         if self.constraint is None:

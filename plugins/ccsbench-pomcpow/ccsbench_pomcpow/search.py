@@ -37,46 +37,26 @@ from __future__ import annotations
 import math
 import time
 from bisect import bisect_right
-from collections.abc import Callable, Hashable, Iterator, Sequence
+from collections.abc import Callable, Hashable, Sequence
 from dataclasses import dataclass
-from itertools import accumulate
 from typing import Any
 
 import numpy as np
 
-from ccsbench_core.planning import LeafEstimator, best_root_action, root_statistics, search_budget
+from ccsbench_core.planning import (
+    AllSamplesTerminalError,
+    LeafEstimator,
+    best_root_action,
+    max_depth_from_eps,
+    root_sampler,
+    root_statistics,
+    search_budget,
+    uniform_stream,
+)
 from ccsbench_core.pomdp import POMDP
-
-_UNIFORM_BLOCK = 4096
 
 #: values of ``POMCPOWConfig.search_core``
 SEARCH_CORES = ("auto", "generic", "compiled")
-
-
-class AllSamplesTerminalError(RuntimeError):
-    """Every state sampled from the root belief was terminal: there is nothing to plan."""
-
-
-def max_depth_from_eps(discount: float, eps: float) -> int:
-    """Depth after which γ^d < ε: ceil(log ε / log γ) (1000 when γ = 1, which never discounts)."""
-    if not 0.0 < eps < 1.0:
-        raise ValueError(f"eps: expected a value in (0, 1), got {eps!r}")
-    if not 0.0 < discount <= 1.0:
-        raise ValueError(f"discount: expected a value in (0, 1], got {discount!r}")
-    if discount == 1.0:
-        return 1000
-    return max(1, math.ceil(math.log(eps) / math.log(discount)))
-
-
-def uniform_stream(rng: np.random.Generator) -> Callable[[], float]:
-    """A function returning U(0, 1) draws from ``rng``, drawn in blocks (one numpy call per 4096)."""
-
-    def blocks() -> Iterator[float]:
-        while True:
-            yield from rng.random(_UNIFORM_BLOCK).tolist()
-
-    stream = blocks()
-    return stream.__next__
 
 
 @dataclass(frozen=True)
@@ -295,7 +275,7 @@ class POMCPOW:
         else:
             if self.config.search_core == "compiled":
                 raise ValueError("search_core: 'compiled' cannot represent these particles")
-            sample_root = _root_sampler(particles, weights)
+            sample_root = root_sampler(particles, weights)
             tree = POMCPOWTree(self.pomdp.belief_actions(particles))
             start = time.process_time()
             done, terminal, depth = self._grow(tree, sample_root, rng, queries, seconds, start)
@@ -458,23 +438,3 @@ class POMCPOW:
                 v[ha] += (R - v[ha]) / nn
             path.clear()
         return done, terminal, deepest
-
-
-def _root_sampler(
-    particles: Sequence[Any], weights: Sequence[float] | np.ndarray | None
-) -> Callable[[float], Any]:
-    """Map u ~ U(0, 1) to a particle drawn by weight (inverse CDF on the cumulative weights)."""
-    items = list(particles)
-    if weights is None:
-        m = len(items)
-        return lambda u: items[int(u * m)]
-    w = np.asarray(weights, dtype=float)
-    if w.shape != (len(items),) or not np.all(np.isfinite(w)) or np.any(w < 0) or w.sum() <= 0:
-        raise ValueError("weights: expected one finite weight >= 0 per particle with a positive sum")
-    cum = list(accumulate(w.tolist()))
-    total = cum[-1]
-    if np.all(w == w[0]):
-        m = len(items)
-        return lambda u: items[int(u * m)]
-    last = len(items) - 1
-    return lambda u: items[min(bisect_right(cum, u * total), last)]
