@@ -2,19 +2,26 @@
 
 The planner of ``ccsbench-mcts`` (``ccsbench_mcts.uct.UCT``, whose generic pure-Python path stays the
 oracle of this one) searches the MDP of a state taken as the truth: θ is fixed, so a state is packed as
-(drill-location index j or -1, injected, trapped, exited, stopped) and the model is that of
-:mod:`ccsbench_core.ccs.compiled` for a belief of one particle (:class:`~ccsbench_core.ccs.compiled.
-PackedBelief`: the state's own fill curve after drilling, one curve per drill location before):
+(drill-location index j or -1, injected, trapped, exited, stopped), and all the MDP needs of θ is the
+capacity ρ · pore capacity at each drill location (:class:`PackedState`; the pore capacities come from the
+one-particle :class:`~ccsbench_core.ccs.compiled.PackedBelief` of the state: its own fill curve after
+drilling, the kernels' fill curves at every drill location before; the action tables and model scalars
+are :class:`~ccsbench_core.ccs.compiled.CCSModel`'s):
 
-* a step is :func:`ccsbench_core.ccs.compiled._gen` (the same draws and floating-point expressions as
-  ``SpillpointPOMDP.gen`` and ``reward``), except Observe: UCT ignores observations and Observe leaves the
-  state unchanged, so :func:`_mdp_step` only draws the sensor noise (2 standard normals per sensor, the
-  generic ``gen``'s draws) and evaluates the reward's expression, without the sensor predictions;
-* the leaf value factor · remaining_capacity(s) is :func:`ccsbench_core.ccs.compiled._leaf_value`;
+* a step (:func:`_mdp_step`) is ``compiled._gen`` without the observation: the same draws and the same
+  floating-point expressions as ``SpillpointPOMDP.gen`` and ``reward`` for the next state and the reward,
+  but no sensor predictions, as UCT ignores observations (Observe leaves the state unchanged and only
+  draws its sensor noise, 2 standard normals per sensor; Drill draws its reading's noise);
+* the leaf value factor · remaining_capacity(s) is ``compiled._leaf_value`` on the capacities;
 * the tree is in preallocated arrays: state nodes (key columns, visit count N(s), the range of their action
   nodes), action nodes (n, Q, action), and an open-addressing hash table from a state node's key to its id.
   The key is the state's value, (j, injected, trapped, exited, stopped), plus the steps to go when nodes are
   not shared across depths: equal keys by float ``==``, as ``CCSState`` compares (θ is the same for all).
+
+Why not call ``compiled._gen`` and ``compiled._leaf_value`` themselves: each call passes the packed model
+and curves (25 arrays, reference-counted per call), about 1 µs, while a whole UCT step here takes about
+0.15 µs (measured, 5000 simulations at the paper's settings after drilling: 22.8 ms through those calls,
+10.3 ms with them inlined, 4.2 ms with the capacities unpacked once per search).
 
 Random stream: the generic UCT draws only inside ``gen`` (drill noise, sensor noise), and the kernel draws
 the same standard normals in the same order from the caller's ``numpy.random.Generator`` (numba's Generator
@@ -41,7 +48,18 @@ import numpy as np
 from numba import njit
 
 from ccsbench_core.ccs import compiled
-from ccsbench_core.ccs.compiled import M_EXITED, M_GAMMA, M_LEAK, M_OBS, M_THRESHOLD, M_TRAPPED, OBSERVE
+from ccsbench_core.ccs.compiled import (
+    DRILL,
+    INJECT,
+    M_DT,
+    M_EXITED,
+    M_GAMMA,
+    M_LEAK,
+    M_OBS,
+    M_THRESHOLD,
+    M_TRAPPED,
+    OBSERVE,
+)
 from ccsbench_core.ccs.config import Drill
 from ccsbench_core.ccs.model import SpillpointPOMDP
 from ccsbench_core.planning import best_root_action, capacity_estimator, root_statistics
@@ -67,38 +85,78 @@ DONE_OK, NEED_ROOM = 0, 1
 # the MDP step and the state table
 
 
-@njit(cache=True)
-def _mdp_step(model, curves, rng, j, injected, trapped, exited, a, obs, top, thickness):
-    """(j', injected', trapped', exited', stopped', reward) of action a from the state of particle 0.
-
-    ``compiled._gen`` for Drill, Inject and Stop; for Observe (state unchanged, observation unused) only
-    its draws and its reward expression.
-    """
-    if model[4][a] != OBSERVE:
-        return compiled._gen(model, curves, rng, 0, j, injected, trapped, exited, a, obs, top, thickness)
-    m = model[9][model[7][a]]
-    for _ in range(2 * m):
-        rng.standard_normal()
-    mp = model[11]
-    d_exited = exited - exited
-    r = mp[M_EXITED] * d_exited + mp[M_TRAPPED] * (trapped - trapped)
+@njit(cache=True, inline="always")
+def _mdp_step(act_kind, act_drill, act_rate, act_sensors, capacity, mp, rng, j, injected, trapped, exited, a):
+    """(j', injected', trapped', exited', stopped', reward) of action a: ``compiled._gen`` without the
+    observation (the same draws, and the same floating-point expressions as ``SpillpointPOMDP.gen`` and
+    ``reward``; ``capacity[j]`` = ρ · pore capacity of the curve at drill location j)."""
+    kind = act_kind[a]
+    j2, inj2, trap2, ex2, stop2 = j, injected, trapped, exited, 0
+    if kind == INJECT:
+        inj2 = injected + act_rate[a] * mp[M_DT]
+        trap2 = capacity[j] if capacity[j] < inj2 else inj2  # FillCurve.split: min(volume, capacity)
+        ex2 = inj2 - trap2
+    elif kind == OBSERVE:
+        for _ in range(2 * act_sensors[a]):  # the sensor noise (height, thickness) of each sensor
+            rng.standard_normal()
+    elif kind == DRILL:
+        j2 = act_drill[a]
+        rng.standard_normal()  # the drill reading's noise
+    else:  # Stop
+        stop2 = 1
+    d_exited = ex2 - exited
+    r = mp[M_EXITED] * d_exited + mp[M_TRAPPED] * (trap2 - trapped)
     if d_exited > mp[M_THRESHOLD]:
         r += mp[M_LEAK]
-    r += mp[M_OBS] * m
-    return j, injected, trapped, exited, 0, r
+    if kind == OBSERVE:
+        r += mp[M_OBS] * act_sensors[a]
+    return j2, inj2, trap2, ex2, stop2, r
 
 
 @njit(cache=True, inline="always")
-def _slot_of(table, j, stop, dkey, injected, trapped, exited):
-    """The first slot of the key's probe sequence (the hash of equal floats is equal, -0.0 and 0.0 too)."""
-    return hash((j, stop, dkey, injected, trapped, exited)) & (table.shape[0] - 1)
+def _leaf_value(capacity, factor, j, trapped):
+    """factor · remaining_capacity(s), as ``compiled._leaf_value``: ``capacity[j] − trapped`` (at least 0)
+    after drilling, the largest capacity over the drill locations before (the first of equal values)."""
+    if j < 0:
+        best = capacity[0]
+        for jj in range(1, capacity.shape[0]):
+            if capacity[jj] > best:
+                best = capacity[jj]
+        return factor * best
+    remaining = capacity[j] - trapped
+    return factor * (0.0 if remaining < 0.0 else remaining)
 
 
 @njit(cache=True)
-def _find(table, s_int, s_float, j, stop, dkey, injected, trapped, exited):
+def _scratch():
+    """A float64[3] scratch array and its int64 view (the bits of the floats of a key)."""
+    floats = np.empty(3)
+    return floats, floats.view(np.int64)
+
+
+#: odd 64-bit multipliers of the key hash
+_MIX_1, _MIX_2 = -7046029254386353131, -4658895280553007687
+
+
+@njit(cache=True, inline="always")
+def _slot_of(table, bits, j, stop, dkey, injected, trapped, exited):
+    """The first slot of the key's probe sequence: the float bits mixed by multiply-xor (``bits`` is the
+    pair of :func:`_scratch`)."""
+    floats, ints = bits
+    # + 0.0 maps -0.0 to 0.0: keys equal by float == hash equally
+    floats[0], floats[1], floats[2] = injected + 0.0, trapped + 0.0, exited + 0.0
+    h = ((j + 2) * 64 + (dkey + 2) * 2 + stop) * _MIX_1
+    for i in range(3):
+        h = (h ^ ints[i]) * _MIX_2
+        h ^= h >> 31
+    return h & (table.shape[0] - 1)
+
+
+@njit(cache=True, inline="always")
+def _find(table, s_int, s_float, bits, j, stop, dkey, injected, trapped, exited):
     """The node id of the key, or -1 - slot with the empty slot where it would be inserted."""
     mask = table.shape[0] - 1
-    slot = _slot_of(table, j, stop, dkey, injected, trapped, exited)
+    slot = _slot_of(table, bits, j, stop, dkey, injected, trapped, exited)
     while True:
         node = table[slot]
         if node == EMPTY:
@@ -115,15 +173,14 @@ def _find(table, s_int, s_float, j, stop, dkey, injected, trapped, exited):
         slot = (slot + 1) & mask
 
 
-@njit(cache=True)
-def _add_state(tree, counters, slot, j, stop, dkey, injected, trapped, exited, pre, post):
+@njit(cache=True, inline="always")
+def _add_state(s_int, s_float, a_int, a_q, table, counters, slot, j, stop, dkey, inj, trap, ex, pre, post):
     """A new state node at the table's ``slot`` with one action node per legal action (none once stopped)."""
-    s_int, s_float, a_int, a_q, table = tree
     sid = counters[C_STATES]
     counters[C_STATES] = sid + 1
     table[slot] = sid
     s_int[sid, SN_J], s_int[sid, SN_STOP], s_int[sid, SN_DKEY] = j, stop, dkey
-    s_float[sid, SF_INJ], s_float[sid, SF_TRAP], s_float[sid, SF_EXIT] = injected, trapped, exited
+    s_float[sid, SF_INJ], s_float[sid, SF_TRAP], s_float[sid, SF_EXIT] = inj, trap, ex
     legal = pre[:0] if stop != 0 else (post if j >= 0 else pre)
     first = counters[C_ACTIONS]
     for i in range(legal.shape[0]):
@@ -136,11 +193,23 @@ def _add_state(tree, counters, slot, j, stop, dkey, injected, trapped, exited, p
 
 
 @njit(cache=True)
+def _add_root(tree, counters, root, pre, post):
+    """State node 0 for the key ``root`` = (j, stopped, steps or -1, injected, trapped, exited)."""
+    s_int, s_float, a_int, a_q, table = tree
+    j, stop, dkey, inj, trap, ex = root
+    found = _find(table, s_int, s_float, _scratch(), j, stop, dkey, inj, trap, ex)
+    _add_state(
+        s_int, s_float, a_int, a_q, table, counters, -1 - found, j, stop, dkey, inj, trap, ex, pre, post
+    )
+
+
+@njit(cache=True)
 def _rehash(table, s_int, s_float, n_states):
     """Insert state nodes 0..n_states-1 into the empty ``table``."""
+    bits = _scratch()
     for sid in range(n_states):
         found = _find(
-            table, s_int, s_float, s_int[sid, SN_J], s_int[sid, SN_STOP], s_int[sid, SN_DKEY],
+            table, s_int, s_float, bits, s_int[sid, SN_J], s_int[sid, SN_STOP], s_int[sid, SN_DKEY],
             s_float[sid, SF_INJ], s_float[sid, SF_TRAP], s_float[sid, SF_EXIT],
         )  # fmt: skip
         table[-1 - found] = sid
@@ -151,23 +220,24 @@ def _rehash(table, s_int, s_float, n_states):
 
 
 @njit(cache=True)
-def grow_uct(model, curves, pre, post, scalars, tree, counters, path_s, path_a, path_r, rng, limit):
+def grow_uct(mdp, pre, post, scalars, tree, counters, path_s, path_a, path_r, rng, limit):
     """Run UCT simulations from state node 0 until ``counters[C_DONE] == limit``.
 
     The algorithm of ``ccsbench_mcts.uct.UCT._grow``: per level, return 0 at a stopped state and V̂(s)
     with no step left; else a = argmax Q + c·sqrt(log N / n) (+inf unvisited, Q while N ≤ 1 or c = 0,
     first on ties), one step, and stop at a new node with q = r + γ·V̂(s'); then running-mean backups.
+    ``mdp`` = (act_kind, act_drill, act_rate, act_sensors, capacity, model scalars) of :class:`PackedState`.
     Returns DONE_OK, or NEED_ROOM (the driver grows the arrays and calls again; no simulation started).
     """
+    # arrays and scalars unpacked once: reading them from the tuples in the loop costs more than the step
+    act_kind, act_drill, act_rate, act_sensors, capacity, mp = mdp
     s_int, s_float, a_int, a_q, table = tree
     c, factor = scalars[U_C], scalars[U_LEAF]
     has_leaf, by_state = scalars[U_HAS_LEAF] != 0.0, scalars[U_BY_STATE] != 0.0
     depth = int(scalars[U_DEPTH])
-    gamma = model[11][M_GAMMA]
-    n_drill = model[3].shape[1]
+    gamma = mp[M_GAMMA]
     max_actions = max(pre.shape[0], post.shape[0])
-    width = model[8].shape[1]
-    obs, top, thickness = np.zeros(2 + 2 * width), np.empty(width), np.empty(width)
+    bits = _scratch()
     inf = math.inf
     while counters[C_DONE] < limit:
         if (
@@ -182,7 +252,7 @@ def grow_uct(model, curves, pre, post, scalars, tree, counters, path_s, path_a, 
             j, trap = s_int[sid, SN_J], s_float[sid, SF_TRAP]
             if d == 0:
                 if has_leaf:
-                    leaf = compiled._leaf_value(model, curves, factor, 0, j, trap, n_drill)
+                    leaf = _leaf_value(capacity, factor, j, trap)
                 break
             sn = s_int[sid, SN_TOTAL]
             ltn = math.log(sn) if sn > 1 else 0.0
@@ -199,17 +269,20 @@ def grow_uct(model, curves, pre, post, scalars, tree, counters, path_s, path_a, 
                 if score > best:
                     best, ai = score, child
             j2, inj2, trap2, ex2, stop2, r = _mdp_step(
-                model, curves, rng, j, s_float[sid, SF_INJ], trap, s_float[sid, SF_EXIT], a_int[ai, AN_ACT],
-                obs, top, thickness,
+                act_kind, act_drill, act_rate, act_sensors, capacity, mp, rng, j, s_float[sid, SF_INJ], trap,
+                s_float[sid, SF_EXIT], a_int[ai, AN_ACT],
             )  # fmt: skip
             path_s[length], path_a[length], path_r[length] = sid, ai, r
             length += 1
             dkey = -1 if by_state else d - 1
-            found = _find(table, s_int, s_float, j2, stop2, dkey, inj2, trap2, ex2)
+            found = _find(table, s_int, s_float, bits, j2, stop2, dkey, inj2, trap2, ex2)
             if found < 0:
-                _add_state(tree, counters, -1 - found, j2, stop2, dkey, inj2, trap2, ex2, pre, post)
+                _add_state(
+                    s_int, s_float, a_int, a_q, table, counters, -1 - found, j2, stop2, dkey, inj2, trap2,
+                    ex2, pre, post,
+                )  # fmt: skip
                 if has_leaf and stop2 == 0:
-                    leaf = compiled._leaf_value(model, curves, factor, 0, j2, trap2, n_drill)
+                    leaf = _leaf_value(capacity, factor, j2, trap2)
                 break
             sid, d = found, d - 1
         if length > counters[C_DEEPEST]:
@@ -334,15 +407,43 @@ def _grown(arrays: list[np.ndarray], n_states: int) -> list[np.ndarray]:
     return [*bigger, table]
 
 
-def pack_state(model: compiled.CCSModel, state: Any) -> compiled.PackedBelief:
-    """The model of ``state``'s θ (a one-particle :class:`~ccsbench_core.ccs.compiled.PackedBelief`);
-    UnpackableBeliefError when the state is not one the compiled model represents."""
-    return compiled.PackedBelief(model, [state], None)
+class PackedState:
+    """A CCS state and the MDP of its θ as the kernel reads them.
+
+    ``root``: the key (j, stopped, -1, injected, trapped, exited) of the state; ``mdp``: per action label
+    of :class:`~ccsbench_core.ccs.compiled.CCSModel` its kind, drill-location index, rate and number of
+    sensors, ``capacity[j]`` = ρ · pore capacity at drill location j (NaN where the state cannot inject:
+    drilled elsewhere), and the model scalars. The pore capacities are those of the one-particle
+    :class:`~ccsbench_core.ccs.compiled.PackedBelief` of the state: its own fill curve after drilling, the
+    fill curves of the kernels at every drill location before.
+    """
+
+    def __init__(self, model: compiled.CCSModel, state: Any) -> None:
+        packed = compiled.PackedBelief(model, [state], None)  # UnpackableBeliefError for other states
+        porosity = float(packed.model_arrays[2][0])
+        curve_of = packed.model_arrays[3][0]
+        pore = packed.curves.pore
+        # the product of FillCurve.capacity, ρ · pore capacity, one float at a time
+        capacity = np.array([porosity * float(pore[c]) if c >= 0 else math.nan for c in curve_of.tolist()])
+        sensors = np.where(model.kind == compiled.OBSERVE, model.n_points[np.maximum(model.cfg, 0)], 0)
+        self.mdp = (model.kind, model.drill, model.rate, sensors.astype(np.int64), capacity, model.scalars)
+        self.j = int(packed.j[0])
+        self.stopped = int(packed.stopped[0])
+        self.volumes = (float(packed.injected[0]), float(packed.trapped[0]), float(packed.exited[0]))
+
+    def root(self, steps: int) -> tuple[int, int, int, float, float, float]:
+        """The key of the root node; ``steps`` is the steps to go, or -1 for nodes keyed by state alone."""
+        return (self.j, self.stopped, steps, *self.volumes)
+
+
+def pack_state(model: compiled.CCSModel, state: Any) -> PackedState:
+    """The packed ``state`` (UnpackableBeliefError when the compiled model does not represent it)."""
+    return PackedState(model, state)
 
 
 def grow_tree(
     model: compiled.CCSModel,
-    packed: compiled.PackedBelief,
+    packed: PackedState,
     scalars: np.ndarray,
     rng: np.random.Generator,
     iterations: int | None,
@@ -357,31 +458,18 @@ def grow_tree(
     root, 4096 under a CPU budget alone) and double whenever a simulation could run out of room.
     """
     pre, post = model.pre, model.post
-    max_actions = max(pre.shape[0], post.shape[0])
     expected = initial_nodes or ((iterations + 1) if iterations is not None else 4096)
-    arrays = _empty_tree(expected, max_actions)
+    arrays = _empty_tree(expected, max(pre.shape[0], post.shape[0]))
     counters = np.zeros(4, np.int64)
     depth = int(scalars[U_DEPTH])
-    root_dkey = -1 if scalars[U_BY_STATE] != 0.0 else depth
-    root_slot = -1 - _find(
-        arrays[4], arrays[0], arrays[1], int(packed.j[0]), int(packed.stopped[0]), root_dkey,
-        float(packed.injected[0]), float(packed.trapped[0]), float(packed.exited[0]),
-    )  # fmt: skip
-    _add_state(
-        tuple(arrays), counters, root_slot, int(packed.j[0]), int(packed.stopped[0]), root_dkey,
-        float(packed.injected[0]), float(packed.trapped[0]), float(packed.exited[0]), pre, post,
-    )  # fmt: skip
+    _add_root(tuple(arrays), counters, packed.root(-1 if scalars[U_BY_STATE] != 0.0 else depth), pre, post)
     path = (np.empty(depth, np.int64), np.empty(depth, np.int64), np.empty(depth))
-    curves = packed.curves.as_tuple()
     limit = iterations if iterations is not None else int(np.iinfo(np.int64).max)
     deadline = start + seconds if seconds is not None else math.inf
+    chunk = compiled.CLOCK_CHECK_QUERIES
     while True:
-        target = (
-            limit if seconds is None else min(limit, int(counters[C_DONE]) + compiled.CLOCK_CHECK_QUERIES)
-        )
-        status = grow_uct(
-            packed.model_arrays, curves, pre, post, scalars, tuple(arrays), counters, *path, rng, target
-        )
+        target = limit if seconds is None else min(limit, int(counters[C_DONE]) + chunk)
+        status = grow_uct(packed.mdp, pre, post, scalars, tuple(arrays), counters, *path, rng, target)
         if status == NEED_ROOM:
             arrays = _grown(arrays, int(counters[C_STATES]))
             continue
