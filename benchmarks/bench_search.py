@@ -11,10 +11,16 @@ Run: ``.venv/bin/pytest benchmarks/bench_search.py --benchmark-only --benchmark-
   first decision of an episode (the undrilled prior, where 200 × 9 fill curves are packed).
   Target: >= 50,000 tree queries per second with the compiled core on one core.
 * **Tiger** at depth 10 with 5000 simulations from the uniform belief, c = 50, γ = 0.95:
-  our POMCPOW (action widening, zero leaf value), a POMCP-equivalent configuration of it (all actions,
-  observation widening unbounded, random-rollout leaf value of 10 steps) and pomdp-py's POMCP (random
-  rollouts, 100 particles, its own Tiger model). Target: >= 1.5x pomdp-py's simulations per second.
-  ``test_tiger_speed_ratio`` times the three interleaved in one run and reports the ratios.
+  our POMCPOW (action widening, zero leaf value) and a POMCP-equivalent configuration of it (all actions,
+  observation widening unbounded, random-rollout leaf value of 10 steps), each once per search core
+  (``generic``; ``compiled``: ``ccsbench_core.finite.compiled``, Tiger being a FiniteModel), and
+  pomdp-py's POMCP (random rollouts, 100 particles, its own Tiger model). Target: the compiled core
+  >= 5x pomdp-py's simulations per second. ``test_tiger_speed_ratio`` times the five interleaved in one
+  run (the same seed for both cores of a configuration, so both build the same tree, which it checks)
+  and reports the ratios. What differs from pomdp-py's POMCP, as far as the algorithms allow: our
+  rollouts run 10 steps from the new node (pomdp-py's stop at depth 10 of the whole simulation, so ours
+  simulate more steps), our belief nodes keep weighted particles at every depth and resample from them
+  (POMCP adds unweighted particles at depth 1 only), UCB uses log N (pomdp-py log(N + 1)).
 
 pomdp-py is a benchmark-only dependency; its cases are skipped when it is not installed.
 """
@@ -109,26 +115,22 @@ def test_ccs_search_core_ratio(benchmark, ccs_belief):
         print(f"  {name:30s} {value:5.2f}x")
 
 
-def _pomcpow_tiger(pomcp_like: bool):
+def _pomcpow_tiger(pomcp_like: bool, core: str):
+    """A run(seed) -> (simulations per second, root statistics) of our POMCPOW on Tiger."""
     tiger = Tiger()
-    rng = np.random.default_rng(1)
-    if pomcp_like:
-        config = POMCPOWConfig(
-            tree_queries=TIGER_SIMS,
-            c=TIGER_C,
-            max_depth=TIGER_DEPTH,
-            enable_action_pw=False,
-            k_observation=math.inf,
-        )
-        planner = POMCPOW(tiger, config, rollout_estimator(tiger, rng, TIGER_DEPTH))
-    else:
-        config = POMCPOWConfig(tree_queries=TIGER_SIMS, c=TIGER_C, max_depth=TIGER_DEPTH)
-        planner = POMCPOW(tiger, config)
+    extra = {"enable_action_pw": False, "k_observation": math.inf} if pomcp_like else {}
+    config = POMCPOWConfig(
+        tree_queries=TIGER_SIMS, c=TIGER_C, max_depth=TIGER_DEPTH, search_core=core, **extra
+    )
 
-    def run() -> float:
+    def run(seed: int) -> tuple[float, list]:
+        rng = np.random.default_rng(seed)
+        planner = POMCPOW(tiger, config, rollout_estimator(tiger, rng, TIGER_DEPTH) if pomcp_like else None)
         start = time.process_time()
-        planner.search(list(STATES), None, rng)
-        return TIGER_SIMS / (time.process_time() - start)
+        result = planner.search(list(STATES), None, rng)
+        elapsed = time.process_time() - start
+        assert result.stats["search_core"] == core
+        return TIGER_SIMS / elapsed, result.stats["root"]
 
     return run
 
@@ -157,14 +159,16 @@ def _pomdp_py_tiger():
     return run
 
 
-def test_tiger_pomcpow(benchmark):
-    rates = benchmark.pedantic(_pomcpow_tiger(False), rounds=5, iterations=1, warmup_rounds=1)
-    benchmark.extra_info["simulations_per_second"] = rates
+TIGER_CONFIGS = {"pomcpow": False, "pomcp_equivalent": True}
 
 
-def test_tiger_pomcpow_pomcp_equivalent(benchmark):
-    rates = benchmark.pedantic(_pomcpow_tiger(True), rounds=5, iterations=1, warmup_rounds=1)
-    benchmark.extra_info["simulations_per_second"] = rates
+@pytest.mark.parametrize("core", ["generic", "compiled"])
+@pytest.mark.parametrize("name", list(TIGER_CONFIGS))
+def test_tiger_pomcpow(benchmark, name, core):
+    run = _pomcpow_tiger(TIGER_CONFIGS[name], core)
+    seeds = iter(range(1000))
+    rate, _ = benchmark.pedantic(lambda: run(next(seeds)), rounds=5, iterations=1, warmup_rounds=1)
+    benchmark.extra_info["simulations_per_second"] = rate
 
 
 def test_tiger_pomdp_py_pomcp(benchmark):
@@ -173,30 +177,40 @@ def test_tiger_pomdp_py_pomcp(benchmark):
 
 
 def test_tiger_speed_ratio(benchmark):
-    """All three interleaved, 5 rounds each; median simulations/s (CPU) and the ratios."""
-    runs = {
-        "pomcpow": _pomcpow_tiger(False),
-        "pomcpow_pomcp_equivalent": _pomcpow_tiger(True),
-        "pomdp_py_pomcp": _pomdp_py_tiger(),
+    """All five interleaved, 5 rounds each (the same seed for both cores of a configuration, whose root
+    statistics must then be equal); median simulations/s (CPU) and the ratios."""
+    ours = {
+        f"{name}/{core}": _pomcpow_tiger(pomcp_like, core)
+        for name, pomcp_like in TIGER_CONFIGS.items()
+        for core in ("generic", "compiled")
     }
-    rates: dict[str, list[float]] = {name: [] for name in runs}
+    pomdp_py = _pomdp_py_tiger()
+    rates: dict[str, list[float]] = {name: [] for name in [*ours, "pomdp_py_pomcp"]}
+    seeds = iter(range(1000))
 
     def interleaved() -> None:
-        for name, run in runs.items():
-            rates[name].append(run())
+        seed = next(seeds)
+        roots = {}
+        for name, run in ours.items():
+            rate, roots[name] = run(seed)
+            rates[name].append(rate)
+        rates["pomdp_py_pomcp"].append(pomdp_py())
+        for name in TIGER_CONFIGS:  # the same tree, so the same root statistics
+            assert roots[f"{name}/generic"] == roots[f"{name}/compiled"]
 
     benchmark.pedantic(interleaved, rounds=5, iterations=1, warmup_rounds=1)
     median = {name: statistics.median(values[1:] or values) for name, values in rates.items()}
-    ratios = {
-        "pomcpow_over_pomdp_py": median["pomcpow"] / median["pomdp_py_pomcp"],
-        "pomcp_equivalent_over_pomdp_py": median["pomcpow_pomcp_equivalent"] / median["pomdp_py_pomcp"],
-    }
+    ratios = {}
+    for name in TIGER_CONFIGS:
+        ratios[f"{name}/compiled_over_pomdp_py"] = median[f"{name}/compiled"] / median["pomdp_py_pomcp"]
+        ratios[f"{name}/generic_over_pomdp_py"] = median[f"{name}/generic"] / median["pomdp_py_pomcp"]
+        ratios[f"{name}/compiled_over_generic"] = median[f"{name}/compiled"] / median[f"{name}/generic"]
     benchmark.extra_info.update({"median_simulations_per_second": median, **ratios})
-    print("\nTiger depth 10, 5000 simulations, median simulations/s (CPU):")
+    print(f"\nTiger depth {TIGER_DEPTH}, {TIGER_SIMS} simulations, median simulations/s (CPU):")
     for name, value in median.items():
         print(f"  {name:28s} {value:9.0f}")
     for name, value in ratios.items():
-        print(f"  {name:34s} {value:5.2f}x")
+        print(f"  {name:40s} {value:6.2f}x")
 
 
 def _summary(stats: dict, count_key: str) -> dict:
