@@ -1,11 +1,12 @@
-"""Planners for constrained POMDPs in ccsbench: CPOMCPOW and CPFT-DPW (Jamgochian, Corso & Kochenderfer,
-ICAPS 2023).
+"""Planners for constrained POMDPs in ccsbench: CPOMCPOW, CPFT-DPW and CPOMCP-DPW (Jamgochian, Corso &
+Kochenderfer, ICAPS 2023).
 
 * :class:`CPOMCPOW` / :class:`CPOMCPOWConfig`: POMCPOW with dual ascent on λ, on any ccsbench POMDP;
 * :class:`~ccsbench_constrained.cpft.CPFTDPW`: particle-filter-tree DPW with dual ascent;
+* :class:`~ccsbench_constrained.cpomcp.CPOMCPDPW`: POMCP with double progressive widening and dual ascent;
 * :class:`~ccsbench_constrained.agent.ConstrainedSearchAgent`: particle belief, remaining budget, one
   search per decision;
-* solvers ``cpomcpow`` and ``cpft-dpw`` (entry point ``ccsbench_constrained.plugin``).
+* solvers ``cpomcpow``, ``cpft-dpw`` and ``cpomcp-dpw`` (entry point ``ccsbench_constrained.plugin``).
 """
 
 from importlib.metadata import PackageNotFoundError, version

@@ -39,9 +39,15 @@ from typing import Any
 
 import numpy as np
 
-from ccsbench_constrained.cpomcpow import _root_sampler, reward_span, uniform_stream
-from ccsbench_core.planning import LeafEstimator, search_budget
-from ccsbench_core.pomdp import POMDP, constraint_of, step_cost
+from ccsbench_constrained.cpomcpow import (
+    check_search_inputs,
+    constraint_terms,
+    dual_step,
+    lambda_clip,
+    policy_cost,
+)
+from ccsbench_core.planning import LeafEstimator, root_sampler, search_budget, uniform_stream
+from ccsbench_core.pomdp import POMDP, BatchTransitionModel, step_cost
 
 
 @dataclass(frozen=True)
@@ -168,17 +174,10 @@ class CPFTDPW:
         self.pomdp = pomdp
         self.config = config
         self.estimate = estimate
-        constraint = constraint_of(pomdp)
-        self.n_costs = 0 if constraint is None else constraint.n_costs
-        self.cost_discount = 1.0 if constraint is None else constraint.cost_discount
-        self.initial_budget: tuple[float, ...] = () if constraint is None else constraint.budgets
-        span, gamma = reward_span(pomdp), pomdp.discount
-        self.lambda_max = tuple(
-            config.lambda_max
-            if config.lambda_max is not None
-            else (math.inf if span is None or gamma >= 1.0 or beta <= 0.0 else span / (1.0 - gamma) / beta)
-            for beta in self.initial_budget
-        )
+        self.n_costs, self.cost_discount, self.initial_budget = constraint_terms(pomdp)
+        self.lambda_max = lambda_clip(pomdp, self.initial_budget, config.lambda_max)
+        # the search filter moves all particles of a node at once where the POMDP can (same draws as gen)
+        self.batch_transitions = isinstance(pomdp, BatchTransitionModel)
 
     def search(
         self,
@@ -190,10 +189,7 @@ class CPFTDPW:
         cpu_seconds: float | None = None,
     ) -> CPFTResult:
         """Plan from the weighted particle belief under the remaining ``budget`` β̂ (one per cost)."""
-        if len(particles) == 0:
-            raise ValueError("particles: the root belief needs at least one particle")
-        if len(budget) != self.n_costs:
-            raise ValueError(f"budget: expected {self.n_costs} values (one per cost), got {list(budget)}")
+        check_search_inputs(particles, budget, self.n_costs)
         queries, seconds = search_budget(
             tree_queries, cpu_seconds, self.config.n_iterations, self.config.cpu_seconds
         )
@@ -213,16 +209,11 @@ class CPFTDPW:
             self._simulate(tree, root, self.config.depth, rng, uniform, lam)
             greedy = action_policy_ucb(tree, root, lam, 0.0, 0.0)
             sa = greedy[int(uniform() * len(greedy))]
-            for k in range(self.n_costs):
-                step = self.config.dual_step * (tree.qc[sa][k] - budget[k])
-                lam[k] = min(max(lam[k] + step, 0.0), self.lambda_max[k])
+            dual_step(lam, tree.qc[sa], budget, self.config.dual_step, self.lambda_max)
         elapsed = time.process_time() - start
         policy = action_policy_ucb(tree, root, lam, 0.0, self.config.nu)
         chosen = policy[int(uniform() * len(policy))]
-        cost_memory = tuple(
-            sum(tree.top_level_costs.get(node, tree.zero)[k] for node in policy) / len(policy)
-            for k in range(self.n_costs)
-        )
+        cost_memory = policy_cost(policy, tree.top_level_costs, tree.zero)
         stats = {
             "tree_queries": done,
             "belief_nodes": len(tree.particles),
@@ -314,16 +305,21 @@ class CPFTDPW:
         live_weights = None if weights is None else [weights[i] for i in live]
         if live_weights is not None and not sum(live_weights) > 0:
             live_weights = None
-        s = _root_sampler(live_particles, live_weights)(uniform())
+        s = root_sampler(live_particles, live_weights)(uniform())
         step = pomdp.gen(s, action, rng)
         observation, reward = step.observation, step.reward
         cost = step_cost(step) or (0.0,) * self.n_costs
-        propagated, new_weights = [], []
-        for i, particle in enumerate(live_particles):
-            sp = pomdp.gen(particle, action, rng).next_state
-            prior = 1.0 if live_weights is None else live_weights[i]
-            propagated.append(sp)
-            new_weights.append(prior * pomdp.obs_weight(particle, action, sp, observation))
+        if self.batch_transitions:
+            propagated = pomdp.propagate(live_particles, action, rng)  # type: ignore[attr-defined]
+        else:
+            propagated = [pomdp.gen(particle, action, rng).next_state for particle in live_particles]
+        obs_weight = pomdp.obs_weight
+        new_weights = [
+            obs_weight(particle, action, sp, observation)
+            for particle, sp in zip(live_particles, propagated, strict=True)
+        ]
+        if live_weights is not None:
+            new_weights = [prior * w for prior, w in zip(live_weights, new_weights, strict=True)]
         return (
             _low_variance(propagated, new_weights, self.config.search_particles, uniform),
             None,

@@ -37,7 +37,10 @@ The agent's budget update after each step (CPOMCPOWBudgetUpdateWrapper): β̂ �
 expected-cost variants (as the reference) and 1 for a chance constraint.
 
 The tree is kept in flat lists indexed by node id, as ccsbench's POMCPOW (``ccsbench_pomcpow.search``,
-whose structure this module follows without depending on that distribution).
+whose structure this module follows without depending on that distribution); the block-drawn uniforms,
+the root sampler and the depth cap are :mod:`ccsbench_core.planning`'s, shared with it. The helpers of the
+dual ascent at the end of this module (:func:`dual_step`, :func:`policy_cost`, :func:`lambda_clip`) serve
+CPFT-DPW too.
 """
 
 from __future__ import annotations
@@ -45,44 +48,25 @@ from __future__ import annotations
 import math
 import time
 from bisect import bisect_right
-from collections.abc import Callable, Hashable, Iterator, Sequence
+from collections.abc import Callable, Hashable, Sequence
 from dataclasses import dataclass
-from itertools import accumulate
+from operator import itemgetter
 from typing import Any
 
 import numpy as np
 
-from ccsbench_core.planning import LeafEstimator, search_budget
+from ccsbench_core.planning import (
+    AllSamplesTerminalError,
+    LeafEstimator,
+    max_depth_from_eps,
+    root_sampler,
+    search_budget,
+    uniform_stream,
+)
 from ccsbench_core.pomdp import POMDP, constraint_of, step_cost
 
 #: eps(Float64): the reference keeps every budget strictly positive after an update.
 BUDGET_FLOOR = float(np.finfo(np.float64).eps)
-_UNIFORM_BLOCK = 4096
-
-
-class AllSamplesTerminalError(RuntimeError):
-    """Every state sampled from the root belief was terminal: there is nothing to plan."""
-
-
-def max_depth_from_eps(discount: float, eps: float) -> int:
-    """Depth after which γ^d < ε: ceil(log ε / log γ) (1000 when γ = 1, which never discounts)."""
-    if not 0.0 < eps < 1.0:
-        raise ValueError(f"eps: expected a value in (0, 1), got {eps!r}")
-    if not 0.0 < discount <= 1.0:
-        raise ValueError(f"discount: expected a value in (0, 1], got {discount!r}")
-    if discount == 1.0:
-        return 1000
-    return max(1, math.ceil(math.log(eps) / math.log(discount)))
-
-
-def uniform_stream(rng: np.random.Generator) -> Callable[[], float]:
-    """A function returning U(0, 1) draws from ``rng``, drawn in blocks (one numpy call per 4096)."""
-
-    def blocks() -> Iterator[float]:
-        while True:
-            yield from rng.random(_UNIFORM_BLOCK).tolist()
-
-    return blocks().__next__
 
 
 @dataclass(frozen=True)
@@ -141,11 +125,12 @@ class CPOMCPOWTree:
     """The search tree as parallel lists indexed by node id (belief nodes: ``total_n``, ``tried``,
     ``o_labels``, the weighted beliefs ``b_states``/``b_rewards``/``b_costs``/``b_cumw``; action nodes:
     ``n``, ``v``, ``cv``, ``a_labels``, ``generated``, ``lookup``, ``n_children``), plus the running mean
-    of the immediate cost of each root action (``top_level_costs``)."""
+    of the immediate cost of each root action (``top_level_costs``). ``cv_columns[k][ha]`` is
+    ``cv[ha][k]``, kept by :meth:`set_cost` for the vectorised scoring of nodes with many children."""
 
     __slots__ = (
-        "a_labels", "b_costs", "b_cumw", "b_rewards", "b_states", "cv", "generated", "lookup", "n",
-        "n_children", "o_labels", "root_actions", "top_level_costs", "total_n", "tried", "v", "zero",
+        "a_labels", "b_costs", "b_cumw", "b_rewards", "b_states", "cv", "cv_columns", "generated", "lookup",
+        "n", "n_children", "o_labels", "root_actions", "top_level_costs", "total_n", "tried", "v", "zero",
     )  # fmt: skip
 
     def __init__(self, root_actions: Sequence[Hashable], n_costs: int) -> None:
@@ -161,6 +146,7 @@ class CPOMCPOWTree:
         self.n: list[int] = []
         self.v: list[float] = []
         self.cv: list[tuple[float, ...]] = []
+        self.cv_columns: list[list[float]] = [[] for _ in range(n_costs)]
         self.a_labels: list[Hashable] = []
         self.generated: list[list[int]] = []
         self.lookup: list[dict[Hashable, int] | None] = []
@@ -173,12 +159,20 @@ class CPOMCPOWTree:
         self.n.append(0)
         self.v.append(0.0)
         self.cv.append(self.zero)
+        for column in self.cv_columns:
+            column.append(0.0)
         self.a_labels.append(action)
         self.generated.append([])
         self.lookup.append(None)
         self.n_children.append(0)
         self.tried[h].append(ha)
         return ha
+
+    def set_cost(self, ha: int, cost: tuple[float, ...]) -> None:
+        """cv(ha) ← ``cost`` (in ``cv`` and ``cv_columns``)."""
+        self.cv[ha] = cost
+        for column, value in zip(self.cv_columns, cost, strict=True):
+            column[ha] = value
 
     def add_belief(
         self, observation: Hashable, state: Any, reward: float, cost: tuple[float, ...], weight: float
@@ -207,26 +201,101 @@ def select_best(
 ) -> tuple[list[int], list[float]]:
     """MaxCUCB(c, ν) at belief node h: the maximisers of v + c·sqrt(log N(h)/n) − λ·cv (+inf for n = 0,
     the value itself when it is ±inf) and every node whose score is within ν below the maximum (ν > 2⁻²³,
-    the reference's eps(Float32) test); returns (nodes, their scores). The caller draws one uniformly."""
+    the reference's eps(Float32) test); returns (nodes, their scores). The caller draws one uniformly.
+
+    Nodes with many children (the root, where widening with repeats adds ~10·sqrt(N) of them) are scored
+    by numpy with the same IEEE operations in the same order, so the chosen nodes are those of the scalar
+    loop (a score's zero may differ in sign, which no comparison sees)."""
+    tried = tree.tried[h]
     N = tree.total_n[h]
     ltn = math.log(N) if N > 0 else 0.0  # N = 0 only while every child is unvisited (+inf)
+    if len(tried) >= _VECTOR_MIN_CHILDREN:
+        scores_array = _scores_vectorised(tree, tried, ltn, lam, c)
+        if scores_array is not None:
+            return _chosen_vectorised(tried, scores_array, nu), scores_array.tolist()
+    scores = _scores_scalar(tree, tried, ltn, lam, c)
+    best = max(scores)
+    chosen = [node for node, s in zip(tried, scores, strict=True) if s == best]
+    if nu > _NU_TOLERANCE:
+        chosen += [node for node, s in zip(tried, scores, strict=True) if 0 < best - s < nu]
+    return chosen, scores
+
+
+#: the reference's eps(Float32): a ν at or below it adds no near-maximal nodes
+_NU_TOLERANCE = 2.0**-23
+#: from this many children numpy scores a node faster than the scalar loop (about 25 µs fixed cost)
+_VECTOR_MIN_CHILDREN = 24
+
+
+def _scores_scalar(
+    tree: CPOMCPOWTree, tried: Sequence[int], ltn: float, lam: Sequence[float], c: float
+) -> list[float]:
+    """The MaxCUCB score of every node in ``tried`` (see :func:`select_best`), one at a time."""
     n, v, cv = tree.n, tree.v, tree.cv
-    scores = []
-    for node in tree.tried[h]:
-        value = v[node]
-        if math.isinf(value):
-            score = value
-        elif n[node] == 0:
-            score = math.inf
+    sqrt, isinf, inf = math.sqrt, math.isinf, math.inf
+    scores: list[float] = []
+    append = scores.append
+    if len(lam) <= 1:
+        # one cost: λ·cv is the single product; no cost: no penalty (x − 0 = x)
+        lam0 = lam[0] if lam else 0.0
+        for node in tried:
+            value, visits = v[node], n[node]
+            if isinf(value):
+                append(value)
+            elif visits == 0:
+                append(inf)
+            elif lam:
+                append(value + c * sqrt(ltn / visits) - lam0 * cv[node][0])
+            else:
+                append(value + c * sqrt(ltn / visits))
+        return scores
+    for node in tried:
+        value, visits = v[node], n[node]
+        if isinf(value):
+            append(value)
+        elif visits == 0:
+            append(inf)
         else:
             penalty = sum(lk * ck for lk, ck in zip(lam, cv[node], strict=True))
-            score = value + c * math.sqrt(ltn / n[node]) - penalty
-        scores.append(score)
-    best = max(scores)
-    chosen = [node for node, s in zip(tree.tried[h], scores, strict=True) if s == best]
-    if nu > 2.0**-23:
-        chosen += [node for node, s in zip(tree.tried[h], scores, strict=True) if 0 < best - s < nu]
-    return chosen, scores
+            append(value + c * sqrt(ltn / visits) - penalty)
+    return scores
+
+
+def _scores_vectorised(
+    tree: CPOMCPOWTree, tried: Sequence[int], ltn: float, lam: Sequence[float], c: float
+) -> np.ndarray | None:
+    """:func:`_scores_scalar` as one numpy evaluation (elementwise, same operation order), or None when
+    a score is NaN (the scalar loop's ``max`` then decides by position, which the caller reproduces)."""
+    pick = itemgetter(*tried)
+    count = len(tried)
+    visits = np.fromiter(pick(tree.n), dtype=np.float64, count=count)
+    values = np.fromiter(pick(tree.v), dtype=np.float64, count=count)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        scores = values + c * np.sqrt(ltn / visits)
+        if lam:
+            columns = tree.cv_columns
+            penalty = lam[0] * np.fromiter(pick(columns[0]), dtype=np.float64, count=count)
+            for k in range(1, len(lam)):
+                penalty = penalty + lam[k] * np.fromiter(pick(columns[k]), dtype=np.float64, count=count)
+            scores = scores - penalty
+    scores[visits == 0.0] = math.inf
+    infinite = np.isinf(values)
+    scores[infinite] = values[infinite]
+    if np.isnan(scores).any():
+        return None
+    return scores
+
+
+def _chosen_vectorised(tried: Sequence[int], scores: np.ndarray, nu: float) -> list[int]:
+    """The maximisers of ``scores`` in ``tried`` order, then the nodes within ν below the maximum."""
+    best = scores.max()
+    chosen = [tried[i] for i in np.flatnonzero(scores == best).tolist()]
+    if nu > _NU_TOLERANCE:
+        with np.errstate(invalid="ignore"):
+            gap = best - scores
+            near = np.flatnonzero((gap > 0) & (gap < nu)).tolist()
+        chosen += [tried[i] for i in near]
+    return chosen
 
 
 @dataclass(frozen=True)
@@ -256,27 +325,10 @@ class CPOMCPOW:
         self.config = config
         self.estimate = estimate
         self.constraint = constraint_of(pomdp)
-        self.n_costs = 0 if self.constraint is None else self.constraint.n_costs
-        self.cost_discount = 1.0 if self.constraint is None else self.constraint.cost_discount
-        self.initial_budget: tuple[float, ...] = () if self.constraint is None else self.constraint.budgets
+        self.n_costs, self.cost_discount, self.initial_budget = constraint_terms(pomdp)
         depth_from_eps = max_depth_from_eps(pomdp.discount, config.eps)
         self.max_depth = depth_from_eps if config.max_depth is None else min(config.max_depth, depth_from_eps)
-        self.lambda_max = self._lambda_max()
-
-    def _lambda_max(self) -> tuple[float, ...]:
-        """λ_max per component: the configured one, or (r_max − r_min) / (1 − γ) / β_0 (inf for β_0 = 0,
-        for γ = 1, and where the reward range is unknown)."""
-        if self.config.lambda_max is not None:
-            return (self.config.lambda_max,) * self.n_costs
-        span = reward_span(self.pomdp)
-        gamma = self.pomdp.discount
-        out = []
-        for beta in self.initial_budget:
-            if span is None or gamma >= 1.0 or beta <= 0.0:
-                out.append(math.inf)
-            else:
-                out.append(span / (1.0 - gamma) / beta)
-        return tuple(out)
+        self.lambda_max = lambda_clip(pomdp, self.initial_budget, config.lambda_max)
 
     def search(
         self,
@@ -288,14 +340,11 @@ class CPOMCPOW:
         cpu_seconds: float | None = None,
     ) -> CPOMCPOWResult:
         """Plan from the weighted particle belief under the remaining ``budget`` β̂ (one per cost)."""
-        if len(particles) == 0:
-            raise ValueError("particles: the root belief needs at least one particle")
-        if len(budget) != self.n_costs:
-            raise ValueError(f"budget: expected {self.n_costs} values (one per cost), got {list(budget)}")
+        check_search_inputs(particles, budget, self.n_costs)
         queries, seconds = search_budget(
             tree_queries, cpu_seconds, self.config.tree_queries, self.config.cpu_seconds
         )
-        sample_root = _root_sampler(particles, weights)
+        sample_root = root_sampler(particles, weights)
         tree = CPOMCPOWTree(self.pomdp.belief_actions(particles), self.n_costs)
         uniform = uniform_stream(rng)
         lam = [self.config.init_lambda] * self.n_costs
@@ -308,10 +357,7 @@ class CPOMCPOW:
             raise AllSamplesTerminalError(f"all {done} states sampled from the root belief were terminal")
         policy, _ = select_best(tree, 0, lam, 0.0, self.config.final_nu)
         chosen = policy[int(uniform() * len(policy))]
-        cost_memory = tuple(
-            sum(tree.top_level_costs.get(node, tree.zero)[k] for node in policy) / len(policy)
-            for k in range(self.n_costs)
-        )
+        cost_memory = policy_cost(policy, tree.top_level_costs, tree.zero)
         stats = {
             "tree_queries": done,
             "terminal_root_samples": terminal,
@@ -354,9 +400,7 @@ class CPOMCPOW:
                 continue  # the reference skips the dual step too
             self._simulate(tree, 0, s, self.max_depth, rng, uniform, lam)
             best, _ = select_best(tree, 0, lam, 0.0, 0.0)
-            ha = best[int(uniform() * len(best))]
-            for k in range(self.n_costs):
-                lam[k] = min(max(lam[k] + alpha * (tree.cv[ha][k] - budget[k]), 0.0), lam_max[k])
+            dual_step(lam, tree.cv[best[int(uniform() * len(best))]], budget, alpha, lam_max)
         return done, terminal
 
     def _simulate(
@@ -450,7 +494,7 @@ class CPOMCPOW:
         tree.total_n[h] += 1
         if not math.isinf(tree.v[ha]):
             tree.v[ha] += (R - tree.v[ha]) / n
-        tree.cv[ha] = tuple(cv + (ck - cv) / n for cv, ck in zip(tree.cv[ha], C, strict=True))
+        tree.set_cost(ha, tuple(cv + (ck - cv) / n for cv, ck in zip(tree.cv[ha], C, strict=True)))
         if h == 0:
             previous = tree.top_level_costs.get(ha)
             tree.top_level_costs[ha] = (
@@ -473,6 +517,57 @@ def reward_span(pomdp: POMDP) -> float | None:
     return float(max_reward - min(min_reward, 0.0))
 
 
+def constraint_terms(pomdp: POMDP) -> tuple[int, float, tuple[float, ...]]:
+    """(m, γ_c, β_0) of the POMDP's constraint: the number of costs, their discount and the initial
+    budgets; (0, 1.0, ()) without a constraint."""
+    constraint = constraint_of(pomdp)
+    if constraint is None:
+        return 0, 1.0, ()
+    return constraint.n_costs, constraint.cost_discount, constraint.budgets
+
+
+def lambda_clip(pomdp: POMDP, initial_budget: Sequence[float], configured: float | None) -> tuple[float, ...]:
+    """λ_max per cost: ``configured``, or the reference's (r_max − r_min) / (1 − γ) / β_0 (inf for
+    β_0 = 0, as Julia's x / 0, for γ = 1, and where the reward range is unknown)."""
+    if configured is not None:
+        return (configured,) * len(initial_budget)
+    span, gamma = reward_span(pomdp), pomdp.discount
+    return tuple(
+        math.inf if span is None or gamma >= 1.0 or beta <= 0.0 else span / (1.0 - gamma) / beta
+        for beta in initial_budget
+    )
+
+
+def check_search_inputs(particles: Sequence[Any], budget: Sequence[float], n_costs: int) -> None:
+    """ValueError for an empty root belief or a budget without one value per cost."""
+    if len(particles) == 0:
+        raise ValueError("particles: the root belief needs at least one particle")
+    if len(budget) != n_costs:
+        raise ValueError(f"budget: expected {n_costs} values (one per cost), got {list(budget)}")
+
+
+def dual_step(
+    lam: list[float],
+    cost_estimate: Sequence[float],
+    budget: Sequence[float],
+    alpha: float,
+    lam_max: Sequence[float],
+) -> None:
+    """One dual ascent step in place: λ_k ← clip(λ_k + α·(cv_k − β̂_k), 0, λ_max,k)."""
+    for k, (cost, beta) in enumerate(zip(cost_estimate, budget, strict=True)):
+        lam[k] = min(max(lam[k] + alpha * (cost - beta), 0.0), lam_max[k])
+
+
+def policy_cost(
+    policy: Sequence[int], top_level_costs: dict[int, tuple[float, ...]], zero: tuple[float, ...]
+) -> tuple[float, ...]:
+    """The expected immediate cost of a uniform draw from ``policy`` (root action nodes): Σ_a c(a) / |π|,
+    c(a) the running mean of a's immediate cost (0 for a node never backed up)."""
+    return tuple(
+        sum(top_level_costs.get(node, zero)[k] for node in policy) / len(policy) for k in range(len(zero))
+    )
+
+
 def updated_budget(
     budget: Sequence[float], cost_memory: Sequence[float], cost_discount: float
 ) -> tuple[float, ...]:
@@ -480,21 +575,3 @@ def updated_budget(
     return tuple(
         max(0.0, (b - c) / cost_discount) + BUDGET_FLOOR for b, c in zip(budget, cost_memory, strict=True)
     )
-
-
-def _root_sampler(
-    particles: Sequence[Any], weights: Sequence[float] | np.ndarray | None
-) -> Callable[[float], Any]:
-    """Map u ~ U(0, 1) to a particle drawn by weight (inverse CDF on the cumulative weights)."""
-    items = list(particles)
-    m = len(items)
-    if weights is None:
-        return lambda u: items[int(u * m)]
-    w = np.asarray(weights, dtype=float)
-    if w.shape != (m,) or not np.all(np.isfinite(w)) or np.any(w < 0) or w.sum() <= 0:
-        raise ValueError("weights: expected one finite weight >= 0 per particle with a positive sum")
-    if np.all(w == w[0]):
-        return lambda u: items[int(u * m)]
-    cum = list(accumulate(w.tolist()))
-    total = cum[-1]
-    return lambda u: items[min(bisect_right(cum, u * total), m - 1)]

@@ -1,4 +1,4 @@
-"""ccsbench entry point: the ``cpomcpow`` and ``cpft-dpw`` solvers.
+"""ccsbench entry point: the ``cpomcpow``, ``cpft-dpw`` and ``cpomcp-dpw`` solvers.
 
 Defaults are the CCS experiment of Jamgochian et al. (ICAPS 2023), sisl/CPOMDPExperiments
 ``experiments/run_spillpoint.jl``: 1000 tree queries, MaxCUCB(c = 30, ν = 0), final MaxCUCB(0, 0.1),
@@ -7,6 +7,10 @@ repeated observations, max depth 10, dual step 1e4, λ_0 = 1000, leaf value 0.1�
 capacity, the budget update after each step; belief by the paper's SIR filter with N = 200 and at most
 20 s per update. The COBeTS paper's CPOMCPOW baseline is
 ``cpomcpow[tree_queries=10000,k_observation=5,alpha_observation=0.25,enable_action_pw=false,max_depth=25,leaf_estimate=zero,budget_update=false,max_cpu_seconds=60,init_lambda=0]``.
+
+``cpomcp-dpw`` defaults are the same script's POMCP block: 100 tree queries, depth 10, c 30, ν 0, k_obs 10,
+α_obs 0.3, action widening k_a 10, α_a 0.5 (CPOMCPDPWSolver's defaults), repeats not merged, the same dual
+ascent, leaf value, budget update and belief.
 
 ``cpft-dpw`` defaults are the same script's: 100 iterations, depth 10, c 30, ν 0, k_s 10, α_s 0.3, action
 widening k_a 10, α_a 0.5, a 10-particle bootstrap filter inside the search, dual step 1e4, λ_0 = 1000,
@@ -60,6 +64,20 @@ CPFT_PARAMETERS: dict[str, Parameter] = {
     "k_state": Parameter(float, 10.0, "belief widening factor k", low=0.0),
     "alpha_state": Parameter(float, 0.3, "belief widening exponent alpha", low=0.0, high=1.0),
     "search_particles": Parameter(int, 10, "particles of the bootstrap filter inside the search", low=1),
+    **DUAL_PARAMETERS,
+    **BELIEF_PARAMETERS,
+}
+
+CPOMCP_PARAMETERS: dict[str, Parameter] = {
+    "tree_queries": Parameter(int, 100, "tree queries per decision", low=1),
+    "max_depth": Parameter(int, 10, "search depth", low=1),
+    "c": Parameter(float, 30.0, "UCB exploration constant c", low=0.0),
+    "nu": Parameter(float, 0.0, "also draw among actions within nu of the best", low=0.0),
+    "k_action": Parameter(float, 10.0, "action widening: add while |C(h)| <= k * N^alpha", low=0.0),
+    "alpha_action": Parameter(float, 0.5, "action widening exponent alpha", low=0.0, high=1.0),
+    "enable_action_pw": Parameter(bool, True, "widen actions (false: add all legal actions)"),
+    "k_observation": Parameter(float, 10.0, "observation widening factor k", low=0.0),
+    "alpha_observation": Parameter(float, 0.3, "observation widening exponent alpha", low=0.0, high=1.0),
     **DUAL_PARAMETERS,
     **BELIEF_PARAMETERS,
 }
@@ -130,6 +148,28 @@ def build_cpft_planner(pomdp: POMDP, params: Mapping[str, Any]) -> Any:
     return CPFTDPW(pomdp, config, leaf_estimator(params["leaf_estimate"], pomdp, params["leaf_scale"]))
 
 
+def build_cpomcp_planner(pomdp: POMDP, params: Mapping[str, Any]) -> Any:
+    """A CPOMCP-DPW planner configured from resolved solver parameters."""
+    from ccsbench_constrained.cpomcp import CPOMCPDPW, CPOMCPDPWConfig
+    from ccsbench_core.planning import leaf_estimator
+
+    config = CPOMCPDPWConfig(
+        tree_queries=params["tree_queries"],
+        max_depth=params["max_depth"],
+        c=params["c"],
+        nu=params["nu"],
+        k_action=params["k_action"],
+        alpha_action=params["alpha_action"],
+        k_observation=params["k_observation"],
+        alpha_observation=params["alpha_observation"],
+        enable_action_pw=params["enable_action_pw"],
+        dual_step=params["dual_step"],
+        init_lambda=params["init_lambda"],
+        lambda_max=params["lambda_max"] or None,
+    )
+    return CPOMCPDPW(pomdp, config, leaf_estimator(params["leaf_estimate"], pomdp, params["leaf_scale"]))
+
+
 def _agent(
     planner: Any, pomdp: POMDP, params: Mapping[str, Any], budget: Budget, rng: np.random.Generator
 ) -> Agent:
@@ -154,6 +194,11 @@ def build_cpft(pomdp: POMDP, params: Mapping[str, Any], budget: Budget, rng: np.
     return _agent(build_cpft_planner(pomdp, params), pomdp, params, budget, rng)
 
 
+def build_cpomcp(pomdp: POMDP, params: Mapping[str, Any], budget: Budget, rng: np.random.Generator) -> Agent:
+    """CPOMCP-DPW with the SIR filter."""
+    return _agent(build_cpomcp_planner(pomdp, params), pomdp, params, budget, rng)
+
+
 SPECS = [
     SolverSpec(
         name="cpomcpow",
@@ -168,6 +213,13 @@ SPECS = [
         description="CPFT-DPW (ICAPS 2023 settings): particle-filter-tree DPW with dual ascent",
         factory=build_cpft,
         parameters=CPFT_PARAMETERS,
+    ),
+    SolverSpec(
+        name="cpomcp-dpw",
+        version=__version__,
+        description="CPOMCP-DPW (ICAPS 2023 settings): POMCP, double progressive widening, dual ascent",
+        factory=build_cpomcp,
+        parameters=CPOMCP_PARAMETERS,
     ),
 ]
 

@@ -141,3 +141,62 @@ def test_bad_configuration_names_the_parameter():
         CPOMCPOWConfig(dual_step=-1.0)
     with pytest.raises(ValueError, match="budget"):
         CPOMCPOW(Gamble(0.0), CPOMCPOWConfig()).search(["start"], None, (), np.random.default_rng(0))
+
+
+def _max_cucb_by_definition(n, v, cv, tried, total_n, lam, c, nu):
+    """MaxCUCB written from the definition, one node at a time (the oracle of the vectorised path)."""
+    ltn = math.log(total_n) if total_n > 0 else 0.0
+    scores = []
+    for node in tried:
+        if math.isinf(v[node]):
+            scores.append(v[node])
+        elif n[node] == 0:
+            scores.append(math.inf)
+        else:
+            penalty = 0.0
+            for lk, ck in zip(lam, cv[node], strict=True):
+                penalty += lk * ck
+            scores.append(v[node] + c * math.sqrt(ltn / n[node]) - penalty)
+    best = max(scores)
+    chosen = [node for node, s in zip(tried, scores, strict=True) if s == best]
+    if nu > 2.0**-23:
+        chosen += [node for node, s in zip(tried, scores, strict=True) if 0 < best - s < nu]
+    return chosen
+
+
+@pytest.mark.parametrize("n_costs", [0, 1, 2])
+def test_max_cucb_on_many_children_chooses_as_the_definition(n_costs):
+    """Nodes with many children (numpy scoring) choose the same nodes, in the same order, as the
+    definition; values and costs on a coarse grid make exact ties, some nodes are unvisited or ±inf."""
+    rng = np.random.default_rng(11 + n_costs)
+    for trial in range(300):
+        size = int(rng.integers(1, 120))
+        tree = CPOMCPOWTree(["a"], n_costs=n_costs)
+        for _ in range(size):
+            tree.add_action(0, "a")
+        tree.n[:] = rng.integers(0, 4, size).tolist() if trial % 3 else rng.integers(1, 50, size).tolist()
+        tree.total_n[0] = int(sum(tree.n)) if trial % 5 else 0
+        v = (rng.integers(-3, 4, size) * 0.5).astype(float)
+        v[rng.random(size) < 0.03] = math.inf
+        v[rng.random(size) < 0.03] = -math.inf
+        tree.v[:] = v.tolist()
+        for ha in range(size):
+            tree.set_cost(ha, tuple((rng.integers(0, 3, n_costs) * 0.25).tolist()))
+        lam = (rng.integers(0, 3, n_costs) * 2.0).tolist()
+        c = float(rng.choice([0.0, 1.0, 30.0]))
+        nu = float(rng.choice([0.0, 0.1, 0.6]))
+        chosen, scores = select_best(tree, 0, lam, c, nu)
+        expected = _max_cucb_by_definition(
+            tree.n, tree.v, tree.cv, tree.tried[0], tree.total_n[0], lam, c, nu
+        )
+        assert chosen == expected
+        assert len(scores) == size
+
+
+def test_tree_cost_columns_follow_the_cost_tuples():
+    tree = CPOMCPOWTree(["a", "b"], n_costs=2)
+    tree.add_action(0, "a")
+    tree.add_action(0, "b")
+    tree.set_cost(1, (0.5, 2.0))
+    assert tree.cv == [(0.0, 0.0), (0.5, 2.0)]
+    assert tree.cv_columns == [[0.0, 0.5], [0.0, 2.0]]
