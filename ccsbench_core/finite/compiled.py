@@ -10,9 +10,14 @@ What this module holds, for a compiled planner such as the one of ``ccsbench-pom
   actions and observations as indices, ``gen`` by the draw table, ``obs_weight`` as ``Z[a, s', o]`` and,
   as leaf value, zero or a random rollout of a fixed number of steps (``RolloutEstimator`` of the plugin:
   a uniformly random legal action per step, stopping at terminal states);
-* the tree lives in arrays (:class:`FiniteTree`) that the kernel grows itself; a node's particles and an
-  action node's child list are contiguous segments of shared pools, moved to the end of the pool with
-  twice the room when full, so resampling is a binary search and a child draw one index.
+* the tree lives in arrays (:class:`FiniteTree`); a node's particles and an action node's child list are
+  contiguous segments of shared pools, moved to the end of the pool with twice the room when full, so
+  resampling is a binary search and a child draw one index. Before each query the kernel checks that the
+  arrays can take it (:func:`room_needed`) and otherwise returns to :func:`grow_tree`, which grows them.
+  Every call of a numba function increments and decrements the reference counts of its array arguments
+  (atomic operations, half of the kernel's time in a first version): the helpers never return arrays and
+  the search's uniform draws are written out in the loop, which took a 5000-query Tiger search from about
+  27 ms to 18 ms.
 
 Random stream: the kernel draws from the caller's ``numpy.random.Generator`` itself (numba's Generator
 support advances the same bit generator with NumPy's algorithms): the search's uniforms in blocks of 4096
@@ -53,7 +58,7 @@ INITIAL_SEGMENT = 4
 GEN_CHECK_DRAWS = 32
 
 # counters (one int64 array shared by the driver and the kernel)
-N_BELIEF, N_ACTION, P_TOP, K_TOP, UPOS, DONE, TERMINAL, DEEPEST, RPOS = range(9)
+N_BELIEF, N_ACTION, P_TOP, K_TOP, UPOS, DONE, TERMINAL, DEEPEST, RPOS, P_MAXCAP, K_MAXCAP = range(11)
 # belief-node int columns; b_act holds the tried action nodes, then the untried pool
 TOTAL_N, TRIED_N, POOL_N, P_START, P_COUNT, P_CAP, OBS = range(7)
 # action-node int columns
@@ -61,7 +66,7 @@ AN_N, AN_ACT, AN_NCHILD, K_START, K_COUNT, K_CAP = range(6)
 # search scalars
 S_C, S_KA, S_ALPHA_A, S_KO, S_ALPHA_O, S_ACTION_PW, S_REPEAT_OBS, S_MAX_DEPTH, S_ROLLOUT_DEPTH = range(9)
 # kernel status
-DONE_OK, NO_LEGAL_ACTION = 0, 1
+DONE_OK, NO_LEGAL_ACTION, NEED_ROOM = 0, 1, 2
 
 
 class UnsupportedModelError(ValueError):
@@ -69,28 +74,12 @@ class UnsupportedModelError(ValueError):
 
 
 # ---------------------------------------------------------------------------------------------------------
-# growing arrays
-
-
-@njit(cache=True)
-def _grown_rows(array, need):
-    """``array`` (1-D or 2-D) with at least ``need`` rows: itself, or a copy with twice the rows or more."""
-    if need <= array.shape[0]:
-        return array
-    shape = (max(need, 2 * array.shape[0]),) + array.shape[1:]  # noqa: RUF005 (numba: no starred tuples)
-    bigger = np.empty(shape, array.dtype)
-    bigger[: array.shape[0]] = array
-    return bigger
-
-
-# ---------------------------------------------------------------------------------------------------------
 # the model
 
 
-@njit(cache=True, inline="always")
-def _draw(model, s, a, rng):
+@njit(cache=True)
+def _draw(out_next, out_obs, out_cum, reward, s, a, rng):
     """gen(s, a): one u = rng.random(), outcome k the first with u < cum[s, a, k]; (s', o, r)."""
-    out_next, out_obs, out_cum, reward = model[3], model[4], model[5], model[6]
     u = rng.random()
     k = 0
     while u >= out_cum[s, a, k]:
@@ -99,7 +88,7 @@ def _draw(model, s, a, rng):
     return sp, out_obs[s, a, k], reward[s, a, sp]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _uniform(rng, ubuf, counters, which):
     """The next U(0, 1) draw of a block stream (a new block of 4096 when the last one is spent)."""
     pos = counters[which]
@@ -115,13 +104,14 @@ def _rollout(model, s, depth, rrng, rbuf, counters):
     """Σ_{t<depth} γ^t r_t along uniformly random legal actions from s, stopping at terminal states
     (``RolloutEstimator.__call__``: the action pick from the rollout's block stream, then gen)."""
     terminal, legal_n, legal, gamma = model[0], model[1], model[2], model[8]
+    out_next, out_obs, out_cum, reward = model[3], model[4], model[5], model[6]
     total = 0.0
     scale = 1.0
     for _ in range(depth):
         if terminal[s]:
             break
         a = legal[s, int(_uniform(rrng, rbuf, counters, RPOS) * legal_n[s])]
-        s, _, r = _draw(model, s, a, rrng)
+        s, _, r = _draw(out_next, out_obs, out_cum, reward, s, a, rrng)
         total += scale * r
         scale *= gamma
     return total
@@ -132,43 +122,59 @@ def _rollout(model, s, depth, rrng, rbuf, counters):
 
 
 @njit(cache=True)
+def room_needed(counters, max_depth, n_actions):
+    """Rows one more query may need: (belief nodes, action nodes, particle pool, child pool).
+
+    A query adds at most one belief node and, per step, all actions of one node; per step it appends to
+    one particle segment and one child segment, each moved to at most twice the largest segment's room.
+    """
+    p_move = max(INITIAL_SEGMENT, 2 * counters[P_MAXCAP])
+    k_move = max(INITIAL_SEGMENT, 2 * counters[K_MAXCAP])
+    return (
+        counters[N_BELIEF] + 1,
+        counters[N_ACTION] + (max_depth + 1) * n_actions,
+        counters[P_TOP] + (max_depth + 1) * p_move,
+        counters[K_TOP] + (max_depth + 1) * k_move,
+    )
+
+
+@njit(cache=True)
 def _append_particle(bi, h, counters, p_state, p_reward, p_cumw, s, r, w):
-    """Append (s, r) with weight w to node h's particles; returns the pools and the cumulative weight."""
+    """Append (s, r) with weight w to node h's particles (room checked); returns the cumulative weight."""
     count = bi[h, P_COUNT]
     if count == bi[h, P_CAP]:  # full: move the segment to the end of the pools with twice the room
         cap = max(INITIAL_SEGMENT, 2 * count)
         start = counters[P_TOP]
-        p_state = _grown_rows(p_state, start + cap)
-        p_reward = _grown_rows(p_reward, start + cap)
-        p_cumw = _grown_rows(p_cumw, start + cap)
         old = bi[h, P_START]
-        p_state[start : start + count] = p_state[old : old + count]
-        p_reward[start : start + count] = p_reward[old : old + count]
-        p_cumw[start : start + count] = p_cumw[old : old + count]
+        for i in range(count):
+            p_state[start + i] = p_state[old + i]
+            p_reward[start + i] = p_reward[old + i]
+            p_cumw[start + i] = p_cumw[old + i]
         bi[h, P_START], bi[h, P_CAP] = start, cap
         counters[P_TOP] = start + cap
+        counters[P_MAXCAP] = max(counters[P_MAXCAP], cap)
     i = bi[h, P_START] + count
     cumw = w if count == 0 else p_cumw[i - 1] + w
     p_state[i], p_reward[i], p_cumw[i] = s, r, cumw
     bi[h, P_COUNT] = count + 1
-    return p_state, p_reward, p_cumw, cumw
+    return cumw
 
 
 @njit(cache=True)
 def _append_kid(ai, ha, counters, kids, child):
-    """Append ``child`` to action node ha's child list (repeats included); returns the pool."""
+    """Append ``child`` to action node ha's child list (repeats included; room checked)."""
     count = ai[ha, K_COUNT]
     if count == ai[ha, K_CAP]:
         cap = max(INITIAL_SEGMENT, 2 * count)
         start = counters[K_TOP]
-        kids = _grown_rows(kids, start + cap)
         old = ai[ha, K_START]
-        kids[start : start + count] = kids[old : old + count]
+        for i in range(count):
+            kids[start + i] = kids[old + i]
         ai[ha, K_START], ai[ha, K_CAP] = start, cap
         counters[K_TOP] = start + cap
+        counters[K_MAXCAP] = max(counters[K_MAXCAP], cap)
     kids[ai[ha, K_START] + count] = child
     ai[ha, K_COUNT] = count + 1
-    return kids
 
 
 @njit(cache=True)
@@ -187,11 +193,13 @@ def _bisect_right(values, lo, hi, target):
 def grow(model, root, sp, tree, counters, ubuf, rrng, rbuf, path_h, path_ha, path_r, rng, limit):
     """Run tree queries until ``counters[DONE] == limit``; see ``POMCPOW._grow`` for the algorithm.
 
-    Returns (status, tree): DONE_OK or NO_LEGAL_ACTION, and the tree's arrays (grown where needed).
+    Returns DONE_OK, NO_LEGAL_ACTION or NEED_ROOM (no query was started: the driver grows the arrays to
+    :func:`room_needed` and calls again).
     """
     root_state, root_cum, root_weighted, root_actions = root
     bi, b_act, ai, av, lookup, p_state, p_reward, p_cumw, kids = tree
     terminal, legal_n, legal, z, gamma = model[0], model[1], model[2], model[7], model[8]
+    out_next, out_obs, out_cum, reward = model[3], model[4], model[5], model[6]
     n_actions = legal.shape[1]
     c, k_a, alpha_a, k_o, alpha_o = sp[S_C], sp[S_KA], sp[S_ALPHA_A], sp[S_KO], sp[S_ALPHA_O]
     action_pw, repeat_obs = sp[S_ACTION_PW] != 0.0, sp[S_REPEAT_OBS] != 0.0
@@ -199,9 +207,24 @@ def grow(model, root, sp, tree, counters, ubuf, rrng, rbuf, path_h, path_ha, pat
     m_root = root_state.shape[0]
     inf = math.inf
     status = DONE_OK
+    # the search's block stream (as uniform_stream), drawn in place at each use: u = ubuf[upos]
+    upos = counters[UPOS]
     while counters[DONE] < limit:
+        need_b, need_a, need_p, need_k = room_needed(counters, max_depth, n_actions)
+        if (
+            need_b > bi.shape[0]
+            or need_a > ai.shape[0]
+            or need_p > p_state.shape[0]
+            or need_k > kids.shape[0]
+        ):
+            counters[UPOS] = upos
+            return NEED_ROOM
         counters[DONE] += 1
-        u = _uniform(rng, ubuf, counters, UPOS)
+        if upos == UNIFORM_BLOCK:  # the next block of the search's stream
+            ubuf[:] = rng.random(UNIFORM_BLOCK)
+            upos = 0
+        u = ubuf[upos]
+        upos += 1
         if root_weighted:
             ri = min(_bisect_right(root_cum, 0, m_root, u * root_cum[m_root - 1]), m_root - 1)
         else:
@@ -227,7 +250,12 @@ def grow(model, root, sp, tree, counters, ubuf, rrng, rbuf, path_h, path_ha, pat
                         for i in range(pool_n):
                             b_act[h, n_actions + i] = first[i]
                     if pool_n > 0:
-                        pick = int(_uniform(rng, ubuf, counters, UPOS) * pool_n)
+                        if upos == UNIFORM_BLOCK:  # the next block of the search's stream
+                            ubuf[:] = rng.random(UNIFORM_BLOCK)
+                            upos = 0
+                        u = ubuf[upos]
+                        upos += 1
+                        pick = int(u * pool_n)
                         chosen = b_act[h, n_actions + pick]
                         b_act[h, n_actions + pick] = b_act[h, n_actions + pool_n - 1]
                         b_act[h, n_actions + pool_n - 1] = chosen
@@ -237,9 +265,6 @@ def grow(model, root, sp, tree, counters, ubuf, rrng, rbuf, path_h, path_ha, pat
             elif tried_n == 0:
                 expand = True
             if expand:
-                ai = _grown_rows(ai, counters[N_ACTION] + n_actions)
-                av = _grown_rows(av, counters[N_ACTION] + n_actions)
-                lookup = _grown_rows(lookup, counters[N_ACTION] + n_actions)
                 if action_pw:
                     new = b_act[h, n_actions + bi[h, POOL_N] : n_actions + bi[h, POOL_N] + 1]
                 elif h == 0:
@@ -273,46 +298,57 @@ def grow(model, root, sp, tree, counters, ubuf, rrng, rbuf, path_h, path_ha, pat
                     best, ha, tied = score, child, 1
                 elif score == best:
                     tied += 1  # reservoir sampling: the k-th tied child replaces the pick w.p. 1/k
-                    if _uniform(rng, ubuf, counters, UPOS) * tied < 1.0:
+                    if upos == UNIFORM_BLOCK:  # the next block of the search's stream
+                        ubuf[:] = rng.random(UNIFORM_BLOCK)
+                        upos = 0
+                    u = ubuf[upos]
+                    upos += 1
+                    if u * tied < 1.0:
                         ha = child
             a = ai[ha, AN_ACT]
             # --- observation widening
-            s2, o, r = _draw(model, s, a, rng)
+            s2, o, r = _draw(out_next, out_obs, out_cum, reward, s, a, rng)
             nch = ai[ha, AN_NCHILD]
             if nch == 0 or nch <= k_o * float(ai[ha, AN_N]) ** alpha_o:
                 child = lookup[ha, o] if repeat_obs else -1
                 if child < 0:
                     child = counters[N_BELIEF]
                     counters[N_BELIEF] = child + 1
-                    bi = _grown_rows(bi, child + 1)
-                    b_act = _grown_rows(b_act, child + 1)
                     bi[child, TOTAL_N], bi[child, TRIED_N], bi[child, POOL_N] = 0, 0, -1
                     bi[child, P_START], bi[child, P_COUNT], bi[child, P_CAP], bi[child, OBS] = 0, 0, 0, o
-                    p_state, p_reward, p_cumw, _ = _append_particle(
-                        bi, child, counters, p_state, p_reward, p_cumw, s2, r, z[a, s2, o]
-                    )
+                    _append_particle(bi, child, counters, p_state, p_reward, p_cumw, s2, r, z[a, s2, o])
                     if repeat_obs:
                         lookup[ha, o] = child
                     ai[ha, AN_NCHILD] = nch + 1
-                    kids = _append_kid(ai, ha, counters, kids, child)
+                    _append_kid(ai, ha, counters, kids, child)
                     path_h[depth], path_ha[depth], path_r[depth] = h, ha, r
                     depth += 1
                     if rollout_depth > 0 and not terminal[s2]:
                         leaf = _rollout(model, s2, rollout_depth, rrng, rbuf, counters)
                     break
-                kids = _append_kid(ai, ha, counters, kids, child)
+                _append_kid(ai, ha, counters, kids, child)
             # --- no new node: move to a child drawn from the list, resample its belief
-            child = kids[ai[ha, K_START] + int(_uniform(rng, ubuf, counters, UPOS) * ai[ha, K_COUNT])]
-            p_state, p_reward, p_cumw, total = _append_particle(
+            if upos == UNIFORM_BLOCK:  # the next block of the search's stream
+                ubuf[:] = rng.random(UNIFORM_BLOCK)
+                upos = 0
+            u = ubuf[upos]
+            upos += 1
+            child = kids[ai[ha, K_START] + int(u * ai[ha, K_COUNT])]
+            total = _append_particle(
                 bi, child, counters, p_state, p_reward, p_cumw, s2, r, z[a, s2, bi[child, OBS]]
             )
             lo, count = bi[child, P_START], bi[child, P_COUNT]
+            if upos == UNIFORM_BLOCK:  # the next block of the search's stream
+                ubuf[:] = rng.random(UNIFORM_BLOCK)
+                upos = 0
+            u = ubuf[upos]
+            upos += 1
             if total > 0.0:
-                k = _bisect_right(p_cumw, lo, lo + count, _uniform(rng, ubuf, counters, UPOS) * total)
+                k = _bisect_right(p_cumw, lo, lo + count, u * total)
                 if k == lo + count:  # u · total rounded up to total
                     k -= 1
             else:  # every weight zero: no evidence either way, draw uniformly
-                k = lo + int(_uniform(rng, ubuf, counters, UPOS) * count)
+                k = lo + int(u * count)
             s = p_state[k]
             path_h[depth], path_ha[depth], path_r[depth] = h, ha, p_reward[k]
             depth += 1
@@ -331,7 +367,8 @@ def grow(model, root, sp, tree, counters, ubuf, rrng, rbuf, path_h, path_ha, pat
             nn = ai[ha, AN_N] + 1
             ai[ha, AN_N] = nn
             av[ha] += (R - av[ha]) / nn
-    return status, (bi, b_act, ai, av, lookup, p_state, p_reward, p_cumw, kids)
+    counters[UPOS] = upos
+    return status
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -532,6 +569,20 @@ def _empty_tree(n_belief: int, n_actions: int, n_observations: int) -> tuple[np.
     )  # fmt: skip
 
 
+def _grown(arrays: tuple[np.ndarray, ...], needed: tuple[int, int, int, int]) -> tuple[np.ndarray, ...]:
+    """The tree's arrays with at least the rows ``needed`` (belief, action, particle, child; doubled)."""
+    rows = (needed[0],) * 2 + (needed[1],) * 3 + (needed[2],) * 3 + (needed[3],)
+
+    def grown(array: np.ndarray, need: int) -> np.ndarray:
+        if need <= array.shape[0]:
+            return array
+        bigger = np.zeros((max(need, 2 * array.shape[0]), *array.shape[1:]), array.dtype)
+        bigger[: array.shape[0]] = array
+        return bigger
+
+    return tuple(grown(a, n) for a, n in zip(arrays, rows, strict=True))
+
+
 def grow_tree(
     model: FiniteArrays,
     root: tuple[Any, ...],
@@ -555,7 +606,7 @@ def grow_tree(
     expected = initial_nodes or (queries if queries is not None else 4096)
     arrays = _empty_tree(expected + 2, len(tables.actions), len(tables.observations))
     arrays[0][0, POOL_N] = -1
-    counters = np.zeros(9, np.int64)
+    counters = np.zeros(11, np.int64)
     counters[N_BELIEF] = 1
     counters[UPOS] = UNIFORM_BLOCK  # empty: the first draw fetches a block, as uniform_stream does
     stream = rollout or RolloutStream(rng, np.zeros(UNIFORM_BLOCK), UNIFORM_BLOCK)
@@ -566,9 +617,12 @@ def grow_tree(
     deadline = start + seconds if seconds is not None else math.inf
     while True:
         target = limit if seconds is None else min(limit, int(counters[DONE]) + CLOCK_CHECK_QUERIES)
-        status, arrays = grow(
+        status = grow(
             model.arrays, root, scalars, arrays, counters, ubuf, stream.rng, stream.block, *path, rng, target
         )
+        if status == NEED_ROOM:
+            arrays = _grown(arrays, room_needed(counters, max_depth, len(tables.actions)))
+            continue
         if status == NO_LEGAL_ACTION:
             raise ValueError("pomdp.belief_actions: no legal action for a non-terminal state")
         if counters[DONE] >= limit or time.process_time() >= deadline:
