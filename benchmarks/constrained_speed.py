@@ -1,14 +1,21 @@
 """Per-episode CPU of the constrained planners before and after a change, with their actions compared.
 
-Run: ``.venv/bin/python benchmarks/constrained_speed.py --baseline REV --episodes 3``
+Run: ``.venv/bin/python benchmarks/constrained_speed.py --baseline REV --episodes 3``, or
+``... --replay STORE --case VARIANT:SOLVER --episodes 5`` to replay stored leaderboard episodes.
 
 ``REV`` is a git revision whose ``plugins/ccsbench-constrained/ccsbench_constrained`` is the "before"
 code; it is extracted into a temporary directory and put first on ``PYTHONPATH`` of a child process, the
 working tree's installed package serves "after". For every (solver, realization) the two play the same
 episode (the first realizations of ``<variant>-dev-v1`` with their public seeds, in process, no sandbox)
-one after the other in fresh processes, so both see the same machine load. The script prints CPU seconds
+one after the other in fresh processes, so both see the same machine load. A case is ``SET:SOLVER``,
+SET a registered scenario set (``dev-v1``) or a variant (its ``<variant>-dev-v1``). It prints CPU seconds
 of the episode (``time.process_time`` around ``simulate``; imports and compilation excluded), the ratio,
 and whether the two action sequences, rewards and costs are identical; it exits 1 if any differs.
+
+With ``--replay STORE`` it instead plays the first episodes of a leaderboard store with the store's own
+seeds (``ccsbench_core.episode.episode_seeds``, as ``ccsbench render --db`` does) on the installed code,
+and compares actions, observations, rewards and costs with the stored trajectories: stored episodes
+made by an earlier version are the "before".
 """
 
 from __future__ import annotations
@@ -35,6 +42,13 @@ DEFAULT_CASES = (
 COMPARED = ("actions", "observations", "rewards", "costs", "return", "discounted_cost")
 
 
+def scenario_set_id(name: str) -> str:
+    """``name`` if it is a registered scenario set (``dev-v1``), else the variant's ``<name>-dev-v1``."""
+    from ccsbench_core.scenarios import registered
+
+    return name if name in registered() else f"{name}-dev-v1"
+
+
 def play(variant: str, solver: str, index: int) -> dict[str, object]:
     """One episode in this process: its CPU seconds and its actions, rewards and costs."""
     import time
@@ -46,7 +60,7 @@ def play(variant: str, solver: str, index: int) -> dict[str, object]:
     from ccsbench_core.scenarios import registered
     from ccsbench_core.simulate import simulate
 
-    scenario_set = registered()[f"{variant}-dev-v1"]
+    scenario_set = registered()[scenario_set_id(variant)]
     name, overrides = parse_solver(solver)
     spec = next(entry.spec for entry in discover().entries if entry.spec.name == name)
     pomdp = SpillpointPOMDP(scenario_set.config)
@@ -64,8 +78,54 @@ def play(variant: str, solver: str, index: int) -> dict[str, object]:
         "rewards": list(episode.rewards),
         "costs": [list(cost) for cost in episode.costs],
         "return": episode.metrics["return"],
-        "discounted_cost": episode.metrics["discounted_cost"],
+        "discounted_cost": episode.metrics.get("discounted_cost"),
     }
+
+
+def replay(store_path: str, variant: str, solver: str, episodes: int) -> int:
+    """Play the first ``episodes`` stored episodes of ``solver`` again; the number that differ."""
+    import json
+    import sqlite3
+
+    from ccsbench_core.agent import Budget
+    from ccsbench_core.ccs import SpillpointPOMDP, config_hash
+    from ccsbench_core.codec import to_jsonable
+    from ccsbench_core.episode import episode_seeds, true_state
+    from ccsbench_core.plugins import discover, parse_solver
+    from ccsbench_core.scenarios import registered
+    from ccsbench_core.simulate import simulate
+    from leaderboard.store import Store
+
+    scenario_set = registered()[scenario_set_id(variant)]
+    with Store(store_path, readonly=True) as store:
+        secret = store.secret
+    db = sqlite3.connect(f"file:{store_path}?mode=ro", uri=True)
+    name, overrides = parse_solver(solver)
+    spec = next(entry.spec for entry in discover().entries if entry.spec.name == name)
+    differing = 0
+    for index in range(episodes):
+        row = db.execute(
+            "SELECT trajectory FROM episodes WHERE solver = ? AND scenario_set = ? AND scenario_index = ? "
+            "AND repetition = 0",
+            (solver, scenario_set.id, index),
+        ).fetchone()
+        stored = json.loads(row[0])
+        seeds = episode_seeds(secret, scenario_set.hash, config_hash(scenario_set.config), index, 0)
+        agent = spec.build(SpillpointPOMDP(scenario_set.config), overrides, Budget(), seeds.agent_rng())
+        pomdp = SpillpointPOMDP(scenario_set.config)
+        state = true_state(pomdp, scenario_set.realizations[index])
+        episode = simulate(pomdp, agent, state, seeds.environment_rng(), pomdp.config.max_steps)
+        replayed = {
+            "actions": to_jsonable(list(episode.actions)),
+            "observations": to_jsonable(list(episode.observations)),
+            "rewards": list(episode.rewards),
+            "costs": [list(cost) for cost in episode.costs],
+        }
+        same = all(replayed[k] == to_jsonable(stored[k]) for k in replayed)
+        differing += not same
+        steps = len(episode.actions)
+        print(f"{variant} {solver} stored #{index}: {steps} steps, identical {same}", flush=True)
+    return differing
 
 
 def run_child(variant: str, solver: str, index: int, baseline_dir: str | None) -> dict[str, object]:
@@ -100,17 +160,25 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--baseline", help="git revision of the 'before' package")
     parser.add_argument("--episodes", type=int, default=3, help="realizations per case (from the first)")
-    parser.add_argument("--case", action="append", help="VARIANT:SOLVER (default: the ICAPS pair)")
+    parser.add_argument(
+        "--case", action="append", help="SET:SOLVER, SET a scenario set or a variant (default: ICAPS pair)"
+    )
     parser.add_argument(
         "--candidate",
         help="directory of the 'after' ccsbench_constrained (default: installed)",
     )
+    parser.add_argument("--replay", help="a leaderboard store to replay (instead of --baseline)")
     parser.add_argument("--child", nargs=3, help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.child:
         variant, solver, index = args.child
         print(json.dumps(play(variant, solver, int(index))))
         return
+    if args.replay:
+        if not args.case:
+            parser.error("--replay: give the stored solver with --case VARIANT:SOLVER")
+        variant, solver = args.case[0].split(":", 1)
+        sys.exit(1 if replay(args.replay, variant, solver, args.episodes) else 0)
     if not args.baseline:
         parser.error("--baseline: a git revision is required")
     cases = [tuple(c.split(":", 1)) for c in args.case] if args.case else list(DEFAULT_CASES)
