@@ -40,6 +40,7 @@ from typing import Any
 import numpy as np
 
 from ccsbench_constrained.cpomcpow import (
+    check_search_config,
     check_search_inputs,
     constraint_terms,
     dual_step,
@@ -72,28 +73,15 @@ class CPFTConfig:
     lambda_max: float | None = None
 
     def __post_init__(self) -> None:
-        if self.n_iterations is None and self.cpu_seconds is None:
-            raise ValueError("n_iterations, cpu_seconds: at least one budget must be set")
-        if self.n_iterations is not None and (
-            not isinstance(self.n_iterations, int) or self.n_iterations < 1
-        ):
-            raise ValueError(f"n_iterations: expected an integer >= 1, got {self.n_iterations!r}")
-        if self.cpu_seconds is not None and not self.cpu_seconds > 0:
-            raise ValueError(f"cpu_seconds: expected a number > 0, got {self.cpu_seconds!r}")
+        check_search_config(
+            self, "n_iterations",
+            ("exploration_constant", "nu", "k_action", "k_state", "dual_step", "init_lambda"),
+            ("alpha_action", "alpha_state"),
+        )  # fmt: skip
         if not isinstance(self.depth, int) or self.depth < 1:
             raise ValueError(f"depth: expected an integer >= 1, got {self.depth!r}")
         if not isinstance(self.search_particles, int) or self.search_particles < 1:
             raise ValueError(f"search_particles: expected an integer >= 1, got {self.search_particles!r}")
-        for name in ("exploration_constant", "nu", "k_action", "k_state", "dual_step", "init_lambda"):
-            value = getattr(self, name)
-            if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
-                raise ValueError(f"{name}: expected a finite number >= 0, got {value!r}")
-        for name in ("alpha_action", "alpha_state"):
-            value = getattr(self, name)
-            if not 0.0 <= value <= 1.0:
-                raise ValueError(f"{name}: expected a value in [0, 1], got {value!r}")
-        if self.lambda_max is not None and not self.lambda_max > 0:
-            raise ValueError(f"lambda_max: expected a number > 0 or None, got {self.lambda_max!r}")
 
 
 @dataclass(frozen=True)

@@ -42,6 +42,7 @@ import numpy as np
 
 from ccsbench_constrained.cpft import CPFTResult, action_policy_ucb
 from ccsbench_constrained.cpomcpow import (
+    check_search_config,
     check_search_inputs,
     constraint_terms,
     dual_step,
@@ -77,26 +78,13 @@ class CPOMCPDPWConfig:
     lambda_max: float | None = None
 
     def __post_init__(self) -> None:
-        if self.tree_queries is None and self.cpu_seconds is None:
-            raise ValueError("tree_queries, cpu_seconds: at least one budget must be set")
-        if self.tree_queries is not None and (
-            not isinstance(self.tree_queries, int) or self.tree_queries < 1
-        ):
-            raise ValueError(f"tree_queries: expected an integer >= 1, got {self.tree_queries!r}")
-        if self.cpu_seconds is not None and not self.cpu_seconds > 0:
-            raise ValueError(f"cpu_seconds: expected a number > 0, got {self.cpu_seconds!r}")
+        check_search_config(
+            self, "tree_queries",
+            ("c", "nu", "k_action", "k_observation", "dual_step", "init_lambda"),
+            ("alpha_action", "alpha_observation"),
+        )  # fmt: skip
         if not isinstance(self.max_depth, int) or self.max_depth < 1:
             raise ValueError(f"max_depth: expected an integer >= 1, got {self.max_depth!r}")
-        for name in ("c", "nu", "k_action", "k_observation", "dual_step", "init_lambda"):
-            value = getattr(self, name)
-            if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
-                raise ValueError(f"{name}: expected a finite number >= 0, got {value!r}")
-        for name in ("alpha_action", "alpha_observation"):
-            value = getattr(self, name)
-            if not 0.0 <= value <= 1.0:
-                raise ValueError(f"{name}: expected a value in [0, 1], got {value!r}")
-        if self.lambda_max is not None and not self.lambda_max > 0:
-            raise ValueError(f"lambda_max: expected a number > 0 or None, got {self.lambda_max!r}")
 
 
 class CPOMCPDPWTree:

@@ -97,28 +97,15 @@ class CPOMCPOWConfig:
     lambda_max: float | None = None
 
     def __post_init__(self) -> None:
-        if self.tree_queries is None and self.cpu_seconds is None:
-            raise ValueError("tree_queries, cpu_seconds: at least one budget must be set")
-        if self.tree_queries is not None and (
-            not isinstance(self.tree_queries, int) or self.tree_queries < 1
-        ):
-            raise ValueError(f"tree_queries: expected an integer >= 1, got {self.tree_queries!r}")
-        if self.cpu_seconds is not None and not self.cpu_seconds > 0:
-            raise ValueError(f"cpu_seconds: expected a number > 0, got {self.cpu_seconds!r}")
-        for name in ("c", "nu", "final_nu", "k_action", "k_observation", "dual_step", "init_lambda"):
-            value = getattr(self, name)
-            if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
-                raise ValueError(f"{name}: expected a finite number >= 0, got {value!r}")
-        for name in ("alpha_action", "alpha_observation"):
-            value = getattr(self, name)
-            if not 0.0 <= value <= 1.0:
-                raise ValueError(f"{name}: expected a value in [0, 1], got {value!r}")
+        check_search_config(
+            self, "tree_queries",
+            ("c", "nu", "final_nu", "k_action", "k_observation", "dual_step", "init_lambda"),
+            ("alpha_action", "alpha_observation"),
+        )  # fmt: skip
         if not 0.0 < self.eps < 1.0:
             raise ValueError(f"eps: expected a value in (0, 1), got {self.eps!r}")
         if self.max_depth is not None and (not isinstance(self.max_depth, int) or self.max_depth < 1):
             raise ValueError(f"max_depth: expected an integer >= 1 or None, got {self.max_depth!r}")
-        if self.lambda_max is not None and not self.lambda_max > 0:
-            raise ValueError(f"lambda_max: expected a number > 0 or None, got {self.lambda_max!r}")
 
 
 class CPOMCPOWTree:
@@ -233,28 +220,20 @@ def _scores_scalar(
     """The MaxCUCB score of every node in ``tried`` (see :func:`select_best`), one at a time."""
     n, v, cv = tree.n, tree.v, tree.cv
     sqrt, isinf, inf = math.sqrt, math.isinf, math.inf
+    m = len(lam)
+    lam0 = lam[0] if m else 0.0
     scores: list[float] = []
     append = scores.append
-    if len(lam) <= 1:
-        # one cost: λ·cv is the single product; no cost: no penalty (x − 0 = x)
-        lam0 = lam[0] if lam else 0.0
-        for node in tried:
-            value, visits = v[node], n[node]
-            if isinf(value):
-                append(value)
-            elif visits == 0:
-                append(inf)
-            elif lam:
-                append(value + c * sqrt(ltn / visits) - lam0 * cv[node][0])
-            else:
-                append(value + c * sqrt(ltn / visits))
-        return scores
     for node in tried:
         value, visits = v[node], n[node]
         if isinf(value):
             append(value)
         elif visits == 0:
             append(inf)
+        elif m == 1:  # the single product λ·cv (no cost: no penalty, x − 0 = x)
+            append(value + c * sqrt(ltn / visits) - lam0 * cv[node][0])
+        elif m == 0:
+            append(value + c * sqrt(ltn / visits))
         else:
             penalty = sum(lk * ck for lk, ck in zip(lam, cv[node], strict=True))
             append(value + c * sqrt(ltn / visits) - penalty)
@@ -515,6 +494,31 @@ def reward_span(pomdp: POMDP) -> float | None:
     max_reward = config.lambda_trapped * max(config.injection_rates) * config.dt
     min_reward = min(config.lambda_obs * len(c) for c in config.observation_configurations)
     return float(max_reward - min(min_reward, 0.0))
+
+
+def check_search_config(
+    config: Any, queries_name: str, nonnegative: Sequence[str], exponents: Sequence[str]
+) -> None:
+    """ValueError naming the field for a search configuration out of range: no budget (``queries_name``
+    and ``cpu_seconds`` both None), queries not an integer >= 1, cpu_seconds <= 0, a field of
+    ``nonnegative`` not a finite number >= 0, an exponent outside [0, 1], or lambda_max <= 0."""
+    queries, seconds = getattr(config, queries_name), config.cpu_seconds
+    if queries is None and seconds is None:
+        raise ValueError(f"{queries_name}, cpu_seconds: at least one budget must be set")
+    if queries is not None and (not isinstance(queries, int) or queries < 1):
+        raise ValueError(f"{queries_name}: expected an integer >= 1, got {queries!r}")
+    if seconds is not None and not seconds > 0:
+        raise ValueError(f"cpu_seconds: expected a number > 0, got {seconds!r}")
+    for name in nonnegative:
+        value = getattr(config, name)
+        if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
+            raise ValueError(f"{name}: expected a finite number >= 0, got {value!r}")
+    for name in exponents:
+        value = getattr(config, name)
+        if not 0.0 <= value <= 1.0:
+            raise ValueError(f"{name}: expected a value in [0, 1], got {value!r}")
+    if config.lambda_max is not None and not config.lambda_max > 0:
+        raise ValueError(f"lambda_max: expected a number > 0 or None, got {config.lambda_max!r}")
 
 
 def constraint_terms(pomdp: POMDP) -> tuple[int, float, tuple[float, ...]]:
