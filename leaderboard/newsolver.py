@@ -67,7 +67,7 @@ description = "The $solver solver for ccsbench (geological CO2 storage POMDP ben
 readme = "README.md"
 requires-python = ">=3.11"
 dependencies = [
-    "ccsbench>=0.2,<0.3",
+    "ccsbench>=0.3,<0.4",
     "numpy>=1.26",
 ]
 
