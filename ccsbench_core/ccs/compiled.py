@@ -39,6 +39,7 @@ import time
 from collections.abc import Hashable, Sequence
 from dataclasses import fields
 from itertools import accumulate
+from types import CodeType
 from typing import Any
 
 import numpy as np
@@ -47,7 +48,7 @@ from numba import njit
 from ccsbench_core.ccs.config import Drill, Inject, Observe
 from ccsbench_core.ccs.model import CCSState, SpillpointPOMDP
 from ccsbench_core.ccs.replay import LOG_SQRT_2PI
-from ccsbench_core.planning import best_root_action, root_statistics
+from ccsbench_core.planning import best_root_action, capacity_estimator, root_statistics
 from ccsbench_core.spillpoint import FillCurve, paper_surfaces
 from ccsbench_core.spillpoint import kernels as sk
 
@@ -732,6 +733,37 @@ def unsupported_config_reason(pomdp: Any) -> str | None:
     if extra:
         return f"CCSConfig fields the compiled model does not implement: {sorted(extra)}"
     return None
+
+
+def leaf_factor(pomdp: Any, estimate: Any) -> float | None:
+    """The factor of ``estimate`` when it is ``capacity_estimator(pomdp, scale)`` of this very POMDP
+    (V̂ = factor · remaining_capacity), 0.0 for the zero estimate (None), else None (no compiled leaf)."""
+    if estimate is None:
+        return 0.0
+    code = getattr(estimate, "__code__", None)
+    if code is not _CAPACITY_CODE or estimate.__closure__ is None:
+        return None
+    cells = dict(zip(code.co_freevars, (cell.cell_contents for cell in estimate.__closure__), strict=True))
+    remaining = cells.get("remaining")
+    if getattr(remaining, "__self__", None) is not pomdp or getattr(remaining, "__func__", None) is not (
+        SpillpointPOMDP.remaining_capacity
+    ):
+        return None
+    return float(cells["factor"])
+
+
+def unsupported_reason(pomdp: Any, estimate: Any) -> str | None:
+    """Why a compiled search (POMCPOW or UCT) cannot run this POMDP with this leaf estimate (None: it can)."""
+    reason = unsupported_config_reason(pomdp)
+    if reason is None and leaf_factor(pomdp, estimate) is None:
+        return "leaf estimate other than zero or the capacity bound"
+    return reason
+
+
+#: the code of the estimator closure that ``capacity_estimator`` returns
+_CAPACITY_CODE: CodeType = next(
+    c for c in capacity_estimator.__code__.co_consts if isinstance(c, CodeType) and c.co_name == "estimate"
+)
 
 
 class CCSModel:

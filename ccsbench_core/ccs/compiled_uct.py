@@ -41,7 +41,6 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Hashable, Sequence
-from types import CodeType
 from typing import Any
 
 import numpy as np
@@ -62,7 +61,7 @@ from ccsbench_core.ccs.compiled import (
 )
 from ccsbench_core.ccs.config import Drill
 from ccsbench_core.ccs.model import SpillpointPOMDP
-from ccsbench_core.planning import best_root_action, capacity_estimator, root_statistics
+from ccsbench_core.planning import best_root_action, root_statistics
 
 # state-node int columns: key (j, stopped, steps to go or -1), N(s), first action node, number of actions
 SN_J, SN_STOP, SN_DKEY, SN_TOTAL, SN_FIRST, SN_COUNT = range(6)
@@ -302,31 +301,6 @@ def grow_uct(mdp, pre, post, scalars, tree, counters, path_s, path_a, path_r, rn
 # the Python side: when it applies, packing a state, driving the kernel
 
 
-def leaf_factor(pomdp: Any, estimate: Any) -> float | None:
-    """The factor of ``estimate`` when it is ``capacity_estimator(pomdp, scale)`` of this very POMDP
-    (V̂ = factor · remaining_capacity), 0.0 for the zero estimate (None), else None (not compiled)."""
-    if estimate is None:
-        return 0.0
-    code = getattr(estimate, "__code__", None)
-    if code is not _CAPACITY_CODE or estimate.__closure__ is None:
-        return None
-    cells = dict(zip(code.co_freevars, (cell.cell_contents for cell in estimate.__closure__), strict=True))
-    remaining = cells.get("remaining")
-    if getattr(remaining, "__self__", None) is not pomdp or getattr(remaining, "__func__", None) is not (
-        SpillpointPOMDP.remaining_capacity
-    ):
-        return None
-    return float(cells["factor"])
-
-
-def unsupported_reason(pomdp: Any, estimate: Any) -> str | None:
-    """Why the compiled UCT cannot search this POMDP with this leaf estimate (None: it can)."""
-    reason = compiled.unsupported_config_reason(pomdp)
-    if reason is None and leaf_factor(pomdp, estimate) is None:
-        return "leaf estimate other than zero or the capacity bound"
-    return reason
-
-
 def uct_scalars(c: float, factor: float | None, depth: int, share_across_depths: bool) -> np.ndarray:
     """UCT's parameters as the kernel reads them; ``factor`` None is the zero leaf value."""
     has_leaf = factor is not None
@@ -490,9 +464,3 @@ def warm_up() -> None:
     for state, factor, share in ((undrilled, 10.0, True), (drilled, None, False)):
         scalars = uct_scalars(20.0, factor, 5, share)
         grow_tree(model, pack_state(model, state), scalars, rng, 40, None, 0.0, initial_nodes=4)
-
-
-#: the code of the estimator closure that ``capacity_estimator`` returns
-_CAPACITY_CODE: CodeType = next(
-    c for c in capacity_estimator.__code__.co_consts if isinstance(c, CodeType) and c.co_name == "estimate"
-)

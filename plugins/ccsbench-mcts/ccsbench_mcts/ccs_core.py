@@ -2,8 +2,9 @@
 
 The kernel, the packed model and the random-stream contract are :mod:`ccsbench_core.ccs.compiled_uct`'s
 (compiled code lives in the core so that the leaderboard's agent server compiles it once, before it forks
-sandboxed agents). This module decides whether a planner can use it (:func:`unsupported_reason`) and runs
-its searches (:class:`CompiledUCT`); the generic path of :mod:`ccsbench_mcts.uct` is the oracle.
+sandboxed agents), and so is the test whether a planner can use it (:func:`unsupported_reason`, shared with
+POMCPOW's compiled core). This module runs its searches (:class:`CompiledUCT`); the generic path of
+:mod:`ccsbench_mcts.uct` is the oracle.
 """
 
 from __future__ import annotations
@@ -13,17 +14,9 @@ from typing import Any
 import numpy as np
 
 from ccsbench_core.ccs import SpillpointPOMDP, compiled, compiled_uct
+from ccsbench_core.ccs.compiled import leaf_factor, unsupported_reason
 
-
-def leaf_factor(pomdp: Any, estimate: Any) -> float | None:
-    """The factor of ``estimate`` when it is the capacity leaf value of this very POMDP, 0.0 for the zero
-    estimate (None), else None: :func:`ccsbench_core.ccs.compiled_uct.leaf_factor`."""
-    return compiled_uct.leaf_factor(pomdp, estimate)
-
-
-def unsupported_reason(pomdp: Any, estimate: Any) -> str | None:
-    """Why the compiled core cannot run UCT on this POMDP with this leaf estimate (None: it can)."""
-    return compiled_uct.unsupported_reason(pomdp, estimate)
+__all__ = ["CompiledUCT", "leaf_factor", "unsupported_reason"]
 
 
 class CompiledUCT:

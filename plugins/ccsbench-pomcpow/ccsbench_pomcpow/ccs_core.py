@@ -2,45 +2,22 @@
 
 The kernels, the packed model and the random-stream contract are :mod:`ccsbench_core.ccs.compiled`'s
 (compiled code lives in the core so that the leaderboard's agent server compiles it once, before it forks
-sandboxed agents). This module decides whether a planner can use it (:func:`unsupported_reason`) and runs
-its searches (:class:`CompiledSearch`); the generic path of :mod:`ccsbench_pomcpow.search` is the oracle.
+sandboxed agents), and so is the test whether a planner can use it (:func:`unsupported_reason`, shared with
+the compiled UCT core). This module runs its searches (:class:`CompiledSearch`); the generic path of
+:mod:`ccsbench_pomcpow.search` is the oracle.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from types import CodeType
 from typing import Any
 
 import numpy as np
 
 from ccsbench_core.ccs import SpillpointPOMDP, compiled
-from ccsbench_core.planning import capacity_estimator
+from ccsbench_core.ccs.compiled import leaf_factor, unsupported_reason
 
-
-def leaf_factor(pomdp: Any, estimate: Any) -> float | None:
-    """The factor of ``estimate`` when it is ``capacity_estimator(pomdp, scale)`` of this very POMDP
-    (V̂ = factor · remaining_capacity), 0.0 for the zero estimate (None), else None (not compiled)."""
-    if estimate is None:
-        return 0.0
-    code = getattr(estimate, "__code__", None)
-    if code is not _CAPACITY_CODE or estimate.__closure__ is None:
-        return None
-    cells = dict(zip(code.co_freevars, (cell.cell_contents for cell in estimate.__closure__), strict=True))
-    remaining = cells.get("remaining")
-    if getattr(remaining, "__self__", None) is not pomdp or getattr(remaining, "__func__", None) is not (
-        SpillpointPOMDP.remaining_capacity
-    ):
-        return None
-    return float(cells["factor"])
-
-
-def unsupported_reason(pomdp: Any, estimate: Any) -> str | None:
-    """Why the compiled core cannot run this POMDP and leaf estimate (None: it can)."""
-    reason = compiled.unsupported_config_reason(pomdp)
-    if reason is None and leaf_factor(pomdp, estimate) is None:
-        return "leaf estimate other than zero or the capacity bound"
-    return reason
+__all__ = ["CompiledSearch", "leaf_factor", "unsupported_reason"]
 
 
 class CompiledSearch:
@@ -73,9 +50,3 @@ class CompiledSearch:
             self.factor, config.enable_action_pw, config.check_repeat_obs, max_depth,
         )  # fmt: skip
         return compiled.grow_tree(self.model, belief, scalars, rng, queries, seconds, start)
-
-
-#: the code of the estimator closure that ``capacity_estimator`` returns
-_CAPACITY_CODE = next(
-    c for c in capacity_estimator.__code__.co_consts if isinstance(c, CodeType) and c.co_name == "estimate"
-)
