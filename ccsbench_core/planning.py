@@ -261,6 +261,23 @@ def root_statistics(
     return [{"action": repr(labels[i]), "n": visits[i], "q": values[i]} for i in children]
 
 
+class RootListedTree:
+    """A tree that lists its root as (children, visits, values, labels) in ``_root_lists`` (the arguments of
+    :func:`best_root_action`) gets ``root_stats`` and ``best_action`` from them: the compiled search
+    trees, whose array layouts differ, share these two."""
+
+    def _root_lists(self) -> tuple[list[int], list[int], list[float], list[Hashable]]:
+        raise NotImplementedError
+
+    def root_stats(self) -> list[dict[str, Any]]:
+        """Per root action: its label (repr), visit count n and value estimate Q."""
+        return root_statistics(*self._root_lists())
+
+    def best_action(self) -> Hashable:
+        """argmax_a Q(root, a) over visited root actions (all added ones if none was; first on ties)."""
+        return best_root_action(*self._root_lists())
+
+
 # ---------------------------------------------------------------------------------------------------------
 # leaf value estimates
 

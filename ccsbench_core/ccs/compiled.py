@@ -48,7 +48,7 @@ from numba import njit
 from ccsbench_core.ccs.config import Drill, Inject, Observe
 from ccsbench_core.ccs.model import CCSState, SpillpointPOMDP
 from ccsbench_core.ccs.replay import LOG_SQRT_2PI
-from ccsbench_core.planning import best_root_action, capacity_estimator, root_statistics
+from ccsbench_core.planning import RootListedTree, capacity_estimator
 from ccsbench_core.spillpoint import FillCurve, paper_surfaces
 from ccsbench_core.spillpoint import kernels as sk
 
@@ -913,7 +913,7 @@ def _doubled(array: np.ndarray) -> np.ndarray:
     return bigger
 
 
-class CompiledTree:
+class CompiledTree(RootListedTree):
     """The tree of a compiled search: arrays plus the labels of the actions."""
 
     def __init__(self, arrays: list[np.ndarray], counters: np.ndarray, labels: Sequence[Hashable]) -> None:
@@ -935,14 +935,6 @@ class CompiledTree:
         children = bi[0, BI_TRIED : BI_TRIED + bi[0, TRIED_N]].tolist()
         labels = [self.labels[a] for a in ai[:n, AN_ACT].tolist()]
         return children, ai[:n, AN_N].tolist(), av[:n].tolist(), labels
-
-    def root_stats(self) -> list[dict[str, Any]]:
-        """Per root action: its label (repr), visit count n and value estimate Q."""
-        return root_statistics(*self._root_lists())
-
-    def best_action(self) -> Hashable:
-        """argmax_a v(root, a) among visited root actions (all added ones if none was visited)."""
-        return best_root_action(*self._root_lists())
 
     def as_lists(self) -> dict[str, list[Any]]:
         """The tree in the generic :class:`~ccsbench_pomcpow.search.POMCPOWTree`'s list layout (fields

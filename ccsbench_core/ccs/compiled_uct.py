@@ -61,7 +61,7 @@ from ccsbench_core.ccs.compiled import (
 )
 from ccsbench_core.ccs.config import Drill
 from ccsbench_core.ccs.model import SpillpointPOMDP
-from ccsbench_core.planning import best_root_action, root_statistics
+from ccsbench_core.planning import RootListedTree
 
 # state-node int columns: key (j, stopped, steps to go or -1), N(s), first action node, number of actions
 SN_J, SN_STOP, SN_DKEY, SN_TOTAL, SN_FIRST, SN_COUNT = range(6)
@@ -307,7 +307,7 @@ def uct_scalars(c: float, factor: float | None, depth: int, share_across_depths:
     return np.array([c, factor or 0.0, float(has_leaf), float(depth), float(share_across_depths)])
 
 
-class CompiledUCTTree:
+class CompiledUCTTree(RootListedTree):
     """The tree of a compiled UCT search: its arrays, counters and the action labels."""
 
     def __init__(
@@ -330,14 +330,6 @@ class CompiledUCTTree:
         first, count = int(self.s_int[0, SN_FIRST]), int(self.s_int[0, SN_COUNT])
         labels = [self.labels[a] for a in self.a_int[:n, AN_ACT].tolist()]
         return list(range(first, first + count)), self.a_int[:n, AN_N].tolist(), self.a_q[:n].tolist(), labels
-
-    def root_stats(self) -> list[dict[str, Any]]:
-        """Per root action: its label (repr), visit count n and value estimate Q."""
-        return root_statistics(*self._root_lists())
-
-    def best_action(self) -> Hashable:
-        """argmax_a Q(root, a) among visited root actions (first on ties)."""
-        return best_root_action(*self._root_lists())
 
     def as_lists(self) -> dict[str, list[Any]]:
         """The tree in the generic ``UCTTree``'s layout: ``total_n``, ``children``, ``n``, ``q``,

@@ -45,7 +45,7 @@ import numpy as np
 from numba import njit
 
 from ccsbench_core.finite import FiniteModel, POMDPTables
-from ccsbench_core.planning import best_root_action, root_statistics
+from ccsbench_core.planning import RootListedTree
 from ccsbench_core.pomdp import POMDP
 
 #: uniforms per numpy call, as ``ccsbench_pomcpow.search.uniform_stream``
@@ -502,7 +502,7 @@ class RolloutStream:
         self.position = position
 
 
-class FiniteTree:
+class FiniteTree(RootListedTree):
     """The tree of a compiled finite search: its arrays, the counters and the model's labels."""
 
     def __init__(self, arrays: tuple[np.ndarray, ...], counters: np.ndarray, tables: POMDPTables) -> None:
@@ -523,14 +523,6 @@ class FiniteTree:
         n = self.n_action_nodes
         labels = [self.tables.actions[a] for a in ai[:n, AN_ACT].tolist()]
         return b_act[0, : bi[0, TRIED_N]].tolist(), ai[:n, AN_N].tolist(), av[:n].tolist(), labels
-
-    def root_stats(self) -> list[dict[str, Any]]:
-        """Per root action: its label (repr), visit count n and value estimate Q."""
-        return root_statistics(*self._root_lists())
-
-    def best_action(self) -> Hashable:
-        """argmax_a v(root, a) among visited root actions (all added ones if none was visited)."""
-        return best_root_action(*self._root_lists())
 
     def as_lists(self) -> dict[str, list[Any]]:
         """The tree in the generic ``POMCPOWTree``'s list layout (fields ``total_n``, ``tried``, ``n``,
