@@ -8,6 +8,9 @@
 * :class:`SIRFilter`: the paper's sequential importance resampling over θ of a ReplayModel, with the
   proposal refit ccsbench published (``mode="paper"``) or the paper's algorithm as written
   (``mode="corrected"``).
+* :class:`SMCPosterior`: resample-move SMC with adaptive tempering, from the prior or incremental.
+* :func:`defensive_importance`: independent importance draws of a ReplayModel's posterior around a particle
+  population (:class:`ImportanceDraws`), for tail probabilities below 1/N.
 * :func:`low_variance_resample`: ParticleFilters.jl's low-variance (systematic) resampling.
 
 Both filters offer ``initial_belief(rng)`` and ``update(belief, action, observation, rng)``
@@ -16,6 +19,7 @@ Both filters offer ``initial_belief(rng)`` and ``update(belief, action, observat
 """
 
 from ccsbench_core.beliefs.bootstrap import BootstrapFilter, LogObservationModel
+from ccsbench_core.beliefs.importance import ImportanceDraws, defensive_importance
 from ccsbench_core.beliefs.kde import WeightedGaussianKDE
 from ccsbench_core.beliefs.particles import (
     ParticleBelief,
@@ -32,11 +36,13 @@ __all__ = [
     "POSTERIORS",
     "BeliefUpdater",
     "BootstrapFilter",
+    "ImportanceDraws",
     "LogObservationModel",
     "ParticleBelief",
     "SIRFilter",
     "SMCPosterior",
     "WeightedGaussianKDE",
+    "defensive_importance",
     "effective_sample_size",
     "low_variance_resample",
     "normalised_log_weights",

@@ -35,7 +35,8 @@ and moves; the first update, and any update after which less than ``min_alive`` 
 new observation, runs from the prior (``info["incremental_fallback"]``). Its cost does not grow with the
 prior draws a long history needs (a planner's update: about 4 times cheaper measured on the
 chance-constrained planner's episodes); its calibration is measured in docs/calibration.md.
-:meth:`SMCPosterior.posterior_moves` makes more moves at β = 1 from a belief, for tail probabilities.
+:meth:`SMCPosterior.posterior_moves` makes more moves at β = 1 from a belief, and
+:meth:`SMCPosterior.posterior_importance` independent importance draws around it, for tail probabilities.
 
 After ``max_stages`` stages the last one jumps to β = 1 (``info["forced_final"]``). If no prior draw has
 finite ℓ, the belief is depleted; recovery ``"predictive"`` as :class:`~.sir.SIRFilter`: the current
@@ -53,6 +54,7 @@ from typing import Any
 
 import numpy as np
 
+from ccsbench_core.beliefs.importance import ImportanceDraws, defensive_importance
 from ccsbench_core.beliefs.particles import (
     ParticleBelief,
     _check_rng,
@@ -248,6 +250,23 @@ class SMCPosterior:
             )
             populations.append(theta)
         return populations
+
+    def posterior_importance(
+        self,
+        theta: np.ndarray,
+        history: tuple[tuple[Hashable, Hashable], ...],
+        rng: np.random.Generator,
+        size: int,
+        **proposal: Any,
+    ) -> ImportanceDraws:
+        """``size`` independent importance draws of p(θ | history) from the defensive mixture around the
+        rows ``theta`` (e.g. a belief's θ), with this updater's covariance floor
+        (:func:`~ccsbench_core.beliefs.importance.defensive_importance`; ``proposal``: its options). Unlike
+        :meth:`posterior_moves` the draws are independent and their weights correct the particles' errors,
+        so they resolve tail probabilities to about 1/ESS."""
+        return defensive_importance(
+            self.pomdp, theta, history, _check_rng(rng), size, self._floor_var, **proposal
+        )
 
 
 class _SMCRun:

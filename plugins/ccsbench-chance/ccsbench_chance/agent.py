@@ -17,15 +17,21 @@ Decision t (b_t the belief after the first t observations, particles s_i with we
   whose expected return (1 - δ)·J + δ·λ_leak beats stopping (``value_check``; J the program's value, λ_leak
   the POMDP's leak penalty); else ``Stop``.
 
-Step check (``step_check="tail"``, the default): N = 200 particles cannot see a leak probability below
-1/N, and the LP steps right up to the lowest particle's capacity. δ(v) is therefore the predictive tail
-probability of :mod:`ccsbench_chance.risk` over the belief's particles plus ``tail_moves`` populations of
-extra posterior moves (:meth:`~ccsbench_core.beliefs.SMCPosterior.posterior_moves`, 17·N draws in all),
-at every check (version 0.4 skipped the draws when the particles alone gave δ <= 1e-6, which hid the tail of
-a tight particle cluster: a held-out episode leaked at such a step). ``step_check="particles"`` is the rule of
-versions <= 0.3: the first volume's particle leak fraction, unchecked. ``info["claimed_episode_risk"]``
-is 1 - Π(1 - δ_t) over the episode's Injects: the planner's own probability of a leak, to be compared
-with the observed leak fraction.
+Step check (``step_check="tail"``, the default): N = 200 particles cannot see a leak probability below 1/N,
+and the LP steps right up to the lowest particle's capacity. δ(v) is therefore the predictive tail
+probability of :mod:`ccsbench_chance.risk` over more posterior draws, made at every check (version 0.4
+skipped them when the particles alone gave δ <= 1e-6, which hid the tail of a tight particle cluster: a
+held-out episode leaked at such a step). ``tail_draws="importance"`` (default, version 0.6): independent
+importance draws of the posterior around the particles (``SMCPosterior.posterior_importance``), in batches
+of 4,000 while their ESS is below ``tail_resolution`` / budget and δ of some candidate rate lies within a
+factor 30 of the budget (at most 32,000); δ is read from these draws alone, whose weights correct the
+particles' own errors. ``"moves"`` (version 0.5): the particles plus ``tail_moves`` populations of extra MH
+moves (:meth:`~ccsbench_core.beliefs.SMCPosterior.posterior_moves`, 17·N draws), which start at the
+particles and are correlated with them: on 96 near-capacity checks of the planner's own episodes their δ was
+spread a factor 9 (interquartile, log scale) around a 100,000-draw reference, the importance draws' a factor
+1.9. ``step_check="particles"`` is the rule of versions <= 0.3: the first volume's particle leak fraction,
+unchecked. ``info["claimed_episode_risk"]`` is 1 - Π(1 - δ_t) over the episode's Injects: the planner's own
+probability of a leak, to be compared with the observed leak fraction.
 
 Risk allocation (``risk_allocation="episode"``, the default): re-planning every step with the same ε would
 let the risk add up over the episode (each small last injection is "safe" for a belief that has just been
@@ -111,6 +117,21 @@ PARAMETERS: dict[str, Parameter] = {
         False,
         "Inject only when (1 - δ)·(program value) + δ·λ_leak > 0: the step's expected return beats Stop",
     ),
+    "tail_draws": Parameter(
+        str,
+        "importance",
+        "posterior draws that resolve a step's leak probability below 1/N: independent importance draws "
+        "around the particles (importance), or the particles plus tail_moves MH populations (moves)",
+        choices=("importance", "moves"),
+    ),
+    "tail_resolution": Parameter(
+        int,
+        20,
+        "importance draws are added until their effective sample size reaches this many per unit of the "
+        "risk budget (ESS >= resolution / budget) or the estimate is far from the budget",
+        low=1,
+        high=1000,
+    ),
     "tail_moves": Parameter(
         int, 16, "extra SMC posterior moves whose draws resolve the step's leak probability", low=0, high=1000
     ),
@@ -135,6 +156,11 @@ MIN_RISK_LEVEL = 1e-4
 _ZERO_CAPACITY = 1e-12
 #: Volume passed to the batch physics to read off a capacity (any volume above every capacity works).
 _OVERFLOW_VOLUME = 1e6
+#: Importance draws of a step check: per batch, and at most in all.
+TAIL_BATCH = 4000
+TAIL_MAX_DRAWS = 32000
+#: A step's leak probability within this factor of the risk budget (either way) calls for more draws.
+TAIL_AMBIGUITY = 30.0
 
 
 def risk_level(pomdp: POMDP, eps: float, source: str) -> tuple[float, str]:
@@ -185,6 +211,8 @@ class ChanceConstrainedAgent(Agent):
         self.step_tail: PredictiveTail | None = None
         self.rate_tolerance = float(params["rate_tolerance"])
         self.step_check = str(params["step_check"])
+        self.tail_draws = str(params["tail_draws"])
+        self.tail_resolution = int(params["tail_resolution"])
         self.tail_moves = int(params["tail_moves"])
         self.value_check = bool(params["value_check"])
         self.claimed_risk = 0.0  # 1 - Π(1 - δ_t) over the episode's Injects: the planner's own leak risk
@@ -402,13 +430,7 @@ class ChanceConstrainedAgent(Agent):
         if candidates.size == 0:
             return self._stop("program's first volume below the smallest rate; no observation pays")
         allowed = self.program.eps if self.risk_allocation == "decision" else self.risk_budget
-        tail = PredictiveTail(r, w)
-        draws = len(r)
-        extra = self._tail_draws()
-        if extra.size:
-            weights = np.concatenate([w * len(r), np.ones(extra.size)])
-            tail = PredictiveTail(np.concatenate([r, extra]), weights)
-            draws += extra.size
+        tail, draws = self._step_tail(r, w, allowed, self.step_volumes[candidates])
         self.step_tail = tail
         checks = []
         for k in candidates:
@@ -416,30 +438,77 @@ class ChanceConstrainedAgent(Agent):
             worth = (1.0 - risk) * now.value + risk * leak_penalty
             checks.append({"rate": self.rates[k], "risk": risk, "expected_return": worth})
             if risk <= allowed and (worth > 0.0 or not self.value_check):
-                self._note(step_checks=checks, tail_draws=draws)
+                self._note(step_checks=checks, tail=draws)
                 return self._inject(self.rates[k], risk, "program's first volume, risk checked")
-        self._note(step_checks=checks, tail_draws=draws)
+        self._note(step_checks=checks, tail=draws)
         if all(c["risk"] > allowed for c in checks):
             return self._stop("no rate within the risk budget")
         return self._stop("no rate within the risk budget whose expected return beats stopping")
 
-    def _tail_draws(self) -> np.ndarray:
-        """Remaining capacities of ``tail_moves`` extra posterior populations (SMC belief only): each is
-        (1 - μ)·capacity(θ, x_inj) - injected, the history having seen no leak (so nothing has exited)."""
-        from ccsbench_core import spillpoint
+    def _step_tail(
+        self, r: np.ndarray, w: np.ndarray, allowed: float, volumes: np.ndarray
+    ) -> tuple[PredictiveTail, dict[str, Any]]:
+        """The predictive distribution of the remaining capacity that a step check reads δ(v) from, and what
+        it was made of. ``tail_draws="importance"`` (SMC belief): batches of ``TAIL_BATCH`` independent
+        importance draws of the posterior around the particles (:mod:`ccsbench_core.beliefs.importance`),
+        added while their ESS is below ``tail_resolution`` / budget, some candidate volume's δ lies within
+        ``TAIL_AMBIGUITY`` of the budget and fewer than ``TAIL_MAX_DRAWS`` are drawn; δ from the draws alone
+        (consistent whatever the particles' errors), with the ESS as the predictive sample size.
+        ``"moves"``: the particles plus ``tail_moves`` MH populations (version 0.5). Other beliefs: the
+        particles."""
         from ccsbench_core.beliefs import SMCPosterior
+        from ccsbench_core.beliefs.importance import ImportanceDraws
 
-        if not isinstance(self.filter, SMCPosterior) or self.tail_moves == 0:
-            return np.zeros(0)
-        pomdp, belief = self.pomdp, self.belief
-        theta = np.stack([pomdp.state_params(s) for s in belief.particles]).astype(float)
-        populations = self.filter.posterior_moves(
-            theta, belief.history, self.rng, self.tail_moves, belief.info.get("scales")
-        )
-        drawn = np.concatenate(populations)
-        first = belief.particles[0]
-        surfaces = spillpoint.paper_surfaces(drawn[:, :3], pomdp.x)
-        capacity = spillpoint.inject_batch(pomdp.x, surfaces, first.x_inj, _OVERFLOW_VOLUME, drawn[:, 3])[0]
+        if not isinstance(self.filter, SMCPosterior):
+            return PredictiveTail(r, w), {"source": "particles", "draws": len(r)}
+        theta = np.stack([self.pomdp.state_params(s) for s in self.belief.particles]).astype(float)
+        history = self.belief.history
+        if self.tail_draws == "moves":
+            if self.tail_moves == 0:
+                return PredictiveTail(r, w), {"source": "particles", "draws": len(r)}
+            populations = self.filter.posterior_moves(
+                theta, history, self.rng, self.tail_moves, self.belief.info.get("scales")
+            )
+            extra = self._remaining_of(np.concatenate(populations))
+            weights = np.concatenate([w * len(r), np.ones(extra.size)])
+            return PredictiveTail(np.concatenate([r, extra]), weights), {
+                "source": "moves",
+                "draws": len(r) + extra.size,
+            }
+        wanted = self.tail_resolution / max(allowed, MIN_RISK_LEVEL)
+        parts: list[ImportanceDraws] = []
+        capacities: list[np.ndarray] = []
+        while True:
+            part = self.filter.posterior_importance(theta, history, self.rng, TAIL_BATCH)
+            remaining = np.zeros(TAIL_BATCH)
+            alive = part.weights > 0
+            if alive.any():
+                remaining[alive] = self._remaining_of(part.theta[alive])
+            parts.append(part)
+            capacities.append(remaining)
+            draws = ImportanceDraws.concatenate(parts)
+            if draws.ess < 1.0:  # no draw of positive posterior density yet
+                tail = PredictiveTail(r, w)
+            else:
+                alive = draws.weights > 0
+                tail = PredictiveTail(np.concatenate(capacities)[alive], draws.weights[alive], size=draws.ess)
+            risks = np.array([tail.probability_below(v) for v in volumes])
+            ambiguous = np.any((risks >= allowed / TAIL_AMBIGUITY) & (risks <= allowed * TAIL_AMBIGUITY))
+            if draws.ess >= wanted or not ambiguous or len(parts) * TAIL_BATCH >= TAIL_MAX_DRAWS:
+                break
+        if draws.ess < 1.0:
+            return tail, {"source": "particles", "draws": len(r), "importance_ess": 0.0}
+        return tail, {"source": "importance", "draws": len(parts) * TAIL_BATCH, "ess": draws.ess}
+
+    def _remaining_of(self, theta: np.ndarray) -> np.ndarray:
+        """Remaining capacity (1 - μ)·capacity(θ, x_inj) - injected of rows θ (exact physics, batched), the
+        history having seen no leak (so nothing has exited)."""
+        from ccsbench_core import spillpoint
+
+        first = self.belief.particles[0]
+        x = self.pomdp.x
+        surfaces = spillpoint.paper_surfaces(theta[:, :3], x)
+        capacity = spillpoint.inject_batch(x, surfaces, first.x_inj, _OVERFLOW_VOLUME, theta[:, 3])[0]
         return np.maximum((1.0 - self.margin) * capacity - first.injected, 0.0)
 
     def _risk_level(self) -> float:

@@ -10,9 +10,12 @@ posterior draws r_(1) <= ... <= r_(M) the predictive probability of lying below 
 
 linear between order statistics and, below the lowest, an exponential tail whose scale s is the mean
 spacing of the lowest ``tail_points`` distinct values (the standard peaks-over-threshold extrapolation with
-shape 0). Weighted draws use their cumulative weight W_j · M/(M+1) in place of j/(M+1). More draws sharpen it:
-the chance-constrained planner adds the populations of extra posterior moves of the SMC belief
-(:meth:`ccsbench_core.beliefs.SMCPosterior.posterior_moves`) to the belief's N particles.
+shape 0). Weighted draws use their cumulative weight W_j · n/(n+1) in place of j/(M+1), n the effective
+number of draws (``size``; by default the number of positive weights, for importance draws their effective
+sample size), and never less than 1/(n+1) at the lowest draw: a low-weight lowest draw does not thin the
+tail below what one more draw would give. More draws sharpen it: the chance-constrained planner uses
+independent importance draws of the posterior (:mod:`ccsbench_core.beliefs.importance`) or extra
+posterior moves of the SMC belief (:meth:`ccsbench_core.beliefs.SMCPosterior.posterior_moves`).
 """
 
 from __future__ import annotations
@@ -25,7 +28,9 @@ import numpy as np
 class PredictiveTail:
     """The predictive CDF of remaining capacity from weighted draws (module docstring)."""
 
-    def __init__(self, r: np.ndarray, w: np.ndarray | None = None, tail_points: int = 5) -> None:
+    def __init__(
+        self, r: np.ndarray, w: np.ndarray | None = None, tail_points: int = 5, size: float | None = None
+    ) -> None:
         r = np.asarray(r, dtype=float)
         w = np.full(r.shape, 1.0) if w is None else np.asarray(w, dtype=float)
         if r.ndim != 1 or r.size == 0 or w.shape != r.shape:
@@ -35,11 +40,13 @@ class PredictiveTail:
         if isinstance(tail_points, bool) or not isinstance(tail_points, int) or tail_points < 2:
             raise ValueError(f"tail_points: expected an integer >= 2, got {tail_points!r}")
         keep = w > 0
-        m = int(keep.sum())
+        m = float(keep.sum()) if size is None else float(size)
+        if not m >= 1.0:
+            raise ValueError(f"size: expected None or an effective number of draws >= 1, got {size!r}")
         values, inverse = np.unique(r[keep], return_inverse=True)  # ties (resampled duplicates) pooled
         mass = np.bincount(inverse, weights=w[keep]) / w[keep].sum()
         self.values = values
-        self.cdf = np.cumsum(mass) * m / (m + 1.0)  # predictive F at each distinct value
+        self.cdf = np.maximum(np.cumsum(mass) * m / (m + 1.0), 1.0 / (m + 1.0))  # predictive F per value
         self.lowest = float(self.cdf[0])
         k = min(tail_points, values.size)
         self.scale = (values[k - 1] - values[0]) / (k - 1) if k >= 2 else 0.0

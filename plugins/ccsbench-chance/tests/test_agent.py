@@ -338,7 +338,9 @@ def test_the_value_check_stops_when_the_leak_penalty_outweighs_the_plan(monkeypa
     0.007) leave that step a leak probability δ of about 0.02 (predictive tail of the particles alone), so
     a plan worth 0.01 has expected return 0.98·0.01 - 1000·δ < 0: with the value check the agent stops,
     without it (within the budget ε = 0.4) it injects; a plan worth 100 is taken either way."""
-    agent = build({"voi_samples": 0, "value_check": value_check, "eps": 0.4, "tail_moves": 0})
+    agent = build(
+        {"voi_samples": 0, "value_check": value_check, "eps": 0.4, "tail_draws": "moves", "tail_moves": 0}
+    )
     drilled(agent, 0.5)
     n = len(agent.belief)
     monkeypatch.setattr(agent, "remaining_capacities", lambda: np.linspace(0.0072, 0.05, n))
@@ -352,24 +354,96 @@ def test_the_value_check_stops_when_the_leak_penalty_outweighs_the_plan(monkeypa
     assert agent.act() == Inject(0.07)
 
 
-def test_the_extra_draws_are_made_when_the_particles_see_no_risk(monkeypatch):
-    """Particles far above the step volume give it δ < 1e-6 from the particles alone (where version 0.4
-    skipped the extra draws); the extra draws are still made, and 10 of them below the step volume lift δ
-    to at least the predictive share 10 / (N + M + 1) of draws below it."""
-    agent = build({"voi_samples": 0, "eps": 0.4})
-    drilled(agent, 0.5)
+def _far_particles(agent, monkeypatch):
+    """Every particle far above the full-rate step volume 0.007: δ < 1e-6 from the particles alone."""
     n = len(agent.belief)
     monkeypatch.setattr(agent, "remaining_capacities", lambda: np.linspace(1.0, 2.0, n))
-    extra = np.concatenate([np.zeros(10), np.linspace(1.0, 2.0, 90)])
-    monkeypatch.setattr(agent, "_tail_draws", lambda: extra)
     _plan_worth(agent, 100.0, monkeypatch)
-    alone = agent_module.PredictiveTail(np.linspace(1.0, 2.0, n)).probability_below(0.007)
-    assert alone < 1e-6
+    assert agent_module.PredictiveTail(np.linspace(1.0, 2.0, n)).probability_below(0.007) < 1e-6
+    return n
+
+
+def test_the_extra_moves_are_made_when_the_particles_see_no_risk(monkeypatch):
+    """tail_draws=moves (version 0.5): with particles that see no risk (where version 0.4 skipped the extra
+    draws) the extra draws are still made, and 10 of them below the step volume lift δ to at least the
+    predictive share 10 / (N + M + 1) of draws below it."""
+    agent = build({"voi_samples": 0, "eps": 0.4, "tail_draws": "moves"})
+    drilled(agent, 0.5)
+    n = _far_particles(agent, monkeypatch)
+    extra = np.concatenate([np.zeros(10), np.linspace(1.0, 2.0, 90)])
+    monkeypatch.setattr(agent, "_remaining_of", lambda theta: extra)
     action = agent.act()
     info = agent.info
-    assert action == Inject(0.07) and info["tail_draws"] == n + extra.size
+    assert action == Inject(0.07) and info["tail"] == {"source": "moves", "draws": n + extra.size}
     assert info["step_checks"][0]["risk"] >= 10 / (n + extra.size + 1)
     assert agent.step_tail is not None and agent.step_tail.probability_below(0.007) == info["step_risk"]
+
+
+HIGH = 1000.0
+
+
+def _predictive(v: float, below: float, m: int) -> float:
+    """The predictive CDF at 0 <= v < HIGH of M equally weighted draws, a fraction ``below`` of them at 0
+    and the rest at HIGH: at least one atom 1/(M+1) at 0, linear up to M/(M+1) at HIGH."""
+    low = max(below * m / (m + 1), 1 / (m + 1))
+    return low + v / HIGH * (m / (m + 1) - low)
+
+
+def _even_importance(agent, monkeypatch, below_every: int):
+    """Importance draws of equal weight (ESS = their number) of which every ``below_every``-th has
+    remaining capacity 0 (below any step), the rest HIGH."""
+    from ccsbench_core.beliefs.importance import ImportanceDraws
+
+    def draws(theta, history, rng, size):
+        return ImportanceDraws(np.tile(theta[:1], (size, 1)), np.zeros(size))
+
+    monkeypatch.setattr(agent.filter, "posterior_importance", draws)
+    monkeypatch.setattr(
+        agent, "_remaining_of", lambda theta: np.where(np.arange(len(theta)) % below_every == 0, 0.0, HIGH)
+    )
+
+
+def test_importance_draws_set_the_risk_whatever_the_particles_say(monkeypatch):
+    """tail_draws=importance (default): δ comes from the importance draws alone, with their ESS as the
+    predictive sample size: 2% of the draws below the step volume give δ ≈ 0.02·M/(M+1) although every
+    particle lies far above it (plus the interpolation towards the next draw). Budget 0.05, resolution
+    20: an ESS of 20 / 0.05 = 400 is enough, so one batch; δ fits the budget and the full rate is
+    injected."""
+    agent = build({"voi_samples": 0, "eps": 0.05})
+    drilled(agent, 0.5)
+    _far_particles(agent, monkeypatch)
+    _even_importance(agent, monkeypatch, 50)
+    action = agent.act()
+    info = agent.info
+    m = agent_module.TAIL_BATCH
+    assert info["tail"] == {"source": "importance", "draws": m, "ess": pytest.approx(m)}
+    assert info["step_checks"][0]["risk"] == pytest.approx(_predictive(0.007, 0.02, m))
+    assert action == Inject(0.07)
+
+
+def test_batches_are_added_while_the_risk_is_near_the_budget(monkeypatch):
+    """Budget 0.01, resolution 100: the ESS should reach 100 / 0.01 = 10,000, and δ = 0.02 lies within a
+    factor 30 of the budget, so batches are added until 3 of 4,000 are drawn; δ is above the budget at
+    every rate, so the agent stops."""
+    agent = build({"voi_samples": 0, "eps": 0.01, "tail_resolution": 100})
+    drilled(agent, 0.5)
+    _far_particles(agent, monkeypatch)
+    _even_importance(agent, monkeypatch, 50)
+    assert agent.act() == Stop()
+    assert agent.info["tail"]["draws"] == 3 * agent_module.TAIL_BATCH
+    assert agent.info["reason"] == "no rate within the risk budget"
+
+
+def test_no_more_draws_when_the_risk_is_far_below_the_budget(monkeypatch):
+    """Budget 0.05, resolution 1000 (an ESS of 20,000 wanted), but one draw in 4,000 below the step gives
+    δ ≈ 1/(M+1) < 0.05 / 30: the decision is clear, one batch is enough."""
+    agent = build({"voi_samples": 0, "eps": 0.05, "tail_resolution": 1000})
+    drilled(agent, 0.5)
+    _far_particles(agent, monkeypatch)
+    _even_importance(agent, monkeypatch, 10**9)
+    assert agent.act() == Inject(0.07)
+    assert agent.info["tail"]["draws"] == agent_module.TAIL_BATCH
+    assert agent.info["step_risk"] == pytest.approx(_predictive(0.007, 0.0, agent_module.TAIL_BATCH))
 
 
 @pytest.mark.parametrize(

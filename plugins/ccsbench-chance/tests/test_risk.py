@@ -46,6 +46,32 @@ def test_weights_and_duplicates_are_pooled():
         assert tail.probability_below(v) * 5 / 4 == pytest.approx(pooled.probability_below(v) * 4 / 3)
 
 
+@pytest.mark.parametrize("q", [0.002, 0.01, 0.05])
+def test_importance_weighted_draws_with_their_effective_size(q):
+    """Draws of a wider Student-t weighted to N(0, 1), with n = their ESS: E[F̂(v)] is at least F(v) and at
+    most F(v) plus one predictive atom 1/(n+1) plus 15%, as for exchangeable draws."""
+    rng = np.random.default_rng(3)
+    proposal, target = stats.t(4, scale=1.5), stats.norm()
+    v = float(target.ppf(q))
+    estimates, sizes = [], []
+    for _ in range(400):
+        x = proposal.rvs(2000, random_state=rng)
+        w = np.exp(target.logpdf(x) - proposal.logpdf(x))
+        ess = w.sum() ** 2 / np.sum(w**2)
+        estimates.append(PredictiveTail(x, w, size=ess).probability_below(v))
+        sizes.append(ess)
+    mean, n = float(np.mean(estimates)), float(np.mean(sizes))
+    assert 0.95 * q <= mean <= 1.15 * q + 1.0 / (n + 1)
+
+
+def test_a_light_lowest_draw_keeps_one_predictive_atom():
+    """However small the weight of the lowest draw, F̂ there is at least 1/(n+1)."""
+    r = np.array([0.0, 1.0, 2.0, 3.0])
+    tail = PredictiveTail(r, np.array([1e-12, 1.0, 1.0, 1.0]), size=9.0)
+    assert tail.probability_below(0.0) == pytest.approx(0.1)
+    assert tail.probability_below(-1.0) < 0.1
+
+
 @pytest.mark.parametrize(
     "args, match",
     [
@@ -53,6 +79,7 @@ def test_weights_and_duplicates_are_pooled():
         ((np.array([1.0, np.nan]),), "finite"),
         ((np.array([1.0, 2.0]), np.array([-1.0, 1.0])), "weights"),
         ((np.array([1.0, 2.0]), None, 1), "tail_points"),
+        ((np.array([1.0, 2.0]), None, 5, 0.5), "size"),
     ],
 )
 def test_bad_input_names_the_argument(args, match):
