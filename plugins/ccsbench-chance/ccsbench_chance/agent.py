@@ -27,11 +27,12 @@ of 4,000 while their ESS is below ``tail_resolution`` / budget and δ of some ca
 factor 30 of the budget (at most 32,000); δ is read from these draws alone, whose weights correct the
 particles' own errors. ``"moves"`` (version 0.5): the particles plus ``tail_moves`` populations of extra MH
 moves (:meth:`~ccsbench_core.beliefs.SMCPosterior.posterior_moves`, 17·N draws), which start at the
-particles and are correlated with them: on 96 near-capacity checks of the planner's own episodes their δ was
-spread a factor 9 (interquartile, log scale) around a 100,000-draw reference, the importance draws' a factor
-1.9. ``step_check="particles"`` is the rule of versions <= 0.3: the first volume's particle leak fraction,
-unchecked. ``info["claimed_episode_risk"]`` is 1 - Π(1 - δ_t) over the episode's Injects: the planner's own
-probability of a leak, to be compared with the observed leak fraction.
+particles and are correlated with them: on 97 near-capacity checks of the planner's own episodes their δ was
+spread a factor 12 (interquartile, log scale) around a 100,000-draw reference, 4,000 importance draws' a
+factor 2.2 (benchmarks/bench_tail_estimators.py). ``step_check="particles"`` is the rule of versions <= 0.3:
+the first volume's particle leak fraction, unchecked. ``info["claimed_episode_risk"]`` is 1 - Π(1 - δ_t)
+over the episode's Injects: the planner's own probability of a leak, to be compared with the observed leak
+fraction.
 
 Risk allocation (``risk_allocation="episode"``, the default): re-planning every step with the same ε would
 let the risk add up over the episode (each small last injection is "safe" for a belief that has just been
