@@ -39,19 +39,21 @@ TAIL_LEVELS = (0.001, 0.002, 0.005, 0.01, 0.02, 0.05)
 CENTRAL = (0.5, 0.9)
 
 
-class _Recording(Agent):
-    """The planner, with the predictive tail of every checked Inject kept (None for other actions)."""
+class Recording(Agent):
+    """The planner behind a recorder: ``keep(action)`` sees every decision right after it is made, with the
+    planner's ``step_tail`` cleared before it (so a tail there belongs to this decision's step check)."""
 
     def __init__(self, inner: Any) -> None:
         self.inner = inner
-        self.tails: list[Any] = []
 
     def act(self):
         self.inner.step_tail = None
         action = self.inner.act()
-        tail = self.inner.step_tail if isinstance(action, Inject) else None
-        self.tails.append((tail, self.inner.remaining_capacities(), np.asarray(self.inner.belief.weights)))
+        self.keep(action)
         return action
+
+    def keep(self, action: Any) -> None:
+        raise NotImplementedError
 
     def observe(self, action, observation) -> None:
         self.inner.observe(action, observation)
@@ -59,6 +61,18 @@ class _Recording(Agent):
     @property
     def info(self) -> dict[str, Any]:
         return self.inner.info
+
+
+class _Recording(Recording):
+    """The predictive tail of every checked Inject kept (None for other actions)."""
+
+    def __init__(self, inner: Any) -> None:
+        super().__init__(inner)
+        self.tails: list[Any] = []
+
+    def keep(self, action: Any) -> None:
+        tail = self.inner.step_tail if isinstance(action, Inject) else None
+        self.tails.append((tail, self.inner.remaining_capacities(), np.asarray(self.inner.belief.weights)))
 
 
 def play(args: tuple[int, int, dict[str, Any]]) -> dict[str, Any]:

@@ -32,9 +32,10 @@ from typing import Any
 
 import numpy as np
 from bench_calibration import machine_info
+from bench_planner_calibration import Recording
 
 from ccsbench_core import spillpoint
-from ccsbench_core.agent import Agent, Budget
+from ccsbench_core.agent import Budget
 from ccsbench_core.beliefs import SMCPosterior
 from ccsbench_core.ccs import Inject, SpillpointPOMDP
 from ccsbench_core.ccs.config import CCSConfig
@@ -43,38 +44,29 @@ from ccsbench_core.simulate import simulate
 _OVERFLOW_VOLUME = 1e6
 
 
-class _Recording(Agent):
-    """The planner, with the belief of every Inject it took after a step check kept."""
+class _Recording(Recording):
+    """The belief of every Inject the planner took after a step check kept."""
 
     def __init__(self, inner: Any) -> None:
-        self.inner = inner
+        super().__init__(inner)
         self.states: list[dict[str, Any]] = []
 
-    def act(self):
-        self.inner.step_tail = None
-        action = self.inner.act()
-        if isinstance(action, Inject) and self.inner.step_tail is not None:
-            belief = self.inner.belief
-            first = belief.particles[0]
-            self.states.append(
-                {
-                    "theta": np.stack([self.inner.pomdp.state_params(s) for s in belief.particles]),
-                    "history": belief.history,
-                    "scales": belief.info.get("scales"),
-                    "x_inj": first.x_inj,
-                    "injected": first.injected,
-                    "volume": action.rate * self.inner.pomdp.config.dt,
-                    "delta": float(self.inner.info["step_risk"]),
-                }
-            )
-        return action
-
-    def observe(self, action, observation) -> None:
-        self.inner.observe(action, observation)
-
-    @property
-    def info(self) -> dict[str, Any]:
-        return self.inner.info
+    def keep(self, action: Any) -> None:
+        if not (isinstance(action, Inject) and self.inner.step_tail is not None):
+            return
+        belief = self.inner.belief
+        first = belief.particles[0]
+        self.states.append(
+            {
+                "theta": np.stack([self.inner.pomdp.state_params(s) for s in belief.particles]),
+                "history": belief.history,
+                "scales": belief.info.get("scales"),
+                "x_inj": first.x_inj,
+                "injected": first.injected,
+                "volume": action.rate * self.inner.pomdp.config.dt,
+                "delta": float(self.inner.info["step_risk"]),
+            }
+        )
 
 
 def record(args: tuple[int, int, float]) -> list[dict[str, Any]]:
@@ -138,14 +130,15 @@ def summarise(rows: list[dict[str, Any]]) -> dict[str, Any]:
     }
     for key in ("claimed", "moves", "importance"):
         est = np.array([r[key] for r in rows])
-        ratio = np.log10(np.maximum(est[usable], 1e-12) / ref[usable])
-        q25, q50, q75 = np.percentile(ratio, [25, 50, 75])
-        summary[key] = {
-            "sum": float(est.sum()),
-            "log10_ratio_median": float(q50),
-            "log10_ratio_iqr": float(q75 - q25),
-            "within_factor_2": float(np.mean(np.abs(ratio) <= np.log10(2.0))),
-        }
+        summary[key] = {"sum": float(est.sum())}
+        if usable.any():  # else every reference is below 1e-6: no ratio to report
+            ratio = np.log10(np.maximum(est[usable], 1e-12) / ref[usable])
+            q25, q50, q75 = np.percentile(ratio, [25, 50, 75])
+            summary[key] |= {
+                "log10_ratio_median": float(q50),
+                "log10_ratio_iqr": float(q75 - q25),
+                "within_factor_2": float(np.mean(np.abs(ratio) <= np.log10(2.0))),
+            }
     summary["importance_ess_median"] = float(np.median([r["importance_ess"] for r in rows]))
     for key in ("moves_cpu", "importance_cpu"):
         summary[f"{key}_median"] = float(np.median([r[key] for r in rows]))
@@ -169,6 +162,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     with ProcessPoolExecutor(args.workers) as pool:
         jobs = [(args.seed, i, args.min_delta) for i in range(args.episodes)]
         states = [s for episode in pool.map(record, jobs) for s in episode][: args.max_states]
+        if not states:
+            parser.error(f"no Inject with claimed δ >= {args.min_delta:g} in {args.episodes} episodes")
         jobs = [(s, args.seed * 1_000_003 + k, args.reference_draws) for k, s in enumerate(states)]
         rows = list(pool.map(estimate, jobs))
     summary = summarise(rows) | {
