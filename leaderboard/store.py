@@ -24,6 +24,7 @@ import json
 import os
 import shutil
 import sqlite3
+import time
 from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
@@ -250,7 +251,7 @@ class Store:
                 raise StoreError(self._unreadable(error)) from None
         try:
             db = sqlite3.connect(f"file:{self.path.resolve()}", uri=True, timeout=60, isolation_level=None)
-            db.execute("PRAGMA journal_mode = WAL")
+            _enter_wal(db, timeout=60)
             db.execute("PRAGMA synchronous = NORMAL")
         except sqlite3.DatabaseError as error:
             raise StoreError(self._not_writable(error)) from None
@@ -475,3 +476,22 @@ def _row_from_values(values: Iterable[Any]) -> EpisodeRow:
         )
     )
     return EpisodeRow(key=key, **data)
+
+
+def _enter_wal(db: sqlite3.Connection, timeout: float) -> None:
+    """``PRAGMA journal_mode = WAL``, retried for up to ``timeout`` seconds while the file is locked.
+
+    Switching the journal mode needs an exclusive lock, and when another process is switching the same new
+    file at the same moment SQLite answers "database is locked" at once instead of waiting in its busy
+    handler (it would otherwise risk a deadlock); several runs creating one store together hit this."""
+    deadline = time.monotonic() + timeout
+    delay = 0.001
+    while True:
+        try:
+            db.execute("PRAGMA journal_mode = WAL")
+            return
+        except sqlite3.OperationalError as error:
+            if "locked" not in str(error) or time.monotonic() > deadline:
+                raise
+        time.sleep(delay)
+        delay = min(2 * delay, 0.1)

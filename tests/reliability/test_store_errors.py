@@ -12,6 +12,7 @@ import shutil
 import sqlite3
 import subprocess
 import sys
+import threading
 
 import pytest
 
@@ -226,4 +227,25 @@ def test_many_processes_create_and_fill_one_new_database_at_once(tmp_path):
         assert store.count() == 10
     connection = sqlite3.connect(db)
     assert connection.execute("PRAGMA integrity_check").fetchone()[0] == "ok"
+    connection.close()
+
+
+def test_a_new_database_another_process_is_still_creating_is_waited_for(tmp_path):
+    """The race above, made deterministic: while another connection holds the new file's write lock,
+    switching it to WAL gets "database is locked" at once, without SQLite's busy wait; the store retries
+    until the other writer is done instead of refusing the run."""
+    db = tmp_path / "new.sqlite"
+    db.touch()
+    other = sqlite3.connect(db, isolation_level=None, check_same_thread=False)
+    other.execute("BEGIN IMMEDIATE")
+    release = threading.Timer(0.5, lambda: other.execute("COMMIT"))
+    release.start()
+    try:
+        with Store(db) as store:
+            assert store.count() == 0
+    finally:
+        release.join()
+        other.close()
+    connection = sqlite3.connect(db)
+    assert connection.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
     connection.close()
