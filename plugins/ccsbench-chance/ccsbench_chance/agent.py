@@ -15,7 +15,8 @@ Decision t (b_t the belief after the first t observations, particles s_i with we
   positive VOI; else inject the largest rate whose step volume v = rate·Δt <= u_0 + ``rate_tolerance`` and
   whose leak probability δ(v) fits the episode's remaining risk budget (``step_check="tail"``, below) and
   whose expected return (1 - δ)·J + δ·λ_leak beats stopping (``value_check``; J the program's value, λ_leak
-  the POMDP's leak penalty); else ``Stop``.
+  the POMDP's leak penalty); else ``Stop`` (with ``observe_at_stop``, first one more observation per
+  injected volume: :meth:`ChanceConstrainedAgent._observe_before_stopping`).
 
 Step check (``step_check="tail"``, the default): N = 200 particles cannot see a leak probability below 1/N,
 and the LP steps right up to the lowest particle's capacity. δ(v) is therefore the predictive tail
@@ -133,6 +134,14 @@ PARAMETERS: dict[str, Parameter] = {
         low=1,
         high=1000,
     ),
+    "observe_at_stop": Parameter(
+        str,
+        "never",
+        "when the step check would stop: observe once more (per injected volume) with the configuration "
+        "of largest VOI if its value against stopping, discount·E[V'] + λ_obs·|c|, is positive (value), "
+        "whatever it is (always), or stop (never)",
+        choices=("never", "value", "always"),
+    ),
     "tail_moves": Parameter(
         int, 16, "extra SMC posterior moves whose draws resolve the step's leak probability", low=0, high=1000
     ),
@@ -216,6 +225,8 @@ class ChanceConstrainedAgent(Agent):
         self.tail_resolution = int(params["tail_resolution"])
         self.tail_moves = int(params["tail_moves"])
         self.value_check = bool(params["value_check"])
+        self.observe_at_stop = str(params["observe_at_stop"])
+        self._observed_at_stop = False  # an observe-at-stop since the latest Inject
         self.claimed_risk = 0.0  # 1 - Π(1 - δ_t) over the episode's Injects: the planner's own leak risk
         # A decision's CPU budget: the SIR update may use belief_share of it, planning what the update left.
         self.planning_cpu: float | None = None if budget.cpu_seconds is None else float(budget.cpu_seconds)
@@ -280,6 +291,8 @@ class ChanceConstrainedAgent(Agent):
             delta = self._step_risk
             self.risk_budget = (self.risk_budget - delta) / (1.0 - delta) if delta < 1.0 else 0.0
         self._step_risk = 0.0
+        if isinstance(action, self._Inject):
+            self._observed_at_stop = False
         if self.leak_seen or isinstance(action, self._Stop):
             return  # the next action is Stop (or there is none): no belief is needed any more
         start = time.process_time()
@@ -406,12 +419,34 @@ class ChanceConstrainedAgent(Agent):
             self._note(reason="positive value of information")
             return self._Observe(self.configurations[index])
         if self.step_check == "tail":
-            return self._checked_inject(now, r, w)
-        rate = self._rate(now.first)
-        if rate is not None:
-            volume = rate * self.pomdp.config.dt
-            return self._inject(rate, float(w[volume > r].sum()), "program's first volume")
-        return self._stop("program's first volume below the smallest rate; no observation pays")
+            action = self._checked_inject(now, r, w)
+        else:
+            rate = self._rate(now.first)
+            if rate is None:
+                action = self._stop("program's first volume below the smallest rate; no observation pays")
+            else:
+                volume = rate * self.pomdp.config.dt
+                action = self._inject(rate, float(w[volume > r].sum()), "program's first volume")
+        if isinstance(action, self._Stop) and self.observe_at_stop != "never":
+            return self._observe_before_stopping(voi, now.value, action)
+        return action
+
+    def _observe_before_stopping(self, voi: VOIResult, value_now: float, stop: Hashable) -> Hashable:
+        """``observe_at_stop``: the alternative to observing is now stopping (value 0), not the program's
+        plan (value V, which the VOI subtracts), so configuration c is worth γ·E[V'] + λ_obs·|c| =
+        VOI(c) + V against it. Observe once per injected volume (the same sensors on the same plume only
+        average their noise) with the largest VOI: when that worth is positive (``value``), or always
+        (``always``: the one-step VOI reweights the particles it has and so cannot see capacity the
+        updated posterior finds; measured in the README)."""
+        index, best = voi.best()
+        if self._observed_at_stop or index is None:
+            return stop
+        worth = best + value_now
+        if self.observe_at_stop == "value" and worth <= 0.0:
+            return stop
+        self._observed_at_stop = True
+        self._note(reason=f"observe before stopping ({self._info['reason']})", value_against_stop=worth)
+        return self._Observe(self.configurations[index])
 
     def _inject(self, rate: float, step_risk: float, reason: str) -> Hashable:
         self._step_risk = step_risk  # P_b(this step leaks)

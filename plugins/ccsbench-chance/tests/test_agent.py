@@ -465,3 +465,49 @@ def test_the_risk_level_comes_from_the_variants_constraint(preset, source, expec
     assert agent.risk_budget == pytest.approx(expected) and agent.program.eps == pytest.approx(expected)
     agent.act()
     assert agent.info["risk_level"] == pytest.approx(expected)
+
+
+def _stopping_agent(monkeypatch, value_now, voi, observe_at_stop="value"):
+    """An agent whose step check stops (no risk budget left) with a program worth ``value_now`` and the
+    given VOI per configuration."""
+    from ccsbench_chance.voi import VOIResult
+
+    agent = build({"observe_at_stop": observe_at_stop})
+    drilled(agent, 0.5)
+    agent.risk_budget = 0.0
+    _plan_worth(agent, value_now, monkeypatch)
+    monkeypatch.setattr(agent_module, "value_of_information", lambda *a, **k: VOIResult(voi=dict(voi)))
+    return agent
+
+
+def test_observe_at_stop_observes_once_per_injected_volume_when_it_beats_stopping(monkeypatch):
+    """Both VOIs are negative (the program's plan beats observing), but the step check stops, and
+    against stopping configuration 0 is worth VOI + V = -0.5 + 1.0 > 0: observe with it, once; after the
+    next Inject the agent may observe again."""
+    agent = _stopping_agent(monkeypatch, 1.0, {0: -0.5, 1: -0.9})
+    first = agent.act()
+    assert first == Observe(agent.configurations[0])
+    assert agent.info["value_against_stop"] == pytest.approx(0.5)
+    assert agent.info["reason"].startswith("observe before stopping (no rate within the risk budget")
+    assert agent.act() == Stop()  # the same plume again: stop
+    agent.observe(Inject(0.01), NO_LEAK)
+    agent.risk_budget = 0.0
+    assert agent.act() == Observe(agent.configurations[0])
+
+
+@pytest.mark.parametrize(("value_now", "observe_at_stop"), [(0.4, "value"), (1.0, "never")])
+def test_observe_at_stop_stops_when_observing_is_worth_less_than_stopping(
+    monkeypatch, value_now, observe_at_stop
+):
+    """Against stopping configuration 0 is worth -0.5 + 0.4 < 0: stop; without the option the agent stops
+    whatever observing is worth."""
+    agent = _stopping_agent(monkeypatch, value_now, {0: -0.5, 1: -0.9}, observe_at_stop)
+    assert agent.act() == Stop()
+    assert agent.info["reason"] == "no rate within the risk budget"
+
+
+def test_observe_at_stop_always_observes_once_whatever_observing_is_worth(monkeypatch):
+    agent = _stopping_agent(monkeypatch, 0.1, {0: -0.5, 1: -0.4}, "always")
+    assert agent.act() == Observe(agent.configurations[1])
+    assert agent.info["value_against_stop"] == pytest.approx(-0.3)
+    assert agent.act() == Stop()
