@@ -79,6 +79,9 @@ from ccsbench_chance.program import FORMS, InjectionProgram, ProgramResult, cvar
 from ccsbench_chance.risk import PredictiveTail
 from ccsbench_chance.voi import VOIResult, value_of_information
 
+#: Choices of ``observe_at_stop`` (see :meth:`ChanceConstrainedAgent._observe_before_stopping`).
+OBSERVE_AT_STOP = ("never", "posterior", "always")
+
 PARAMETERS: dict[str, Parameter] = {
     "eps": Parameter(float, 0.05, "risk level ε of the chance constraint P(leak) <= ε", low=1e-4, high=0.5),
     "horizon": Parameter(int, 20, "planning horizon T of the injection program (steps)", low=1, high=200),
@@ -137,10 +140,10 @@ PARAMETERS: dict[str, Parameter] = {
     "observe_at_stop": Parameter(
         str,
         "never",
-        "when the step check would stop: observe once more (per injected volume) with the configuration "
-        "of largest VOI if its value against stopping, discount·E[V'] + λ_obs·|c|, is positive (value), "
-        "whatever it is (always), or stop (never)",
-        choices=("never", "value", "always"),
+        "when the step check would stop: observe once more (per injected volume) if the posterior after the "
+        "observation is expected to allow injecting more than the observation costs (posterior), with the "
+        "largest-VOI configuration whatever it is worth (always), or stop (never)",
+        choices=OBSERVE_AT_STOP,
     ),
     "tail_moves": Parameter(
         int, 16, "extra SMC posterior moves whose draws resolve the step's leak probability", low=0, high=1000
@@ -219,6 +222,8 @@ class ChanceConstrainedAgent(Agent):
         self._step_risk = 0.0  # belief probability that the pending Inject leaks
         # The predictive tail of the latest step check (None before one): read by calibration measurements.
         self.step_tail: PredictiveTail | None = None
+        # (θ, weights, remaining capacity) of the latest importance draws of a step check, None before one.
+        self._tail_sample: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self.rate_tolerance = float(params["rate_tolerance"])
         self.step_check = str(params["step_check"])
         self.tail_draws = str(params["tail_draws"])
@@ -269,6 +274,7 @@ class ChanceConstrainedAgent(Agent):
         t = self.decisions
         self.decisions += 1
         self._info = {"decision": t}
+        self._tail_sample = None
         drilled = self.drilled
         try:
             action = self._choose(drilled, deadline)
@@ -428,25 +434,68 @@ class ChanceConstrainedAgent(Agent):
                 volume = rate * self.pomdp.config.dt
                 action = self._inject(rate, float(w[volume > r].sum()), "program's first volume")
         if isinstance(action, self._Stop) and self.observe_at_stop != "never":
-            return self._observe_before_stopping(voi, now.value, action)
+            return self._observe_before_stopping(voi, action, r, w)
         return action
 
-    def _observe_before_stopping(self, voi: VOIResult, value_now: float, stop: Hashable) -> Hashable:
-        """``observe_at_stop``: the alternative to observing is now stopping (value 0), not the program's
-        plan (value V, which the VOI subtracts), so configuration c is worth γ·E[V'] + λ_obs·|c| =
-        VOI(c) + V against it. Observe once per injected volume (the same sensors on the same plume only
-        average their noise) with the largest VOI: when that worth is positive (``value``), or always
-        (``always``: the one-step VOI reweights the particles it has and so cannot see capacity the
-        updated posterior finds; measured in the README)."""
-        index, best = voi.best()
-        if self._observed_at_stop or index is None:
+    def _observe_before_stopping(
+        self, voi: VOIResult, stop: Hashable, r: np.ndarray, w: np.ndarray
+    ) -> Hashable:
+        """``observe_at_stop``: one more observation, once per injected volume (the same sensors on the
+        same plume only average their noise), instead of ``stop``.
+
+        ``posterior``: configuration c is worth G(c) + λ_obs·|c|, G the expected reward of what the step
+        check would let the planner inject after observing (:meth:`_observation_worth`); observe with the
+        largest worth when it is positive. (The one-step VOI cannot tell: it reweights the particles the
+        belief has and so misses capacity that the posterior finds after the observation.) ``always``:
+        observe with the configuration of largest VOI whatever it is worth."""
+        if self._observed_at_stop:
             return stop
-        worth = best + value_now
-        if self.observe_at_stop == "value" and worth <= 0.0:
-            return stop
+        if self.observe_at_stop == "posterior":
+            worth = self._observation_worth(r, w)
+            self._note(observation_worth={str(c): v for c, v in worth.items()})
+            index = max(worth, key=lambda c: (worth[c], -c)) if worth else None
+            best = worth[index] if index is not None else -math.inf
+            if index is None or best <= 0.0:
+                return stop
+        else:
+            index, best = voi.best()
+            if index is None:
+                return stop
         self._observed_at_stop = True
-        self._note(reason=f"observe before stopping ({self._info['reason']})", value_against_stop=worth)
+        self._note(reason=f"observe before stopping ({self._info['reason']})", worth=best)
         return self._Observe(self.configurations[index])
+
+    def _observation_worth(self, r: np.ndarray, w: np.ndarray) -> dict[int, float]:
+        """Per configuration c: G(c) + λ_obs·|c| with G(c) = E_o[λ_trapped·γ·v(o)], o simulated from the
+        belief's particles (``voi_samples`` outcomes, the same particles for every c) and v(o) the volume
+        the step check would allow after observing o: the largest v with P(r < v | history, o) <= the
+        remaining risk budget (0 when below the smallest step), read from the step check's importance
+        draws reweighted by the likelihood of o (independent of the particles, so capacity the particles
+        miss counts)."""
+        if self._tail_sample is None:  # the program stopped before any step check: draw now
+            self._step_tail(r, w, self.risk_budget, self.step_volumes[:1])
+        if self._tail_sample is None or self.voi_samples < 1:
+            return {}
+        theta, weights, remaining = self._tail_sample
+        history = tuple(self.belief.history)
+        base = self.pomdp.history_loglik(theta, history)
+        budget = max(self.risk_budget, MIN_RISK_LEVEL)
+        order = np.argsort(remaining, kind="stable")
+        particles = self.belief.particles
+        sources = self.rng.choice(len(particles), size=self.voi_samples, p=np.asarray(self.belief.weights))
+        config = self.pomdp.config
+        scale = config.lambda_trapped * self.pomdp.discount
+        worth: dict[int, float] = {}
+        for c, locations in enumerate(self.configurations):
+            action = self._Observe(tuple(locations))
+            gains = []
+            for k in sources:
+                observation = self.pomdp.gen(particles[k], action, self.rng).observation
+                step = self.pomdp.history_loglik(theta, (*history, (action, observation))) - base
+                volume = _budget_quantile(remaining[order], weights[order], step[order], budget)
+                gains.append(scale * volume if volume >= self.step_volumes[0] else 0.0)
+            worth[c] = float(np.mean(gains)) + config.lambda_obs * len(locations)
+        return worth
 
     def _inject(self, rate: float, step_risk: float, reason: str) -> Hashable:
         self._step_risk = step_risk  # P_b(this step leaks)
@@ -534,6 +583,8 @@ class ChanceConstrainedAgent(Agent):
                 break
         if draws.ess < 1.0:
             return tail, {"source": "particles", "draws": len(r), "importance_ess": 0.0}
+        alive = draws.weights > 0
+        self._tail_sample = (draws.theta[alive], draws.weights[alive], np.concatenate(capacities)[alive])
         return tail, {"source": "importance", "draws": len(parts) * TAIL_BATCH, "ess": draws.ess}
 
     def _remaining_of(self, theta: np.ndarray) -> np.ndarray:
@@ -575,6 +626,19 @@ class ChanceConstrainedAgent(Agent):
         """The largest rate with rate·Δt <= u0 + tolerance, None when even the smallest is too large."""
         fits = self._fitting_rates(u0)
         return self.rates[int(fits[-1])] if fits.size else None
+
+
+def _budget_quantile(values: np.ndarray, weights: np.ndarray, log_factor: np.ndarray, level: float) -> float:
+    """The largest v among ``values`` (ascending) with P(X < v) <= ``level`` under the weights times
+    exp(``log_factor``) (renormalised); 0 when no weight is left."""
+    finite = np.isfinite(log_factor) & (weights > 0)
+    if not finite.any():
+        return 0.0
+    reweighted = np.zeros(weights.shape)
+    reweighted[finite] = weights[finite] * np.exp(log_factor[finite] - log_factor[finite].max())
+    below = np.cumsum(reweighted) / reweighted.sum()  # P(X <= values[j])
+    index = int(np.searchsorted(below, level, side="right"))  # first j with P(X <= values[j]) > level
+    return float(values[min(index, len(values) - 1)])
 
 
 def build_chance_constrained(

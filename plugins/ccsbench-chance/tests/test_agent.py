@@ -467,47 +467,92 @@ def test_the_risk_level_comes_from_the_variants_constraint(preset, source, expec
     assert agent.info["risk_level"] == pytest.approx(expected)
 
 
-def _stopping_agent(monkeypatch, value_now, voi, observe_at_stop="value"):
-    """An agent whose step check stops (no risk budget left) with a program worth ``value_now`` and the
-    given VOI per configuration."""
+def _stopping_agent(monkeypatch, voi, observe_at_stop):
+    """An agent whose step check stops (no risk budget left), with the given VOI per configuration."""
     from ccsbench_chance.voi import VOIResult
 
     agent = build({"observe_at_stop": observe_at_stop})
     drilled(agent, 0.5)
     agent.risk_budget = 0.0
-    _plan_worth(agent, value_now, monkeypatch)
+    _plan_worth(agent, 1.0, monkeypatch)
     monkeypatch.setattr(agent_module, "value_of_information", lambda *a, **k: VOIResult(voi=dict(voi)))
     return agent
 
 
-def test_observe_at_stop_observes_once_per_injected_volume_when_it_beats_stopping(monkeypatch):
-    """Both VOIs are negative (the program's plan beats observing), but the step check stops, and
-    against stopping configuration 0 is worth VOI + V = -0.5 + 1.0 > 0: observe with it, once; after the
-    next Inject the agent may observe again."""
-    agent = _stopping_agent(monkeypatch, 1.0, {0: -0.5, 1: -0.9})
-    first = agent.act()
-    assert first == Observe(agent.configurations[0])
-    assert agent.info["value_against_stop"] == pytest.approx(0.5)
+def test_observe_at_stop_always_observes_once_per_injected_volume(monkeypatch):
+    """Both VOIs are negative, so the planner would not observe, and the step check stops: observe with
+    the larger VOI's configuration instead, once; after the next Inject it may observe again."""
+    agent = _stopping_agent(monkeypatch, {0: -0.5, 1: -0.4}, "always")
+    assert agent.act() == Observe(agent.configurations[1])
+    assert agent.info["worth"] == pytest.approx(-0.4)
     assert agent.info["reason"].startswith("observe before stopping (no rate within the risk budget")
     assert agent.act() == Stop()  # the same plume again: stop
     agent.observe(Inject(0.01), NO_LEAK)
     agent.risk_budget = 0.0
-    assert agent.act() == Observe(agent.configurations[0])
-
-
-@pytest.mark.parametrize(("value_now", "observe_at_stop"), [(0.4, "value"), (1.0, "never")])
-def test_observe_at_stop_stops_when_observing_is_worth_less_than_stopping(
-    monkeypatch, value_now, observe_at_stop
-):
-    """Against stopping configuration 0 is worth -0.5 + 0.4 < 0: stop; without the option the agent stops
-    whatever observing is worth."""
-    agent = _stopping_agent(monkeypatch, value_now, {0: -0.5, 1: -0.9}, observe_at_stop)
-    assert agent.act() == Stop()
-    assert agent.info["reason"] == "no rate within the risk budget"
-
-
-def test_observe_at_stop_always_observes_once_whatever_observing_is_worth(monkeypatch):
-    agent = _stopping_agent(monkeypatch, 0.1, {0: -0.5, 1: -0.4}, "always")
     assert agent.act() == Observe(agent.configurations[1])
-    assert agent.info["value_against_stop"] == pytest.approx(-0.3)
-    assert agent.act() == Stop()
+
+
+def test_budget_quantile_is_the_largest_volume_within_the_budget():
+    """Against a direct count: the largest v among the values with P(X < v) <= level under the reweighted
+    weights (impossible draws, log factor -inf, carry no weight)."""
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        n = int(rng.integers(1, 40))
+        values = np.sort(rng.uniform(0, 1, n))
+        weights = rng.uniform(0, 1, n)
+        log_factor = np.where(rng.uniform(size=n) < 0.2, -np.inf, rng.normal(0, 2, n))
+        level = float(rng.uniform(0, 0.5))
+        w = np.where(
+            np.isfinite(log_factor), weights * np.exp(np.where(np.isfinite(log_factor), log_factor, 0)), 0
+        )
+        if w.sum() == 0:
+            assert agent_module._budget_quantile(values, weights, log_factor, level) == 0.0
+            continue
+        w = w / w.sum()
+        allowed = [v for v in values if w[values < v].sum() <= level + 1e-12]
+        assert agent_module._budget_quantile(values, weights, log_factor, level) == pytest.approx(
+            max(allowed)
+        )
+
+
+def test_observation_worth_is_the_reward_of_the_volume_the_posterior_would_release(monkeypatch):
+    """Tail draws with remaining capacities evenly spread on [0, 0.1]; an observation that rules out every
+    draw below 0.05 (whatever its outcome) leaves the step check the volume v at the budget's quantile
+    of the rest: worth λ_trapped·γ·v + λ_obs·|c| per configuration."""
+    agent = build({"observe_at_stop": "posterior"})
+    drilled(agent, 0.5)
+    n, budget = 1000, 0.01
+    remaining = np.linspace(0.0, 0.1, n)
+    theta = np.tile(agent.pomdp.state_params(agent.belief.particles[0]), (n, 1))
+    agent._tail_sample = (theta, np.full(n, 1.0 / n), remaining)
+    agent.risk_budget = budget
+    known = len(agent.belief.history)
+    monkeypatch.setattr(
+        agent.pomdp,
+        "history_loglik",
+        lambda params, history: (
+            np.zeros(n) if len(history) == known else np.where(remaining >= 0.05, 0.0, -np.inf)
+        ),
+    )
+    worth = agent._observation_worth(remaining[:40], np.full(40, 1 / 40))
+    alive = remaining[remaining >= 0.05]
+    volume = alive[int(budget * alive.size)]
+    config = agent.pomdp.config
+    for c, locations in enumerate(agent.configurations):
+        expected = config.lambda_trapped * agent.pomdp.discount * volume + config.lambda_obs * len(locations)
+        assert worth[c] == pytest.approx(expected)
+    # an observation that tells nothing leaves the volume below the smallest step (why the planner stops)
+    agent._tail_sample = (theta, np.full(n, 1.0 / n), np.linspace(0.0, 0.1, n) * 0.01)
+    monkeypatch.setattr(agent.pomdp, "history_loglik", lambda params, history: np.zeros(n))
+    worth = agent._observation_worth(remaining[:40], np.full(40, 1 / 40))
+    assert worth == {
+        c: pytest.approx(config.lambda_obs * len(loc)) for c, loc in enumerate(agent.configurations)
+    }
+
+
+@pytest.mark.parametrize(("worth", "expected"), [({0: -0.1, 1: 0.2}, 1), ({0: -0.1, 1: -0.2}, None)])
+def test_observe_at_stop_posterior_observes_with_the_largest_positive_worth(monkeypatch, worth, expected):
+    agent = _stopping_agent(monkeypatch, {0: -0.5, 1: -0.9}, "posterior")
+    monkeypatch.setattr(agent, "_observation_worth", lambda r, w: dict(worth))
+    action = agent.act()
+    assert action == (Stop() if expected is None else Observe(agent.configurations[expected]))
