@@ -56,7 +56,8 @@ location with the largest CVaR-safe volume) with the reason in ``info``; excepti
 and reported the same way.
 
 Budget: the agent makes no tree search; each VOI outcome is one generative simulation, so with
-``Budget(tree_queries=q)`` the VOI uses at most q simulations per decision. With ``Budget(cpu_seconds=c)``
+``Budget(tree_queries=q)`` the VOI (and ``observe_at_stop="posterior"``'s worth) uses at most q
+simulations per decision. With ``Budget(cpu_seconds=c)``
 the belief update gets ``belief_share``·c (the SIR filter's cap; the SMC posterior has none), and planning
 stops drawing VOI outcomes (and evaluating drill locations, best mean capacity first) once the decision's
 CPU time reaches c.
@@ -434,11 +435,11 @@ class ChanceConstrainedAgent(Agent):
                 volume = rate * self.pomdp.config.dt
                 action = self._inject(rate, float(w[volume > r].sum()), "program's first volume")
         if isinstance(action, self._Stop) and self.observe_at_stop != "never":
-            return self._observe_before_stopping(voi, action, r, w)
+            return self._observe_before_stopping(voi, action, r, w, deadline)
         return action
 
     def _observe_before_stopping(
-        self, voi: VOIResult, stop: Hashable, r: np.ndarray, w: np.ndarray
+        self, voi: VOIResult, stop: Hashable, r: np.ndarray, w: np.ndarray, deadline: float | None
     ) -> Hashable:
         """``observe_at_stop``: one more observation, once per injected volume (the same sensors on the
         same plume only average their noise), instead of ``stop``.
@@ -451,7 +452,7 @@ class ChanceConstrainedAgent(Agent):
         if self._observed_at_stop:
             return stop
         if self.observe_at_stop == "posterior":
-            worth = self._observation_worth(r, w)
+            worth = self._observation_worth(r, w, deadline)
             self._note(observation_worth={str(c): v for c, v in worth.items()})
             index = max(worth, key=lambda c: (worth[c], -c)) if worth else None
             best = worth[index] if index is not None else -math.inf
@@ -465,16 +466,17 @@ class ChanceConstrainedAgent(Agent):
         self._note(reason=f"observe before stopping ({self._info['reason']})", worth=best)
         return self._Observe(self.configurations[index])
 
-    def _observation_worth(self, r: np.ndarray, w: np.ndarray) -> dict[int, float]:
+    def _observation_worth(self, r: np.ndarray, w: np.ndarray, deadline: float | None) -> dict[int, float]:
         """Per configuration c: G(c) + λ_obs·|c| with G(c) = E_o[λ_trapped·γ·v(o)], o simulated from the
-        belief's particles (``voi_samples`` outcomes, the same particles for every c) and v(o) the volume
-        the step check would allow after observing o: the largest v with P(r < v | history, o) <= the
-        remaining risk budget (0 when below the smallest step), read from the step check's importance
-        draws reweighted by the likelihood of o (independent of the particles, so capacity the particles
-        miss counts)."""
-        if self._tail_sample is None:  # the program stopped before any step check: draw now
+        belief's particles (the VOI's number of outcomes, the same particles for every c; past a CPU
+        ``deadline`` one outcome per configuration) and v(o) the volume the step check would allow after
+        observing o: the largest v with P(r < v | history, o) <= the remaining risk budget (0 when below
+        the smallest step), read from the step check's importance draws reweighted by the likelihood of o
+        (independent of the particles, so capacity the particles miss counts)."""
+        samples = self._outcome_samples()
+        if self._tail_sample is None and samples > 0:  # the program stopped before any step check
             self._step_tail(r, w, self.risk_budget, self.step_volumes[:1])
-        if self._tail_sample is None or self.voi_samples < 1:
+        if self._tail_sample is None or samples < 1:
             return {}
         theta, weights, remaining = self._tail_sample
         history = tuple(self.belief.history)
@@ -482,7 +484,7 @@ class ChanceConstrainedAgent(Agent):
         budget = max(self.risk_budget, MIN_RISK_LEVEL)
         order = np.argsort(remaining, kind="stable")
         particles = self.belief.particles
-        sources = self.rng.choice(len(particles), size=self.voi_samples, p=np.asarray(self.belief.weights))
+        sources = self.rng.choice(len(particles), size=samples, p=np.asarray(self.belief.weights))
         config = self.pomdp.config
         scale = config.lambda_trapped * self.pomdp.discount
         worth: dict[int, float] = {}
@@ -490,6 +492,9 @@ class ChanceConstrainedAgent(Agent):
             action = self._Observe(tuple(locations))
             gains = []
             for k in sources:
+                if gains and deadline is not None and time.process_time() >= deadline:
+                    self._note(budget_stopped=True)
+                    break
                 observation = self.pomdp.gen(particles[k], action, self.rng).observation
                 step = self.pomdp.history_loglik(theta, (*history, (action, observation))) - base
                 volume = _budget_quantile(remaining[order], weights[order], step[order], budget)
@@ -604,10 +609,16 @@ class ChanceConstrainedAgent(Agent):
             return self.program.eps
         return max(self.risk_budget, MIN_RISK_LEVEL)
 
-    def _voi(self, r, w, now: ProgramResult, t: int, deadline: float | None, level: float) -> VOIResult:
+    def _outcome_samples(self) -> int:
+        """Simulated outcomes per observation configuration: ``voi_samples``, within a tree_queries budget
+        (each outcome is one generative simulation per configuration)."""
         samples = self.voi_samples
         if self.budget.tree_queries is not None:
             samples = min(samples, self.budget.tree_queries // max(1, len(self.configurations)))
+        return samples
+
+    def _voi(self, r, w, now: ProgramResult, t: int, deadline: float | None, level: float) -> VOIResult:
+        samples = self._outcome_samples()
         if samples < 1:
             self._note(voi={"skipped": "no VOI samples (voi_samples or tree_queries budget)"})
             return VOIResult()

@@ -534,7 +534,7 @@ def test_observation_worth_is_the_reward_of_the_volume_the_posterior_would_relea
             np.zeros(n) if len(history) == known else np.where(remaining >= 0.05, 0.0, -np.inf)
         ),
     )
-    worth = agent._observation_worth(remaining[:40], np.full(40, 1 / 40))
+    worth = agent._observation_worth(remaining[:40], np.full(40, 1 / 40), None)
     alive = remaining[remaining >= 0.05]
     volume = alive[int(budget * alive.size)]
     config = agent.pomdp.config
@@ -544,7 +544,7 @@ def test_observation_worth_is_the_reward_of_the_volume_the_posterior_would_relea
     # an observation that tells nothing leaves the volume below the smallest step (why the planner stops)
     agent._tail_sample = (theta, np.full(n, 1.0 / n), np.linspace(0.0, 0.1, n) * 0.01)
     monkeypatch.setattr(agent.pomdp, "history_loglik", lambda params, history: np.zeros(n))
-    worth = agent._observation_worth(remaining[:40], np.full(40, 1 / 40))
+    worth = agent._observation_worth(remaining[:40], np.full(40, 1 / 40), None)
     assert worth == {
         c: pytest.approx(config.lambda_obs * len(loc)) for c, loc in enumerate(agent.configurations)
     }
@@ -553,6 +553,21 @@ def test_observation_worth_is_the_reward_of_the_volume_the_posterior_would_relea
 @pytest.mark.parametrize(("worth", "expected"), [({0: -0.1, 1: 0.2}, 1), ({0: -0.1, 1: -0.2}, None)])
 def test_observe_at_stop_posterior_observes_with_the_largest_positive_worth(monkeypatch, worth, expected):
     agent = _stopping_agent(monkeypatch, {0: -0.5, 1: -0.9}, "posterior")
-    monkeypatch.setattr(agent, "_observation_worth", lambda r, w: dict(worth))
+    monkeypatch.setattr(agent, "_observation_worth", lambda r, w, deadline: dict(worth))
     action = agent.act()
     assert action == (Stop() if expected is None else Observe(agent.configurations[expected]))
+
+
+def test_observation_worth_respects_the_tree_query_budget(monkeypatch):
+    """Each outcome is one generative simulation per configuration: tree_queries = 4 with two
+    configurations allows two outcomes each."""
+    agent = build({"observe_at_stop": "posterior", "voi_samples": 6}, budget=Budget(tree_queries=4))
+    drilled(agent, 0.5)
+    n = 200
+    theta = np.tile(agent.pomdp.state_params(agent.belief.particles[0]), (n, 1))
+    agent._tail_sample = (theta, np.full(n, 1.0 / n), np.linspace(0.0, 0.1, n))
+    calls = []
+    real_gen = agent.pomdp.gen
+    monkeypatch.setattr(agent.pomdp, "gen", lambda *a: calls.append(a[1]) or real_gen(*a))
+    agent._observation_worth(np.full(40, 0.05), np.full(40, 1 / 40), None)
+    assert len(calls) == 4 and len(set(calls)) == 2
