@@ -472,7 +472,9 @@ class ChanceConstrainedAgent(Agent):
         ``deadline`` one outcome per configuration) and v(o) the volume the step check would allow after
         observing o: the largest v with P(r < v | history, o) <= the remaining risk budget (0 when below
         the smallest step), read from the step check's importance draws reweighted by the likelihood of o
-        (independent of the particles, so capacity the particles miss counts)."""
+        (independent of the particles, so capacity the particles miss counts). v(o) is their weighted
+        empirical quantile; the step check's predictive tail, with its atom 1/(n+1) at the lowest draw,
+        is a little more cautious, so G is an optimistic estimate of what the next checks allow."""
         samples = self._outcome_samples()
         if self._tail_sample is None and samples > 0:  # the program stopped before any step check
             self._step_tail(r, w, self.risk_budget, self.step_volumes[:1])
@@ -483,13 +485,14 @@ class ChanceConstrainedAgent(Agent):
         base = self.pomdp.history_loglik(theta, history)
         budget = max(self.risk_budget, MIN_RISK_LEVEL)
         order = np.argsort(remaining, kind="stable")
+        remaining, weights = remaining[order], weights[order]  # ascending, as _budget_quantile reads them
         particles = self.belief.particles
         sources = self.rng.choice(len(particles), size=samples, p=np.asarray(self.belief.weights))
         config = self.pomdp.config
         scale = config.lambda_trapped * self.pomdp.discount
         worth: dict[int, float] = {}
         for c, locations in enumerate(self.configurations):
-            action = self._Observe(tuple(locations))
+            action = self._Observe(locations)
             gains = []
             for k in sources:
                 if gains and deadline is not None and time.process_time() >= deadline:
@@ -497,7 +500,7 @@ class ChanceConstrainedAgent(Agent):
                     break
                 observation = self.pomdp.gen(particles[k], action, self.rng).observation
                 step = self.pomdp.history_loglik(theta, (*history, (action, observation))) - base
-                volume = _budget_quantile(remaining[order], weights[order], step[order], budget)
+                volume = _budget_quantile(remaining, weights, step[order], budget)
                 gains.append(scale * volume if volume >= self.step_volumes[0] else 0.0)
             worth[c] = float(np.mean(gains)) + config.lambda_obs * len(locations)
         return worth
