@@ -20,6 +20,16 @@ import numpy as np
 
 from ccsbench_core.pomdp import POMDP
 
+#: The key of :attr:`Agent.info` by which an agent reports that this decision is a fallback: it caught an
+#: error of its own planner and played a safe action instead. The value is a one-line description, such as
+#: :func:`planner_error` makes. Every report counts these decisions per solver and flags them like faults.
+PLANNER_ERROR = "planner_error"
+
+
+def planner_error(error: BaseException) -> str:
+    """The one-line :data:`PLANNER_ERROR` description of ``error``: ``"TypeName: message"``."""
+    return f"{type(error).__name__}: {error}"
+
 
 @dataclass(frozen=True)
 class Budget:
@@ -76,7 +86,10 @@ class Agent(ABC):
 
     @property
     def info(self) -> dict[str, Any]:
-        """Diagnostics of the last decision (tree statistics, belief health, ...): JSON-serialisable."""
+        """Diagnostics of the last decision (tree statistics, belief health, ...): JSON-serialisable.
+
+        A decision that falls back on an internal error carries ``info[PLANNER_ERROR]`` (see
+        :data:`PLANNER_ERROR`): an agent may recover from its own errors, but never silently."""
         return {}
 
 
@@ -127,15 +140,35 @@ class Parameter:
         return coerced
 
 
+#: The problems a solver may declare it plays (:attr:`SolverSpec.problems`): ``"any"`` POMDP, or only
+#: ``"constrained"`` ones (a POMDP with a constraint: costs per step and a budget, see
+#: :func:`ccsbench_core.pomdp.constraint_of`).
+PROBLEMS = ("any", "constrained")
+
+
 @dataclass(frozen=True)
 class SolverSpec:
-    """What a plugin declares about one solver."""
+    """What a plugin declares about one solver.
+
+    ``problems`` (one of :data:`PROBLEMS`) says which POMDPs the solver is built for: a solver that needs a
+    constraint declares ``"constrained"``, and the leaderboard then leaves it out of a run on a POMDP
+    without one (saying so) instead of ranking it there.
+    """
 
     name: str
     version: str
     description: str
     factory: AgentFactory
     parameters: Mapping[str, Parameter] = field(default_factory=dict)
+    problems: str = "any"
+
+    def __post_init__(self) -> None:
+        if self.problems not in PROBLEMS:
+            raise ValueError(f"problems: expected one of {list(PROBLEMS)}, got {self.problems!r}")
+
+    def unsupported_reason(self, pomdp: POMDP) -> str | None:
+        """Why this solver does not play ``pomdp`` (None when it does)."""
+        return unsupported_reason(self.problems, pomdp)
 
     def defaults(self) -> dict[str, Any]:
         """The default value of every declared parameter."""
@@ -160,3 +193,12 @@ class SolverSpec:
     ) -> Agent:
         """Build an agent with validated parameters."""
         return self.factory(pomdp, self.resolve(overrides), budget, rng)
+
+
+def unsupported_reason(problems: str, pomdp: POMDP) -> str | None:
+    """Why a solver declaring ``problems`` (:data:`PROBLEMS`) does not play ``pomdp`` (None when it does)."""
+    from ccsbench_core.pomdp import constraint_of
+
+    if problems == "constrained" and constraint_of(pomdp) is None:
+        return "it plays constrained problems only and this POMDP has no constraint"
+    return None

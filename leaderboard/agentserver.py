@@ -33,12 +33,12 @@ import os
 import select
 import signal
 import socket
-import sys
 import traceback
 from importlib import metadata
 from multiprocessing.connection import Connection
 from typing import Any
 
+from ccsbench_core import kernels
 from leaderboard import sandbox
 
 #: Bytes of the agent's combined stdout/stderr kept for the fault detail (the rest is discarded).
@@ -223,6 +223,7 @@ def _agent_process(conn: Connection, setup: dict[str, Any], sandboxed: bool) -> 
         os.environ.clear()
         os.environ.update(sandbox.environment())
         _agent_numba_cache()
+        _COMPILED.append(kernels.watch_compilations())
         import faulthandler
 
         faulthandler.enable(file=2, all_threads=True)  # a segfault leaves its traceback in the capture
@@ -242,11 +243,15 @@ def _agent_process(conn: Connection, setup: dict[str, Any], sandboxed: bool) -> 
         os._exit(0)
 
 
+#: What numba compiled in this agent process after the warm-up (reported with every answer to ``act``).
+_COMPILED: list[kernels.Compilations] = []
+
+
 def _agent_numba_cache() -> None:
-    """Numba functions a plugin compiles with ``cache=True`` cache into the agent's scratch space."""
-    numba = sys.modules.get("numba")
-    if numba is not None:
-        numba.config.CACHE_DIR = os.path.join(sandbox.SCRATCH_DIRS[0], "numba-cache")
+    """Every numba kernel (the core's, already in memory, and a plugin's, defined later) caches what it
+    compiles from now on in the agent's private scratch space: never in the read-only tree, never where
+    another agent could read it."""
+    kernels.cache_privately(os.path.join(sandbox.SCRATCH_DIRS[0], "numba-cache"))
 
 
 class PluginBrokenError(Exception):
@@ -280,6 +285,7 @@ def describe_plugins(setup: dict[str, Any]) -> dict[str, Any]:
                 "version": str(spec.version),
                 "description": str(spec.description),
                 "parameters": {name: _parameter_json(p) for name, p in spec.parameters.items()},
+                "problems": str(spec.problems),
             }
         )
     broken = [{"error": b.error, "traceback": b.traceback} for b in registry.broken]
@@ -373,7 +379,8 @@ def _serve(conn: Connection, setup: dict[str, Any]) -> None:
             _send(conn, ["observed"])
             continue
         try:
-            text = json.dumps(["action", to_jsonable(action), to_jsonable(dict(agent.info))])
+            compiled = _COMPILED[0].kernels if _COMPILED else []
+            text = json.dumps(["action", to_jsonable(action), to_jsonable(dict(agent.info)), compiled])
         except Exception as error:
             _send(conn, ["error", "malformed-action", f"act() returned {type(action).__name__}: {error}"])
             return

@@ -123,6 +123,7 @@ def _add(catalog: Catalog, source: PluginSource, description: dict[str, Any]) ->
                 description=item["description"],
                 factory=_not_here,
                 parameters={n: _parameter(n, p) for n, p in item["parameters"].items()},
+                problems=str(item.get("problems", "any")),
             )
             for item in description.get("solvers", [])
         ]

@@ -19,7 +19,7 @@ from ccsbench_core.ccs.policies import omniscient_returns
 from ccsbench_core.episode import parse_secret
 from ccsbench_core.plugins import Registry
 from ccsbench_core.scenarios import ScenarioSet, resolve
-from leaderboard import runner
+from leaderboard import published, runner
 from leaderboard.catalog import sandboxed_registry
 from leaderboard.records import EpisodeRow
 from leaderboard.store import DEFAULT_DB, Store
@@ -53,7 +53,12 @@ def _add_run_options(parser: argparse.ArgumentParser, default_scenarios: str | N
     )
     parser.add_argument("--repetitions", type=int, default=1, help="episodes per solver and scenario")
     parser.add_argument(
-        "--db", type=Path, default=DEFAULT_DB, help=f"results database (default {DEFAULT_DB})"
+        "--db",
+        type=Path,
+        default=None,
+        help=f"results database (default: {DEFAULT_DB}; for a public set with a committed table, such as "
+        "paper-v1, its own ccsbench-<set>.sqlite, created with the committed table's published secret so "
+        "that the run reproduces that table)",
     )
     parser.add_argument(
         "--workers", type=int, default=None, help="environment workers (default: one per core)"
@@ -106,6 +111,14 @@ def configure_leaderboard(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--no-run", action="store_true", help="rank what is stored, run nothing")
     parser.add_argument(
+        "--check",
+        type=Path,
+        default=None,
+        metavar="FILE.md",
+        help="compare the ranked table with a committed Markdown report (timings aside) and exit with "
+        "status 1, printing the differences, when they differ",
+    )
+    parser.add_argument(
         "--fault-penalty",
         type=float,
         default=0.0,
@@ -151,6 +164,18 @@ def _report_broken(registry: Registry) -> None:
     for broken in registry.broken:
         print(
             f"warning: plugin {broken.describe() if hasattr(broken, 'describe') else broken}", file=sys.stderr
+        )
+
+
+def _report_left_out(left_out: dict[str, str], scenario_set: str) -> None:
+    """One line naming the installed solvers a default run leaves out, and why."""
+    if left_out:
+        names = ", ".join(left_out)
+        reasons = "; ".join(sorted(set(left_out.values())))
+        print(
+            f"left out of {scenario_set}: {names} ({reasons}; rank them on a constrained variant, "
+            "e.g. --scenarios cpomdp-icaps23-dev-v1)",
+            file=sys.stderr,
         )
 
 
@@ -201,16 +226,32 @@ def _checked_scenarios(text: str) -> ScenarioSet | None:
     return resolve(text)
 
 
+def _store(args: argparse.Namespace, readonly: bool = False) -> Store:
+    """The run's results store: ``--db``, or the scenario set's default store (a public set with a
+    committed table gets its own, created with that table's published secret)."""
+    if args.db is not None:
+        return Store(args.db, readonly=readonly)
+    path = published.default_db(args.scenarios)
+    secret = published.published_secret(args.scenarios)
+    new = not path.exists()
+    store = Store(path, readonly=readonly)
+    if new and secret is not None and not readonly:
+        store.import_secret(secret, origin="published")
+    return store
+
+
 def run_run(args: argparse.Namespace) -> int:
     """``ccsbench run``."""
     options = _options(args)
     checked = _checked_scenarios(args.scenarios)
     solvers = runner.resolve_solvers(args.solver, sandboxed_registry(sandbox=options.sandbox))
-    with Store(args.db) as store:
+    with _store(args) as store:
         scenario_set = checked or resolve(args.scenarios, secret=store.secret)
+        solvers, _ = runner.playable(solvers, SpillpointPOMDP(scenario_set.config), leave_out=False)
         stored = evaluate(scenario_set, solvers, options, store, args.quiet)
         total = store.count()
-    print(f"stored {stored} new episode(s) in {args.db} ({total} in all)")
+        path = store.path
+    print(f"stored {stored} new episode(s) in {path} ({total} in all)")
     return 0
 
 
@@ -220,16 +261,21 @@ def run_leaderboard(args: argparse.Namespace) -> int:
 
     options = _options(args)
     checked = _checked_scenarios(args.scenarios)
+    if args.check is not None and not args.check.is_file():
+        raise ValueError(f"--check: expected a Markdown report file, got {args.check} (no such file)")
     single = _single_report(args.out, args.format)  # bad --out is refused before anything runs
     registry = sandboxed_registry(sandbox=options.sandbox)
     _report_broken(registry)
-    if args.solvers == "all":  # a plugin that fails to load stays visible: its episodes become faults
+    every = args.solvers == "all"
+    if every:  # a plugin that fails to load stays visible: its episodes become faults
         texts = sorted(registry.solvers) + sorted({b.name for b in registry.broken} - set(registry.solvers))
     else:
         texts = _split_solvers(args.solvers)
     solvers = runner.resolve_solvers(texts, registry)
-    with Store(args.db, readonly=args.no_run) as store:
+    with _store(args, readonly=args.no_run) as store:
         scenario_set = checked or resolve(args.scenarios, secret=store.secret)
+        solvers, left_out = runner.playable(solvers, SpillpointPOMDP(scenario_set.config), leave_out=every)
+        _report_left_out(left_out, scenario_set.id)
         if not args.no_run:
             evaluate(scenario_set, solvers, options, store, args.quiet)
         rows = [r for r in store.rows(scenario_set.id) if r.key.solver in {s.text for s in solvers}]
@@ -246,6 +292,13 @@ def run_leaderboard(args: argparse.Namespace) -> int:
         public_set=scenario_set.public,
         secret_status=secret_status,
     )
+    if args.check is not None:
+        differences = published.table_differences(report.render(result, rows, "md"), args.check.read_text())
+        if differences:
+            print("\n".join(differences), file=sys.stderr)
+            print(f"the ranked table differs from {args.check} (timings aside)", file=sys.stderr)
+            return 1
+        print(f"the ranked table equals {args.check} (timings aside)", file=sys.stderr)
     if single is not None:
         path = report.write_one(result, rows, args.out, single)
         print(f"wrote {path}", file=sys.stderr)

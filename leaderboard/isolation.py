@@ -41,6 +41,9 @@ from leaderboard.agentserver import BOOTSTRAP, CONTROL_BYTES
 
 #: Largest answer accepted from an agent (bytes of JSON); a longer one is a malformed action.
 MAX_MESSAGE_BYTES = 16 * 1024 * 1024
+#: The key of a decision's info listing the numba kernels the agent process compiled so far after the
+#: warm-up (present only when it compiled any).
+COMPILED_IN_SANDBOX = "compiled_in_sandbox"
 #: A dead agent whose peak resident memory reached this fraction of its cap is a memory fault.
 MEMORY_FAULT_FRACTION = 0.9
 #: A decision may use this much more CPU than its budget (relative, plus absolute seconds) before it is
@@ -296,6 +299,9 @@ class RemoteAgent(Agent):
             self.close()
             raise AgentFault("malformed-action", f"act() returned {error}") from None
         self._info = {**info, "measured_cpu_seconds": cpu}
+        compiled = message[3] if len(message) > 3 and isinstance(message[3], list) else []
+        if compiled:  # numba compiled in the sandbox after the warm-up: a plugin kernel, or new types
+            self._info[COMPILED_IN_SANDBOX] = [str(name) for name in compiled[:100]]
         return action
 
     def observe(self, action: Hashable, observation: Hashable) -> None:

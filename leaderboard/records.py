@@ -5,6 +5,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
+from ccsbench_core.agent import PLANNER_ERROR
+
 #: Kinds of fault an episode can end with (``EpisodeRow.fault``); None means the episode completed.
 FAULT_KINDS = (
     "factory-error",  # the solver's factory raised
@@ -73,6 +75,13 @@ class EpisodeRow:
     finished_at: str
     wall_seconds: float
     scenario: dict[str, Any] = field(default_factory=dict)  # the realization (lobe, center, elev, porosity)
+
+    @property
+    def planner_errors(self) -> int:
+        """Decisions the agent reported as fallbacks on an internal error (``info["planner_error"]``,
+        :data:`ccsbench_core.agent.PLANNER_ERROR`)."""
+        infos = self.trajectory.get("agent_info") or ()
+        return sum(1 for info in infos if isinstance(info, dict) and info.get(PLANNER_ERROR))
 
     @property
     def ok(self) -> bool:

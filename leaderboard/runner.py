@@ -46,9 +46,11 @@ from typing import Any
 import numpy as np
 
 import ccsbench_core
+from ccsbench_core.agent import unsupported_reason
 from ccsbench_core.ccs import ACTION_TYPES, CCSConfig, SpillpointPOMDP, config_hash
 from ccsbench_core.episode import EpisodeSeeds, episode_seeds, true_state
 from ccsbench_core.plugins import BrokenPlugin, Registry, format_solver, parse_solver
+from ccsbench_core.pomdp import POMDP
 from ccsbench_core.scenarios import ScenarioSet
 from ccsbench_core.simulate import Episode, IllegalActionError, episode_metrics, simulate, unplayed_episode
 from leaderboard.isolation import (
@@ -91,6 +93,7 @@ class SolverRun:
     broken: str = ""  # why its plugin failed to load: every episode is recorded as "plugin-broken"
     plugin: dict[str, str] = field(default_factory=dict)  # the one plugin its agent process loads
     budget: dict[str, Any] | None = None
+    problems: str = "any"  # the problems the solver declares it plays (ccsbench_core.agent.PROBLEMS)
 
 
 def split_budget_label(text: str) -> tuple[str, dict[str, int | float] | None]:
@@ -196,11 +199,30 @@ def resolve_solvers(texts: Sequence[str], registry: Registry) -> list[SolverRun]
                 distribution=entry.distribution or "unknown",
                 plugin=dict(getattr(registry, "sources", {}).get(entry.plugin, {})),
                 budget=budget,
+                problems=entry.spec.problems,
             )
         )
     if len({r.text for r in runs}) != len(runs):
         raise ValueError("--solver: the same solver string is given twice")
     return runs
+
+
+def playable(
+    solvers: Sequence[SolverRun], pomdp: POMDP, leave_out: bool
+) -> tuple[list[SolverRun], dict[str, str]]:
+    """The ``solvers`` that play ``pomdp`` (their declared problems, :attr:`SolverSpec.problems`) and, for
+    the others, why not. With ``leave_out`` false, a solver that does not play it is a ValueError (one
+    named on the command line); with it true, it is left out (a default run of every installed solver)."""
+    kept, left_out = [], {}
+    for run in solvers:
+        reason = unsupported_reason(run.problems, pomdp)
+        if reason is None:
+            kept.append(run)
+        elif leave_out:
+            left_out[run.text] = reason
+        else:
+            raise ValueError(f"--solver {run.text}: {reason}")
+    return kept, left_out
 
 
 def _broken_run(

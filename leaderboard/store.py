@@ -352,14 +352,15 @@ class Store:
             self._set_meta({"secret_revealed_at": _now()})
         return self.secret.hex()
 
-    def import_secret(self, secret: bytes) -> None:
-        """Use a published store's secret (to reproduce it); only for a store without episodes."""
+    def import_secret(self, secret: bytes, origin: str = "imported") -> None:
+        """Use a published store's secret (to reproduce it); only for a store without episodes. ``origin``
+        is what reports say of it (``"imported"``, or ``"published"`` for a public set's default store)."""
         if self.count():
             raise StoreError(
                 f"--db: {self.path} already holds {self.count()} episode(s) played with its own secret; "
                 "import a secret into a new --db"
             )
-        self._set_meta({"secret": secret.hex(), "secret_origin": "imported"})
+        self._set_meta({"secret": secret.hex(), "secret_origin": origin})
 
     # -- writing ---------------------------------------------------------------------------------------
 

@@ -32,6 +32,7 @@ from collections.abc import Hashable, Sequence
 import numpy as np
 from numba import njit
 
+from ccsbench_core import kernels
 from ccsbench_core.pomdp import ReplayModel
 
 #: Bandwidths h_k of the mixture, in units of the population's covariance.
@@ -167,3 +168,15 @@ def _mixture_kernel(
             total += math.exp(terms[t] - top)
         out[j] = top + math.log(total / (n * kernels))
     return out
+
+
+@kernels.warm_up
+def warm_up() -> None:
+    """Compile (or load from numba's cache) the mixture density's kernel, with the types every call
+    passes it (whitened C-contiguous rows, one log normaliser and scale per bandwidth)."""
+    rng = np.random.default_rng(0)
+    centres = rng.standard_normal((3, 4))
+    chol = np.linalg.cholesky(np.cov(centres.T, bias=True) + np.eye(4))
+    _log_mixture_density(
+        rng.standard_normal((5, 4)), centres, chol, np.asarray(DEFAULT_BANDWIDTHS), DEFAULT_DOF
+    )

@@ -45,6 +45,7 @@ from typing import Any
 import numpy as np
 from numba import njit
 
+from ccsbench_core import kernels
 from ccsbench_core.ccs.config import Drill, Inject, Observe
 from ccsbench_core.ccs.model import CCSState, SpillpointPOMDP
 from ccsbench_core.ccs.replay import LOG_SQRT_2PI
@@ -1027,6 +1028,7 @@ def grow_tree(
     return tree, int(counters[DONE]), int(counters[TERMINAL]), int(counters[DEEPEST])
 
 
+@kernels.warm_up
 def warm_up() -> None:
     """Compile (or load from numba's cache) every kernel of this module: two tiny searches, one before
     and one after drilling, with the capacity leaf value."""

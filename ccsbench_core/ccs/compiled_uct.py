@@ -46,6 +46,7 @@ from typing import Any
 import numpy as np
 from numba import njit
 
+from ccsbench_core import kernels
 from ccsbench_core.ccs import compiled
 from ccsbench_core.ccs.compiled import (
     DRILL,
@@ -444,6 +445,7 @@ def grow_tree(
     return CompiledUCTTree(arrays, counters, model.labels), int(counters[C_DONE]), int(counters[C_DEEPEST])
 
 
+@kernels.warm_up
 def warm_up() -> None:
     """Compile (or load from numba's cache) every kernel of this module: tiny searches before and after
     drilling, with the capacity leaf value and without, nodes shared across depths and not, with a

@@ -8,7 +8,7 @@ from typing import Any, NamedTuple, cast
 
 import numpy as np
 
-from ccsbench_core import spillpoint
+from ccsbench_core import kernels, spillpoint
 from ccsbench_core.ccs.config import Action, CCSConfig, CCSObservation, Drill, Inject, Observe, Stop
 from ccsbench_core.ccs.metrics import episode_metrics
 from ccsbench_core.ccs.replay import drill_loglik, leak_loglik, normal_logpdf, replay_history, sensor_loglik
@@ -416,3 +416,24 @@ def constraint_spec(config: CCSConfig) -> ConstraintSpec | None:
 
 _NO_LEAK = CCSObservation(False, False)
 _new_state = tuple.__new__  # the fastest constructor of a CCSState from its seven fields
+
+
+@kernels.warm_up
+def warm_up() -> None:
+    """Run the POMDP's generative model, sensor likelihood and capacity once at the paper's settings, so
+    that the physics kernels compile for the arrays the POMDP passes them."""
+    from ccsbench_core.ccs.config import CCSConfig
+
+    pomdp = SpillpointPOMDP(CCSConfig.paper())
+    rng = np.random.default_rng(0)
+    params = np.array([[0.1, 0.2, 0.2, 1.0]])
+    state = pomdp.gen(pomdp.state_from_realization(*params[0]), Drill(0.5), rng).next_state
+    state = pomdp.gen(state, Inject(0.07), rng).next_state
+    observe = Observe(pomdp.config.observation_configurations[0])
+    observation = cast(CCSObservation, pomdp.gen(state, observe, rng).observation)
+    history: list[tuple[Action, CCSObservation]] = [
+        (Drill(0.5), CCSObservation(False, False, float(state.curve.h[25]))),
+        (observe, observation),
+    ]
+    pomdp.history_loglik(params, history)
+    pomdp.max_capacity(state)

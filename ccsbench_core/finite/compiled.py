@@ -44,6 +44,7 @@ from typing import Any
 import numpy as np
 from numba import njit
 
+from ccsbench_core import kernels
 from ccsbench_core.finite import FiniteModel, POMDPTables
 from ccsbench_core.planning import RootListedTree
 from ccsbench_core.pomdp import POMDP
@@ -624,6 +625,7 @@ def grow_tree(
     return tree, int(counters[DONE]), int(counters[TERMINAL]), int(counters[DEEPEST])
 
 
+@kernels.warm_up
 def warm_up() -> None:
     """Compile (or load from numba's cache) the kernel: two tiny Tiger searches, with the zero leaf
     value and with random rollouts (the same compiled signature)."""

@@ -37,6 +37,7 @@ from typing import NoReturn
 
 import numpy as np
 
+from ccsbench_core import kernels as kernels_registry
 from ccsbench_core.spillpoint import _kernels as k
 
 #: The compiled kernels themselves, for compiled code of other packages (the POMCPOW search core calls
@@ -538,3 +539,33 @@ def observe_batch(
     thickness = np.empty((n, areas.shape[1], x_obs.shape[0]))
     k.observe_batch(x, H, x_inj, areas, x_obs, cap, side, top, thickness)
     return BatchObservation(porosities * cap, side, top, thickness)
+
+
+@kernels_registry.warm_up(covers=["ccsbench_core.spillpoint._kernels"])
+def warm_up() -> None:
+    """Compile (or load from numba's cache) every kernel of ``_kernels`` through the public functions,
+    which pass them the argument types every caller does, on the default grid (a read-only array) and on
+    a writable copy (such as a POMDP's grid): numba compiles the two separately."""
+    for x in (_grid(None), _grid(None).copy()):
+        _warm_up_on(x)
+
+
+def _warm_up_on(x: np.ndarray) -> None:
+    params = np.array([[0.3, 0.5, 0.2], [0.1, 0.3, 0.4]])
+    H = paper_surfaces(params, x)
+    h = H[0]
+    points = np.array([0.2, 0.5, 0.8])
+    region_peaks(x, h)
+    curve = FillCurve(x, h, 0.5)
+    capacity_co2 = curve.capacity(0.2)
+    for volume in (0.0, 0.5 * capacity_co2, 2.0 * capacity_co2 + 1.0):
+        curve.split(volume, 0.2)
+        curve.level(volume, 0.2)
+        curve.observe(volume, 0.2, points)
+        curve.plume(volume, 0.2)
+    curve.top_height(points)
+    inject(x, h, 0.5, 1.0, 0.2)
+    capacity(x, h, 0.5, 0.2)
+    max_capacity(x, h, 0.2)
+    inject_batch(x, H, 0.5, 1.0, 0.2)
+    observe_batch(x, H, 0.5, np.array([0.5, 2.0]), 0.2, points)

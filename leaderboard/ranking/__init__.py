@@ -13,10 +13,13 @@ listed in ``Ranking.excluded`` with its row count and the reason.
 is *scored*: its metrics are those of the steps played before the fault, as if the agent had stopped
 there (computed by the environment), minus ``fault_penalty`` on the return and the discounted return (0
 by default). Such a solver is *flagged* (``SolverStats.flagged``) and its faults are counted by kind in
-``SolverStats.faults``. An infrastructure fault (``records.INFRASTRUCTURE_FAULTS``) is not the solver's: it
-is counted apart (``infrastructure_faults``) and takes part in no statistic, so that scenario is missing
-for that solver. Paired comparisons (difference to the solver above, probability of improvement) use only
-the scenarios where both solvers have at least one scored episode. A solver without any scored episode
+``SolverStats.faults``. A solver is flagged too when one of its decisions reports a fallback on an error
+of its own planner (``info["planner_error"]``, counted in ``planner_error_episodes`` and
+``planner_error_decisions``): the episode is scored as played, but never as a silent policy. An
+infrastructure fault (``records.INFRASTRUCTURE_FAULTS``) is not the solver's: it is counted apart
+(``infrastructure_faults``) and takes part in no statistic, so that scenario is missing for that solver.
+Paired comparisons (difference to the solver above, probability of improvement) use only the scenarios
+where both solvers have at least one scored episode. A solver without any scored episode
 is ranked after every solver with data, with its faults shown.
 
 **Statistics per solver** (over its scored episodes; a missing or non-finite metric value is ignored):
@@ -270,6 +273,8 @@ def _stats(
         versions=tuple(sorted({r.solver_version for r in figures.rows})),
         distributions=tuple(sorted({r.distribution for r in figures.rows})),
         constraint=figures.constraint,
+        planner_error_episodes=sum(1 for r in figures.rows if r.planner_errors),
+        planner_error_decisions=sum(r.planner_errors for r in figures.rows),
     )
 
 

@@ -25,6 +25,8 @@ COLUMNS: tuple[str, ...] = (
     "solver_faults",
     "infrastructure_faults",
     "flagged",
+    "planner_error_episodes",
+    "planner_error_decisions",
     "scenarios",
     "return_mean",
     "return_ci_low",
@@ -152,6 +154,8 @@ class SolverStats:
     versions: tuple[str, ...] = ()
     distributions: tuple[str, ...] = ()
     constraint: ConstraintStats | None = None  # on a constrained POMDP only
+    planner_error_episodes: int = 0  # episodes with a decision the agent reported as an error fallback
+    planner_error_decisions: int = 0  # such decisions over all episodes
 
     @property
     def over_budget(self) -> bool:
@@ -172,8 +176,9 @@ class SolverStats:
 
     @property
     def flagged(self) -> bool:
-        """A fault of the solver ended at least one of its episodes."""
-        return self.solver_faults > 0
+        """A fault of the solver ended at least one of its episodes, or the solver reported a decision as a
+        fallback on an internal error of its own."""
+        return self.solver_faults > 0 or self.planner_error_episodes > 0
 
     def to_row(self) -> dict[str, Any]:
         """One flat record with the keys of :data:`COLUMNS` (NaN kept as float NaN)."""
@@ -194,6 +199,8 @@ class SolverStats:
             "solver_faults": self.solver_faults,
             "infrastructure_faults": self.infrastructure_faults,
             "flagged": self.flagged,
+            "planner_error_episodes": self.planner_error_episodes,
+            "planner_error_decisions": self.planner_error_decisions,
             "scenarios": self.scenarios,
             "return_mean": self.return_mean,
             "return_ci_low": self.return_ci[0],

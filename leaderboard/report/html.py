@@ -93,7 +93,7 @@ def _leaderboard_table(ranking: Ranking) -> str:
                 text.seconds(e.mean_decision_seconds),
                 text.seconds(e.mean_decision_cpu_seconds),
                 f"{e.completed}/{e.episodes}",
-                text.faults(e.faults),
+                text.faults_cell(e),
             ]
             + ([text.cost_cell(e), text.over_budget_cell(e)] if ranking.constrained else []),
             cls="nodata" if e.scored == 0 else "",

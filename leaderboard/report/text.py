@@ -70,6 +70,19 @@ def faults(counts: Mapping[str, int]) -> str:
     return ", ".join(f"{n} {kind}" for kind, n in sorted(counts.items(), key=lambda kv: (-kv[1], kv[0])))
 
 
+def faults_cell(entry: SolverStats) -> str:
+    """The solver's faults by kind, then its planner errors when it reported any: "0", "1 crash" or
+    "0; planner errors in 10 episodes (10 decisions)"."""
+    cell = faults(entry.faults)
+    if entry.planner_error_episodes:
+        cell += (
+            f"; planner errors in {entry.planner_error_episodes} episode"
+            f"{'s' if entry.planner_error_episodes != 1 else ''} ({entry.planner_error_decisions} "
+            f"decision{'s' if entry.planner_error_decisions != 1 else ''})"
+        )
+    return cell
+
+
 def diff_to_above(entry: SolverStats) -> str:
     diff = entry.diff_to_above
     if diff is None or not math.isfinite(diff.mean):
@@ -95,7 +108,9 @@ def summary_lines(ranking: Ranking) -> list[str]:
         "the solver ended scores what was played up to the fault (as if the agent had stopped there"
         + (f", minus a fault penalty of {ranking.fault_penalty:g}" if ranking.fault_penalty else "")
         + f"), and the solver is marked {FLAG}; an infrastructure fault is counted apart and left out of "
-        "every statistic. Paired comparisons use the scenarios where both solvers have a scored episode.",
+        "every statistic. Paired comparisons use the scenarios where both solvers have a scored episode. "
+        f"A solver that reports a decision as a fallback on an error of its own planner (`planner_error`) "
+        f"is marked {FLAG} too, with its planner errors counted beside its faults.",
         "`=` marks a tie: the paired CI of the difference in mean return to the solver above contains 0 "
         "(ties chain down the table).",
         "Decision time: wall clock of act(); CPU per decision: measured by the environment over the agent's "
@@ -130,8 +145,8 @@ def summary_lines(ranking: Ranking) -> list[str]:
 
 
 def solver_label(entry: SolverStats) -> str:
-    """The solver string, marked when a fault of the solver ended one of its episodes (and when it is over
-    the budget of a constrained variant)."""
+    """The solver string, marked when a fault of the solver ended one of its episodes or it reported a
+    planner error (and when it is over the budget of a constrained variant)."""
     marks = ([FLAG] if entry.flagged else []) + ([OVER_BUDGET] if entry.over_budget else [])
     return " ".join([entry.solver, *marks])
 
@@ -176,7 +191,7 @@ _WIDE: tuple[_Column, ...] = (
     ("Decision", lambda e: seconds(e.mean_decision_seconds)),
     ("CPU/decision", lambda e: seconds(e.mean_decision_cpu_seconds)),
     ("Episodes", lambda e: f"{e.completed}/{e.episodes}"),
-    ("Faults", lambda e: faults(e.faults)),
+    ("Faults", faults_cell),
 )
 
 # narrow terminals: the paper's Table 1 columns, the CI under the mean, "±" without spaces
@@ -187,7 +202,7 @@ _COMPACT: tuple[_Column, ...] = (
     ("Obs.", lambda e: pm(e.observations_mean, e.observations_std, 1, "±")),
     ("Leak\n[{pct}]", lambda e: f"{num(e.leak_fraction)}\n{interval(e.leak_ci)}"),
     ("Trap eff.", lambda e: pm(e.trap_efficiency_mean, e.trap_efficiency_std, 2, "±")),
-    ("Faults", lambda e: faults(e.faults)),
+    ("Faults", faults_cell),
 )
 
 
@@ -301,7 +316,7 @@ def _md_ranking(ranking: Ranking) -> list[str]:
             seconds(e.mean_decision_seconds),
             seconds(e.mean_decision_cpu_seconds),
             f"{e.completed}/{e.episodes}",
-            faults(e.faults),
+            faults_cell(e),
         ]
         + ([cost_cell(e), over_budget_cell(e)] if ranking.constrained else [])
         for e in ranking.entries
@@ -351,7 +366,25 @@ def to_markdown(ranking: Ranking) -> str:
         ]
     else:
         lines.append("None: every stored row of this scenario set is compatible.")
+    entries = sorted(ranking.entries, key=_by_name)
+    versions = ", ".join(f"`{e.solver}` {'/'.join(e.versions)}" for e in entries)
+    lines += ["", f"Solver versions of the rows: {versions}."]
+    if ranking.secret_status.startswith("published"):
+        lines += [
+            "",
+            "## Reproduce this table",
+            "",
+            f"Its store was created with the published secret of `{ranking.scenario_set}`, as every new "
+            f"default store of `{ranking.scenario_set}` is: in a new directory, `ccsbench leaderboard "
+            f"--scenarios {ranking.scenario_set} --check {ranking.scenario_set}.md` (this file) plays these "
+            "very episodes (actions, observations, rewards and every metric but the timings) and compares "
+            "its table with this one.",
+        ]
     return "\n".join(lines) + "\n"
+
+
+def _by_name(entry: SolverStats) -> str:
+    return entry.solver
 
 
 # ---------------------------------------------------------------------------------------------------------

@@ -72,7 +72,7 @@ from collections.abc import Hashable, Mapping
 from typing import Any
 
 import numpy as np
-from ccsbench_core.agent import Agent, Budget, Parameter
+from ccsbench_core.agent import PLANNER_ERROR, Agent, Budget, Parameter, planner_error
 from ccsbench_core.planning import leak_alarm, update_cpu_cap
 from ccsbench_core.pomdp import POMDP
 
@@ -279,10 +279,12 @@ class ChanceConstrainedAgent(Agent):
         drilled = self.drilled
         try:
             action = self._choose(drilled, deadline)
-        except Exception as exc:  # never crash an episode: fall back to the safe action and report
+        except Exception as exc:  # never crash an episode: fall back to the safe action and report it
             action = self._safe_action(drilled)
             self._note(
-                reason=f"planner error: {type(exc).__name__}: {exc}", traceback=traceback.format_exc(limit=3)
+                reason=f"planner error: {planner_error(exc)}",
+                traceback=traceback.format_exc(limit=3),
+                **{PLANNER_ERROR: planner_error(exc)},
             )
         self._info["action"] = type(action).__name__
         self._info["planning_cpu_seconds"] = time.process_time() - start
@@ -321,6 +323,7 @@ class ChanceConstrainedAgent(Agent):
         if self.leak_seen:
             return self._stop("leak sensor fired")
         if self.failure is not None:
+            self._note(**{PLANNER_ERROR: self.failure})
             return self._stop(self.failure)
         if len(self.belief) == 0:
             return self._stop("empty belief")
@@ -367,7 +370,8 @@ class ChanceConstrainedAgent(Agent):
             w = self.belief.weights
             safe = [cvar_safe_volume(c, w, self.program.eps) for c in caps]
             return locations[int(np.argmax(safe))]
-        except Exception:
+        except Exception as exc:
+            self._info.setdefault(PLANNER_ERROR, planner_error(exc))
             return locations[len(locations) // 2]
 
     def _drill(self, deadline: float | None) -> Hashable:

@@ -206,6 +206,7 @@ SPECS = [
         description="CPOMCPOW (ICAPS 2023 settings): POMCPOW with dual ascent on the cost multiplier",
         factory=build,
         parameters=PARAMETERS,
+        problems="constrained",
     ),
     SolverSpec(
         name="cpft-dpw",
@@ -213,6 +214,7 @@ SPECS = [
         description="CPFT-DPW (ICAPS 2023 settings): particle-filter-tree DPW with dual ascent",
         factory=build_cpft,
         parameters=CPFT_PARAMETERS,
+        problems="constrained",
     ),
     SolverSpec(
         name="cpomcp-dpw",
@@ -220,6 +222,7 @@ SPECS = [
         description="CPOMCP-DPW (ICAPS 2023 settings): POMCP, double progressive widening, dual ascent",
         factory=build_cpomcp,
         parameters=CPOMCP_PARAMETERS,
+        problems="constrained",
     ),
 ]
 
