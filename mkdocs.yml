@@ -59,6 +59,7 @@ nav:
   - Home: README.md
   - Getting started:
       - Concepts: concepts.md
+      - Installing and using the model: install.md
       - "Tutorial: your own solver": tutorial.md
       - Solver API: solver-api.md
   - The benchmark:
