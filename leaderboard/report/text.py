@@ -225,6 +225,8 @@ def rich_table(ranking: Ranking, compact: bool = False) -> Table:
     columns = _COMPACT if compact else _WIDE
     if ranking.constrained:
         columns = (*columns[:-1], *CONSTRAINT_TABLE_COLUMNS, columns[-1])
+    # the solver column is as wide as the longest solver string (up to 24), so names fold only when long
+    solver_width = min(24, max([14, *(len(solver_label(e)) for e in ranking.entries)]))
     for header, _ in columns:
         left = header in ("Solver", "Faults")
         # numbers never wrap at their inner spaces; the solver string and the fault list fold instead
@@ -233,7 +235,7 @@ def rich_table(ranking: Ranking, compact: bool = False) -> Table:
             justify="left" if left else "right",
             overflow="fold",
             no_wrap=not left,
-            min_width={"Solver": 14, "Faults": 7}.get(header),
+            min_width={"Solver": solver_width, "Faults": 7}.get(header),
         )
     for e in ranking.entries:
         table.add_row(*(Text(cell(e)) for _, cell in columns), style="red" if e.scored == 0 else None)
