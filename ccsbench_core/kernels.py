@@ -87,11 +87,20 @@ def import_core() -> list[str]:
     for info in pkgutil.walk_packages(package.__path__, prefix=f"{PACKAGE}."):
         try:
             importlib.import_module(info.name)
-        except ModuleNotFoundError as error:
-            if error.name is None or error.name.split(".")[0] == PACKAGE:
+        except ImportError as error:
+            if _missing_dependency(error) is None:
                 raise
             skipped.append(info.name)
     return skipped
+
+
+def _missing_dependency(error: ImportError) -> str | None:
+    """The name of the module outside the core whose absence caused ``error`` (directly, or as the cause
+    of an ImportError that explains it, as the physics kit raises one), else None."""
+    for candidate in (error, error.__cause__):
+        if isinstance(candidate, ModuleNotFoundError) and candidate.name:
+            return None if candidate.name.split(".")[0] == PACKAGE else candidate.name
+    return None
 
 
 def dispatchers(modules: Sequence[str] | None = None) -> dict[str, Any]:

@@ -4,6 +4,7 @@ a kernel redirected to a private cache compiles where the read-only tree would r
 
 from __future__ import annotations
 
+import importlib
 import json
 import os
 import subprocess
@@ -43,6 +44,27 @@ def test_a_kernel_module_without_a_warm_up_stops_the_warm_up_and_is_named(monkey
     monkeypatch.setattr(kernels, "_WARM_UPS", dict(kernels._WARM_UPS))
     kernels.warm_up(covers=[module.__name__])(lambda: None)  # registered: covered from then on
     assert kernels.uncovered_modules() == []
+
+
+def test_modules_whose_optional_dependency_is_missing_are_skipped_and_others_fail(monkeypatch):
+    real = importlib.import_module
+
+    def fake(name, *args):
+        if name == "ccsbench_core.physics_kit._hypothesis":
+            try:
+                raise ModuleNotFoundError("No module named 'hypothesis'", name="hypothesis")
+            except ModuleNotFoundError as missing:
+                raise ImportError("the physics kit needs hypothesis") from missing
+        if name == "ccsbench_core.models.tiger" and broken:
+            raise ModuleNotFoundError("No module named 'ccsbench_core.gone'", name="ccsbench_core.gone")
+        return real(name, *args)
+
+    broken = False
+    monkeypatch.setattr(importlib, "import_module", fake)
+    assert "ccsbench_core.physics_kit._hypothesis" in kernels.import_core()
+    broken = True  # a missing module of the core itself is a bug, never skipped
+    with pytest.raises(ModuleNotFoundError, match=r"ccsbench_core\.gone"):
+        kernels.import_core()
 
 
 def test_inlined_kernels_are_not_listed():
