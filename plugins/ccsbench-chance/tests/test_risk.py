@@ -85,3 +85,30 @@ def test_a_light_lowest_draw_keeps_one_predictive_atom():
 def test_bad_input_names_the_argument(args, match):
     with pytest.raises(ValueError, match=match):
         PredictiveTail(*args)
+
+
+@pytest.mark.parametrize(
+    "dist", [stats.norm(0.0, 1.0), stats.gamma(2.0), stats.expon(), stats.uniform(0.0, 1.0)]
+)
+def test_the_per_mille_tail_is_extrapolated_and_bounded_both_ways(dist):
+    """At q = 0.001 with M = 200 draws the truth lies below the lowest draw in 18% of the samples, so the
+    exponential extrapolation decides: E[F̂(v)] lies in [0.95 q, 3.5 q] (measured 1.9 q to 3.1 q on these
+    four shapes). Without extrapolation (F̂ = 1/(M+1) below the lowest draw) it would be 5 q."""
+    rng = np.random.default_rng(7)
+    q = 0.001
+    v = float(dist.ppf(q))
+    estimates = [PredictiveTail(dist.rvs(200, random_state=rng)).probability_below(v) for _ in range(2000)]
+    mean = float(np.mean(estimates))
+    assert 0.95 * q <= mean <= 3.5 * q, mean / q
+
+
+def test_below_the_lowest_draw_the_tail_is_the_exponential_of_the_mean_spacing():
+    """By hand: draws 1, 2, 4, 8, 16, 32 (M = 6), tail_points 5: s = (16 - 1) / 4 = 3.75 and, below the
+    lowest draw, F(v) = (1/7)·exp(-(1 - v)/s); at the lowest draw 1/7, between draws linear in the
+    predictive CDF j/7."""
+    tail = PredictiveTail(np.array([32.0, 1.0, 16.0, 2.0, 8.0, 4.0]))
+    for v in (0.9, 0.0, -5.0):
+        assert tail.probability_below(v) == pytest.approx(np.exp(-(1.0 - v) / 3.75) / 7)
+    assert tail.probability_below(1.0) == pytest.approx(1 / 7)
+    assert tail.probability_below(3.0) == pytest.approx(2 / 7 + 0.5 / 7)  # halfway from 2 to 4
+    assert tail.probability_below(100.0) == pytest.approx(6 / 7)
