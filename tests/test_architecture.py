@@ -3,7 +3,9 @@ in a circle (function-level imports included: a cycle hidden in a function is st
 
 Layers (docs/architecture.md): ``ccsbench_core`` (depends on numpy, scipy, numba, pluggy; optional
 hypothesis for the physics kit) < the app ``leaderboard`` < the solver plugins, which depend on the core
-alone. Imports under ``if TYPE_CHECKING:`` are annotations, not imports, and are left out.
+alone (not the app, not another plugin). Imports under ``if TYPE_CHECKING:`` are annotations, not
+imports, and are left out; dynamic imports of a literal name (``importlib.import_module("x")``,
+``import_module("x")``, ``__import__("x")``) count as imports.
 """
 
 from __future__ import annotations
@@ -43,7 +45,9 @@ def _imports(path: Path, module: str, is_package: bool, known: frozenset[str] = 
     for node in ast.walk(tree):
         if id(node) in skipped:
             continue
-        if isinstance(node, ast.Import):
+        if (dynamic := _dynamic_import(node)) is not None:
+            found.add(dynamic)
+        elif isinstance(node, ast.Import):
             found |= {alias.name for alias in node.names}
         elif isinstance(node, ast.ImportFrom):
             base = node.module or ""
@@ -56,6 +60,23 @@ def _imports(path: Path, module: str, is_package: bool, known: frozenset[str] = 
             if len(submodules) < len(node.names):
                 found.add(base)
     return found
+
+
+#: Calls that import the module their first argument names.
+DYNAMIC_IMPORTS = {"import_module", "__import__"}
+
+
+def _dynamic_import(node: ast.AST) -> str | None:
+    """The module a call ``importlib.import_module("x")`` / ``import_module("x")`` / ``__import__("x")``
+    names with a literal string, else None."""
+    if not isinstance(node, ast.Call) or not node.args:
+        return None
+    func = node.func
+    name = func.attr if isinstance(func, ast.Attribute) else func.id if isinstance(func, ast.Name) else None
+    first = node.args[0]
+    if name in DYNAMIC_IMPORTS and isinstance(first, ast.Constant) and isinstance(first.value, str):
+        return first.value
+    return None
 
 
 def _graph(modules: dict[str, Path]) -> dict[str, set[str]]:
@@ -115,16 +136,54 @@ def test_the_core_imports_nothing_above_it():
     assert offenders == {}
 
 
+def test_the_app_imports_no_plugin():
+    """The app finds solvers through entry points only, and imports their code only inside the sandbox."""
+    plugins = {p.name for p in PLUGINS}
+    offenders = {}
+    for name, path in _modules(ROOT, "leaderboard").items():
+        found = sorted(
+            m for m in _imports(path, name, path.name == "__init__.py") if m.split(".")[0] in plugins
+        )
+        if found:
+            offenders[name] = found
+    assert offenders == {}
+
+
+def _forbidden_for_plugin(plugin: str, imported: set[str]) -> list[str]:
+    """What a plugin package ``plugin`` imports of the app or of another plugin."""
+    others = {"leaderboard", *(p.name for p in PLUGINS)} - {plugin}
+    return sorted(m for m in imported if m.split(".")[0] in others)
+
+
 @pytest.mark.parametrize("plugin", PLUGINS, ids=lambda p: p.name)
 def test_plugins_depend_on_the_core_alone(plugin):
+    """No import of the app, nor of another plugin: each plugin installs and runs with the core alone."""
     offenders = {}
     for name, path in _modules(plugin.parent, plugin.name).items():
-        above = {
-            m for m in _imports(path, name, path.name == "__init__.py") if m.split(".")[0] == "leaderboard"
-        }
+        above = _forbidden_for_plugin(plugin.name, _imports(path, name, path.name == "__init__.py"))
         if above:
-            offenders[name] = sorted(above)
+            offenders[name] = above
     assert offenders == {}
+
+
+def test_the_boundary_checks_see_dynamic_imports_and_plugin_to_plugin_imports(tmp_path):
+    """The checks have teeth: a core module importing the app by importlib, and a plugin importing another
+    plugin (statically, by import_module or by __import__), are found; a variable name is not a literal."""
+    core = tmp_path / "core.py"
+    core.write_text(
+        "import importlib\n\ndef load():\n    return importlib.import_module('leaderboard.store')\n"
+        "def other(name):\n    return importlib.import_module(name)\n"
+    )
+    assert _imports(core, "ccsbench_core.core", False) == {"importlib", "leaderboard.store"}
+    plugin = tmp_path / "plugin.py"
+    plugin.write_text(
+        "from importlib import import_module\nimport ccsbench_pomcpow.search\n"
+        "X = import_module('ccsbench_mcts')\nY = __import__('leaderboard')\nimport ccsbench_chance.risk\n"
+    )
+    imported = _imports(plugin, "ccsbench_chance.plugin", False)
+    assert _forbidden_for_plugin("ccsbench_chance", imported) == [
+        "ccsbench_mcts", "ccsbench_pomcpow.search", "leaderboard"
+    ]  # fmt: skip
 
 
 def test_no_import_cycles():
