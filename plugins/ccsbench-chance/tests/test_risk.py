@@ -111,4 +111,8 @@ def test_below_the_lowest_draw_the_tail_is_the_exponential_of_the_mean_spacing()
         assert tail.probability_below(v) == pytest.approx(np.exp(-(1.0 - v) / 3.75) / 7)
     assert tail.probability_below(1.0) == pytest.approx(1 / 7)
     assert tail.probability_below(3.0) == pytest.approx(2 / 7 + 0.5 / 7)  # halfway from 2 to 4
+    assert tail.probability_below(20.0) == pytest.approx(5 / 7 + 0.25 / 7)  # a quarter from 16 to 32
     assert tail.probability_below(100.0) == pytest.approx(6 / 7)
+    # one distinct value: no spacing to extrapolate with, so nothing below it
+    single = PredictiveTail(np.array([2.0, 2.0, 2.0]))
+    assert single.probability_below(1.0) == 0.0 and single.probability_below(2.0) == pytest.approx(3 / 4)

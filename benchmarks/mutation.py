@@ -1,0 +1,163 @@
+"""Mutation testing of the modules the safety claims rest on, with cosmic-ray (``requirements/mutation.txt``).
+
+    python benchmarks/mutation.py                      # every target module
+    python benchmarks/mutation.py --changed main       # the target modules changed since main
+    python benchmarks/mutation.py --report S.sqlite    # summarise a finished cosmic-ray session
+
+cosmic-ray changes the source one small mutation at a time (an operator, a comparison, a constant) and runs
+the module's tests; a mutant the tests do not notice *survives*. Each run works in a copy of the checkout
+(its working tree, uncommitted changes included), never in the checkout itself, with the copy first on
+``PYTHONPATH``. The summary counts killed and surviving mutants, the score killed / (killed + survived),
+and lists every survivor with its line; a survivor inside a type annotation is listed apart as equivalent
+(with ``from __future__ import annotations`` no annotation is evaluated). Results and the justification
+of every other survivor are in benchmarks/RESULTS.md ("Test power").
+"""
+
+from __future__ import annotations
+
+import argparse
+import ast
+import json
+import os
+import shutil
+import sqlite3
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+#: Module -> the tests that hold it (fast ones: each mutant runs them once).
+TARGETS: dict[str, tuple[str, ...]] = {
+    "plugins/ccsbench-chance/ccsbench_chance/risk.py": ("plugins/ccsbench-chance/tests/test_risk.py",),
+    "ccsbench_core/beliefs/importance.py": (
+        "tests/test_beliefs_importance.py",
+        "tests/test_beliefs_importance_ccs.py",
+    ),
+}
+#: Plugin source directories put on PYTHONPATH in the copy (so the copy's plugins are imported).
+PLUGIN_PATHS = sorted(str(p.relative_to(ROOT)) for p in (ROOT / "plugins").glob("ccsbench-*") if p.is_dir())
+
+
+def _copy_checkout(destination: Path) -> None:
+    files = subprocess.run(
+        ["git", "ls-files", "--cached", "--others", "--exclude-standard"],
+        cwd=ROOT, capture_output=True, text=True, check=True,
+    ).stdout.split()  # fmt: skip
+    for name in files:
+        source = ROOT / name
+        if source.is_file():
+            (destination / name).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(source, destination / name)
+
+
+def _config(copy: Path, module: str, tests: tuple[str, ...]) -> str:
+    path = os.pathsep.join([str(copy / p) for p in PLUGIN_PATHS] + [str(copy)])
+    command = f"env PYTHONPATH={path} {sys.executable} -m pytest -x -q -p no:cacheprovider {' '.join(tests)}"
+    return (
+        f'[cosmic-ray]\nmodule-path = "{module}"\ntimeout = 300.0\nexcluded-modules = []\n'
+        f'test-command = "{command}"\n\n[cosmic-ray.distributor]\nname = "local"\n'
+    )
+
+
+def run(module: str, out: Path) -> Path:
+    """Run cosmic-ray over ``module`` in a copy of the checkout; returns the session file (in ``out``)."""
+    cosmic_ray = Path(sys.executable).with_name("cosmic-ray")
+    with tempfile.TemporaryDirectory(prefix="ccsbench-mutation-") as tmp:
+        copy = Path(tmp)
+        _copy_checkout(copy)
+        config = copy / "mutation.toml"
+        config.write_text(_config(copy, module, TARGETS[module]))
+        session = out / (Path(module).stem + ".sqlite")
+        session.unlink(missing_ok=True)
+        subprocess.run([cosmic_ray, "init", config, session], cwd=copy, check=True)
+        subprocess.run([cosmic_ray, "exec", config, session], cwd=copy, check=True)
+    return session
+
+
+def _annotation_spans(source: str) -> list[tuple[tuple[int, int], tuple[int, int]]]:
+    """((line, column), (end line, end column)) of every type annotation in ``source``."""
+    spans = []
+    for node in ast.walk(ast.parse(source)):
+        annotations = []
+        if isinstance(node, ast.arg | ast.AnnAssign) and node.annotation is not None:
+            annotations.append(node.annotation)
+        if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef) and node.returns is not None:
+            annotations.append(node.returns)
+        spans += [
+            ((a.lineno, a.col_offset), (a.end_lineno or a.lineno, a.end_col_offset or 0)) for a in annotations
+        ]
+    return spans
+
+
+def _in_annotation(spans: list[tuple[tuple[int, int], tuple[int, int]]], line: int, column: int) -> bool:
+    return any(start <= (line, column) < end for start, end in spans)
+
+
+def summarise(session: Path) -> dict[str, object]:
+    """Counts, score and survivors of a cosmic-ray session (survivors in annotations listed apart)."""
+    db = sqlite3.connect(session)
+    rows = db.execute(
+        "SELECT s.module_path, s.operator_name, s.start_pos_row, s.start_pos_col, r.test_outcome, r.diff "
+        "FROM mutation_specs s JOIN work_results r ON r.job_id = s.job_id"
+    ).fetchall()
+    total = db.execute("SELECT count(*) FROM mutation_specs").fetchone()[0]
+    annotations: dict[str, list[tuple[tuple[int, int], tuple[int, int]]]] = {}
+    counts = {"killed": 0, "survived": 0, "incompetent": 0, "equivalent (annotation)": 0}
+    survivors = []
+    for module, operator, line, column, outcome, diff in rows:
+        if module not in annotations:
+            annotations[module] = _annotation_spans((ROOT / module).read_text())
+        outcome = outcome.lower()
+        if outcome == "survived" and _in_annotation(annotations[module], line, column):
+            counts["equivalent (annotation)"] += 1
+        elif outcome == "survived":
+            counts["survived"] += 1
+            changed = [
+                d[1:].strip() for d in diff.splitlines() if d.startswith("+") and not d.startswith("+++")
+            ]
+            survivors.append({"line": line, "operator": operator.split("/")[-1], "mutant": changed[:1]})
+        elif outcome == "killed":
+            counts["killed"] += 1
+        else:
+            counts["incompetent"] += 1
+    decided = counts["killed"] + counts["survived"]
+    return {
+        "module": rows[0][0] if rows else str(session),
+        "mutants": total,
+        "run": len(rows),
+        **counts,
+        "score": counts["killed"] / decided if decided else float("nan"),
+        "survivors": sorted(survivors, key=lambda s: s["line"]),
+    }
+
+
+def changed_targets(ref: str) -> list[str]:
+    names = subprocess.run(
+        ["git", "diff", "--name-only", ref], cwd=ROOT, capture_output=True, text=True, check=True
+    ).stdout.split()
+    return [m for m in TARGETS if m in names]
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("modules", nargs="*", help=f"target modules (default: all of {', '.join(TARGETS)})")
+    parser.add_argument("--changed", metavar="REF", help="only the target modules changed since REF")
+    parser.add_argument("--report", type=Path, metavar="SESSION", help="summarise a finished session")
+    parser.add_argument("--out", type=Path, default=Path("mutation-sessions"), help="where sessions go")
+    args = parser.parse_args(argv)
+    if args.report is not None:
+        print(json.dumps(summarise(args.report), indent=2))
+        return 0
+    modules = changed_targets(args.changed) if args.changed else (args.modules or list(TARGETS))
+    unknown = [m for m in modules if m not in TARGETS]
+    if unknown:
+        parser.error(f"modules: not a target: {', '.join(unknown)} (targets: {', '.join(TARGETS)})")
+    args.out.mkdir(parents=True, exist_ok=True)
+    for module in modules:
+        print(json.dumps(summarise(run(module, args.out.resolve())), indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
