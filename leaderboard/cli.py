@@ -229,6 +229,12 @@ BUILTIN_SUBCOMMANDS: tuple[Subcommand, ...] = (
         configure="leaderboard.export:add_arguments",
     ),
     Subcommand(
+        "compare",
+        "compare two solvers of a store, or one solver in two stores, episode by episode on common noise",
+        run="leaderboard.compare:main",
+        configure="leaderboard.compare:add_arguments",
+    ),
+    Subcommand(
         "secret",
         "reveal a results database's seed secret, or import a published one into a new database",
         run="leaderboard.commands:run_secret",

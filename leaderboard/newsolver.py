@@ -289,6 +289,19 @@ ccsbench leaderboard --solvers "$solver,random" --scenarios paper-v1
 
 Parameter overrides go in the solver string: `$solver[particles=500,samples=50]`.
 
+## Did my change make it better?
+
+Play the old and the new version into two stores that share one secret (the same noise in every
+episode) and compare them episode by episode; `.github/workflows/ccsbench.yml` does this on every pull
+request against the main branch:
+
+```sh
+ccsbench secret --db old.sqlite --set HEX && ccsbench secret --db new.sqlite --set HEX   # one secret
+ccsbench run --solver $solver --scenarios dev-v1 --db old.sqlite     # with the old version installed
+ccsbench run --solver $solver --scenarios dev-v1 --db new.sqlite     # with the new one
+ccsbench compare --db old.sqlite --against new.sqlite $solver        # exit 1 on a regression
+```
+
 ## Where to change what
 
 * `$package/agent.py`: the agent. `act()` returns the next action, `observe(action, observation)` takes the
@@ -298,6 +311,40 @@ Parameter overrides go in the solver string: `$solver[particles=500,samples=50]`
 * `$package/plugin.py`: the solver's name, description and version.
 * `tests/`: when your agent makes more simulations per decision than `tree_queries` (belief updates count
   too), declare the bound with `gen_per_query` / `gen_allowance` in `conformance_tests(...)`.
+"""
+
+
+_WORKFLOW = """\
+# On every pull request: the conformance kit, then this change against the main branch on common noise.
+# Both stores get one new secret, so each episode of the change pairs with the main branch's episode of
+# the same scenario and noise; `ccsbench compare` exits 1 on a significant regression (return lower or
+# leak fraction higher, CI excluding 0) or a new fault, which fails the job.
+name: ccsbench
+on: [pull_request]
+jobs:
+  compare:
+    runs-on: ubuntu-latest
+    steps:
+      - uses: actions/checkout@v4
+        with:
+          fetch-depth: 0
+      - uses: actions/setup-python@v5
+        with:
+          python-version: "3.11"
+      - name: Conformance kit
+        run: |
+          python -m venv .venv && .venv/bin/pip install -q -e . pytest
+          .venv/bin/python -m pytest
+      - name: This change against main, on common noise
+        run: |
+          git worktree add ../base origin/main
+          python -m venv ../base-env && ../base-env/bin/pip install -q -e ../base
+          python -c "import secrets; print(secrets.token_hex(32))" > ../secret.txt
+          ../base-env/bin/ccsbench secret --db ../base.sqlite --set "`cat ../secret.txt`"
+          .venv/bin/ccsbench secret --db ../change.sqlite --set "`cat ../secret.txt`"
+          ../base-env/bin/ccsbench run --solver $solver --scenarios dev-v1 --db ../base.sqlite --quiet
+          .venv/bin/ccsbench run --solver $solver --scenarios dev-v1 --db ../change.sqlite --quiet
+          .venv/bin/ccsbench compare --db ../base.sqlite --against ../change.sqlite $solver
 """
 
 
@@ -313,6 +360,7 @@ def skeleton(name: str) -> dict[str, str]:
         f"{names.package}/agent.py": _AGENT,
         f"{names.package}/plugin.py": _PLUGIN,
         f"tests/test_{test_name}.py": _TEST,
+        ".github/workflows/ccsbench.yml": _WORKFLOW,
     }
     return {path: Template(text).substitute(subs) for path, text in files.items()}
 

@@ -44,6 +44,7 @@ def test_skeleton_files_are_valid_python_and_toml():
 
     files = skeleton("my-solver")
     assert sorted(files) == [
+        ".github/workflows/ccsbench.yml",
         "README.md",
         "ccsbench_my_solver/__init__.py",
         "ccsbench_my_solver/agent.py",
@@ -60,6 +61,12 @@ def test_skeleton_files_are_valid_python_and_toml():
     assert project["project"]["entry-points"]["ccsbench"] == {
         "ccsbench_my_solver": "ccsbench_my_solver.plugin"
     }
+    import yaml
+
+    workflow = yaml.safe_load(files[".github/workflows/ccsbench.yml"])
+    steps = workflow["jobs"]["compare"]["steps"]
+    assert "ccsbench compare --db ../base.sqlite --against ../change.sqlite my-solver" in steps[-1]["run"]
+    assert steps[-1]["run"].count("--set \"`cat ../secret.txt`\"") == 2  # one secret, both stores
 
 
 def test_write_refuses_a_non_empty_directory(tmp_path):
