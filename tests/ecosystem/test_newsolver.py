@@ -66,7 +66,7 @@ def test_skeleton_files_are_valid_python_and_toml():
     workflow = yaml.safe_load(files[".github/workflows/ccsbench.yml"])
     steps = workflow["jobs"]["compare"]["steps"]
     assert "ccsbench compare --db ../base.sqlite --against ../change.sqlite my-solver" in steps[-1]["run"]
-    assert steps[-1]["run"].count("--set \"`cat ../secret.txt`\"") == 2  # one secret, both stores
+    assert steps[-1]["run"].count('--set "`cat ../secret.txt`"') == 2  # one secret, both stores
 
 
 def test_write_refuses_a_non_empty_directory(tmp_path):
