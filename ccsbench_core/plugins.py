@@ -19,6 +19,16 @@ and is announced in the entry-point group ``ccsbench`` of its distribution's ``p
     [project.entry-points.ccsbench]
     my_solver = "my_solver.plugin"
 
+An entry point may also name the ``SolverSpec`` itself, or a list of them, as ``module:object``
+(no hook needed), and an agent class whose ``__init__(pomdp, params, budget, rng)`` has the factory's
+signature is its own factory::
+
+    # my_solver/plugin.py
+    SPEC = SolverSpec(name="my-solver", version="1.0", description="...", factory=MyAgent)
+
+    [project.entry-points.ccsbench]
+    my_solver = "my_solver.plugin:SPEC"
+
 After ``pip install``, ``ccsbench solvers`` lists it. Its own tests should run the conformance kit
 (:mod:`ccsbench_core.testing`).
 
@@ -252,12 +262,17 @@ def _load_source(pm: pluggy.PluginManager, source: PluginSource, registry: Regis
     plugin: object = None
     try:
         plugin = source.load()
-        stage = "registration failed"
-        impls = _register(pm, source.name, plugin)
-        stage = "ccsbench_solvers raised"
         specs: list[Any] = []
-        for impl in impls:
-            specs.extend(_checked_specs(impl.function()))
+        if isinstance(plugin, SolverSpec) or _is_spec_list(plugin):
+            stage = "invalid solver list"  # an entry point naming its SolverSpec(s): no hook needed
+            specs = _checked_specs([plugin] if isinstance(plugin, SolverSpec) else plugin)
+            plugin = None
+        else:
+            stage = "registration failed"
+            impls = _register(pm, source.name, plugin)
+            stage = "ccsbench_solvers raised"
+            for impl in impls:
+                specs.extend(_checked_specs(impl.function()))
         stage = "invalid solver list"
         _check_unique_within(specs)
     except Exception as exc:  # a plugin's failure must never take the others down
@@ -277,6 +292,10 @@ def _load_source(pm: pluggy.PluginManager, source: PluginSource, registry: Regis
     registry.entries.extend(
         SolverEntry(spec, source.name, source.distribution, source.distribution_version) for spec in specs
     )
+
+
+def _is_spec_list(obj: object) -> bool:
+    return isinstance(obj, list | tuple) and bool(obj) and all(isinstance(o, SolverSpec) for o in obj)
 
 
 def _register(pm: pluggy.PluginManager, name: str, plugin: object) -> list[pluggy.HookImpl]:

@@ -30,10 +30,18 @@ from ccsbench_core.beliefs.particles import (
 from ccsbench_core.beliefs.recovery import prior_refill
 from ccsbench_core.beliefs.sir import SIRFilter
 from ccsbench_core.beliefs.smc import SMCPosterior
-from ccsbench_core.beliefs.updater import POSTERIORS, BeliefUpdater, posterior_updater, sir_or_bootstrap
+from ccsbench_core.beliefs.updater import (
+    POSTERIOR_DESCRIPTIONS,
+    POSTERIORS,
+    BeliefUpdater,
+    belief_parameter,
+    posterior_updater,
+    sir_or_bootstrap,
+)
 
 __all__ = [
     "POSTERIORS",
+    "POSTERIOR_DESCRIPTIONS",
     "BeliefUpdater",
     "BootstrapFilter",
     "ImportanceDraws",
@@ -42,6 +50,7 @@ __all__ = [
     "SIRFilter",
     "SMCPosterior",
     "WeightedGaussianKDE",
+    "belief_parameter",
     "defensive_importance",
     "effective_sample_size",
     "low_variance_resample",

@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-from collections.abc import Hashable
-from typing import Protocol
+from collections.abc import Hashable, Sequence
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -66,6 +66,30 @@ def sir_or_bootstrap(
 #:
 #: SIR and SMC need a ReplayModel; on another POMDP each of them falls back to the bootstrap filter.
 POSTERIORS = ("paper-sir", "sir-corrected", "paper-bootstrap", "bootstrap", "smc", "smc-incremental")
+#: One phrase per posterior updater, for the ``belief`` parameter's documentation.
+POSTERIOR_DESCRIPTIONS = {
+    "paper-sir": "the paper's SIR",
+    "sir-corrected": "SIR refit as the paper's algorithm",
+    "paper-bootstrap": "the paper's basic filter",
+    "bootstrap": "with near-degeneracy refill",
+    "smc": "calibrated SMC from the prior",
+    "smc-incremental": "calibrated SMC, incremental",
+}
+
+
+def belief_parameter(default: str, choices: Sequence[str] = POSTERIORS) -> Any:
+    """The ``belief`` parameter of a solver: one of ``choices`` (a subset of :data:`POSTERIORS`, all by
+    default) with ``default``, documented from :data:`POSTERIOR_DESCRIPTIONS`; :func:`posterior_updater`
+    builds the updater it names."""
+    from ccsbench_core.agent import Parameter
+
+    unknown = [c for c in (*choices, default) if c not in POSTERIORS]
+    if unknown or default not in choices:
+        raise ValueError(
+            f"belief: choices and default must be among {list(POSTERIORS)}, got {unknown or default!r}"
+        )
+    doc = "posterior updater: " + ", ".join(f"{c} ({POSTERIOR_DESCRIPTIONS[c]})" for c in choices)
+    return Parameter(str, default, doc, choices=tuple(choices))
 
 
 def posterior_updater(

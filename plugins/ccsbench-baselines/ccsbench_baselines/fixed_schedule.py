@@ -25,13 +25,9 @@ from typing import Any
 
 import numpy as np
 from ccsbench_core.agent import Agent, Budget, Parameter
-from ccsbench_core.beliefs import POSTERIORS
+from ccsbench_core.beliefs import belief_parameter
 from ccsbench_core.planning import leak_alarm, update_cpu_cap
 from ccsbench_core.pomdp import POMDP
-
-#: ``ccsbench_core.beliefs.POSTERIORS`` (spelled out: discovery must not import the beliefs).
-#: The posterior updaters of the installed core (``ccsbench_core.beliefs.posterior_updater``).
-BELIEFS = POSTERIORS
 
 PARAMETERS: dict[str, Parameter] = {
     "drill_location": Parameter(float, 0.5, "where to drill the injector", low=0.0, high=1.0),
@@ -45,14 +41,7 @@ PARAMETERS: dict[str, Parameter] = {
     "belief_particles": Parameter(int, 400, "particles of the SIR belief", low=1),
     "samples_per_iteration": Parameter(int, 100, "SIR samples per iteration", low=1),
     "belief_cpu_seconds": Parameter(float, 60.0, "CPU seconds cap of one SIR update", low=1e-3),
-    "belief": Parameter(
-        str,
-        "paper-sir",
-        "posterior updater: paper-sir (the paper's SIR), sir-corrected (SIR refit as the paper's "
-        "algorithm), paper-bootstrap (the paper's basic filter), bootstrap (with near-degeneracy "
-        "refill), smc (calibrated SMC)",
-        choices=BELIEFS,
-    ),
+    "belief": belief_parameter("paper-sir"),
 }
 
 

@@ -73,6 +73,7 @@ from typing import Any
 
 import numpy as np
 from ccsbench_core.agent import PLANNER_ERROR, Agent, Budget, Parameter, planner_error
+from ccsbench_core.beliefs import belief_parameter
 from ccsbench_core.planning import leak_alarm, update_cpu_cap
 from ccsbench_core.pomdp import POMDP
 
@@ -92,12 +93,7 @@ PARAMETERS: dict[str, Parameter] = {
     "voi_samples": Parameter(
         int, 6, "simulated outcomes K per observation configuration (0: never observe)", low=0, high=1000
     ),
-    "belief": Parameter(
-        str,
-        "smc-incremental",
-        "posterior updater: the SMC posterior (incremental, or from the prior), or the paper's SIR",
-        choices=("smc-incremental", "smc", "paper-sir"),
-    ),
+    "belief": belief_parameter("smc-incremental", ("smc-incremental", "smc", "paper-sir")),
     "belief_particles": Parameter(int, 200, "particles N of the belief", low=2, high=100_000),
     "samples_per_iteration": Parameter(int, 500, "SIR samples per iteration", low=1, high=100_000),
     "belief_cpu_seconds": Parameter(float, 60.0, "CPU seconds cap of one SIR update", low=1e-3),

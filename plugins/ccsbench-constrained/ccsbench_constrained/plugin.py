@@ -26,6 +26,7 @@ import numpy as np
 
 from ccsbench_constrained import __version__
 from ccsbench_core.agent import Agent, Budget, Parameter, SolverSpec
+from ccsbench_core.beliefs import belief_parameter
 from ccsbench_core.planning import LEAF_KINDS
 from ccsbench_core.plugins import hookimpl
 from ccsbench_core.pomdp import POMDP
@@ -34,12 +35,7 @@ BELIEF_PARAMETERS: dict[str, Parameter] = {
     "n_particles": Parameter(int, 200, "SIR filter particles N", low=1),
     "samples_per_iteration": Parameter(int, 100, "SIR samples per iteration", low=1),
     "max_cpu_seconds": Parameter(float, 20.0, "SIR CPU cap per update", low=1e-3),
-    "belief": Parameter(
-        str,
-        "paper-sir",
-        "posterior updater: the paper's SIR filter, or the calibrated SMC posterior",
-        choices=("paper-sir", "smc"),
-    ),
+    "belief": belief_parameter("paper-sir", ("paper-sir", "smc")),
 }
 
 DUAL_PARAMETERS: dict[str, Parameter] = {

@@ -15,15 +15,11 @@ from typing import Any
 import numpy as np
 
 from ccsbench_core.agent import Agent, Budget, Parameter, SolverSpec
-from ccsbench_core.beliefs import POSTERIORS
+from ccsbench_core.beliefs import belief_parameter
 from ccsbench_core.planning import LEAF_KINDS, leaf_estimator
 from ccsbench_core.plugins import hookimpl
 from ccsbench_core.pomdp import POMDP
 from ccsbench_mcts import __version__
-
-#: ``ccsbench_core.beliefs.POSTERIORS`` (spelled out: discovery must not import the beliefs).
-#: The posterior updaters of the installed core (``ccsbench_core.beliefs.posterior_updater``).
-BELIEFS = POSTERIORS
 
 PARAMETERS: dict[str, Parameter] = {
     "iterations": Parameter(int, 5000, "UCT simulations per decision", low=1),
@@ -40,14 +36,7 @@ PARAMETERS: dict[str, Parameter] = {
     "n_particles": Parameter(int, 200, "particles of the belief the guess is drawn from", low=1),
     "samples_per_iteration": Parameter(int, 100, "SIR samples per iteration", low=1),
     "max_cpu_seconds": Parameter(float, 60.0, "SIR CPU cap per update", low=1e-3),
-    "belief": Parameter(
-        str,
-        "paper-sir",
-        "posterior updater the guess is drawn from: paper-sir (the paper's SIR), sir-corrected (SIR "
-        "refit as the paper's algorithm), paper-bootstrap (the paper's basic filter), bootstrap (with "
-        "near-degeneracy refill), smc (calibrated SMC)",
-        choices=BELIEFS,
-    ),
+    "belief": belief_parameter("paper-sir"),
 }
 
 

@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from ccsbench_core.agent import Agent, Budget, Parameter, SolverSpec
-from ccsbench_core.beliefs import POSTERIORS
+from ccsbench_core.beliefs import belief_parameter
 from ccsbench_core.plugins import hookimpl
 from ccsbench_core.pomdp import POMDP
 from ccsbench_pomcpow import __version__
@@ -39,14 +39,6 @@ SEARCH_PARAMETERS: dict[str, Parameter] = {
     "rollout_depth": Parameter(int, 10, "steps of a random rollout leaf estimate", low=1),
 }
 
-#: ``ccsbench_core.beliefs.POSTERIORS`` (spelled out: discovery must not import the beliefs).
-#: The posterior updaters of the installed core (``ccsbench_core.beliefs.posterior_updater``).
-BELIEFS = POSTERIORS
-BELIEF_DOC = (
-    "posterior updater: paper-sir (the paper's SIR), sir-corrected (SIR refit as the paper's "
-    "algorithm), paper-bootstrap (the paper's basic filter), bootstrap (with near-degeneracy "
-    "refill), smc (calibrated SMC)"
-)
 SIR_SETTINGS: dict[str, Parameter] = {
     "samples_per_iteration": Parameter(int, 100, "SIR samples per iteration", low=1),
     "max_cpu_seconds": Parameter(float, 60.0, "SIR CPU cap per update", low=1e-3),
@@ -56,14 +48,14 @@ BASIC_PARAMETERS: dict[str, Parameter] = {
     **SEARCH_PARAMETERS,
     "n_particles": Parameter(int, 2000, "particles of the belief", low=1),
     **SIR_SETTINGS,
-    "belief": Parameter(str, "paper-bootstrap", BELIEF_DOC, choices=BELIEFS),
+    "belief": belief_parameter("paper-bootstrap"),
 }
 
 SIR_PARAMETERS: dict[str, Parameter] = {
     **SEARCH_PARAMETERS,
     "n_particles": Parameter(int, 200, "particles N of the belief", low=1),
     **SIR_SETTINGS,
-    "belief": Parameter(str, "paper-sir", BELIEF_DOC, choices=BELIEFS),
+    "belief": belief_parameter("paper-sir"),
 }
 
 
