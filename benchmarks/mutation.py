@@ -19,6 +19,7 @@ import argparse
 import ast
 import json
 import os
+import shlex
 import shutil
 import sqlite3
 import subprocess
@@ -27,14 +28,35 @@ import tempfile
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-#: Module -> the tests that hold it (fast ones: each mutant runs them once).
+#: Module -> the tests that hold it, as pytest arguments (fast ones: each mutant runs them once).
 TARGETS: dict[str, tuple[str, ...]] = {
     "plugins/ccsbench-chance/ccsbench_chance/risk.py": ("plugins/ccsbench-chance/tests/test_risk.py",),
+    "plugins/ccsbench-chance/ccsbench_chance/agent.py": (
+        "plugins/ccsbench-chance/tests/test_accounting.py",
+        "plugins/ccsbench-chance/tests/test_agent.py",
+        "-k",
+        "accounting or worth or quantile or budget or observe_at_stop or risk",
+    ),
+    "plugins/ccsbench-constrained/ccsbench_constrained/cpomcpow.py": (
+        "plugins/ccsbench-constrained/tests/test_dual_step.py",
+        "plugins/ccsbench-constrained/tests/test_cpomcpow.py",
+        "-k",
+        "dual or lambda or budget or cost",
+    ),
     "ccsbench_core/beliefs/importance.py": (
         "tests/test_beliefs_importance.py",
         "tests/test_beliefs_importance_ccs.py",
     ),
 }
+#: Module -> the functions mutated in it (the module's accounting lines; None: the whole module).
+FUNCTIONS: dict[str, tuple[str, ...] | None] = {
+    "plugins/ccsbench-chance/ccsbench_chance/agent.py": (
+        "observe", "_observation_worth", "_inject", "_budget_quantile",
+    ),
+    "plugins/ccsbench-constrained/ccsbench_constrained/cpomcpow.py": (
+        "lambda_clip", "dual_step", "policy_cost", "updated_budget",
+    ),
+}  # fmt: skip
 #: Plugin source directories put on PYTHONPATH in the copy (so the copy's plugins are imported).
 PLUGIN_PATHS = sorted(str(p.relative_to(ROOT)) for p in (ROOT / "plugins").glob("ccsbench-*") if p.is_dir())
 
@@ -53,7 +75,8 @@ def _copy_checkout(destination: Path) -> None:
 
 def _config(copy: Path, module: str, tests: tuple[str, ...]) -> str:
     path = os.pathsep.join([str(copy / p) for p in PLUGIN_PATHS] + [str(copy)])
-    command = f"env PYTHONPATH={path} {sys.executable} -m pytest -x -q -p no:cacheprovider {' '.join(tests)}"
+    arguments = " ".join(shlex.quote(t) for t in tests)
+    command = f"env PYTHONPATH={path} {sys.executable} -m pytest -x -q -p no:cacheprovider {arguments}"
     return (
         f'[cosmic-ray]\nmodule-path = "{module}"\ntimeout = 300.0\nexcluded-modules = []\n'
         f'test-command = "{command}"\n\n[cosmic-ray.distributor]\nname = "local"\n'
@@ -71,8 +94,35 @@ def run(module: str, out: Path) -> Path:
         session = out / (Path(module).stem + ".sqlite")
         session.unlink(missing_ok=True)
         subprocess.run([cosmic_ray, "init", config, session], cwd=copy, check=True)
+        skip_outside(session, module, FUNCTIONS.get(module))
         subprocess.run([cosmic_ray, "exec", config, session], cwd=copy, check=True)
     return session
+
+
+def _function_lines(source: str, names: tuple[str, ...]) -> set[int]:
+    """The lines of the functions (or methods) named ``names`` in ``source``."""
+    lines: set[int] = set()
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef) and node.name in names:
+            lines |= set(range(node.lineno, (node.end_lineno or node.lineno) + 1))
+    return lines
+
+
+def skip_outside(session: Path, module: str, functions: tuple[str, ...] | None) -> int:
+    """Mark the mutants of ``module`` outside ``functions`` as skipped (None: keep every mutant)."""
+    if functions is None:
+        return 0
+    from cosmic_ray.work_db import use_db
+    from cosmic_ray.work_item import WorkerOutcome, WorkResult
+
+    keep = _function_lines((ROOT / module).read_text(), functions)
+    skipped = 0
+    with use_db(str(session)) as db:
+        for item in list(db.pending_work_items):
+            if all(m.start_pos[0] not in keep for m in item.mutations):
+                db.set_result(item.job_id, WorkResult(worker_outcome=WorkerOutcome.SKIPPED))
+                skipped += 1
+    return skipped
 
 
 def _annotation_spans(source: str) -> list[tuple[tuple[int, int], tuple[int, int]]]:
@@ -99,9 +149,13 @@ def summarise(session: Path) -> dict[str, object]:
     db = sqlite3.connect(session)
     rows = db.execute(
         "SELECT s.module_path, s.operator_name, s.start_pos_row, s.start_pos_col, r.test_outcome, r.diff "
-        "FROM mutation_specs s JOIN work_results r ON r.job_id = s.job_id"
+        "FROM mutation_specs s JOIN work_results r ON r.job_id = s.job_id "
+        "WHERE upper(r.worker_outcome) != 'SKIPPED'"
     ).fetchall()
     total = db.execute("SELECT count(*) FROM mutation_specs").fetchone()[0]
+    skipped = db.execute(
+        "SELECT count(*) FROM work_results WHERE upper(worker_outcome) = 'SKIPPED'"
+    ).fetchone()[0]
     annotations: dict[str, list[tuple[tuple[int, int], tuple[int, int]]]] = {}
     counts = {"killed": 0, "survived": 0, "incompetent": 0, "equivalent (annotation)": 0}
     survivors = []
@@ -125,6 +179,7 @@ def summarise(session: Path) -> dict[str, object]:
     return {
         "module": rows[0][0] if rows else str(session),
         "mutants": total,
+        "outside the target functions": skipped,
         "run": len(rows),
         **counts,
         "score": counts["killed"] / decided if decided else float("nan"),
