@@ -431,6 +431,39 @@ def _parse_items(items: list[tuple[int, str]], text: str) -> dict[str, int | flo
     return overrides
 
 
+#: Separates the values of a swept parameter: ``name[eps=0.005|0.01|0.02]``.
+SWEEP_SEPARATOR = "|"
+
+
+def expand_sweep(text: str) -> list[str]:
+    """The solver strings of a sweep: each unquoted value holding ``|`` is a list of values, and the
+    result is every combination, in order (``a[x=1|2,y=3|4]`` -> a[x=1,y=3], a[x=1,y=4], a[x=2,y=3],
+    a[x=2,y=4]); text without a sweep is returned alone, in its canonical form. An empty value of a list
+    is a ValueError."""
+    import itertools
+
+    name, overrides = parse_solver(text)
+    bracket = text.find("[")
+    raw = dict(
+        (key.strip(), value.strip())
+        for _, item in (
+            _split_items(text.strip()[bracket + 1 : -1], text, bracket + 1) if bracket >= 0 else []
+        )
+        for key, _, value in [item.partition("=")]
+    )
+    axes: list[list[tuple[str, Any]]] = []
+    for key, value in overrides.items():
+        swept = raw.get(key, "")
+        if swept[:1] not in ("'", '"') and SWEEP_SEPARATOR in swept:
+            parts = [p.strip() for p in swept.split(SWEEP_SEPARATOR)]
+            if not all(parts):
+                raise ValueError(f"solver: empty value in the list {swept!r} of {key!r} in {text!r}")
+            axes.append([(key, parse_value(p)) for p in parts])
+        else:
+            axes.append([(key, value)])
+    return [format_solver(name, dict(combo)) for combo in itertools.product(*axes)]
+
+
 def format_solver(name: str, overrides: Mapping[str, Any] | None = None) -> str:
     """Inverse of :func:`parse_solver`: ``name[key=value,...]`` with keys sorted (``name`` if none).
 
@@ -450,7 +483,7 @@ def _format_value(value: Any) -> str:
     text = str(value)
     if "'" in text and '"' in text:
         raise ValueError(f"overrides: cannot quote a value holding both kinds of quotes: {text!r}")
-    if not text or text != text.strip() or parse_value(text) != text or any(c in text for c in ",[]='\""):
+    if not text or text != text.strip() or parse_value(text) != text or any(c in text for c in ",[]='\"|"):
         quote = "'" if "'" not in text else '"'
         return f"{quote}{text}{quote}"
     return text

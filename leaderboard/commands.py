@@ -81,7 +81,8 @@ def configure_run(parser: argparse.ArgumentParser) -> None:
         action="append",
         required=True,
         metavar="NAME[params]",
-        help="solver with optional parameter overrides, e.g. 'pomcpow-sir[tree_queries=1000]' (repeatable); "
+        help="solver with optional parameter overrides, e.g. 'pomcpow-sir[tree_queries=1000]' (repeatable; "
+        "values separated by | sweep: 'chance-constrained[eps=0.005|0.01]' is two solvers); "
         "a budget label gives it a budget of its own: 'pomcpow-sir@tree_queries=300' or '...@cpu_seconds=2'",
     )
     _add_run_options(parser, default_scenarios=None)
@@ -91,7 +92,8 @@ def configure_leaderboard(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--solvers",
         default="all",
-        help="'all' installed solvers (default) or a comma-separated list of solver strings, each with an "
+        help="'all' installed solvers (default) or a comma-separated list of solver strings (values separated "
+        "by | sweep: 'chance-constrained[eps=0.005|0.01]'), each with an "
         "optional budget label ('pomcpow-sir@tree_queries=300', as ccsbench profile stores its budgets)",
     )
     parser.add_argument(

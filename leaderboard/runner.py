@@ -49,7 +49,7 @@ import ccsbench_core
 from ccsbench_core.agent import unsupported_reason
 from ccsbench_core.ccs import ACTION_TYPES, CCSConfig, SpillpointPOMDP, config_hash
 from ccsbench_core.episode import EpisodeSeeds, episode_seeds, true_state
-from ccsbench_core.plugins import BrokenPlugin, Registry, format_solver, parse_solver
+from ccsbench_core.plugins import BrokenPlugin, Registry, expand_sweep, format_solver, parse_solver
 from ccsbench_core.pomdp import POMDP
 from ccsbench_core.scenarios import ScenarioSet
 from ccsbench_core.simulate import Episode, IllegalActionError, episode_metrics, simulate, unplayed_episode
@@ -170,15 +170,20 @@ def format_budget_label(budget: Mapping[str, Any] | None) -> str:
 def resolve_solvers(texts: Sequence[str], registry: Registry) -> list[SolverRun]:
     """Parse and validate solver strings against the installed plugins (ValueError on bad input).
 
-    A string may carry a budget label (:func:`split_budget_label`); its canonical form is the entry's
-    ``text``. The entry-point name of a plugin that failed to load resolves to a broken
-    :class:`SolverRun`: its episodes are recorded as ``plugin-broken`` faults (visible in the leaderboard)
+    A string may carry a budget label (:func:`split_budget_label`) and sweep parameters over lists of
+    values (``name[eps=0.005|0.01]``: one entry per combination,
+    :func:`~ccsbench_core.plugins.expand_sweep`); the canonical form of each is the entry's ``text``. The
+    entry-point name of a plugin that failed to load resolves to a broken :class:`SolverRun`: its
+    episodes are recorded as ``plugin-broken`` faults (visible in the leaderboard)
     instead of played.
     """
     runs = []
     broken = {b.name: b for b in registry.broken}
+    expanded: list[tuple[str, dict[str, int | float] | None]] = []
     for labelled in texts:
         text, budget = split_budget_label(labelled)
+        expanded += [(swept, budget) for swept in expand_sweep(text)]
+    for text, budget in expanded:
         name, overrides = parse_solver(text)
         label = format_budget_label(budget)
         try:

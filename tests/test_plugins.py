@@ -303,3 +303,31 @@ def test_format_parse_round_trip(name, overrides):
 def test_format_solver_rejects_unquotable_value():
     with pytest.raises(ValueError, match="both kinds of quotes"):
         format_solver("x", {"a": 'it\'s "odd"'})
+
+
+def test_a_sweep_expands_to_every_combination_in_order():
+    from ccsbench_core.plugins import expand_sweep
+
+    assert expand_sweep("chance-constrained[eps=0.005|0.01|0.02]") == [
+        "chance-constrained[eps=0.005]", "chance-constrained[eps=0.01]", "chance-constrained[eps=0.02]"
+    ]  # fmt: skip
+    assert expand_sweep("a[y=3|4,x=1|2,z=true]") == [
+        "a[x=1,y=3,z=true]", "a[x=2,y=3,z=true]", "a[x=1,y=4,z=true]", "a[x=2,y=4,z=true]"
+    ]  # fmt: skip
+    assert expand_sweep("a[ x = 1 ]") == ["a[x=1]"] and expand_sweep("a") == ["a"]
+    # a quoted value is one value, and stays quoted so that it is never read as a list again
+    assert expand_sweep("a[s='p|q']") == ["a[s='p|q']"]
+    with pytest.raises(ValueError, match="empty value in the list '1\\|\\|2' of 'x'"):
+        expand_sweep("a[x=1||2]")
+
+
+def test_the_runner_resolves_each_combination_of_a_sweep_with_its_budget_label():
+    from leaderboard.runner import resolve_solvers
+
+    registry = discover({"p": _plugin([_spec("s")])}, entry_points=False)
+    runs = resolve_solvers(["s[depth=1|2]@tree_queries=30"], registry)
+    assert [r.text for r in runs] == ["s[depth=1]@tree_queries=30", "s[depth=2]@tree_queries=30"]
+    assert [r.parameters["depth"] for r in runs] == [1, 2]
+    assert all(r.budget == {"tree_queries": 30} for r in runs)
+    with pytest.raises(ValueError, match="depth"):
+        resolve_solvers(["s[depth=1|0]"], registry)  # every value is validated
