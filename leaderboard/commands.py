@@ -92,8 +92,8 @@ def configure_leaderboard(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--solvers",
         default="all",
-        help="'all' installed solvers (default) or a comma-separated list of solver strings (values separated "
-        "by | sweep: 'chance-constrained[eps=0.005|0.01]'), each with an "
+        help="'all' installed solvers (default) or a comma-separated list of solver strings (values "
+        "separated by | sweep: 'chance-constrained[eps=0.005|0.01]'), each with an "
         "optional budget label ('pomcpow-sir@tree_queries=300', as ccsbench profile stores its budgets)",
     )
     parser.add_argument(
