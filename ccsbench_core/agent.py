@@ -31,6 +31,18 @@ def planner_error(error: BaseException) -> str:
     return f"{type(error).__name__}: {error}"
 
 
+#: A decision that uses more CPU than ``decision_cpu_limit(cpu_seconds)`` is stopped by the leaderboard
+#: (the fault ``cpu-budget``): the budget, plus this relative tolerance and these absolute seconds (the
+#: kernel's accounting has a resolution of one clock tick, and a search checks its clock between
+#: iterations). The conformance kit holds every decision to the same bound.
+CPU_TOLERANCE, CPU_GRACE_SECONDS = 0.10, 0.10
+
+
+def decision_cpu_limit(cpu_seconds: float | None) -> float | None:
+    """The CPU seconds one decision may use under a budget of ``cpu_seconds`` (None: no limit)."""
+    return None if cpu_seconds is None else cpu_seconds * (1 + CPU_TOLERANCE) + CPU_GRACE_SECONDS
+
+
 @dataclass(frozen=True)
 class Budget:
     """Planning budget for one decision, set by the caller; ``None`` means the solver's own default.

@@ -18,8 +18,9 @@ The checks (each also a plain method of :class:`ConformanceSuite`, usable withou
 * **budget**: the agent plans on a counting copy of the POMDP. With ``Budget(tree_queries=q)`` the
   ``gen`` calls of one decision (the ``observe`` that precedes an ``act`` plus the ``act``) must
   not exceed ``gen_per_query · q + gen_allowance``, numbers the plugin declares; with
-  ``Budget(cpu_seconds=c)`` the process CPU time of one decision must not exceed
-  ``c + cpu_slack``.
+  ``Budget(cpu_seconds=c)`` the process CPU time of one decision (its belief update included) must not
+  exceed what the leaderboard allows, :func:`~ccsbench_core.agent.decision_cpu_limit` (``c`` plus 10%
+  and 0.1 s), or ``c + cpu_slack`` when the plugin declares a slack.
 * **alarms and terminals**: episodes run to a terminal state or the step cap without errors; on
   problems with alarm observations (the CCS leak sensors) the agent keeps acting legally after an
   alarm fired. If no alarm happened in any episode the check is skipped, saying so.
@@ -41,7 +42,7 @@ from typing import Any
 
 import numpy as np
 
-from ccsbench_core.agent import Agent, Budget, SolverSpec
+from ccsbench_core.agent import Agent, Budget, SolverSpec, decision_cpu_limit
 from ccsbench_core.planning import leak_alarm
 from ccsbench_core.plugins import SOLVER_NAME_RE, discover
 from ccsbench_core.pomdp import POMDP
@@ -212,7 +213,8 @@ class KitOptions:
     ``overrides``: solver parameters for every run (e.g. fewer particles). ``tree_queries``: the
     budget of the deterministic runs. Budget bound: gen calls per decision
     <= ``gen_per_query · tree_queries + gen_allowance``. CPU bound: CPU seconds per decision
-    <= ``cpu_seconds + cpu_slack``, measured over ``cpu_decisions`` decisions with
+    <= ``decision_cpu_limit(cpu_seconds)``, the leaderboard's own bound (``cpu_seconds + cpu_slack``
+    when a slack is given), measured over ``cpu_decisions`` decisions with
     ``Budget(cpu_seconds=cpu_seconds)``. ``n_truths`` truths per problem (drawn by
     ``Problem.truths``) and ``alarm_episodes`` more from ``Problem.alarm_truths``; ``max_steps``
     overrides the problems' step caps.
@@ -226,7 +228,7 @@ class KitOptions:
     gen_per_query: float = 1.0
     gen_allowance: int = 0
     cpu_seconds: float = 0.25
-    cpu_slack: float = 0.25
+    cpu_slack: float | None = None
     cpu_decisions: int = 3
     max_steps: int | None = None
 
@@ -239,6 +241,8 @@ class KitOptions:
             _positive_int("max_steps", self.max_steps)
         for name in ("gen_per_query", "gen_allowance", "cpu_slack"):
             value = getattr(self, name)
+            if name == "cpu_slack" and value is None:
+                continue
             if not isinstance(value, int | float) or isinstance(value, bool) or value < 0:
                 raise ValueError(f"{name}: expected a number >= 0, got {value!r}")
         if not isinstance(self.cpu_seconds, int | float) or self.cpu_seconds <= 0:
@@ -479,13 +483,17 @@ class ConformanceSuite:
         run = self._play(problem, truth, 0, budget, max_steps=opts.cpu_decisions)
         ep = run.episode
         worst = 0.0
+        if opts.cpu_slack is None:
+            allowed = float(decision_cpu_limit(opts.cpu_seconds) or 0.0)
+            rule = "the leaderboard's limit"
+        else:
+            allowed, rule = opts.cpu_seconds + opts.cpu_slack, f"{opts.cpu_seconds} + slack {opts.cpu_slack}"
         for t, act_cpu in enumerate(ep.act_cpu_seconds):
             cpu = act_cpu + (ep.observe_cpu_seconds[t - 1] if t > 0 else 0.0)
-            if cpu > opts.cpu_seconds + opts.cpu_slack:
+            if cpu > allowed:
                 raise ConformanceError(
                     f"{problem.name}: decision {t} used {cpu:.3f} CPU s with "
-                    f"Budget(cpu_seconds={opts.cpu_seconds}); allowed {opts.cpu_seconds} + slack "
-                    f"{opts.cpu_slack}"
+                    f"Budget(cpu_seconds={opts.cpu_seconds}); allowed {allowed:.3f} ({rule})"
                 )
             worst = max(worst, cpu)
         return worst

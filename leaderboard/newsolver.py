@@ -99,29 +99,33 @@ except PackageNotFoundError:  # running from a source tree without installation
     __version__ = "0.0.0+unknown"
 '''
 
-_AGENT = '''\
-"""The $solver agent: a one-step greedy lookahead on a particle belief.
+_AGENT = """\
+\"\"\"The $solver agent: a one-step greedy lookahead on a particle belief.
 
-A starting point: replace :meth:`GreedyAgent.act` with your planner; keep the rules it follows.
+A starting point: replace :meth:`GreedyAgent.decide` with your planner; keep the rules it follows.
 
 * The agent never sees the true state: it is built with a POMDP it may *simulate*
   (``pomdp.gen``), then asked for actions (``act``) and told the observations (``observe``).
-* Belief: ``particles`` particles, updated in ``observe``. On a POMDP with hidden static
-  parameters (a :class:`~ccsbench_core.pomdp.ReplayModel`, such as the CCS POMDP) the paper's
-  SIR filter over the parameters (:class:`ccsbench_core.beliefs.SIRFilter`: every observation so
-  far weighs each sample), else the bootstrap filter (:class:`ccsbench_core.beliefs.
-  BootstrapFilter`: propagate each particle with ``gen``, weight it by ``obs_weight``, resample).
-  An SIR update may use at most half of ``Budget.cpu_seconds`` (else ``belief_cpu_seconds``).
+* :class:`~ccsbench_core.BeliefTrackingAgent` keeps the belief: ``observe`` only records the
+  observation, and the next ``act`` first updates the belief with it, then calls :meth:`decide`.
+  So the CPU budget of a decision (``Budget.cpu_seconds``) covers its belief update, and
+  ``search_cpu_seconds()`` is what the update left of it: the search never runs past the budget.
+* Belief: ``particles`` particles. On a POMDP with hidden static parameters (a
+  :class:`~ccsbench_core.pomdp.ReplayModel`, such as the CCS POMDP) the paper's SIR filter over the
+  parameters (:class:`ccsbench_core.beliefs.SIRFilter`: every observation so far weighs each
+  sample), else the bootstrap filter (:class:`ccsbench_core.beliefs.BootstrapFilter`: propagate each
+  particle with ``gen``, weight it by ``obs_weight``, resample). An SIR update may use at most half
+  of ``Budget.cpu_seconds`` (and at most ``belief_cpu_seconds``).
 * Decision: for every legal action a, Q(a) = mean of r over belief samples s with
   (s', o, r) = gen(s, a); the action of highest Q wins (ties: the first in order). ``samples``
   samples per action, in rounds over the actions, at most ``Budget.tree_queries`` simulations in
-  all and no more CPU time than ``Budget.cpu_seconds`` when the caller gives them.
+  all and no more CPU time than the update left of ``Budget.cpu_seconds``.
 * Randomness only from ``rng`` (same seed, same actions: the conformance kit checks it).
 
 On the CCS POMDP this drills where the belief expects nothing worse, injects while no sampled
 reservoir predicts a leak and stops once every rate looks dangerous; it never observes
 (observations cost reward now and pay off only later, which a one-step lookahead cannot see).
-"""
+\"\"\"
 
 from __future__ import annotations
 
@@ -130,7 +134,7 @@ from collections.abc import Hashable, Mapping
 from typing import Any
 
 import numpy as np
-from ccsbench_core.agent import Agent, Budget, Parameter
+from ccsbench_core import BeliefTrackingAgent, Budget, Parameter
 from ccsbench_core.beliefs import BootstrapFilter, SIRFilter
 from ccsbench_core.pomdp import POMDP, ReplayModel
 
@@ -143,71 +147,48 @@ PARAMETERS: dict[str, Parameter] = {
 
 
 def make_filter(pomdp: POMDP, params: Mapping[str, Any], budget: Budget) -> Any:
-    """SIR over the hidden parameters of a ReplayModel, else the bootstrap filter."""
+    \"\"\"SIR over the hidden parameters of a ReplayModel, else the bootstrap filter.\"\"\"
     n = int(params["particles"])
     if not isinstance(pomdp, ReplayModel):
         return BootstrapFilter(pomdp, n_particles=n)
     seconds = float(params["belief_cpu_seconds"])
     if budget.cpu_seconds is not None:
-        seconds = min(seconds, 0.5 * budget.cpu_seconds)  # leave the other half to act()
+        seconds = min(seconds, 0.5 * budget.cpu_seconds)  # at least half is left to the search
     return SIRFilter(pomdp, n_particles=n, max_cpu_seconds=seconds)
 
 
-class GreedyAgent(Agent):
-    """One-step greedy lookahead on a particle belief (see the module docstring)."""
+class GreedyAgent(BeliefTrackingAgent):
+    \"\"\"One-step greedy lookahead on a particle belief (see the module docstring). The class is the
+    solver's factory: ``GreedyAgent(pomdp, params, budget, rng)`` builds one agent per episode.\"\"\"
 
     def __init__(
         self, pomdp: POMDP, params: Mapping[str, Any], budget: Budget, rng: np.random.Generator
     ):
+        super().__init__(make_filter(pomdp, params, budget), budget, rng)
         self.pomdp = pomdp
-        self.budget = budget
-        self.rng = rng
         self.samples = int(params["samples"])
-        self.filter = make_filter(pomdp, params, budget)
-        self.belief = self.filter.initial_belief(rng)
-        self._info: dict[str, Any] = {}
 
-    def act(self) -> Hashable:
-        """The legal action with the highest sampled one-step reward."""
+    def decide(self) -> tuple[Hashable, dict[str, Any]]:
+        \"\"\"The legal action with the highest sampled one-step reward, and its diagnostics.\"\"\"
         start = time.process_time()
+        seconds = self.search_cpu_seconds()  # the decision's budget minus its belief update
         legal = list(self.pomdp.belief_actions(self.belief.particles))
         limit = len(legal) * self.samples
         if self.budget.tree_queries is not None:
             limit = min(limit, self.budget.tree_queries)
         totals, counts = np.zeros(len(legal)), np.zeros(len(legal))
         for sim in range(limit):
+            if seconds is not None and sim > 0 and time.process_time() - start >= seconds:
+                break
             # rounds over the actions: every action gets a sample before any gets two
             i = sim % len(legal)
             state = self.belief.sample(self.rng)
             totals[i] += self.pomdp.gen(state, legal[i], self.rng).reward
             counts[i] += 1
-            if self._out_of_time(start):
-                break
         q = np.where(counts > 0, totals / np.maximum(counts, 1), -np.inf)
         best = int(np.argmax(q))
-        self._info = {"simulations": int(counts.sum()), "q": float(q[best]), "n_legal": len(legal)}
-        return legal[best]
-
-    def observe(self, action: Hashable, observation: Hashable) -> None:
-        """Update the belief with the observation that followed ``action``."""
-        self.belief = self.filter.update(self.belief, action, observation, self.rng)
-
-    def _out_of_time(self, start: float) -> bool:
-        seconds = self.budget.cpu_seconds
-        return seconds is not None and time.process_time() - start >= 0.8 * seconds
-
-    @property
-    def info(self) -> dict[str, Any]:
-        """Diagnostics of the last decision (stored by the leaderboard with each step)."""
-        return dict(self._info)
-
-
-def build(
-    pomdp: POMDP, params: Mapping[str, Any], budget: Budget, rng: np.random.Generator
-) -> GreedyAgent:
-    """The solver's factory: one agent per episode."""
-    return GreedyAgent(pomdp, params, budget, rng)
-'''
+        return legal[best], {"simulations": int(counts.sum()), "q": float(q[best]), "n_legal": len(legal)}
+"""
 
 _PLUGIN = '''\
 """ccsbench entry point of the $solver solver: the hook that offers its SolverSpec."""
@@ -218,13 +199,13 @@ from ccsbench_core.agent import SolverSpec
 from ccsbench_core.plugins import hookimpl
 
 from $package import __version__
-from $package.agent import PARAMETERS, build
+from $package.agent import PARAMETERS, GreedyAgent
 
 SOLVER = SolverSpec(
     name="$solver",
     version=__version__,
     description="One-step greedy lookahead on a bootstrap particle belief.",
-    factory=build,
+    factory=GreedyAgent,  # the agent class is its own factory: GreedyAgent(pomdp, params, budget, rng)
     parameters=PARAMETERS,
 )
 

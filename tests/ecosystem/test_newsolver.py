@@ -9,6 +9,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from leaderboard.cli import main as cli_main
@@ -156,3 +157,33 @@ def test_generated_plugin_installs_lists_runs_and_passes_its_tests(installed_sel
     assert {r.solver_name for r in rows} == {SELFTEST} and rows[0].budget == {"tree_queries": 20}
     tests = _run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider"], installed_selftest)
     assert " passed" in tests.stdout and "failed" not in tests.stdout
+
+
+def test_no_decision_of_the_skeleton_exceeds_its_budget(tmp_path, monkeypatch):
+    """On a clock that advances 10 ms per reading: after a belief update of 0.6 s under a 1 s budget the
+    skeleton's search stops once it has used the 0.4 s left, so the decision stays within its budget. (The
+    earlier skeleton capped the search at 0.8 of the budget whatever the update had used: 1.4 s here.)"""
+    import importlib
+
+    from ccsbench_core.agent import Budget
+    from ccsbench_core.models import Tiger
+
+    write_skeleton("budget-check", tmp_path / "plugin")
+    monkeypatch.syspath_prepend(str(tmp_path / "plugin"))
+    agent_module = importlib.import_module("ccsbench_budget_check.agent")
+    clock = {"now": 0.0}
+
+    def tick() -> float:
+        clock["now"] += 0.01
+        return clock["now"]
+
+    monkeypatch.setattr(agent_module.time, "process_time", tick)
+    params = {"particles": 20, "samples": 10_000, "belief_cpu_seconds": 5.0}
+    agent = agent_module.GreedyAgent(Tiger(), params, Budget(cpu_seconds=1.0), np.random.default_rng(0))
+    agent.update_seconds = 0.6  # what the belief update of this decision took
+    start = clock["now"]
+    _, info = agent.decide()
+    search = clock["now"] - start
+    assert 0.35 <= search <= 0.42, search  # the 0.4 s the update left, to within one clock reading
+    assert 0.6 + search <= 1.0 + 0.02
+    assert info["simulations"] >= 1
