@@ -327,3 +327,65 @@ def leaf_estimator(kind: str, pomdp: POMDP, scale: float = 0.1) -> LeafEstimator
     if kind == "zero" or (kind == "auto" and not offers_capacity_bound(pomdp)):
         return None
     return capacity_estimator(pomdp, scale)
+
+
+# ---------------------------------------------------------------------------------------------------------
+# search trees for inspection
+
+#: The key of a decision's info that holds its search tree, when the solver is asked to record it
+#: (:func:`bounded_tree`; ``ccsbench inspect`` shows it). Recording is off by default.
+TREE_INFO = "tree"
+#: The most nodes a recorded tree may hold.
+MAX_TREE_NODES = 2000
+
+
+def bounded_tree(
+    total_n: Sequence[int],
+    tried: Sequence[Sequence[int]],
+    n: Sequence[int],
+    v: Sequence[float],
+    a_labels: Sequence[Hashable],
+    generated: Sequence[Sequence[int]],
+    max_nodes: int = 200,
+    max_depth: int = 3,
+) -> dict[str, Any]:
+    """A tree search's tree as JSON, bounded: at most ``max_nodes`` nodes (``<= MAX_TREE_NODES``) and
+    ``max_depth`` action levels, the most visited children first. Belief node h has ``tried[h]`` (its
+    action nodes) and ``total_n[h]`` visits; action node a has visits ``n[a]``, value ``v[a]``, label
+    ``a_labels[a]`` and belief children ``generated[a]``. The shape (documented in docs/solver-api.md)::
+
+        {"kind": "belief", "n": N, "children": [
+            {"kind": "action", "label": "Inject(rate=0.07)", "n": N, "q": Q, "children": [
+                {"kind": "belief", "n": N, "children": [...]}, ...]}, ...],
+         "nodes": kept, "truncated": left_out}
+    """
+    if not 1 <= max_nodes <= MAX_TREE_NODES:
+        raise ValueError(f"max_nodes: expected an integer in [1, {MAX_TREE_NODES}], got {max_nodes!r}")
+    if max_depth < 1:
+        raise ValueError(f"max_depth: expected an integer >= 1, got {max_depth!r}")
+    kept = 1
+    root: dict[str, Any] = {"kind": "belief", "n": int(total_n[0]), "children": []}
+    level = [(root, 0)]  # breadth first: every node of one depth before any node below it
+    for depth in range(max_depth):
+        actions: list[tuple[dict[str, Any], int]] = []
+        for node, h in level:
+            for a in sorted(tried[h], key=lambda a: -n[a])[: max(0, max_nodes - kept)]:
+                action: dict[str, Any] = {
+                    "kind": "action", "label": repr(a_labels[a]), "n": int(n[a]), "q": float(v[a]),
+                    "children": [],
+                }  # fmt: skip
+                node["children"].append(action)
+                actions.append((action, a))
+                kept += 1
+        level = []
+        if depth + 1 >= max_depth:
+            break
+        for action, a in actions:
+            children = sorted(dict.fromkeys(generated[a]), key=lambda b: -total_n[b])  # each node once
+            for b in children[: max(0, max_nodes - kept)]:
+                child: dict[str, Any] = {"kind": "belief", "n": int(total_n[b]), "children": []}
+                action["children"].append(child)
+                level.append((child, b))
+                kept += 1
+    total = len(total_n) + len(n)
+    return root | {"nodes": kept, "truncated": total - kept}

@@ -235,6 +235,12 @@ BUILTIN_SUBCOMMANDS: tuple[Subcommand, ...] = (
         configure="leaderboard.compare:add_arguments",
     ),
     Subcommand(
+        "inspect",
+        "look inside one decision of a stored episode: its search tree, root actions, belief and reservoir",
+        run="leaderboard.inspector:main",
+        configure="leaderboard.inspector:add_arguments",
+    ),
+    Subcommand(
         "secret",
         "reveal a results database's seed secret, or import a published one into a new database",
         run="leaderboard.commands:run_secret",

@@ -937,27 +937,57 @@ class CompiledTree(RootListedTree):
         labels = [self.labels[a] for a in ai[:n, AN_ACT].tolist()]
         return children, ai[:n, AN_N].tolist(), av[:n].tolist(), labels
 
-    def as_lists(self) -> dict[str, list[Any]]:
-        """The tree in the generic :class:`~ccsbench_pomcpow.search.POMCPOWTree`'s list layout (fields
-        ``total_n``, ``tried``, ``n``, ``v``, ``a_labels``, ``generated``, ``b_rewards``, ``b_cumw``)."""
-        bi, ai, av, pbf = self.arrays[0], self.arrays[2], self.arrays[3], self.arrays[5]
+    def structure(self, lazy: bool = False) -> dict[str, Any]:
+        """The tree's nodes without their particles: ``total_n``, ``tried``, ``n``, ``v``, ``a_labels``,
+        ``generated`` (the arguments of :func:`ccsbench_core.planning.bounded_tree`); ``lazy``: ``tried``
+        and ``generated`` read a node's children only when it is indexed (a bounded tree reads few)."""
+        bi, ai, av = self.arrays[0], self.arrays[2], self.arrays[3]
         nb, na = self.n_belief_nodes, self.n_action_nodes
         tree = tuple(self.arrays)
-        rewards, cumw = [], []
-        for h in range(nb):
-            slots = [_particle_at(tree, h, i) for i in range(bi[h, P_COUNT])] if h else []
-            rewards.append([float(pbf[b, PB_REWARD, s]) for b, s in slots])
-            cumw.append([float(pbf[b, PB_CUMW, s]) for b, s in slots])
+
+        def tried(h: int) -> list[int]:
+            return bi[h, BI_TRIED : BI_TRIED + bi[h, TRIED_N]].tolist()
+
+        def generated(ha: int) -> list[int]:
+            return [int(_kid(tree, ha, i)) for i in range(ai[ha, K_COUNT])]
+
         return {
             "total_n": bi[:nb, TOTAL_N].tolist(),
-            "tried": [bi[h, BI_TRIED : BI_TRIED + bi[h, TRIED_N]].tolist() for h in range(nb)],
+            "tried": _Lazy(tried, nb) if lazy else [tried(h) for h in range(nb)],
             "n": ai[:na, AN_N].tolist(),
             "v": av[:na].tolist(),
             "a_labels": [self.labels[a] for a in ai[:na, AN_ACT].tolist()],
-            "generated": [[int(_kid(tree, ha, i)) for i in range(ai[ha, K_COUNT])] for ha in range(na)],
-            "b_rewards": rewards,
-            "b_cumw": cumw,
+            "generated": _Lazy(generated, na) if lazy else [generated(ha) for ha in range(na)],
         }
+
+    def as_lists(self) -> dict[str, list[Any]]:
+        """The tree in the generic :class:`~ccsbench_pomcpow.search.POMCPOWTree`'s list layout (fields
+        ``total_n``, ``tried``, ``n``, ``v``, ``a_labels``, ``generated``, ``b_rewards``, ``b_cumw``)."""
+        bi, pbf = self.arrays[0], self.arrays[5]
+        tree = tuple(self.arrays)
+        rewards, cumw = [], []
+        for h in range(self.n_belief_nodes):
+            slots = [_particle_at(tree, h, i) for i in range(bi[h, P_COUNT])] if h else []
+            rewards.append([float(pbf[b, PB_REWARD, s]) for b, s in slots])
+            cumw.append([float(pbf[b, PB_CUMW, s]) for b, s in slots])
+        return self.structure() | {"b_rewards": rewards, "b_cumw": cumw}
+
+
+class _Lazy(Sequence[list[int]]):
+    """A sequence whose item i is ``item(i)``, computed when indexed."""
+
+    def __init__(self, item: Any, length: int) -> None:
+        self._item, self._length = item, length
+
+    def __len__(self) -> int:
+        return self._length
+
+    def __getitem__(self, index: Any) -> Any:
+        if isinstance(index, slice):
+            return [self._item(i) for i in range(*index.indices(self._length))]
+        if not -self._length <= index < self._length:
+            raise IndexError(index)
+        return self._item(index % self._length)
 
 
 def search_scalars(

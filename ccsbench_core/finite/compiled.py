@@ -525,6 +525,14 @@ class FiniteTree(RootListedTree):
         labels = [self.tables.actions[a] for a in ai[:n, AN_ACT].tolist()]
         return b_act[0, : bi[0, TRIED_N]].tolist(), ai[:n, AN_N].tolist(), av[:n].tolist(), labels
 
+    def structure(self, lazy: bool = False) -> dict[str, list[Any]]:
+        """The tree's nodes without their particles: ``total_n``, ``tried``, ``n``, ``v``, ``a_labels``,
+        ``generated`` (the arguments of :func:`ccsbench_core.planning.bounded_tree`; ``lazy`` changes
+        nothing here: finite trees are small)."""
+        keys = ("total_n", "tried", "n", "v", "a_labels", "generated")
+        lists = self.as_lists()
+        return {k: lists[k] for k in keys}
+
     def as_lists(self) -> dict[str, list[Any]]:
         """The tree in the generic ``POMCPOWTree``'s list layout (fields ``total_n``, ``tried``, ``n``,
         ``v``, ``a_labels``, ``generated``, ``o_labels``, ``b_states``, ``b_rewards``, ``b_cumw``)."""

@@ -15,7 +15,7 @@ import numpy as np
 
 from ccsbench_core.agent import Budget
 from ccsbench_core.beliefs import BeliefUpdater
-from ccsbench_core.planning import BeliefTrackingAgent
+from ccsbench_core.planning import TREE_INFO, BeliefTrackingAgent, bounded_tree
 from ccsbench_pomcpow.search import POMCPOW
 
 
@@ -24,6 +24,9 @@ class POMCPOWAgent(BeliefTrackingAgent):
 
     ``budget.tree_queries`` / ``budget.cpu_seconds``, when given, replace the planner's configured
     budget for every decision; the CPU budget is shared by the belief update and the search.
+    ``record_tree`` > 0 keeps that many nodes of each decision's search tree in its info
+    (``info["tree"]``, :func:`ccsbench_core.planning.bounded_tree`), after the search: it changes no
+    decision, and 0 costs nothing.
     """
 
     def __init__(
@@ -32,9 +35,11 @@ class POMCPOWAgent(BeliefTrackingAgent):
         updater: BeliefUpdater,
         budget: Budget,
         rng: np.random.Generator,
+        record_tree: int = 0,
     ) -> None:
         super().__init__(updater, budget, rng)
         self.planner = planner
+        self.record_tree = int(record_tree)
 
     def decide(self) -> tuple[Hashable, dict[str, Any]]:
         """POMCPOW's choice from the updated belief, with the belief's health and the tree statistics."""
@@ -45,10 +50,13 @@ class POMCPOWAgent(BeliefTrackingAgent):
             tree_queries=self.budget.tree_queries,
             cpu_seconds=self.search_cpu_seconds(),
         )
-        return result.action, {
+        info = {
             "action": repr(result.action),
             "belief_update_seconds": self.update_seconds,
             "belief": self.belief_info(),
             "belief_particles": len(self.belief),
             "search": result.stats,
         }
+        if self.record_tree:
+            info[TREE_INFO] = bounded_tree(**result.tree.structure(lazy=True), max_nodes=self.record_tree)
+        return result.action, info

@@ -191,6 +191,23 @@ class POMCPOWTree:
         """Per root action: its label (repr), visit count n and value estimate Q."""
         return root_statistics(self.tried[0], self.n, self.v, self.a_labels)
 
+    def structure(self, lazy: bool = False) -> dict[str, list[Any]]:
+        """The tree's nodes without their particles (the arguments of ``planning.bounded_tree``); its
+        lists are at hand, so ``lazy`` changes nothing."""
+        return {
+            "total_n": self.total_n, "tried": self.tried, "n": self.n, "v": self.v,
+            "a_labels": self.a_labels, "generated": self.generated,
+        }  # fmt: skip
+
+    def as_lists(self) -> dict[str, list[Any]]:
+        """The tree's lists (fields ``total_n``, ``tried``, ``n``, ``v``, ``a_labels``, ``generated``,
+        ``b_rewards``, ``b_cumw``), the layout the compiled trees' ``as_lists`` reproduce."""
+        return {
+            "total_n": self.total_n, "tried": self.tried, "n": self.n, "v": self.v,
+            "a_labels": self.a_labels, "generated": self.generated, "b_rewards": self.b_rewards,
+            "b_cumw": self.b_cumw,
+        }  # fmt: skip
+
     def best_action(self) -> Hashable:
         """argmax_a v(root, a) among visited root actions (all added ones if none was visited)."""
         return best_root_action(self.tried[0], self.n, self.v, self.a_labels)

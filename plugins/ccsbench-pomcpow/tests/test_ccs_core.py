@@ -235,3 +235,17 @@ def test_a_belief_of_stopped_states_has_nothing_to_plan(pomdp, beliefs):
     )
     with pytest.raises(AllSamplesTerminalError):
         planner.search(stopped, None, np.random.default_rng(0))
+
+
+def test_the_recorded_tree_of_the_compiled_core_is_the_generic_ones(pomdp, beliefs):
+    """bounded_tree of the compiled tree's lazy structure equals that of the generic tree of the same
+    search (same decisions, same random numbers)."""
+    from ccsbench_core.planning import bounded_tree
+
+    particles, weights = beliefs["drilled"]
+    generic, _ = _search(pomdp, "generic", particles, weights, 3, 400)
+    fast, _ = _search(pomdp, "compiled", particles, weights, 3, 400)
+    for nodes in (5, 60, 2000):
+        expected = bounded_tree(**generic.tree.structure(), max_nodes=nodes)
+        assert bounded_tree(**fast.tree.structure(lazy=True), max_nodes=nodes) == expected
+        assert bounded_tree(**fast.tree.structure(), max_nodes=nodes) == expected

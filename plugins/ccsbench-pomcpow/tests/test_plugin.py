@@ -103,3 +103,27 @@ def test_sir_agent_plays_a_paper_realization_to_the_end():
 
 def _rng(seed: int) -> np.random.Generator:
     return np.random.default_rng(seed)
+
+
+def test_recording_the_tree_changes_no_decision_and_bounds_the_record():
+    """record_tree=N keeps at most N nodes of each decision's tree in its info; the actions are those of
+    record_tree=0, which records nothing."""
+    import numpy as np
+
+    from ccsbench_core.agent import Budget
+    from ccsbench_core.ccs import SpillpointPOMDP
+    from ccsbench_core.plugins import discover
+    from ccsbench_core.simulate import simulate
+
+    pomdp = SpillpointPOMDP()
+    spec = discover().spec("pomcpow-sir")
+    episodes = {}
+    for record in (0, 50):
+        agent = spec.build(pomdp, {"record_tree": record, "tree_queries": 150, "n_particles": 50}, Budget(),
+                           np.random.default_rng(0))  # fmt: skip
+        state = pomdp.state_from_realization(0.3, 0.5, 0.2, 1.0)
+        episodes[record] = simulate(pomdp, agent, state, np.random.default_rng(1), max_steps=3)
+    assert episodes[0].actions == episodes[50].actions
+    assert all("tree" not in info for info in episodes[0].agent_info)
+    trees = [info["tree"] for info in episodes[50].agent_info]
+    assert all(1 < t["nodes"] <= 50 and t["children"] for t in trees)
