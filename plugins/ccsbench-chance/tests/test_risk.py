@@ -80,6 +80,12 @@ def test_a_light_lowest_draw_keeps_one_predictive_atom():
         ((np.array([1.0, 2.0]), np.array([-1.0, 1.0])), "weights"),
         ((np.array([1.0, 2.0]), None, 1), "tail_points"),
         ((np.array([1.0, 2.0]), None, 5, 0.5), "size"),
+        ((np.array([[1.0, 2.0]]),), "1-d"),  # a 2-d array
+        ((np.array([1.0, 2.0]), np.array([1.0, 1.0, 1.0])), "one non-zero size"),  # shapes differ
+        ((np.array([1.0, 2.0]), np.array([0.0, 0.0])), "positive sum"),  # no weight at all
+        ((np.array([1.0, 2.0]), np.array([-0.5, 1.0])), "weights >= 0"),
+        ((np.array([1.0, 2.0]), None, True), "tail_points"),  # a bool is no count
+        ((np.array([1.0, 2.0]), None, 2.0), "tail_points"),  # nor a float
     ],
 )
 def test_bad_input_names_the_argument(args, match):
@@ -116,3 +122,21 @@ def test_below_the_lowest_draw_the_tail_is_the_exponential_of_the_mean_spacing()
     # one distinct value: no spacing to extrapolate with, so nothing below it
     single = PredictiveTail(np.array([2.0, 2.0, 2.0]))
     assert single.probability_below(1.0) == 0.0 and single.probability_below(2.0) == pytest.approx(3 / 4)
+
+
+def test_the_smallest_accepted_settings_work():
+    """tail_points = 2 and size = 1 are accepted (the lower ends of their ranges)."""
+    tail = PredictiveTail(np.array([1.0, 3.0, 9.0]), tail_points=2, size=1.0)
+    # s = (3 - 1) / 1 = 2, n = 1: F(1) = 1/2, F(v < 1) = exp(-(1 - v)/2) / 2
+    assert tail.probability_below(0.0) == pytest.approx(np.exp(-0.5) / 2)
+    assert tail.probability_below(1.0) == pytest.approx(0.5)
+
+
+def test_two_distinct_values_and_a_small_spacing_extrapolate_too():
+    """Draws 0.1 and 0.3 (M = 2): s = 0.2, below 0.1 F(v) = (1/3)·exp(-(0.1 - v)/0.2); between them the
+    predictive CDF runs from 1/3 to 2/3: it doubles (F(0.3) = 2·F(0.1)), as from 1 to 2 below."""
+    tail = PredictiveTail(np.array([0.3, 0.1]))
+    assert tail.probability_below(0.0) == pytest.approx(np.exp(-0.5) / 3)
+    assert tail.probability_below(0.15) == pytest.approx(1 / 3 + 0.25 / 3)
+    many = PredictiveTail(np.array([32.0, 1.0, 16.0, 2.0, 8.0, 4.0]))
+    assert many.probability_below(1.5) == pytest.approx(1 / 7 + 0.5 / 7)  # F doubles from 1 to 2
