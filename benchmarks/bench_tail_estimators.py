@@ -3,10 +3,10 @@
 Run: ``.venv/bin/python benchmarks/bench_tail_estimators.py --episodes 120 --seed 101 --workers 2
 --json OUT``.
 
-``chance-constrained`` (ε = 0.01, ``tail_draws=moves``: the step check of version 0.5) plays whole episodes
-on prior draws (generator seeded by (seed, i)); every Inject it took with a claimed δ >= ``--min-delta`` is
-kept as a state (θ of the belief's particles, history, injector, injected volume, step volume v). On each
-state δ(v) = P(r < v | h), r the remaining capacity, is estimated
+``chance-constrained`` (ε = 0.01, its defaults otherwise) plays whole episodes on prior draws (generator
+seeded by (seed, i)); every Inject it took with a claimed δ >= ``--min-delta`` is kept as a state (θ of the
+belief's particles, history, injector, injected volume, step volume v). On each state δ(v) = P(r < v | h),
+r the remaining capacity, is estimated
 
 * by ``moves``: the particles plus 16 populations of MH moves at β = 1 started at them (3,400 correlated
   draws, the predictive tail of ``ccsbench_chance.risk``), as version 0.5 does;
@@ -18,7 +18,9 @@ state δ(v) = P(r < v | h), r the remaining capacity, is estimated
 
 Reported per estimator: the median and interquartile range of log10(estimate / reference), the share
 within a factor 2 of the reference, and Σ δ against the reference's Σ δ (a sum below the reference's means
-under-claimed risk). States whose reference is below 1e-6 are left out of the ratios.
+under-claimed risk). States whose reference is below 1e-6 are left out of the ratios. The numbers in
+benchmarks/RESULTS.md were measured on the states of version 0.5's planner (ccsbench-chance 0.5 to 0.7
+with ``tail_draws=moves``, a mode version 0.8 no longer has): install one of those to redo them exactly.
 """
 
 from __future__ import annotations
@@ -77,7 +79,7 @@ def record(args: tuple[int, int, float]) -> list[dict[str, Any]]:
     truth_seq, agent_seq, env_seq = np.random.SeedSequence([seed, index]).spawn(3)
     pomdp = SpillpointPOMDP(CCSConfig.paper())
     theta = pomdp.sample_prior_params(np.random.default_rng(truth_seq), 1)[0]
-    params = {k: p.default for k, p in PARAMETERS.items()} | {"eps": 0.01, "tail_draws": "moves"}
+    params = {k: p.default for k, p in PARAMETERS.items()} | {"eps": 0.01}
     agent = _Recording(build_chance_constrained(pomdp, params, Budget(), np.random.default_rng(agent_seq)))
     simulate(pomdp, agent, pomdp.state_from_realization(*theta), np.random.default_rng(env_seq))
     return [s | {"episode": index} for s in agent.states if s["delta"] >= min_delta]

@@ -13,54 +13,43 @@ Decision t (b_t the belief after the first t observations, particles s_i with we
   solve the program for the next min(T, remaining steps) steps at risk level ε_t; compute the VOI of every
   observation configuration (:mod:`ccsbench_chance.voi`); observe with the configuration of the largest
   positive VOI; else inject the largest rate whose step volume v = rate·Δt <= u_0 + ``rate_tolerance`` and
-  whose leak probability δ(v) fits the episode's remaining risk budget (``step_check="tail"``, below) and
-  whose expected return (1 - δ)·J + δ·λ_leak beats stopping (``value_check``; J the program's value, λ_leak
+  whose leak probability δ(v) fits the episode's remaining risk budget (the step check, below) and, with
+  ``value_check``, whose expected return (1 - δ)·J + δ·λ_leak beats stopping (J the program's value, λ_leak
   the POMDP's leak penalty); else ``Stop`` (with ``observe_at_stop``, first one more observation per
   injected volume: :meth:`ChanceConstrainedAgent._observe_before_stopping`).
 
-Step check (``step_check="tail"``, the default): N = 200 particles cannot see a leak probability below 1/N,
-and the LP steps right up to the lowest particle's capacity. δ(v) is therefore the predictive tail
-probability of :mod:`ccsbench_chance.risk` over more posterior draws, made at every check (version 0.4
-skipped them when the particles alone gave δ <= 1e-6, which hid the tail of a tight particle cluster: a
-held-out episode leaked at such a step). ``tail_draws="importance"`` (default, version 0.6): independent
-importance draws of the posterior around the particles (``SMCPosterior.posterior_importance``), in batches
-of 4,000 while their ESS is below ``tail_resolution`` / budget and δ of some candidate rate lies within a
-factor 30 of the budget (at most 32,000); δ is read from these draws alone, whose weights correct the
-particles' own errors. ``"moves"`` (version 0.5): the particles plus ``tail_moves`` populations of extra MH
-moves (:meth:`~ccsbench_core.beliefs.SMCPosterior.posterior_moves`, 17·N draws), which start at the
-particles and are correlated with them: on 97 near-capacity checks of the planner's own episodes their δ was
-spread a factor 12 (interquartile, log scale) around a 100,000-draw reference, 4,000 importance draws' a
-factor 2.2 (benchmarks/bench_tail_estimators.py). ``step_check="particles"`` is the rule of versions <= 0.3:
-the first volume's particle leak fraction, unchecked. ``info["claimed_episode_risk"]`` is 1 - Π(1 - δ_t)
-over the episode's Injects: the planner's own probability of a leak, to be compared with the observed leak
-fraction.
+Step check: N particles cannot see a leak probability below 1/N, and the LP steps right up to the lowest
+particle's capacity, so δ(v) is the predictive tail probability of :mod:`ccsbench_chance.risk` over
+independent importance draws of the posterior around the particles (``SMCPosterior.posterior_importance``),
+made at every check in batches of 4,000 while their ESS is below ``tail_resolution`` / budget and δ of some
+candidate rate lies within a factor 30 of the budget (at most 32,000); δ is read from these draws alone,
+whose weights correct the particles' own errors (docs/calibration.md measures it). ``info
+["claimed_episode_risk"]`` is 1 - Π(1 - δ_t) over the episode's Injects: the planner's own probability of a
+leak, to be compared with the observed leak fraction.
 
-Risk allocation (``risk_allocation="episode"``, the default): re-planning every step with the same ε would
-let the risk add up over the episode (each small last injection is "safe" for a belief that has just been
-conditioned on no leak so far). So ε is a budget for the whole episode: an Inject of volume v has the
-belief probability δ_t = P_b(v > r) of leaking; after it, the budget becomes ε_{t+1} = (ε_t - δ_t)/(1 - δ_t),
-since P(leak ever) = δ_t + (1 - δ_t)·P(leak later | no leak now). Under the belief model the episode's leak
+Risk allocation (``risk_allocation="episode"``, the default): ε is a budget for the whole episode, since
+re-planning every step with the same ε would let the risk add up (each small last injection looks safe to a
+belief just conditioned on no leak so far). An Inject of volume v has the belief probability
+δ_t = P_b(v > r) of leaking; after it, the budget becomes ε_{t+1} = (ε_t - δ_t)/(1 - δ_t), since
+P(leak ever) = δ_t + (1 - δ_t)·P(leak later | no leak now). Under the belief model the episode's leak
 probability is then at most ε. The program is solved at level max(ε_t, 1e-4). ``"decision"`` uses ε at
 every decision. On a constrained variant (``risk_source="constraint"``, the default) ε is the variant's
 constraint level (:func:`risk_level`); ``risk_source="eps"`` keeps the ``eps`` parameter there too.
 
 Capacity margin μ (``capacity_margin``, default 0): every particle's capacity is planned as
-(1 - μ)·capacity. The paper's SIR posterior is too narrow in its lower tail (docs/calibration.md): with it,
-on dev-v1 without a margin, every leak happened at a step where no particle predicted one. Versions <= 0.3
-used μ = 0.15 (chosen on dev-v1) with that belief; with the calibrated posterior and the step check the
-margin is 0 and ε is what bounds the risk.
+(1 - μ)·capacity; with the calibrated posterior and the step check ε alone bounds the risk.
 
 Robustness: an empty belief, every particle at zero remaining capacity, a failed belief update, or a program
 that no solver solved to optimality all end in ``Stop`` (before drilling, where Stop is illegal: the drill
-location with the largest CVaR-safe volume) with the reason in ``info``; exceptions of the planner are caught
-and reported the same way.
+location with the largest CVaR-safe volume) with the reason in ``info``; an exception of the planner is
+caught the same way and reported as ``info["planner_error"]``, which every report counts.
 
 Budget: the agent makes no tree search; each VOI outcome is one generative simulation, so with
 ``Budget(tree_queries=q)`` the VOI (and ``observe_at_stop="posterior"``'s worth) uses at most q
-simulations per decision. With ``Budget(cpu_seconds=c)``
-the belief update gets ``belief_share``·c (the SIR filter's cap; the SMC posterior has none), and planning
-stops drawing VOI outcomes (and evaluating drill locations, best mean capacity first) once the decision's
-CPU time reaches c.
+simulations per decision. With ``Budget(cpu_seconds=c)`` the belief update gets ``belief_share``·c (the SIR
+filter's cap; the SMC posterior has none), and planning stops drawing VOI outcomes (and evaluating drill
+locations, best mean capacity first) once the decision's CPU time reaches c. The history of the planner's
+rules is in CHANGELOG.md and plugins/ccsbench-chance/README.md.
 """
 
 from __future__ import annotations
@@ -107,24 +96,10 @@ PARAMETERS: dict[str, Parameter] = {
     "capacity_margin": Parameter(
         float, 0.0, "fraction μ of every particle's capacity kept in reserve", low=0.0, high=0.9
     ),
-    "step_check": Parameter(
-        str,
-        "tail",
-        "leak probability of an Inject checked against the risk budget: the predictive tail of the "
-        "belief plus extra posterior draws (tail), or the particles alone, unchecked (particles)",
-        choices=("tail", "particles"),
-    ),
     "value_check": Parameter(
         bool,
         False,
         "Inject only when (1 - δ)·(program value) + δ·λ_leak > 0: the step's expected return beats Stop",
-    ),
-    "tail_draws": Parameter(
-        str,
-        "importance",
-        "posterior draws that resolve a step's leak probability below 1/N: independent importance draws "
-        "around the particles (importance), or the particles plus tail_moves MH populations (moves)",
-        choices=("importance", "moves"),
     ),
     "tail_resolution": Parameter(
         int,
@@ -141,9 +116,6 @@ PARAMETERS: dict[str, Parameter] = {
         "observation is expected to allow injecting more than the observation costs (posterior), with the "
         "largest-VOI configuration whatever it is worth (always), or stop (never)",
         choices=OBSERVE_AT_STOP,
-    ),
-    "tail_moves": Parameter(
-        int, 16, "extra SMC posterior moves whose draws resolve the step's leak probability", low=0, high=1000
     ),
     "risk_source": Parameter(
         str,
@@ -222,10 +194,7 @@ class ChanceConstrainedAgent(Agent):
         # (θ, weights, remaining capacity) of the latest importance draws of a step check, None before one.
         self._tail_sample: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self.rate_tolerance = float(params["rate_tolerance"])
-        self.step_check = str(params["step_check"])
-        self.tail_draws = str(params["tail_draws"])
         self.tail_resolution = int(params["tail_resolution"])
-        self.tail_moves = int(params["tail_moves"])
         self.value_check = bool(params["value_check"])
         self.observe_at_stop = str(params["observe_at_stop"])
         self._observed_at_stop = False  # an observe-at-stop since the latest Inject
@@ -425,15 +394,7 @@ class ChanceConstrainedAgent(Agent):
         if index is not None and best > 0.0:
             self._note(reason="positive value of information")
             return self._Observe(self.configurations[index])
-        if self.step_check == "tail":
-            action = self._checked_inject(now, r, w)
-        else:
-            rate = self._rate(now.first)
-            if rate is None:
-                action = self._stop("program's first volume below the smallest rate; no observation pays")
-            else:
-                volume = rate * self.pomdp.config.dt
-                action = self._inject(rate, float(w[volume > r].sum()), "program's first volume")
+        action = self._checked_inject(now, r, w)
         if isinstance(action, self._Stop) and self.observe_at_stop != "never":
             return self._observe_before_stopping(voi, action, r, w, deadline)
         return action
@@ -542,13 +503,11 @@ class ChanceConstrainedAgent(Agent):
         self, r: np.ndarray, w: np.ndarray, allowed: float, volumes: np.ndarray
     ) -> tuple[PredictiveTail, dict[str, Any]]:
         """The predictive distribution of the remaining capacity that a step check reads δ(v) from, and what
-        it was made of. ``tail_draws="importance"`` (SMC belief): batches of ``TAIL_BATCH`` independent
-        importance draws of the posterior around the particles (:mod:`ccsbench_core.beliefs.importance`),
-        added while their ESS is below ``tail_resolution`` / budget, some candidate volume's δ lies within
-        ``TAIL_AMBIGUITY`` of the budget and fewer than ``TAIL_MAX_DRAWS`` are drawn; δ from the draws alone
-        (consistent whatever the particles' errors), with the ESS as the predictive sample size.
-        ``"moves"``: the particles plus ``tail_moves`` MH populations (version 0.5). Other beliefs: the
-        particles."""
+        it was made of. With the SMC belief: batches of ``TAIL_BATCH`` independent importance draws of the
+        posterior around the particles (:mod:`ccsbench_core.beliefs.importance`), added while their ESS is
+        below ``tail_resolution`` / budget, some candidate volume's δ lies within ``TAIL_AMBIGUITY`` of the
+        budget and fewer than ``TAIL_MAX_DRAWS`` are drawn; δ from the draws alone (consistent whatever the
+        particles' errors), with the ESS as the predictive sample size. Other beliefs: the particles."""
         from ccsbench_core.beliefs import SMCPosterior
         from ccsbench_core.beliefs.importance import ImportanceDraws
 
@@ -556,18 +515,6 @@ class ChanceConstrainedAgent(Agent):
             return PredictiveTail(r, w), {"source": "particles", "draws": len(r)}
         theta = np.stack([self.pomdp.state_params(s) for s in self.belief.particles]).astype(float)
         history = self.belief.history
-        if self.tail_draws == "moves":
-            if self.tail_moves == 0:
-                return PredictiveTail(r, w), {"source": "particles", "draws": len(r)}
-            populations = self.filter.posterior_moves(
-                theta, history, self.rng, self.tail_moves, self.belief.info.get("scales")
-            )
-            extra = self._remaining_of(np.concatenate(populations))
-            weights = np.concatenate([w * len(r), np.ones(extra.size)])
-            return PredictiveTail(np.concatenate([r, extra]), weights), {
-                "source": "moves",
-                "draws": len(r) + extra.size,
-            }
         wanted = self.tail_resolution / max(allowed, MIN_RISK_LEVEL)
         parts: list[ImportanceDraws] = []
         capacities: list[np.ndarray] = []
@@ -635,11 +582,6 @@ class ChanceConstrainedAgent(Agent):
     def _fitting_rates(self, u0: float) -> np.ndarray:
         """Indices (ascending) of the rates with rate·Δt <= u0 + tolerance."""
         return np.flatnonzero(self.step_volumes <= u0 + self.rate_tolerance)
-
-    def _rate(self, u0: float) -> float | None:
-        """The largest rate with rate·Δt <= u0 + tolerance, None when even the smallest is too large."""
-        fits = self._fitting_rates(u0)
-        return self.rates[int(fits[-1])] if fits.size else None
 
 
 def _budget_quantile(values: np.ndarray, weights: np.ndarray, log_factor: np.ndarray, level: float) -> float:

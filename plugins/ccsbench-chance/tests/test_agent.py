@@ -84,23 +84,29 @@ def test_remaining_capacities_keep_the_margin_in_reserve():
     np.testing.assert_allclose(agent.remaining_capacities(), np.maximum(0.8 * caps - 0.004, 0.0), atol=1e-15)
 
 
+def _largest_fitting(agent, u0):
+    """The largest rate whose step volume fits u0 (within the tolerance), None when none does."""
+    fits = agent._fitting_rates(u0)
+    return agent.rates[int(fits[-1])] if fits.size else None
+
+
 def test_without_voi_the_action_is_the_programs_first_volume():
     agent = build({"voi_samples": 0})
     drilled(agent, 0.5)
     r = agent.remaining_capacities()
     u0 = agent.program.solve(r, agent.belief.weights, agent._step_bounds(1)).first
-    rate = agent._rate(u0)
+    rate = _largest_fitting(agent, u0)
     assert agent.act() == (Inject(rate) if rate is not None else Stop())
     assert agent.info["program"]["u0"] == pytest.approx(u0)
 
 
 def test_rate_mapping_takes_the_largest_rate_that_fits():
     agent = build()
-    assert agent._rate(0.007) == 0.07
-    assert agent._rate(0.007 - 1e-7) == 0.07  # within the tolerance
-    assert agent._rate(0.0069) == 0.01
-    assert agent._rate(0.001) == 0.01
-    assert agent._rate(0.0009) is None
+    assert _largest_fitting(agent, 0.007) == 0.07
+    assert _largest_fitting(agent, 0.007 - 1e-7) == 0.07  # within the tolerance
+    assert _largest_fitting(agent, 0.0069) == 0.01
+    assert _largest_fitting(agent, 0.001) == 0.01
+    assert _largest_fitting(agent, 0.0009) is None
 
 
 def test_stops_after_a_leak_sensor_fired():
@@ -313,16 +319,8 @@ def test_the_step_check_holds_each_inject_to_the_remaining_risk_budget():
     r = agent.remaining_capacities()
     u0 = agent.program.solve(r, agent.belief.weights, agent._step_bounds(2), 0.5).first
     action = agent.act()
-    assert action == Inject(agent._rate(u0))
+    assert action == Inject(_largest_fitting(agent, u0))
     assert agent.info["claimed_episode_risk"] == pytest.approx(agent.info["step_checks"][-1]["risk"])
-
-
-def test_the_particle_rule_of_earlier_versions_is_kept():
-    agent = build({"voi_samples": 0, "step_check": "particles"})
-    drilled(agent, 0.5)
-    agent.risk_budget = 0.0
-    action = agent.act()
-    assert isinstance(action, Inject) and "step_checks" not in agent.info
 
 
 def _plan_worth(agent, value, monkeypatch):
@@ -338,10 +336,13 @@ def test_the_value_check_stops_when_the_leak_penalty_outweighs_the_plan(monkeypa
     0.007) leave that step a leak probability δ of about 0.02 (predictive tail of the particles alone), so
     a plan worth 0.01 has expected return 0.98·0.01 - 1000·δ < 0: with the value check the agent stops,
     without it (within the budget ε = 0.4) it injects; a plan worth 100 is taken either way."""
-    agent = build(
-        {"voi_samples": 0, "value_check": value_check, "eps": 0.4, "tail_draws": "moves", "tail_moves": 0}
-    )
+    agent = build({"voi_samples": 0, "value_check": value_check, "eps": 0.4})
     drilled(agent, 0.5)
+
+    def particles_only(r, w, allowed, volumes):  # the predictive tail of the particles alone
+        return agent_module.PredictiveTail(r, w), {"draws": len(r)}
+
+    monkeypatch.setattr(agent, "_step_tail", particles_only)
     n = len(agent.belief)
     monkeypatch.setattr(agent, "remaining_capacities", lambda: np.linspace(0.0072, 0.05, n))
     _plan_worth(agent, 0.01, monkeypatch)
@@ -361,22 +362,6 @@ def _far_particles(agent, monkeypatch):
     _plan_worth(agent, 100.0, monkeypatch)
     assert agent_module.PredictiveTail(np.linspace(1.0, 2.0, n)).probability_below(0.007) < 1e-6
     return n
-
-
-def test_the_extra_moves_are_made_when_the_particles_see_no_risk(monkeypatch):
-    """tail_draws=moves (version 0.5): with particles that see no risk (where version 0.4 skipped the extra
-    draws) the extra draws are still made, and 10 of them below the step volume lift δ to at least the
-    predictive share 10 / (N + M + 1) of draws below it."""
-    agent = build({"voi_samples": 0, "eps": 0.4, "tail_draws": "moves"})
-    drilled(agent, 0.5)
-    n = _far_particles(agent, monkeypatch)
-    extra = np.concatenate([np.zeros(10), np.linspace(1.0, 2.0, 90)])
-    monkeypatch.setattr(agent, "_remaining_of", lambda theta: extra)
-    action = agent.act()
-    info = agent.info
-    assert action == Inject(0.07) and info["tail"] == {"source": "moves", "draws": n + extra.size}
-    assert info["step_checks"][0]["risk"] >= 10 / (n + extra.size + 1)
-    assert agent.step_tail is not None and agent.step_tail.probability_below(0.007) == info["step_risk"]
 
 
 HIGH = 1000.0
@@ -404,7 +389,7 @@ def _even_importance(agent, monkeypatch, below_every: int):
 
 
 def test_importance_draws_set_the_risk_whatever_the_particles_say(monkeypatch):
-    """tail_draws=importance (default): δ comes from the importance draws alone, with their ESS as the
+    """δ comes from the importance draws alone, with their ESS as the
     predictive sample size: 2% of the draws below the step volume give δ ≈ 0.02·M/(M+1) although every
     particle lies far above it (plus the interpolation towards the next draw). Budget 0.05, resolution
     20: an ESS of 20 / 0.05 = 400 is enough, so one batch; δ fits the budget and the full rate is
