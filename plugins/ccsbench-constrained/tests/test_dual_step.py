@@ -47,3 +47,12 @@ def test_one_cost_per_budget_value_or_an_error():
         updated_budget([0.5, 0.5], [0.1], 0.9)
     assert updated_budget([0.5], [0.1], 0.5) == ((0.5 - 0.1) / 0.5 + 2**-52,)  # plus eps(Float64)
     assert updated_budget([0.1], [0.5], 0.9) == (2**-52,)  # never below 0
+
+
+def test_policy_cost_is_the_mean_immediate_cost_of_the_policys_actions():
+    """Σ_a c(a) / |π| per cost, a node never backed up counting 0: (1 + 3 + 0) / 3 and (2 + 0 + 0) / 3."""
+    from ccsbench_constrained.cpomcpow import policy_cost
+
+    costs = {0: (1.0, 2.0), 1: (3.0, 0.0)}
+    assert policy_cost([0, 1, 7], costs, (0.0, 0.0)) == (pytest.approx(4 / 3), pytest.approx(2 / 3))
+    assert policy_cost([1], costs, (0.0, 0.0)) == (3.0, 0.0)
