@@ -3,6 +3,7 @@
     python benchmarks/mutation.py                      # every target module
     python benchmarks/mutation.py --changed main       # the target modules changed since main
     python benchmarks/mutation.py --report S.sqlite    # summarise a finished cosmic-ray session
+    python benchmarks/mutation.py MODULE --survivors-of S.sqlite   # rerun only S's survivors
 
 cosmic-ray changes the source one small mutation at a time (an operator, a comparison, a constant) and runs
 the module's tests; a mutant the tests do not notice *survives*. Each run works in a copy of the checkout
@@ -83,18 +84,24 @@ def _config(copy: Path, module: str, tests: tuple[str, ...]) -> str:
     )
 
 
-def run(module: str, out: Path) -> Path:
-    """Run cosmic-ray over ``module`` in a copy of the checkout; returns the session file (in ``out``)."""
+def run(module: str, out: Path, survivors_of: Path | None = None) -> Path:
+    """Run cosmic-ray over ``module`` in a copy of the checkout; returns the session file (in ``out``).
+    ``survivors_of``: an earlier session of the module; only its survivors are run again (after new
+    tests, to see which they kill)."""
     cosmic_ray = Path(sys.executable).with_name("cosmic-ray")
     with tempfile.TemporaryDirectory(prefix="ccsbench-mutation-") as tmp:
         copy = Path(tmp)
         _copy_checkout(copy)
         config = copy / "mutation.toml"
         config.write_text(_config(copy, module, TARGETS[module]))
-        session = out / (Path(module).stem + ".sqlite")
+        session = out / (Path(module).stem + ("-survivors" if survivors_of is not None else "") + ".sqlite")
+        if survivors_of is not None and session.resolve() == survivors_of.resolve():
+            raise ValueError(f"--survivors-of: {survivors_of} would be overwritten by this run's session")
         session.unlink(missing_ok=True)
         subprocess.run([cosmic_ray, "init", config, session], cwd=copy, check=True)
         skip_outside(session, module, FUNCTIONS.get(module))
+        if survivors_of is not None:
+            skip_all_but(session, _survivor_keys(survivors_of))
         subprocess.run([cosmic_ray, "exec", config, session], cwd=copy, check=True)
     return session
 
@@ -123,6 +130,29 @@ def skip_outside(session: Path, module: str, functions: tuple[str, ...] | None) 
                 db.set_result(item.job_id, WorkResult(worker_outcome=WorkerOutcome.SKIPPED))
                 skipped += 1
     return skipped
+
+
+def _survivor_keys(session: Path) -> set[tuple[str, int, int, str]]:
+    """(operator, line, column, occurrence) of the surviving mutants of a finished session."""
+    rows = sqlite3.connect(session).execute(
+        "SELECT s.operator_name, s.start_pos_row, s.start_pos_col, s.occurrence FROM mutation_specs s "
+        "JOIN work_results r ON r.job_id = s.job_id WHERE upper(r.test_outcome) = 'SURVIVED'"
+    )
+    return {(op, line, col, str(occ)) for op, line, col, occ in rows}
+
+
+def skip_all_but(session: Path, keys: set[tuple[str, int, int, str]]) -> None:
+    """Mark every pending mutant whose (operator, line, column, occurrence) is not in ``keys`` skipped."""
+    from cosmic_ray.work_db import use_db
+    from cosmic_ray.work_item import WorkerOutcome, WorkResult
+
+    with use_db(str(session)) as db:
+        for item in list(db.pending_work_items):
+            mine = {
+                (m.operator_name, m.start_pos[0], m.start_pos[1], str(m.occurrence)) for m in item.mutations
+            }
+            if not mine & keys:
+                db.set_result(item.job_id, WorkResult(worker_outcome=WorkerOutcome.SKIPPED))
 
 
 def _annotation_spans(source: str) -> list[tuple[tuple[int, int], tuple[int, int]]]:
@@ -199,6 +229,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("modules", nargs="*", help=f"target modules (default: all of {', '.join(TARGETS)})")
     parser.add_argument("--changed", metavar="REF", help="only the target modules changed since REF")
     parser.add_argument("--report", type=Path, metavar="SESSION", help="summarise a finished session")
+    parser.add_argument(
+        "--survivors-of", type=Path, metavar="SESSION", help="run only the survivors of this earlier session"
+    )
     parser.add_argument("--out", type=Path, default=Path("mutation-sessions"), help="where sessions go")
     args = parser.parse_args(argv)
     if args.report is not None:
@@ -210,7 +243,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"modules: not a target: {', '.join(unknown)} (targets: {', '.join(TARGETS)})")
     args.out.mkdir(parents=True, exist_ok=True)
     for module in modules:
-        print(json.dumps(summarise(run(module, args.out.resolve())), indent=2))
+        print(json.dumps(summarise(run(module, args.out.resolve(), args.survivors_of)), indent=2))
     return 0
 
 
