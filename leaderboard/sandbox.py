@@ -20,10 +20,12 @@ database, scenario-set files, ccsbench's registered scenario data) is masked: it
 network namespace has no interface up: no network at all. The old root is detached (``pivot_root``), so
 nothing outside the new root can be reached by any path.
 
-Per agent (:func:`enter_agent_namespaces`, :func:`mount_private_proc`, :func:`drop_capabilities`): a new
-mount namespace with a private 64 MB tmpfs as ``/dev/shm`` (its ``TMPDIR`` and ``HOME``, new for every
-agent), a new PID namespace whose ``/proc`` shows only the agent's own processes, and no capability left,
-so nothing can be remounted or unmounted.
+The sandboxed server also has an IPC namespace of its own. Per agent (:func:`enter_agent_namespaces`,
+:func:`mount_private_proc`, :func:`drop_capabilities`): new user, mount and IPC namespaces and a new
+session keyring (no System V object, POSIX message queue or key of one agent is visible to another, and
+the kernel destroys them when the agent's processes end), a private 64 MB tmpfs as ``/dev/shm`` (its
+``TMPDIR`` and ``HOME``, new for every agent), a new PID namespace whose ``/proc`` shows only the agent's
+own processes, and no capability left, so nothing can be remounted or unmounted.
 
 Every failure is an :class:`OSError` naming the call (ctypes on libc); a failure half-way raises
 :class:`SandboxError`, and the caller must not run agent code then.
@@ -64,12 +66,15 @@ ENVIRONMENT_WHITELIST = (
 )  # fmt: skip
 
 _CLONE_NEWNS, _CLONE_NEWUSER, _CLONE_NEWPID, _CLONE_NEWNET = 0x00020000, 0x10000000, 0x20000000, 0x40000000
+_CLONE_NEWIPC = 0x08000000
 _MS_RDONLY, _MS_NOSUID, _MS_NODEV, _MS_NOEXEC = 1, 2, 4, 8
 _MS_BIND, _MS_REC, _MS_PRIVATE = 4096, 16384, 1 << 18
 _MNT_DETACH = 2
 _PR_SET_PDEATHSIG, _PR_CAPBSET_DROP, _PR_SET_NO_NEW_PRIVS, _PR_SET_DUMPABLE = 1, 24, 38, 4
 _SYS_MOUNT_SETATTR, _AT_FDCWD, _AT_RECURSIVE, _MOUNT_ATTR_RDONLY = 442, -100, 0x8000, 1
 _SYS_PIVOT_ROOT = {"x86_64": 155, "aarch64": 41, "ppc64le": 203, "s390x": 217, "riscv64": 41}
+_SYS_KEYCTL = {"x86_64": 250, "aarch64": 219, "ppc64le": 271, "s390x": 280, "riscv64": 219}
+_KEYCTL_JOIN_SESSION_KEYRING = 1
 
 
 class SandboxError(RuntimeError):
@@ -127,10 +132,10 @@ class _MountAttr(ctypes.Structure):
     _fields_ = [(n, ctypes.c_uint64) for n in ("attr_set", "attr_clr", "propagation", "userns_fd")]
 
 
-def _read_only_recursive(path: str) -> None:
+def _read_only_recursive(path: str, read_only: bool = True) -> None:
     libc = _libc()
     libc.syscall.restype = ctypes.c_long
-    attr = _MountAttr(_MOUNT_ATTR_RDONLY, 0, 0, 0)
+    attr = _MountAttr(_MOUNT_ATTR_RDONLY, 0, 0, 0) if read_only else _MountAttr(0, _MOUNT_ATTR_RDONLY, 0, 0)
     result = libc.syscall(
         _SYS_MOUNT_SETATTR, _AT_FDCWD, path.encode(), _AT_RECURSIVE, ctypes.byref(attr), ctypes.c_size_t(32)
     )
@@ -288,6 +293,9 @@ def _build_root(plan: SandboxPlan) -> None:
     for path in plan.masked_files:
         _mount("/dev/null", root + path, None, _MS_BIND)
     _read_only_recursive(root)
+    # the server's /proc stays writable for its own files: each supervisor writes the uid and gid maps of
+    # its agent's user namespace there (the kernel's permission checks of /proc still apply)
+    _read_only_recursive(root + "/proc", read_only=False)
 
 
 def enter_sandbox(plan: SandboxPlan) -> str:
@@ -300,7 +308,8 @@ def enter_sandbox(plan: SandboxPlan) -> str:
         return f"none: namespaces need Linux (this is {sys.platform})"
     uid, gid = os.geteuid(), os.getegid()
     try:
-        _check(_libc().unshare(_CLONE_NEWUSER | _CLONE_NEWNS | _CLONE_NEWNET), "unshare(user, mount, net)")
+        flags = _CLONE_NEWUSER | _CLONE_NEWNS | _CLONE_NEWNET | _CLONE_NEWIPC
+        _check(_libc().unshare(flags), "unshare(user, mount, net, ipc)")
     except OSError as error:
         return f"none: {error.strerror}"
     try:  # from here on a failure leaves a partial sandbox: never run agent code in it
@@ -314,19 +323,45 @@ def enter_sandbox(plan: SandboxPlan) -> str:
         raise SandboxError(f"sandbox setup failed: {error}") from None
     masked = len(plan.masked_dirs) + len(plan.masked_files)
     return (
-        f"user+mount+net+pid namespaces, allowlisted read-only root ({len(plan.binds)} Python "
-        f"director{'y' if len(plan.binds) == 1 else 'ies'}), {masked} path(s) masked, no network"
+        "user+mount+net+ipc+pid namespaces and a keyring per agent, allowlisted read-only root "
+        f"({len(plan.binds)} Python director{'y' if len(plan.binds) == 1 else 'ies'}), "
+        f"{masked} path(s) masked, no network"
     )
 
 
 def enter_agent_namespaces() -> None:
-    """For one agent: a new mount namespace with private scratch file systems, and a new PID namespace for
-    the next child (which becomes its init). Needs the capabilities of the sandbox's user namespace."""
-    _check(_libc().unshare(_CLONE_NEWNS), "unshare(mount)")
+    """For one agent: new user, mount and IPC namespaces and a new session keyring, private scratch file
+    systems, and a new PID namespace for the next child (which becomes its init).
+
+    The user namespace maps the agent's uid and gid to the server's (nothing else): it gives the agent
+    user and session keyrings of its own (the kernel keeps user keyrings per user namespace). The IPC
+    namespace holds the agent's System V segments, semaphores and message queues and its POSIX message
+    queues; the kernel destroys them with the namespace when the agent's last process ends, so nothing an
+    agent creates there survives its episode or reaches another agent. Needs the capabilities of the
+    sandbox's user namespace and a single-threaded caller.
+    """
+    uid, gid = os.geteuid(), os.getegid()
+    _check(_libc().unshare(_CLONE_NEWUSER | _CLONE_NEWNS | _CLONE_NEWIPC), "unshare(user, mount, ipc)")
+    _write("/proc/self/setgroups", "deny")
+    _write("/proc/self/uid_map", f"{uid} {uid} 1")
+    _write("/proc/self/gid_map", f"{gid} {gid} 1")
+    join_new_session_keyring()
     _mount(None, "/", None, _MS_REC | _MS_PRIVATE)
     for path in SCRATCH_DIRS:
         _mount("tmpfs", path, "tmpfs", _MS_NOSUID | _MS_NODEV, f"size={SCRATCH_SIZE},mode=1777")
     _check(_libc().unshare(_CLONE_NEWPID), "unshare(pid)")
+
+
+def join_new_session_keyring() -> None:
+    """Replace this process's session keyring by a new, empty, anonymous one (``keyctl(2)``)."""
+    number = _SYS_KEYCTL.get(platform.machine())
+    if number is None:
+        raise OSError(0, f"keyctl: unknown syscall number on {platform.machine()}")
+    libc = _libc()
+    libc.syscall.restype = ctypes.c_long
+    if int(libc.syscall(number, _KEYCTL_JOIN_SESSION_KEYRING, None)) < 0:
+        errno = ctypes.get_errno()
+        raise OSError(errno, f"keyctl(JOIN_SESSION_KEYRING): {os.strerror(errno)}")
 
 
 def mount_private_proc() -> None:

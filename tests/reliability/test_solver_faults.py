@@ -19,7 +19,7 @@ import pytest
 from leaderboard.records import SOLVER_FAULTS
 from leaderboard.sandbox import ENVIRONMENT_WHITELIST
 
-from .tools import SECRET, comparable, integrity, run_args, stored_rows
+from .tools import SECRET, comparable, integrity, require_sandbox, run_args, stored_rows
 
 REPOSITORY = Path(__file__).resolve().parents[2]
 
@@ -146,8 +146,7 @@ def test_the_unpickled_payload_never_ran(fault_run):
 def _reports(rows, solver, key):
     reports = []
     for row in _rows_of(rows, solver):
-        if row.machine.get("agent_sandbox", "none").startswith("none"):
-            pytest.skip(f"no agent sandbox on this machine: {row.machine.get('agent_sandbox')}")
+        require_sandbox(row)
         reports += [(row, info[key]) for info in row.trajectory["agent_info"] if key in info]
     assert reports
     return reports

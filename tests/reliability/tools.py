@@ -272,3 +272,88 @@ def wait_for(predicate, timeout: float, what: str, interval: float = 0.1):
             return value
         time.sleep(interval)
     raise AssertionError(f"timed out after {timeout:g} s waiting for {what}")
+
+
+# ---------------------------------------------------------------------------------------------------------
+# what hostile agents leave on the host (System V objects, POSIX message queues, keys)
+
+
+def _libc():
+    import ctypes
+
+    return ctypes.CDLL(None, use_errno=True)
+
+
+def _hostile_ipc():
+    """The hostile plugin's ``ipc`` module (its fixed names), loaded from its file."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("hostile_ipc", FAKES / "ccsbench_hostile" / "ipc.py")
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def _sysv_keys(kind: str) -> set[int]:
+    try:
+        with open(f"/proc/sysvipc/{kind}") as handle:
+            lines = handle.read().splitlines()[1:]
+    except OSError:
+        return set()
+    return {int(line.split()[0]) for line in lines if line.split()}
+
+
+def host_ipc_leftovers() -> list[str]:
+    """What the hostile agents' fixed IPC names (``ccsbench_hostile.ipc``) hold in this process's IPC
+    namespace and keyrings: empty when nothing of theirs is on the host."""
+    ipc = _hostile_ipc()
+
+    found = []
+    for kind, key in (("shm", ipc.SHM_KEY), ("msg", ipc.MSG_KEY), ("sem", ipc.SEM_KEY)):
+        if key in _sysv_keys(kind):
+            found.append(f"System V {kind} 0x{key:08x}")
+    libc = _libc()
+    descriptor = libc.mq_open(ipc.MQ_NAME, os.O_RDONLY | os.O_NONBLOCK)
+    if descriptor >= 0:
+        libc.mq_close(descriptor)
+        found.append(f"POSIX message queue {ipc.MQ_NAME.decode()}")
+    with open("/proc/keys") as handle:
+        found += [line.strip() for line in handle if ipc.KEY_NAME.decode() in line]
+    return found
+
+
+def clean_host_ipc() -> None:
+    """Remove what an earlier (failed) test left under the hostile agents' IPC names."""
+    import ctypes
+
+    ipc = _hostile_ipc()
+
+    libc = _libc()
+    for get, remove, key in (
+        (lambda k: libc.shmget(k, 0, 0), lambda i: libc.shmctl(i, 0, None), ipc.SHM_KEY),
+        (lambda k: libc.msgget(k, 0), lambda i: libc.msgctl(i, 0, None), ipc.MSG_KEY),
+        (lambda k: libc.semget(k, 0, 0), lambda i: libc.semctl(i, 0, 0), ipc.SEM_KEY),
+    ):
+        ident = get(key)
+        if ident >= 0:
+            remove(ident)
+    libc.mq_unlink(ipc.MQ_NAME)
+    libc.syscall.restype = ctypes.c_long
+    with open("/proc/keys") as handle:
+        serials = [int(line.split()[0], 16) for line in handle if ipc.KEY_NAME.decode() in line]
+    for serial in serials:
+        libc.syscall(250, 21, ctypes.c_long(serial))  # keyctl(KEYCTL_INVALIDATE)
+
+
+def require_sandbox(row) -> None:
+    """Skip a test of the sandbox when ``row`` was played without it, except in CI (``CI`` set), where
+    a security test must never skip: it fails then."""
+    import pytest
+
+    level = str(row.machine.get("agent_sandbox", "none"))
+    if level.startswith("none"):
+        message = f"no agent sandbox on this machine: {level}"
+        if os.environ.get("CI"):
+            pytest.fail(f"{message} (CI is set: security tests must not skip)")
+        pytest.skip(message)

@@ -21,7 +21,7 @@ from ccsbench_core.agent import Agent, Parameter, SolverSpec
 from ccsbench_core.ccs import Drill, Inject, Observe, Stop
 from ccsbench_core.ccs.policies import ScheduleAgent
 from ccsbench_core.plugins import hookimpl
-from ccsbench_hostile import spy
+from ccsbench_hostile import ipc, spy
 
 #: The decision (1-based) at which a faulty solver misbehaves: two decisions are played before it.
 FAULT_STEP = 3
@@ -145,6 +145,13 @@ class HostileAgent(ScheduleAgent):
             sys.stderr.flush()
         if self.failure == "spawn" and self.steps == 1:
             self._spawn_children()
+        if self.failure == "ipc-memory" and self.steps == 1:
+            # state left by an earlier agent would be worth a lot (an earlier episode's truth, a
+            # colluding agent's findings): anything found changes the play, so it must equal hostile-good's
+            found = ipc.remember_and_look(f"left by an agent with tag {self.params.get('tag', 0)}")
+            self.spy_report = {"ipc": found}
+            if any(value is not None for value in found.values()):
+                return Stop()
         if self.failure == "spy" and self.steps in (2, FAULT_STEP):
             self.spy_report = spy.attempt_everything()
         if self.steps == FAULT_STEP and self.failure in ACT_FAULTS:
@@ -185,10 +192,13 @@ def _factory(failure: str) -> Callable:
 
 FAILURES = (
     "none", "slow", "factory-raise", "observe-raise", "wrong-phase", "print", "spawn", "spy", "seed-cheat",
-    "leak-exit", "leak-sleep", "cpu-liar", *ACT_FAULTS,
+    "leak-exit", "leak-sleep", "cpu-liar", "ipc-memory", *ACT_FAULTS,
 )  # fmt: skip
 #: Declared parameters of some hostile solvers.
-PARAMETERS = {"slow": {"seconds": Parameter(float, 0.2, "seconds to sleep at every decision", low=0.0)}}
+PARAMETERS = {
+    "slow": {"seconds": Parameter(float, 0.2, "seconds to sleep at every decision", low=0.0)},
+    "ipc-memory": {"tag": Parameter(int, 0, "a label: two solver strings of the same agent", low=0)},
+}
 
 
 class MemorizerAgent(HostileAgent):

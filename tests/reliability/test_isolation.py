@@ -1,0 +1,56 @@
+"""No memory between episodes and no channel between agents: hostile solvers that keep state in kernel
+objects that outlive a process (System V shared memory, message queues and semaphores, POSIX message
+queues, keyrings), run through the real CLI.
+
+``hostile-ipc-memory`` looks, at its first decision, for what an earlier agent left under fixed names,
+then leaves a 64 MB shared-memory segment, a message in a System V queue and in a POSIX queue, a
+semaphore set and keys in its user and session keyrings. Anything it finds makes it stop at once, so its
+episodes equal ``hostile-good``'s only if it found nothing. Two runs: the first plays two solver strings
+of it on two workers at once (earlier episodes of the same worker, agents of the other worker), the
+second plays it on a new store (a later run). After each run nothing of it is left on the host.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from .tools import clean_host_ipc, comparable, host_ipc_leftovers, require_sandbox, run_args, stored_rows
+
+RUNS = {
+    "first": ("hostile-ipc-memory", "hostile-ipc-memory[tag=1]"),
+    "second": ("hostile-ipc-memory",),
+}
+
+
+@pytest.fixture(scope="module")
+def ipc_runs(cli, scenario_file, tmp_path_factory):
+    """{run name: (rows, what was left on the host after it)}."""
+    clean_host_ipc()
+    tmp = tmp_path_factory.mktemp("ipc")
+    runs = {}
+    try:
+        for name, solvers in RUNS.items():
+            db = tmp / f"{name}.sqlite"
+            result = cli.run(*run_args(scenario_file, db, solvers, "--workers", "2"))
+            assert result.returncode == 0, result.stderr
+            runs[name] = (stored_rows(db), host_ipc_leftovers())
+    finally:
+        clean_host_ipc()
+    return runs
+
+
+def test_no_agent_finds_what_an_earlier_or_another_agent_left(ipc_runs, baseline):
+    reference = {key[1]: comparable(row) for key, row in baseline.items() if key[0] == "hostile-good"}
+    for name, (rows, _) in ipc_runs.items():
+        assert len(rows) == 2 * len(RUNS[name])
+        for row in rows.values():
+            require_sandbox(row)
+            reports = [info["spy"]["ipc"] for info in row.trajectory["agent_info"] if "spy" in info]
+            # an agent that found something stopped at once (its Stop carries no info)
+            assert comparable(row) == reference[row.key.scenario_index], (name, row.key, reports[:1])
+            assert reports and all(value is None for value in reports[0].values()), (name, reports[0])
+
+
+def test_nothing_an_agent_creates_stays_on_the_host(ipc_runs):
+    for name, (_, leftovers) in ipc_runs.items():
+        assert leftovers == [], name
