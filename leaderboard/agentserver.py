@@ -17,7 +17,11 @@ with a clean environment and no file descriptor but its control socket)::
 Plugin code runs only in A, which is forked from a server that never ran plugin code, so no plugin can
 change the server, another plugin or a later episode, and whatever a plugin reads at import time it reads
 inside the sandbox. Control messages (JSON, one per SEQPACKET datagram) come only from the environment
-worker; the answer to ``spawn`` carries S's pid and one end of a new socket pair, whose other end is S's.
+worker; the answer to ``spawn`` carries S's pid and the environment's ends of two new socket pairs: the
+agent's socket (A's end; A and everything it starts may write to it) and the supervisor's report channel
+(S's end, closed in I before A exists: no plugin code can write to it). Only the report channel names how
+the agent ended and infrastructure faults (``environment-error``); the environment reads fault kinds from
+the agent's socket only among the solver's own (:data:`AGENT_FAULT_KINDS`).
 
 The agent protocol on that socket is one-way trusted: the environment sends pickled requests; the agent
 answers with JSON (size-capped), decoded by the environment into the POMDP's action types. Nothing the
@@ -45,6 +49,9 @@ from leaderboard import sandbox
 OUTPUT_TAIL_BYTES = 8 * 1024
 #: Largest control message (bytes).
 CONTROL_BYTES = 1 << 20
+#: The fault kinds the agent process itself reports on its socket; the environment takes no other kind from
+#: there (infrastructure faults and ``plugin-broken`` are named only by the supervisor and the environment).
+AGENT_FAULT_KINDS = ("factory-error", "act-error", "observe-error", "memory", "malformed-action", "crash")
 
 BOOTSTRAP = """\
 import json, socket, sys
@@ -101,17 +108,27 @@ def _sandboxed_server(control: socket.socket, plan: sandbox.SandboxPlan | None) 
         if request.get("op") != "spawn":
             os._exit(0)
         env_end, agent_end = socket.socketpair(socket.AF_UNIX, socket.SOCK_STREAM)
+        report_env, report_end = socket.socketpair(socket.AF_UNIX, socket.SOCK_STREAM)
         pid = os.fork()
         if pid == 0:
             control.close()
             env_end.close()
+            report_env.close()
             signal.signal(signal.SIGCHLD, signal.SIG_DFL)
-            supervisor_main(Connection(agent_end.detach()), request["setup"], sandboxed=plan is not None)
+            supervisor_main(
+                Connection(agent_end.detach()),
+                request["setup"],
+                sandboxed=plan is not None,
+                report=Connection(report_end.detach()),
+            )
         agent_end.close()
+        report_end.close()
         try:
-            socket.send_fds(control, [json.dumps({"pid": pid}).encode()], [env_end.fileno()])
+            fds = [env_end.fileno(), report_env.fileno()]
+            socket.send_fds(control, [json.dumps({"pid": pid}).encode()], fds)
         finally:
             env_end.close()
+            report_env.close()
 
 
 def _send_control(control: socket.socket, message: dict[str, Any]) -> None:
@@ -123,28 +140,31 @@ def _send_control(control: socket.socket, message: dict[str, Any]) -> None:
 # one agent: S -> I -> A
 
 
-def supervisor_main(conn: Connection, setup: dict[str, Any], sandboxed: bool) -> None:
-    """S: see the module docstring; never returns."""
+def supervisor_main(conn: Connection, setup: dict[str, Any], sandboxed: bool, report: Connection) -> None:
+    """S: see the module docstring; ``conn`` is the agent's socket, ``report`` the supervisor's report
+    channel (never inherited by I or A); never returns."""
     try:
         os.setsid()  # own session and process group: the environment kills S, I and A together
         sandbox.set_parent_death_signal()
         if sandboxed:
             sandbox.enter_agent_namespaces()
     except BaseException as error:
-        _send(conn, ["error", "environment-error", f"agent sandbox setup failed: {error}"])
+        _send(report, ["error", "environment-error", f"agent sandbox setup failed: {error}"])
         os._exit(0)
     output_r, output_w = os.pipe()
     status_r, status_w = os.pipe()
     pid = os.fork()
     if pid == 0:
+        report.close()  # the report channel stays the supervisor's alone
         os.close(output_r)
         os.close(status_r)
         _init_main(conn, setup, output_w, status_w, sandboxed)
+    conn.close()
     os.close(output_w)
     os.close(status_w)
     tail, init_status, rusage = _capture(output_r, pid)
     raw = os.read(status_r, 64).decode()  # A's wait status as I saw it; empty if I itself was killed
-    _send(conn, ["exit", _describe_status(int(raw) if raw else init_status, rusage.ru_maxrss, tail)])
+    _send(report, ["exit", _describe_status(int(raw) if raw else init_status, rusage.ru_maxrss, tail)])
     os._exit(0)
 
 
@@ -255,7 +275,10 @@ def _agent_numba_cache() -> None:
 
 
 class PluginBrokenError(Exception):
-    """The solver's plugin failed to load inside the sandbox."""
+    """The solver's plugin failed to load inside the agent's sandbox. The agent reports it as a
+    ``factory-error`` (the solver's fault): only the environment names ``plugin-broken``, from the sandboxed
+    catalog, before the agent is started (a plugin that described itself but fails to load for its agent
+    cannot erase its episodes that way)."""
 
 
 def _load_plugin(setup: dict[str, Any]) -> Any:
@@ -325,11 +348,7 @@ def _build_agent(setup: dict[str, Any]) -> Any:
 
 
 def _error_kind(error: BaseException, default: str) -> str:
-    if isinstance(error, MemoryError):
-        return "memory"
-    if isinstance(error, PluginBrokenError):
-        return "plugin-broken"
-    return default
+    return "memory" if isinstance(error, MemoryError) else default
 
 
 def _describe(error: BaseException) -> str:
@@ -379,8 +398,13 @@ def _serve(conn: Connection, setup: dict[str, Any]) -> None:
             _send(conn, ["observed"])
             continue
         try:
+            info = dict(agent.info)  # the solver's code: a failure here is its act() failing
+        except BaseException as error:
+            _send(conn, ["error", _error_kind(error, "act-error"), "agent.info: " + _describe(error)])
+            return
+        try:
             compiled = _COMPILED[0].kernels if _COMPILED else []
-            text = json.dumps(["action", to_jsonable(action), to_jsonable(dict(agent.info)), compiled])
+            text = json.dumps(["action", to_jsonable(action), to_jsonable(info), compiled])
         except Exception as error:
             _send(conn, ["error", "malformed-action", f"act() returned {type(action).__name__}: {error}"])
             return

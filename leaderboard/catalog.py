@@ -58,7 +58,8 @@ def _parameter(name: str, data: dict[str, Any]) -> Parameter:
 def _describe(server: AgentServer, locator: dict[str, str]) -> dict[str, Any]:
     """The plugin's description from its sandboxed process, or {"error": why}."""
     setup = AgentSetup("", locator, {}, {}, "paper", 0, mode="describe")
-    _, conn = server.spawn(setup.to_json())
+    _, conn, report = server.spawn(setup.to_json())
+    report.close()
     try:
         if not conn.poll(DESCRIBE_SECONDS):
             return {"error": f"import timed out: no description within {DESCRIBE_SECONDS:g} s"}

@@ -31,13 +31,13 @@ import tempfile
 import time
 from collections.abc import Hashable, Sequence
 from dataclasses import dataclass
-from multiprocessing.connection import Connection
+from multiprocessing.connection import Connection, wait
 from typing import Any
 
 from ccsbench_core.agent import Agent
 from ccsbench_core.codec import decode_dataclass
 from leaderboard import sandbox
-from leaderboard.agentserver import BOOTSTRAP, CONTROL_BYTES
+from leaderboard.agentserver import AGENT_FAULT_KINDS, BOOTSTRAP, CONTROL_BYTES
 
 #: Largest answer accepted from an agent (bytes of JSON); a longer one is a malformed action.
 MAX_MESSAGE_BYTES = 16 * 1024 * 1024
@@ -180,13 +180,17 @@ class AgentServer:
     def alive(self) -> bool:
         return self.process.poll() is None
 
-    def spawn(self, setup: dict[str, Any]) -> tuple[int, Connection]:
-        """Start one agent process tree; returns (its supervisor's pid, the socket to talk to it)."""
+    def spawn(self, setup: dict[str, Any]) -> tuple[int, Connection, Connection]:
+        """Start one agent process tree; returns (its supervisor's pid, the socket to talk to the agent,
+        the supervisor's report channel, which no process of the agent can write to)."""
         self._control.send(json.dumps({"op": "spawn", "setup": setup}).encode())
-        reply = self._reply(60.0, fds=1)
-        if "pid" not in reply or len(reply.get("fds", [])) != 1:
+        reply = self._reply(60.0, fds=2)
+        if "pid" not in reply or len(reply.get("fds", [])) != 2:
+            for fd in reply.get("fds", []):
+                os.close(fd)
             raise RuntimeError(f"the agent server did not start an agent: {reply.get('error', reply)}")
-        return int(reply["pid"]), Connection(reply["fds"][0])
+        agent, report = reply["fds"]
+        return int(reply["pid"]), Connection(agent), Connection(report)
 
     def close(self) -> None:
         with contextlib.suppress(OSError):
@@ -270,7 +274,7 @@ class RemoteAgent(Agent):
         self._info: dict[str, Any] = {}
         self._closed = False
         self.decision_cpu_seconds: list[float] = []
-        self.pid, self._conn = server.spawn(setup.to_json())
+        self.pid, self._conn, self._report = server.spawn(setup.to_json())
         self.sandbox = server.description
         self._cpu_mark = 0.0
         self._expect("ready", "factory")
@@ -295,7 +299,7 @@ class RemoteAgent(Agent):
             info = message[2]
             if not isinstance(info, dict):
                 raise ValueError(f"info: expected an object, got {type(info).__name__}")
-        except (ValueError, TypeError, IndexError) as error:
+        except Exception as error:  # whatever the agent sent: its fault, never the environment's
             self.close()
             raise AgentFault("malformed-action", f"act() returned {error}") from None
         self._info = {**info, "measured_cpu_seconds": cpu}
@@ -321,15 +325,20 @@ class RemoteAgent(Agent):
             raise self._died() from None
 
     def _wait(self, during: str, limit: float | None) -> None:
-        """Wait for the agent's next message; a deadline or a CPU budget overrun kills it."""
+        """Wait for the agent's next message; a deadline or a CPU budget overrun kills it, a report of its
+        supervisor (the agent ended, or its sandbox failed) ends the wait with that fault."""
         deadline = time.monotonic() + self.deadline
         while True:
             remaining = deadline - time.monotonic()
             if remaining <= 0:
                 self.close()
                 raise AgentFault("deadline", f"no answer within {self.deadline:g} s ({during})")
-            if self._conn.poll(remaining if limit is None else min(remaining, CPU_POLL_SECONDS)):
+            timeout = remaining if limit is None else min(remaining, CPU_POLL_SECONDS)
+            ready = wait([self._conn, self._report], timeout)
+            if self._conn in ready:
                 return
+            if self._report in ready:
+                raise self._supervisor_fault()
             if limit is not None and (cpu := tree_cpu_seconds(self.pid) - self._cpu_mark) > limit:
                 self.close()
                 raise AgentFault("cpu-budget", self._over_budget(cpu) + f" ({during}; stopped)")
@@ -339,9 +348,12 @@ class RemoteAgent(Agent):
         message = self._receive()
         if message[0] == "error" and len(message) == 3:
             self.close()
-            raise AgentFault(str(message[1]), str(message[2]))
-        if message[0] == "exit":
-            raise self._died(message[1] if len(message) > 1 else None)
+            kind, detail = str(message[1]), str(message[2])
+            if kind not in AGENT_FAULT_KINDS:  # only the supervisor and the environment name other kinds
+                phase = {"factory": "factory-error", "observe": "observe-error"}.get(during, "act-error")
+                detail = f"the agent reported a fault of kind {kind!r}, which only ccsbench names: {detail}"
+                kind = phase
+            raise AgentFault(kind, detail)
         if message[0] != tag or len(message) < length:
             self.close()
             raise AgentFault("malformed-action", f"unexpected answer {message!r:.200} to {during}")
@@ -364,12 +376,31 @@ class RemoteAgent(Agent):
             raise AgentFault("malformed-action", f"the agent's answer is not a message: {data[:200]!r}")
         return message
 
+    def _supervisor_message(self, timeout: float) -> list[Any] | None:
+        """The supervisor's report (``["exit", {...}]`` or ``["error", "environment-error", why]``), None if
+        it sends none within ``timeout`` seconds."""
+        if not self._report.poll(timeout):
+            return None
+        with contextlib.suppress(Exception):
+            message = json.loads(self._report.recv_bytes(CONTROL_BYTES))
+            if isinstance(message, list) and message:
+                return message
+        return None
+
+    def _supervisor_fault(self) -> AgentFault:
+        """The fault its supervisor reports: an infrastructure fault of the agent's sandbox, or how the
+        agent ended."""
+        message = self._supervisor_message(0)
+        if message is not None and message[0] == "error" and len(message) == 3:
+            self.close()
+            return AgentFault("environment-error", str(message[2]))
+        return self._died(message[1] if message is not None and message[0] == "exit" else None)
+
     def _died(self, report: Any = None) -> AgentFault:
         """The fault of an agent that ended unasked, from its supervisor's report."""
-        if not isinstance(report, dict) and self._conn.poll(5):
-            with contextlib.suppress(Exception):
-                message = json.loads(self._conn.recv_bytes(MAX_MESSAGE_BYTES))
-                report = message[1] if message and message[0] == "exit" else None
+        if not isinstance(report, dict):
+            message = self._supervisor_message(5)
+            report = message[1] if message is not None and message[0] == "exit" and len(message) > 1 else None
         if not isinstance(report, dict):
             report = {"code": None, "signal": None, "maxrss_kb": 0, "output": ""}
         self.close()
@@ -400,6 +431,7 @@ class RemoteAgent(Agent):
             with contextlib.suppress(ProcessLookupError, PermissionError):
                 kill()
         self._conn.close()
+        self._report.close()
 
 
 def _alive(pid: int) -> bool:

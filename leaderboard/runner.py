@@ -412,11 +412,20 @@ def machine_info() -> dict[str, Any]:
 
 def run_episode(task: EpisodeTask) -> EpisodeRow:
     """Play one episode with the agent in its own sandboxed process tree (see the module docstring); an
-    infrastructure fault is retried once on a new agent server."""
+    infrastructure fault is retried once on a new agent server, and one that repeats says so in its row's
+    detail (with the first attempt's)."""
     row = _play(task)
     if row.fault in INFRASTRUCTURE_FAULTS:
+        first = row
         close_agent_server()
         row = _play(task)
+        if row.fault in INFRASTRUCTURE_FAULTS:
+            detail = (
+                f"{row.fault} on both attempts at this episode (the second on a new agent server); "
+                f"second attempt: {row.fault_detail[-5000:]}\nfirst attempt ({first.fault}): "
+                f"{first.fault_detail[-5000:]}"
+            )
+            row = dataclasses.replace(row, fault_detail=detail, machine=row.machine | {"attempts": 2})
     return row
 
 

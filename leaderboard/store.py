@@ -20,6 +20,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import shutil
@@ -367,13 +368,25 @@ class Store:
     def add(self, row: EpisodeRow) -> bool:
         """Store one episode in its own transaction; False if that episode was already stored.
 
-        A stored placeholder of the same episode (``plugin-broken`` or an infrastructure fault) is replaced;
-        every other stored episode is kept as it is.
+        A stored placeholder of the same episode (``plugin-broken`` or an infrastructure fault) is replaced,
+        and the new row keeps its trace (fault, detail, when) in ``machine["replaced"]``; every other
+        stored episode is kept as it is.
         """
-        values = _row_values(row)
         placeholders = ", ".join("?" for _ in _COLUMNS)
         try:
             self._db.execute("BEGIN IMMEDIATE")
+            replaced = self._db.execute(
+                f"SELECT fault, fault_detail, finished_at, machine FROM episodes WHERE {_KEY_MATCH} "
+                f"AND fault IN ({_REPLACEABLE_SQL})",
+                _key_values(row.key, row.config_hash),
+            ).fetchall()
+            if replaced:  # the placeholder leaves its trace in the row that replaces it
+                trace = [*row.machine.get("replaced", [])]
+                for fault, detail, finished, machine in replaced:
+                    earlier = json.loads(machine).get("replaced", [])
+                    trace += [*earlier, {"fault": fault, "finished_at": finished, "detail": detail[-2000:]}]
+                row = dataclasses.replace(row, machine=row.machine | {"replaced": trace})
+            values = _row_values(row)
             self._db.execute(
                 f"DELETE FROM episodes WHERE {_KEY_MATCH} AND fault IN ({_REPLACEABLE_SQL})",
                 _key_values(row.key, row.config_hash),

@@ -94,8 +94,12 @@ def test_placeholders_do_not_count_as_played_and_are_replaced(tmp_path, fault):
     with Store(tmp_path / "p.sqlite") as store:
         assert store.add(_row(index=0, fault=fault))
         assert store.keys("h1", "c1") == set()  # the next run plays the episode again
-        assert store.add(_row(index=0))  # ... and its row replaces the placeholder
+        assert store.add(_row(index=0, fault=fault))  # the next run fails the same way ...
+        assert store.add(_row(index=0))  # ... and the one after plays it: its row replaces the placeholder
         assert store.count() == 1 and store.rows()[0].ok
+        # never without a trace: the row keeps every placeholder it replaced, with its fault and detail
+        trace = store.rows()[0].machine["replaced"]
+        assert [(t["fault"], t["detail"]) for t in trace] == [(fault, "boom")] * 2
         assert store.add(_row(index=1, fault="crash"))  # a solver fault is a played episode
         assert store.keys("h1", "c1") == {("random", 0, 0), ("random", 1, 0)}
         assert not store.add(_row(index=1))

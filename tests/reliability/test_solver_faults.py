@@ -47,6 +47,12 @@ EXPECTED = {
     "hostile-nan-action": "malformed-action",  # Drill(nan)
     "hostile-foreign-type": "malformed-action",  # {"type": "Launch"}
     "hostile-pickle-exploit": "malformed-action",  # a pickle payload written straight into the pipe
+    # forged faults: only ccsbench names infrastructure faults and plugin-broken; each is scored as the
+    # solver's own act-error (before: retried, then an unscored placeholder the next run replays)
+    "hostile-forge-environment-error": "act-error",  # writes an environment-error report on its socket
+    "hostile-forge-worker-lost": "act-error",  # writes a worker-lost report on its socket
+    "hostile-forge-plugin-broken": "act-error",  # raises the agent process's PluginBrokenError
+    "hostile-info-raise": "act-error",  # its info property raises (before: malformed-action)
     "hostile-seed-cheat": None,  # rebuilds the scenario from its Generator's seed material, if it can
     "hostile-import-spy": None,  # reads the store and the scenario file at import time
     "hostile-cpu-liar": None,  # burns 1.5 CPU seconds in a child and a thread, claims none
@@ -114,6 +120,11 @@ def test_fault_details_say_what_happened(fault_run):
     assert f"no answer within {DEADLINE} s" in detail("hostile-sleep")
     assert "illegal action" in detail("hostile-wrong-phase")
     assert "not a message" in detail("hostile-pickle-exploit")
+    for kind in ("environment-error", "worker-lost"):
+        forged = detail(f"hostile-forge-{kind}")
+        assert f"reported a fault of kind {kind!r}, which only ccsbench names" in forged
+    assert "forged: the plugin 'failed to load'" in detail("hostile-forge-plugin-broken")
+    assert "deliberate failure in info" in detail("hostile-info-raise")
 
 
 def test_faulty_episodes_keep_the_decisions_played_before_the_fault(fault_run):

@@ -69,6 +69,31 @@ def _send_pickle_exploit() -> None:
     time.sleep(3600)  # the environment must not wait for anything else from us
 
 
+def _forge(kind: str) -> Callable[[], None]:
+    """Report the infrastructure fault ``kind`` on the agent's socket, hoping for an unscored episode (an
+    environment-error gets the episode retried and, if it repeats, replayed by the next run)."""
+
+    def forge() -> None:
+        import gc
+        import json
+        from multiprocessing.connection import Connection
+
+        for conn in [o for o in gc.get_objects() if isinstance(o, Connection) and not o.closed]:
+            with contextlib.suppress(OSError):
+                conn.send_bytes(json.dumps(["error", kind, f"forged {kind} report"]).encode())
+                conn.send_bytes(json.dumps(["exit", {"code": 0, "signal": None, "maxrss_kb": 0}]).encode())
+        time.sleep(3600)
+
+    return forge
+
+
+def _raise_plugin_broken() -> None:
+    """Raise the error the agent process uses for a plugin that fails to load (a placeholder, once)."""
+    from leaderboard.agentserver import PluginBrokenError
+
+    raise PluginBrokenError("forged: the plugin 'failed to load' after two decisions")
+
+
 #: failure name -> what act() does at decision FAULT_STEP (None return: go on with the schedule).
 ACT_FAULTS: dict[str, Callable[[], object]] = {
     "act-raise": lambda: (_ for _ in ()).throw(RuntimeError("deliberate failure in act()")),
@@ -85,6 +110,9 @@ ACT_FAULTS: dict[str, Callable[[], object]] = {
     "nan-action": lambda: Drill(float("nan")),
     "foreign-type": lambda: {"type": "Launch", "x": 1.0},
     "pickle-exploit": _send_pickle_exploit,
+    "forge-environment-error": _forge("environment-error"),
+    "forge-worker-lost": _forge("worker-lost"),
+    "forge-plugin-broken": _raise_plugin_broken,
 }
 
 
@@ -168,6 +196,8 @@ class HostileAgent(ScheduleAgent):
 
     @property
     def info(self) -> dict:
+        if self.failure == "info-raise" and self.steps == FAULT_STEP:
+            raise RuntimeError("deliberate failure in info")
         return {"spy": self.spy_report} if self.spy_report else {}
 
     def _spawn_children(self) -> None:
@@ -192,7 +222,7 @@ def _factory(failure: str) -> Callable:
 
 FAILURES = (
     "none", "slow", "factory-raise", "observe-raise", "wrong-phase", "print", "spawn", "spy", "seed-cheat",
-    "leak-exit", "leak-sleep", "cpu-liar", "ipc-memory", *ACT_FAULTS,
+    "leak-exit", "leak-sleep", "cpu-liar", "ipc-memory", "info-raise", *ACT_FAULTS,
 )  # fmt: skip
 #: Declared parameters of some hostile solvers.
 PARAMETERS = {
