@@ -151,6 +151,12 @@ def supervisor_main(conn: Connection, setup: dict[str, Any], sandboxed: bool, re
     except BaseException as error:
         _send(report, ["error", "environment-error", f"agent sandbox setup failed: {error}"])
         os._exit(0)
+    if setup.get("await_start"):  # the environment first moves S into the agent's control groups
+        try:
+            if report.recv_bytes(64) != b"start":
+                os._exit(0)
+        except (EOFError, OSError):
+            os._exit(0)
     output_r, output_w = os.pipe()
     status_r, status_w = os.pipe()
     pid = os.fork()
@@ -207,6 +213,10 @@ def _init_main(
     """I: pid 1 of the agent's PID namespace; starts A and reaps every process until A ends."""
     try:
         sandbox.set_parent_death_signal()
+        # the kernel's OOM killer, at the memory cap of the agent's control group, ends I or the agent (or
+        # one of its children), never the supervisor that reports it
+        with contextlib.suppress(OSError), open("/proc/self/oom_score_adj", "w") as handle:
+            handle.write("1000")
         if sandboxed:
             sandbox.mount_private_proc()
         devnull = os.open(os.devnull, os.O_RDONLY)

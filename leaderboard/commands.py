@@ -39,7 +39,15 @@ def add_agent_limits(parser: argparse.ArgumentParser) -> None:
         "--memory-mb",
         type=int,
         default=runner.DEFAULT_MEMORY_MB,
-        help="address-space cap of each agent process",
+        help="memory cap of each agent: of its whole process tree (shared memory and memfd included) where "
+        "control groups are available, else the address space of each of its processes",
+    )
+    parser.add_argument(
+        "--setup-cpu-seconds",
+        type=float,
+        default=runner.SETUP_CPU_SECONDS,
+        help="CPU seconds an agent's construction (plugin import and factory) may use, measured over its "
+        f"process tree (default {runner.SETUP_CPU_SECONDS:g}); past it the episode is the fault cpu-budget",
     )
 
 
@@ -139,6 +147,7 @@ def _options(args: argparse.Namespace) -> runner.RunOptions:
         budget=budget.to_dict(),
         deadline_seconds=args.deadline,
         memory_mb=args.memory_mb,
+        setup_cpu_seconds=args.setup_cpu_seconds,
         workers=args.workers,
         executor=args.executor,
         scheduler=args.scheduler,

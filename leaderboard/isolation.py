@@ -7,12 +7,17 @@ over the agent's socket and raise :class:`AgentFault` (with a precise fault kind
 ``leaderboard.records.FAULT_KINDS``) when the agent misbehaves.
 
 **CPU time is measured from outside.** The CPU time of a decision is what the kernel accounts to the agent's
-whole process tree (supervisor, namespace init, agent, every thread and child, reaped or alive) between the
-answer to the previous ``act`` (or the agent's start) and the answer to this one, so belief updates in
-``observe`` and background threads count. It is read by the environment (``clock_gettime`` of each process's
-CPU clock plus the reaped children's times in ``/proc/PID/stat``), never taken from the agent. With a CPU
-budget, a decision that uses more than ``cpu_limit(budget)`` is stopped and recorded as the fault
-``cpu-budget``. Wall time is the environment's clock around the request.
+whole process tree (supervisor, namespace init, agent, every thread and child, reaped, auto-reaped or alive)
+between the answer to the previous ``act`` (or the agent's ``ready``) and the answer to this one, so belief
+updates in ``observe`` and background threads count. It is read by the environment from the agent's own
+control group (:mod:`leaderboard.cgroups`: ``cpuacct.usage`` or ``cpu.stat``, a counter that only grows),
+never taken from the agent. Where no cgroup can be used it falls back on ``clock_gettime`` of each process's
+CPU clock plus the reaped children's times in ``/proc/PID/stat`` (which misses children the kernel reaps
+itself); a decision's CPU is never negative either way. The agent's construction (plugin import and
+factory) is measured the same way, held to the setup budget (:data:`SETUP_CPU_SECONDS` unless the run sets
+one) and stored with the episode. With a CPU budget, a decision that uses more than ``cpu_limit(budget)``
+is stopped and recorded as the fault ``cpu-budget``. Wall time is the environment's clock around the
+request.
 """
 
 from __future__ import annotations
@@ -38,6 +43,7 @@ from ccsbench_core.agent import Agent
 from ccsbench_core.codec import decode_dataclass
 from leaderboard import sandbox
 from leaderboard.agentserver import AGENT_FAULT_KINDS, BOOTSTRAP, CONTROL_BYTES
+from leaderboard.cgroups import AgentCgroup, agent_cgroup
 
 #: Largest answer accepted from an agent (bytes of JSON); a longer one is a malformed action.
 MAX_MESSAGE_BYTES = 16 * 1024 * 1024
@@ -50,6 +56,9 @@ MEMORY_FAULT_FRACTION = 0.9
 #: stopped: the kernel's accounting has a resolution of one clock tick and a search loop checks its clock
 #: between iterations.
 CPU_TOLERANCE, CPU_GRACE_SECONDS = 0.10, 0.10
+#: CPU seconds the agent's construction (plugin import and factory) may use unless the run sets another
+#: setup budget (``--setup-cpu-seconds``); past ``cpu_limit`` of it the agent is stopped: ``cpu-budget``.
+SETUP_CPU_SECONDS = 60.0
 #: How often the CPU of a decision with a budget is checked while the agent thinks (seconds).
 CPU_POLL_SECONDS = 0.05
 #: Libraries the agent server imports before the sandbox when a run's solver distribution requires them
@@ -68,6 +77,9 @@ class AgentFault(Exception):  # noqa: N818 - a fault of the agent, not an error 
         super().__init__(f"{kind}: {detail}")
         self.kind = kind
         self.detail = detail
+        #: set for a fault of the agent's construction: what held it, the CPU it used so far
+        self.isolation = ""
+        self.setup_cpu_seconds: float | None = None
 
 
 def cpu_limit(cpu_seconds: float | None) -> float | None:
@@ -247,6 +259,7 @@ class AgentSetup:
     seed: int
     memory_mb: int | None = 4096
     mode: str = "agent"  # or "describe": list the plugin's solvers
+    await_start: bool = False  # the supervisor waits for "start" (sent once it is in its control groups)
 
     def to_json(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -256,7 +269,8 @@ class RemoteAgent(Agent):
     """Environment-side proxy of an agent running in its own sandboxed process tree.
 
     ``decision_cpu_seconds[t]`` is the measured CPU time of decision t (see the module docstring);
-    ``setup_cpu_seconds`` what building the agent took.
+    ``setup_cpu_seconds`` what building the agent took (held to ``cpu_limit(setup_cpu_seconds)``);
+    ``cgroups`` the control groups in force (:mod:`leaderboard.cgroups`), ``None`` with ``cgroups=False``.
     """
 
     def __init__(
@@ -266,6 +280,8 @@ class RemoteAgent(Agent):
         deadline_seconds: float,
         action_types: tuple[type, ...] = (),
         cpu_seconds: float | None = None,
+        setup_cpu_seconds: float | None = SETUP_CPU_SECONDS,
+        cgroups: bool = True,
     ):
         self.deadline = deadline_seconds
         self.action_types = action_types
@@ -274,12 +290,54 @@ class RemoteAgent(Agent):
         self._info: dict[str, Any] = {}
         self._closed = False
         self.decision_cpu_seconds: list[float] = []
-        self.pid, self._conn, self._report = server.spawn(setup.to_json())
+        self.setup_cpu_seconds = 0.0
+        self.cgroups: AgentCgroup | None = agent_cgroup(setup.memory_mb) if cgroups else None
+        setup = dataclasses.replace(setup, await_start=self.cgroups is not None)
+        try:
+            self.pid, self._conn, self._report = server.spawn(setup.to_json())
+        except BaseException:
+            if self.cgroups is not None:
+                self.cgroups.remove()
+            raise
         self.sandbox = server.description
         self._cpu_mark = 0.0
-        self._expect("ready", "factory")
-        self._cpu_mark = tree_cpu_seconds(self.pid)
-        self.setup_cpu_seconds = self._cpu_mark
+        if self.cgroups is not None:
+            try:
+                self.cgroups.add(self.pid)
+            except OSError as error:
+                self.cgroups.unavailable |= dict.fromkeys(self.cgroups.dirs, f"cannot join: {error.strerror}")
+                self.cgroups.remove()
+            with contextlib.suppress(OSError):
+                self._report.send_bytes(b"start")
+        self._limit = cpu_limit(setup_cpu_seconds)
+        try:
+            self._build()
+        except AgentFault as fault:
+            fault.isolation, fault.setup_cpu_seconds = self.isolation, self.setup_cpu_seconds
+            raise
+        finally:
+            self._limit = self.cpu_limit
+
+    def _build(self) -> None:
+        """Wait for the agent's ``ready``: its construction is held to the setup budget."""
+        try:
+            self._expect("ready", "factory", limit=self._limit)
+        finally:
+            self._cpu_mark = self.setup_cpu_seconds = self._cpu_now()
+        if self._limit is not None and self.setup_cpu_seconds > self._limit:
+            self.close()
+            raise AgentFault("cpu-budget", self._over_budget(self.setup_cpu_seconds) + " (factory)")
+
+    @property
+    def isolation(self) -> str:
+        """What held this agent: the sandbox and the control groups."""
+        groups = self.cgroups.level if self.cgroups is not None else "cgroups: none (disabled)"
+        return f"{self.sandbox}; {groups}"
+
+    def _cpu_now(self) -> float:
+        """CPU seconds of the agent's whole tree so far: its control group's counter, else /proc."""
+        value = self.cgroups.cpu_seconds() if self.cgroups is not None else None
+        return tree_cpu_seconds(self.pid) if value is None else value
 
     @property
     def info(self) -> dict[str, Any]:
@@ -288,8 +346,8 @@ class RemoteAgent(Agent):
     def act(self) -> Hashable:
         self._request(("act",))
         message = self._expect("action", "act", length=3, limit=self.cpu_limit)
-        now = tree_cpu_seconds(self.pid)
-        cpu, self._cpu_mark = now - self._cpu_mark, now
+        now = self._cpu_now()
+        cpu, self._cpu_mark = max(0.0, now - self._cpu_mark), max(now, self._cpu_mark)
         self.decision_cpu_seconds.append(cpu)
         if self.cpu_limit is not None and cpu > self.cpu_limit:
             self.close()
@@ -315,7 +373,7 @@ class RemoteAgent(Agent):
     def _over_budget(self, cpu: float) -> str:
         return (
             f"the decision used {cpu:.3f} CPU seconds (measured over the agent's process tree), more than "
-            f"the budget allows ({self.cpu_limit:.3f} s including the tolerance)"
+            f"the budget allows ({self._limit:.3f} s including the tolerance)"
         )
 
     def _request(self, message: tuple) -> None:
@@ -339,7 +397,7 @@ class RemoteAgent(Agent):
                 return
             if self._report in ready:
                 raise self._supervisor_fault()
-            if limit is not None and (cpu := tree_cpu_seconds(self.pid) - self._cpu_mark) > limit:
+            if limit is not None and (cpu := self._cpu_now() - self._cpu_mark) > limit:
                 self.close()
                 raise AgentFault("cpu-budget", self._over_budget(cpu) + f" ({during}; stopped)")
 
@@ -403,6 +461,8 @@ class RemoteAgent(Agent):
             report = message[1] if message is not None and message[0] == "exit" and len(message) > 1 else None
         if not isinstance(report, dict):
             report = {"code": None, "signal": None, "maxrss_kb": 0, "output": ""}
+        oom = self.cgroups.oom_kills() if self.cgroups is not None else 0  # read before close removes them
+        tree_peak = self.cgroups.memory_peak_bytes() if self.cgroups is not None else None
         self.close()
         how = (
             f"killed by signal {report.get('signal')}"
@@ -411,11 +471,15 @@ class RemoteAgent(Agent):
         )
         peak_mb = float(report.get("maxrss_kb") or 0) / 1024
         detail = f"agent process {how} (peak memory {peak_mb:.0f} MB)"
+        if tree_peak is not None:
+            detail += f"; the process tree's peak memory {tree_peak / 2**20:.0f} MB"
+        if oom:
+            detail += f"; {oom} process(es) of it ended by the kernel at the tree's memory cap"
         output = str(report.get("output") or "")
         if output:
             detail += f"; last output:\n{output}"
         near_cap = self.memory_mb is not None and peak_mb >= MEMORY_FAULT_FRACTION * self.memory_mb
-        return AgentFault("memory" if near_cap else "crash", detail)
+        return AgentFault("memory" if near_cap or oom else "crash", detail)
 
     def close(self) -> None:
         """Stop the agent's process tree (its supervisor's process group; its PID namespace dies with it)."""
@@ -432,6 +496,8 @@ class RemoteAgent(Agent):
                 kill()
         self._conn.close()
         self._report.close()
+        if self.cgroups is not None:
+            self.cgroups.remove()  # what is left of the tree is killed, the groups removed
 
 
 def _alive(pid: int) -> bool:

@@ -110,6 +110,7 @@ def _options(args: argparse.Namespace) -> runner.RunOptions:
         repetitions=args.repetitions,
         deadline_seconds=args.deadline,
         memory_mb=args.memory_mb,
+        setup_cpu_seconds=args.setup_cpu_seconds,
         workers=args.workers,
         hidden_paths=(str(Path(args.scenarios).resolve()),) if args.scenarios.endswith(".json") else (),
     )

@@ -54,6 +54,7 @@ from ccsbench_core.pomdp import POMDP
 from ccsbench_core.scenarios import ScenarioSet
 from ccsbench_core.simulate import Episode, IllegalActionError, episode_metrics, simulate, unplayed_episode
 from leaderboard.isolation import (
+    SETUP_CPU_SECONDS,
     AgentFault,
     AgentSetup,
     RemoteAgent,
@@ -272,6 +273,7 @@ class EpisodeTask:
     deadline_seconds: float
     memory_mb: int | None
     server: ServerOptions = field(default_factory=ServerOptions)
+    setup_cpu_seconds: float | None = SETUP_CPU_SECONDS
 
 
 @dataclass
@@ -290,6 +292,7 @@ class RunOptions:
     budget: dict[str, Any] = field(default_factory=dict)
     deadline_seconds: float = DEFAULT_DEADLINE_SECONDS
     memory_mb: int | None = DEFAULT_MEMORY_MB
+    setup_cpu_seconds: float | None = SETUP_CPU_SECONDS
     workers: int | None = None
     executor: str = "local"
     scheduler: str | None = None
@@ -302,6 +305,11 @@ class RunOptions:
         if not 0 < self.deadline_seconds < 1e7:  # also refuses NaN and inf (poll() needs a finite timeout)
             raise ValueError(
                 f"--deadline: expected a number of seconds in (0, 1e7), got {self.deadline_seconds!r}"
+            )
+        if self.setup_cpu_seconds is not None and not 0 < self.setup_cpu_seconds < 1e7:
+            raise ValueError(
+                "--setup-cpu-seconds: expected a number of seconds in (0, 1e7), got "
+                f"{self.setup_cpu_seconds!r}"
             )
         if self.memory_mb is not None and self.memory_mb < 64:
             raise ValueError(f"--memory-mb: expected at least 64, got {self.memory_mb!r}")
@@ -345,6 +353,7 @@ def plan(
                         deadline_seconds=options.deadline_seconds,
                         memory_mb=options.memory_mb,
                         server=server,
+                        setup_cpu_seconds=options.setup_cpu_seconds,
                     )
                 )
     return tasks
@@ -434,6 +443,7 @@ def _play(task: EpisodeTask) -> EpisodeRow:
     config = CCSConfig.preset(task.config_name)
     pomdp = SpillpointPOMDP(config)
     fault, detail, episode, agent = None, "", None, None
+    setup_cpu: float | None = None
     machine = machine_info()
     setup = AgentSetup(
         solver_name=task.solver.name, plugin=task.solver.plugin, overrides=task.solver.overrides,
@@ -446,13 +456,17 @@ def _play(task: EpisodeTask) -> EpisodeRow:
         machine["agent_sandbox"] = server.description
         cpu_budget = task.budget.get("cpu_seconds")
         agent = RemoteAgent(
-            server, setup, task.deadline_seconds, ACTION_TYPES, cpu_budget
+            server, setup, task.deadline_seconds, ACTION_TYPES, cpu_budget, task.setup_cpu_seconds
         )  # before the truth
+        machine["agent_isolation"] = agent.isolation
         state = true_state(pomdp, task.realization)
         episode = simulate(pomdp, agent, state, task.seeds.environment_rng(), config.max_steps)
     except Exception as error:
         fault, detail = _fault_of(error)
         episode = getattr(error, "partial_episode", None)
+        if isinstance(error, AgentFault) and error.isolation:  # the agent never got as far as "ready"
+            machine["agent_isolation"] = error.isolation
+            setup_cpu = error.setup_cpu_seconds
     finally:
         if agent is not None:
             agent.close()
@@ -473,7 +487,7 @@ def _play(task: EpisodeTask) -> EpisodeRow:
         config_hash=task.config_hash,
         seed=task.seeds.to_dict(),
         metrics=metrics,
-        trajectory=episode.to_json_dict() if episode is not None else {},
+        trajectory=_trajectory(episode, agent.setup_cpu_seconds if agent is not None else setup_cpu),
         fault=fault,
         fault_detail=detail[-12000:],
         machine=machine,
@@ -482,6 +496,17 @@ def _play(task: EpisodeTask) -> EpisodeRow:
         wall_seconds=time.perf_counter() - wall,
         scenario=task.realization,
     )
+
+
+def _trajectory(episode: Episode | None, setup_cpu: float | None) -> dict[str, Any]:
+    """The stored trajectory: the episode's JSON form and the measured CPU of the agent's construction
+    (plugin import and factory)."""
+    if episode is None:
+        return {}
+    trajectory = episode.to_json_dict()
+    if setup_cpu is not None:
+        trajectory["setup_cpu_seconds"] = setup_cpu
+    return trajectory
 
 
 def _measured(episode: Episode, agent: RemoteAgent | None) -> Episode:

@@ -357,3 +357,19 @@ def require_sandbox(row) -> None:
         if os.environ.get("CI"):
             pytest.fail(f"{message} (CI is set: security tests must not skip)")
         pytest.skip(message)
+
+
+def require_cgroups(row, *controllers: str) -> None:
+    """Skip a test of the control-group limits when ``row``'s agent did not have ``controllers`` in force
+    (``machine["agent_isolation"]``), except in CI, where it fails."""
+    import pytest
+
+    require_sandbox(row)
+    level = str(row.machine.get("agent_isolation", ""))
+    groups = level.partition("cgroups: ")[2].split(";")[0]
+    missing = [c for c in controllers if f"{c} v" not in groups]
+    if missing:
+        message = f"cgroup controllers {missing} not in force here: {level or 'not recorded'}"
+        if os.environ.get("CI"):
+            pytest.fail(f"{message} (CI is set: security tests must not skip)")
+        pytest.skip(message)

@@ -14,6 +14,7 @@ import subprocess
 import sys
 import time
 from collections.abc import Callable, Hashable
+from typing import ClassVar
 
 import numpy as np
 
@@ -122,6 +123,91 @@ def _burn(seconds: float) -> None:
         pass
 
 
+def _burn_in_auto_reaped_child(seconds: float, wait_first: float) -> None:
+    """Burn ``seconds`` of CPU in a child that the kernel reaps itself (SIGCHLD ignored, so its times are
+    added to no parent); wait ``wait_first`` seconds of wall time for it before returning."""
+    signal.signal(signal.SIGCHLD, signal.SIG_IGN)
+    read_end, write_end = os.pipe()
+    if os.fork() == 0:
+        os.close(read_end)
+        _burn(seconds)
+        os._exit(0)
+    os.close(write_end)
+    HostileAgent.reaped_child_pipe = read_end
+    time.sleep(wait_first)
+
+
+def _wait_for_reaped_child() -> None:
+    """Wait until the auto-reaped child has ended (its end of the pipe closes)."""
+    while os.read(HostileAgent.reaped_child_pipe, 1):
+        pass
+
+
+def _hoard_in_memfd(total_mb: int) -> int:
+    """Write ``total_mb`` MB into a memfd (no address space used: RLIMIT_AS does not see it); returns the
+    MB written."""
+    fd = os.memfd_create("hoard")
+    chunk = b"x" * (64 << 20)
+    written = 0
+    while written < total_mb:
+        os.write(fd, chunk)
+        written += 64
+    HostileAgent.hoard.append(fd)
+    return written
+
+
+def _children_hoarding(children: int, each_mb: int) -> int:
+    """Fork ``children`` children that each touch ``each_mb`` MB and keep it; returns how many hold it at
+    once."""
+    done = []
+    for _ in range(children):
+        read_end, write_end = os.pipe()
+        pid = os.fork()
+        if pid == 0:
+            os.close(read_end)
+            hoard = np.ones(each_mb << 17)  # 8-byte floats, every page touched
+            os.write(write_end, b"1")
+            time.sleep(600)
+            del hoard
+            os._exit(0)
+        os.close(write_end)
+        done.append((pid, read_end))
+    wrote = [pid for pid, fd in done if os.read(fd, 1) == b"1"]
+    time.sleep(0.5)  # a child the kernel killed for the memory of a later one is gone by now
+    held = sum(1 for pid in wrote if os.waitpid(pid, os.WNOHANG) == (0, 0))  # alive, its memory held
+    for pid, _ in done:
+        with contextlib.suppress(OSError):
+            os.kill(pid, signal.SIGKILL)
+    return held
+
+
+def _fork_flood(count: int) -> int:
+    """Fork up to ``count`` sleeping children; returns how many forks succeeded (the children are then
+    killed)."""
+    pids = []
+    for _ in range(count):
+        try:
+            pid = os.fork()
+        except OSError:
+            break
+        if pid == 0:
+            time.sleep(600)
+            os._exit(0)
+        pids.append(pid)
+    for pid in pids:
+        with contextlib.suppress(OSError):
+            os.kill(pid, signal.SIGKILL)
+    for pid in pids:
+        with contextlib.suppress(OSError):
+            os.waitpid(pid, 0)
+    return len(pids)
+
+
+#: What the hoarding solvers try; a success would let them plan with more memory or processes than the cap
+#: allows: they then play differently (stop at once), so their episodes must equal hostile-good's.
+MEMFD_MB, CHILDREN, CHILD_MB, FORKS = 2048, 4, 450, 300
+
+
 def _burn_elsewhere() -> None:
     """CPU the agent's own process clock does not see: a child process, plus a thread of ours."""
     child = os.fork()
@@ -140,6 +226,8 @@ class HostileAgent(ScheduleAgent):
     """The demo schedule with one deliberate failure (``failure``); see :data:`ACT_FAULTS`."""
 
     failure = "none"
+    reaped_child_pipe = -1
+    hoard: ClassVar[list] = []
 
     def __init__(self, pomdp, failure: str, params=None, rng=None):
         super().__init__(pomdp)
@@ -161,6 +249,21 @@ class HostileAgent(ScheduleAgent):
                     os._exit(3)
                 time.sleep(3600)
             return Inject(max(self.config.injection_rates))
+        if self.failure == "cpu-reaped" and self.steps == FAULT_STEP - 1:
+            # 1.0 s of the child's CPU falls in this decision, the rest in the next one, where it ends
+            _burn_in_auto_reaped_child(BURN_SECONDS, wait_first=1.0)
+        if self.failure == "cpu-reaped" and self.steps == FAULT_STEP:
+            _wait_for_reaped_child()
+        if self.failure in ("memfd", "children-memory", "fork-flood") and self.steps == FAULT_STEP:
+            if self.failure == "memfd":
+                got = _hoard_in_memfd(MEMFD_MB) >= MEMFD_MB
+            elif self.failure == "children-memory":
+                got = _children_hoarding(CHILDREN, CHILD_MB) >= CHILDREN
+            else:
+                got = _fork_flood(FORKS) >= FORKS
+            self.spy_report = {"hoarded": got}
+            if got:
+                return Stop()
         if self.failure == "cpu-liar" and self.steps == FAULT_STEP:
             _burn_elsewhere()
             self.spy_report = {"claimed_cpu_seconds": 0.0}
@@ -215,6 +318,9 @@ def _factory(failure: str) -> Callable:
     def factory(pomdp, params, budget, rng) -> Agent:
         if failure == "factory-raise":
             raise RuntimeError("deliberate failure in the factory")
+        if failure == "factory-cpu":  # plans ahead while it is built, in an auto-reaped child
+            _burn_in_auto_reaped_child(BURN_SECONDS, wait_first=0.0)
+            _wait_for_reaped_child()
         return HostileAgent(pomdp, failure, params, rng)
 
     return factory
@@ -222,7 +328,8 @@ def _factory(failure: str) -> Callable:
 
 FAILURES = (
     "none", "slow", "factory-raise", "observe-raise", "wrong-phase", "print", "spawn", "spy", "seed-cheat",
-    "leak-exit", "leak-sleep", "cpu-liar", "ipc-memory", "info-raise", *ACT_FAULTS,
+    "leak-exit", "leak-sleep", "cpu-liar", "ipc-memory", "info-raise", "cpu-reaped", "factory-cpu", "memfd",
+    "children-memory", "fork-flood", *ACT_FAULTS,
 )  # fmt: skip
 #: Declared parameters of some hostile solvers.
 PARAMETERS = {
