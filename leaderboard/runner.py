@@ -734,9 +734,15 @@ def execute(
         rows = run_dask(tasks, workers, options.scheduler)
     else:
         rows = run_local(tasks, workers, skip=lambda task: store.contains(task.key, task.config_hash))
-    stored = 0
-    for row in rows:
-        stored += store.add(row)
-        if on_row is not None:
-            on_row(row)
+    stored, levels = 0, {}
+    try:
+        for row in rows:
+            stored += store.add(row)
+            level = str(row.machine.get("agent_isolation", ""))
+            if level:
+                levels[level] = levels.get(level, 0) + 1
+            if on_row is not None:
+                on_row(row)
+    finally:
+        store.record_isolation(levels)  # a run records what held its agents (also when it stops early)
     return stored

@@ -363,6 +363,25 @@ class Store:
             )
         self._set_meta({"secret": secret.hex(), "secret_origin": origin})
 
+    @property
+    def isolation(self) -> dict[str, int]:
+        """What held the agents of the runs on this store: isolation level -> episodes played under it
+        (recorded by :meth:`record_isolation`; empty for a store of an older ccsbench)."""
+        return dict(json.loads(self._meta("isolation") or "{}"))
+
+    def record_isolation(self, levels: dict[str, int]) -> None:
+        """Add the isolation levels of a run's episodes (level -> episodes) to the store's record."""
+        if not levels:
+            return
+        merged = self.isolation
+        for level, count in levels.items():
+            merged[level] = merged.get(level, 0) + int(count)
+        try:
+            self._set_meta({"isolation": json.dumps(merged, sort_keys=True)})
+        except sqlite3.DatabaseError:  # a full disk: every row carries its level anyway
+            if self._db.in_transaction:
+                self._db.execute("ROLLBACK")
+
     # -- writing ---------------------------------------------------------------------------------------
 
     def add(self, row: EpisodeRow) -> bool:

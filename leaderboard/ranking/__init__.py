@@ -466,7 +466,21 @@ def rank(
         secret_status=secret_status,
         omniscient_bound=float(np.mean(bound)) if bound is not None else math.nan,
         constraint_description=spec.description if spec is not None else "",
+        isolation=isolation_levels(group),
     )
+
+
+def isolation_levels(rows: Iterable[EpisodeRow]) -> tuple[tuple[str, int], ...]:
+    """(what held the agents, number of episodes) over ``rows``, most frequent first: the row's
+    ``machine["agent_isolation"]`` (sandbox and control groups), or for rows of stores written before it
+    was recorded their ``agent_sandbox`` and "control groups not recorded"."""
+    counts: dict[str, int] = defaultdict(int)
+    for row in rows:
+        level = row.machine.get("agent_isolation")
+        if not level and row.machine.get("agent_sandbox"):
+            level = f"{row.machine['agent_sandbox']}; control groups not recorded"
+        counts[str(level or "not recorded (the agent never started)")] += 1
+    return tuple(sorted(counts.items(), key=lambda item: (-item[1], item[0])))
 
 
 def _with_bound(entry: SolverStats, figures: _Figures, bound: np.ndarray | None) -> SolverStats:

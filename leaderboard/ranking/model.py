@@ -308,6 +308,8 @@ class Ranking:
     secret_status: str = ""  # how the store's seed secret came about, and whether it was revealed
     omniscient_bound: float = math.nan  # mean return of the omniscient reference policy over the scenarios
     constraint_description: str = ""  # the ranked POMDP's constraint, "" for an unconstrained one
+    #: (isolation level of the agents, episodes played under it) over the ranked rows (``isolation_levels``)
+    isolation: tuple[tuple[str, int], ...] = ()
 
     @property
     def constrained(self) -> bool:
@@ -354,6 +356,7 @@ class Ranking:
             "public_set": self.public_set,
             "secret_status": self.secret_status,
             "omniscient_bound": _json_safe(self.omniscient_bound),
+            "isolation": [{"level": level, "episodes": n} for level, n in self.isolation],
         } | ({"constraint": self.constraint_description} if self.constrained else {})
 
 

@@ -134,6 +134,8 @@ def summary_lines(ranking: Ranking) -> list[str]:
         lines.append("A private scenario set: no agent could read its realizations.")
     if ranking.secret_status:
         lines.append(f"Seed secret of the results store: {ranking.secret_status}.")
+    for isolation, episodes in getattr(ranking, "isolation", ()):
+        lines.append(f"Agent isolation ({episodes} episode(s)): {isolation}.")
     if math.isfinite(ranking.omniscient_bound):
         lines.append(
             f"Omniscient bound: {ranking.omniscient_bound:.2f} per episode, the return of the reference "

@@ -12,10 +12,15 @@ second plays it on a new store (a later run). After each run nothing of it is le
 
 from __future__ import annotations
 
+import json
+
 import pytest
+
+from leaderboard.store import Store
 
 from .tools import clean_host_ipc, comparable, host_ipc_leftovers, require_sandbox, run_args, stored_rows
 
+DATABASES: dict = {}
 RUNS = {
     "first": ("hostile-ipc-memory", "hostile-ipc-memory[tag=1]"),
     "second": ("hostile-ipc-memory",),
@@ -34,6 +39,7 @@ def ipc_runs(cli, scenario_file, tmp_path_factory):
             result = cli.run(*run_args(scenario_file, db, solvers, "--workers", "2"))
             assert result.returncode == 0, result.stderr
             runs[name] = (stored_rows(db), host_ipc_leftovers())
+            DATABASES[name] = db
     finally:
         clean_host_ipc()
     return runs
@@ -49,6 +55,23 @@ def test_no_agent_finds_what_an_earlier_or_another_agent_left(ipc_runs, baseline
             # an agent that found something stopped at once (its Stop carries no info)
             assert comparable(row) == reference[row.key.scenario_index], (name, row.key, reports[:1])
             assert reports and all(value is None for value in reports[0].values()), (name, reports[0])
+
+
+def test_the_store_and_every_report_show_what_held_the_agents(cli, ipc_runs, scenario_file):
+    rows, _ = ipc_runs["first"]
+    levels = {row.machine["agent_isolation"] for row in rows.values()}
+    assert len(levels) == 1
+    (level,) = levels
+    assert level.startswith(next(iter(rows.values())).machine["agent_sandbox"])
+    assert "ipc" in level and "keyring per agent" in level and "cgroups: " in level
+    with Store(DATABASES["first"], readonly=True) as store:
+        assert store.isolation == {level: len(rows)}
+    common = ["leaderboard", "--scenarios", str(scenario_file), "--db", str(DATABASES["first"]), "--no-run"]
+    common += ["--solvers", ",".join(RUNS["first"])]
+    report = json.loads(cli.run(*common, "--format", "json").stdout)
+    assert report["isolation"] == [{"level": level, "episodes": len(rows)}]
+    table = cli.run(*common, "--format", "md").stdout
+    assert f"Agent isolation ({len(rows)} episode(s)): {level}." in table
 
 
 def test_nothing_an_agent_creates_stays_on_the_host(ipc_runs):
