@@ -20,6 +20,7 @@ from ccsbench_core.agent import Parameter, SolverSpec
 from ccsbench_core.plugins import ENTRY_POINT_GROUP, BrokenPlugin, PluginSource, Registry, SolverEntry
 from ccsbench_core.plugins import entry_point_sources as _entry_point_sources
 from leaderboard.isolation import MAX_MESSAGE_BYTES, AgentServer, AgentSetup, ServerOptions
+from leaderboard.sitehooks import hooks_by_distribution
 
 #: Parameter kinds that can cross the sandbox boundary, by name.
 KINDS: dict[str, type] = {"int": int, "float": float, "bool": bool, "str": str}
@@ -32,6 +33,7 @@ class Catalog(Registry):
     """A registry built from sandboxed descriptions; ``sources`` locates each plugin for the agent."""
 
     sources: dict[str, dict[str, str]] = field(default_factory=dict)
+    site_hooks: dict[str, list[str]] = field(default_factory=dict)  # distribution -> its site hooks
 
 
 def _not_here(*_: Any) -> Any:
@@ -84,15 +86,27 @@ def _locator(source: PluginSource, module: str | None = None) -> dict[str, str]:
 
 
 def sandboxed_registry(
-    extra_plugins: Sequence[str] = (), *, sandbox: bool = True, entry_points: bool = True
+    extra_plugins: Sequence[str] = (),
+    *,
+    sandbox: bool = True,
+    entry_points: bool = True,
+    hidden_paths: Sequence[str] = (),
 ) -> Catalog:
-    """The installed solvers (and those of the modules ``extra_plugins``), described from the sandbox."""
+    """The installed solvers (and those of the modules ``extra_plugins``), described from the sandbox.
+
+    The describing processes see what agents see: ``hidden_paths`` (a run's store and scenario files) and
+    ccsbench's scenario data and committed results are masked. ``site_hooks`` maps each solver
+    distribution that installs site hooks to them (``leaderboard.sitehooks``)."""
+    from leaderboard.runner import hidden_package_data
+
     sources = [(s, None) for s in (_entry_point_sources() if entry_points else [])]
     sources += [(PluginSource(m, lambda: None, value=m), m) for m in extra_plugins]
     catalog = Catalog()
     if not sources:
         return catalog
-    server = AgentServer(ServerOptions(sandbox=sandbox))
+    catalog.site_hooks = hooks_by_distribution({s.distribution for s, _ in sources if s.distribution})
+    hidden = tuple(dict.fromkeys([*hidden_package_data(), *map(str, hidden_paths)]))
+    server = AgentServer(ServerOptions(hidden_paths=hidden, sandbox=sandbox))
     try:
         for source, module in sources:
             locator = _locator(source, module)

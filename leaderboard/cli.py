@@ -80,15 +80,22 @@ def _configure_solvers(parser: argparse.ArgumentParser) -> None:
 def solver_rows(registry: Registry) -> list[dict[str, str]]:
     """One row per offered solver and per broken plugin: name, version, distribution, status."""
     duplicated = {d.name: d for d in registry.duplicates}
+    hooks = getattr(registry, "site_hooks", {})
     rows = []
     for entry in registry.entries:
         dup = duplicated.get(entry.name)
+        status = f"duplicate: {dup.describe()}" if dup else "ok"
+        if entry.distribution in hooks:
+            status += (
+                f"; site hooks: {', '.join(hooks[entry.distribution])} (code run at every Python start, "
+                "outside the sandbox: run and leaderboard refuse it without --allow-site-hooks)"
+            )
         rows.append(
             {
                 "name": entry.qualified_name if dup else entry.name,
                 "version": entry.spec.version,
                 "distribution": _dist(entry.distribution, entry.distribution_version),
-                "status": f"duplicate: {dup.describe()}" if dup else "ok",
+                "status": status,
             }
         )
     for broken in registry.broken:

@@ -22,6 +22,7 @@ from ccsbench_core.scenarios import ScenarioSet, resolve
 from leaderboard import published, runner
 from leaderboard.catalog import sandboxed_registry
 from leaderboard.records import EpisodeRow
+from leaderboard.sitehooks import check_site_hooks
 from leaderboard.store import DEFAULT_DB, Store
 
 FORMATS = ("table", "md", "html", "json", "csv")
@@ -41,6 +42,12 @@ def add_agent_limits(parser: argparse.ArgumentParser) -> None:
         default=runner.DEFAULT_MEMORY_MB,
         help="memory cap of each agent: of its whole process tree (shared memory and memfd included) where "
         "control groups are available, else the address space of each of its processes",
+    )
+    parser.add_argument(
+        "--allow-site-hooks",
+        action="store_true",
+        help="run solvers whose distribution installs .pth files or sitecustomize modules (their code runs "
+        "at every Python start, outside the sandbox); refused by default",
     )
     parser.add_argument(
         "--setup-cpu-seconds",
@@ -228,6 +235,15 @@ def evaluate(
         return runner.execute(tasks, options, store, on_row=advance)
 
 
+def _hidden(args: argparse.Namespace) -> list[str]:
+    """What the describing processes must not read either: the run's store files and scenario file."""
+    base = Path(args.db if args.db is not None else published.default_db(args.scenarios)).resolve()
+    paths = [str(base), str(base.with_name(base.name + "-wal")), str(base.with_name(base.name + "-shm"))]
+    if args.scenarios.endswith(".json"):
+        paths.append(str(Path(args.scenarios).resolve()))
+    return paths
+
+
 def _checked_scenarios(text: str) -> ScenarioSet | None:
     """The scenario set named by ``--scenarios``, or None for a secret draw (it needs the store's secret,
     so it is only checked here): bad input is refused before any database is created."""
@@ -255,7 +271,9 @@ def run_run(args: argparse.Namespace) -> int:
     """``ccsbench run``."""
     options = _options(args)
     checked = _checked_scenarios(args.scenarios)
-    solvers = runner.resolve_solvers(args.solver, sandboxed_registry(sandbox=options.sandbox))
+    registry = sandboxed_registry(sandbox=options.sandbox, hidden_paths=_hidden(args))
+    solvers = runner.resolve_solvers(args.solver, registry)
+    check_site_hooks(solvers, registry.site_hooks, args.allow_site_hooks)
     with _store(args) as store:
         scenario_set = checked or resolve(args.scenarios, secret=store.secret)
         solvers, _ = runner.playable(solvers, SpillpointPOMDP(scenario_set.config), leave_out=False)
@@ -275,7 +293,7 @@ def run_leaderboard(args: argparse.Namespace) -> int:
     if args.check is not None and not args.check.is_file():
         raise ValueError(f"--check: expected a Markdown report file, got {args.check} (no such file)")
     single = _single_report(args.out, args.format)  # bad --out is refused before anything runs
-    registry = sandboxed_registry(sandbox=options.sandbox)
+    registry = sandboxed_registry(sandbox=options.sandbox, hidden_paths=_hidden(args))
     _report_broken(registry)
     every = args.solvers == "all"
     if every:  # a plugin that fails to load stays visible: its episodes become faults
@@ -283,6 +301,8 @@ def run_leaderboard(args: argparse.Namespace) -> int:
     else:
         texts = _split_solvers(args.solvers)
     solvers = runner.resolve_solvers(texts, registry)
+    if not args.no_run:
+        check_site_hooks(solvers, registry.site_hooks, args.allow_site_hooks)
     with _store(args, readonly=args.no_run) as store:
         scenario_set = checked or resolve(args.scenarios, secret=store.secret)
         solvers, left_out = runner.playable(solvers, SpillpointPOMDP(scenario_set.config), leave_out=every)

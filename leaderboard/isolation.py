@@ -41,7 +41,7 @@ from typing import Any
 
 from ccsbench_core.agent import Agent
 from ccsbench_core.codec import decode_dataclass
-from leaderboard import sandbox
+from leaderboard import sandbox, sitehooks
 from leaderboard.agentserver import AGENT_FAULT_KINDS, BOOTSTRAP, CONTROL_BYTES
 from leaderboard.cgroups import AgentCgroup, agent_cgroup
 
@@ -149,8 +149,10 @@ class AgentServer:
         self._staging = tempfile.mkdtemp(prefix="ccsbench-root-")
         self._control, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
         env = sandbox.environment()
+        # no site hook (.pth file, sitecustomize) runs in the server: python -s -S -P with a whitelisted
+        # environment and an explicit sys.path (leaderboard.sitehooks)
         self.process = subprocess.Popen(
-            [sys.executable, "-c", BOOTSTRAP, str(theirs.fileno())],
+            [sys.executable, "-s", "-S", "-P", "-c", BOOTSTRAP, str(theirs.fileno())],
             pass_fds=[theirs.fileno()],
             env=env,
             stdin=subprocess.DEVNULL,
@@ -159,7 +161,8 @@ class AgentServer:
         )
         theirs.close()
         init = {
-            "sys_path": list(sys.path),
+            "sys_path": sitehooks.server_path(),
+            "editable": sitehooks.editable_mapping(),
             "staging": self._staging,
             "hidden": list(options.hidden_paths),
             "preload": list(options.preload),

@@ -22,6 +22,7 @@ from ccsbench_core.scenarios import resolve
 from leaderboard import runner
 from leaderboard.catalog import sandboxed_registry
 from leaderboard.commands import _checked_scenarios, add_agent_limits, evaluate
+from leaderboard.sitehooks import check_site_hooks
 from leaderboard.store import DEFAULT_DB, Store
 
 #: ``--budget-kind`` -> the budget limit it varies.
@@ -128,7 +129,9 @@ def main(args: argparse.Namespace) -> int:
     if args.out is not None and args.out.exists() and not args.out.is_dir():
         raise ValueError(f"--out: expected a directory, got the file {args.out}")
     labels = entry_labels(args.solver, kind, budgets)
-    solvers = runner.resolve_solvers(list(labels.values()), sandboxed_registry(sandbox=options.sandbox))
+    registry = sandboxed_registry(sandbox=options.sandbox)
+    solvers = runner.resolve_solvers(list(labels.values()), registry)
+    check_site_hooks(solvers, registry.site_hooks, args.allow_site_hooks)
     # the canonical entry names (the solver string's overrides sorted, as the store keys them)
     labels = {budget: solver.text for budget, solver in zip(budgets, solvers, strict=True)}
     with Store(args.db, readonly=args.no_run) as store:

@@ -39,6 +39,7 @@ class Cli:
 
     site: Path
     workdir: Path
+    python: str = sys.executable  # the interpreter of the CLI (a virtual environment of a test's own)
 
     def env(self, token: str, **extra: str) -> dict[str, str]:
         env = {k: v for k, v in os.environ.items() if not k.startswith(("HOSTILE_", "CCSBENCH_TEST"))}
@@ -51,7 +52,7 @@ class Cli:
         """Start ``ccsbench ARGS`` and return (process, token)."""
         token = token or uuid.uuid4().hex
         process = subprocess.Popen(
-            [sys.executable, "-m", "leaderboard.cli", *args],
+            [self.python, "-m", "leaderboard.cli", *args],
             cwd=self.workdir,
             env=self.env(token, **extra),
             stdout=subprocess.PIPE,

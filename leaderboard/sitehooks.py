@@ -1,0 +1,130 @@
+"""Site hooks: code and paths that installed files give every Python process at start-up, outside the sandbox.
+
+Python's ``site`` module reads every ``.pth`` file of a site directory when an interpreter starts: a line
+starting with ``import`` is executed, any other line is a directory appended to ``sys.path``. A
+distribution that installs a ``.pth`` file (or a top-level ``sitecustomize``/``usercustomize`` module) thus
+runs its code in every Python process, before ccsbench runs any: in the main process, which holds the
+store's secret, and in the agent server before it enters the sandbox.
+
+* The agent server is started without ``site`` (``python -s -S -P`` with a whitelisted environment, which
+  holds no ``PYTHON*`` variable but ``PYTHONHASHSEED``) and with an explicit ``sys.path``,
+  :func:`server_path`: the main process's ``sys.path`` without the directories ``.pth`` path lines added;
+  the packages of editable installs (whose ``.pth`` files install an import finder) are found through their
+  finders' mappings (:func:`editable_mapping`), data, not code. The sandbox shows those directories only.
+* :func:`distribution_hooks` lists what a distribution installs that ``site`` would run: ``ccsbench
+  solvers`` flags it, ``ccsbench run`` and ``ccsbench leaderboard`` refuse its solvers unless
+  ``--allow-site-hooks`` is given (its hooks have run in the main process by then: only the evaluator can
+  decide to trust it). The files of an editable install (``__editable__.*.pth`` and its finder, with
+  ``direct_url.json`` saying ``editable``) are made by the evaluator's own ``pip install -e`` and are not
+  flagged.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import site
+import sys
+from collections.abc import Iterable
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+#: Top-level module names ``site`` imports at start-up.
+STARTUP_MODULES = ("sitecustomize", "usercustomize")
+
+
+def site_directories() -> list[str]:
+    """The directories whose ``.pth`` files ``site`` reads (the global and the user site directories)."""
+    dirs = list(site.getsitepackages()) if hasattr(site, "getsitepackages") else []
+    if site.ENABLE_USER_SITE and site.getusersitepackages():
+        dirs.append(site.getusersitepackages())
+    return [os.path.abspath(d) for d in dirs if os.path.isdir(d)]
+
+
+def pth_directories() -> set[str]:
+    """Every directory that a ``.pth`` path line of a site directory puts on ``sys.path``."""
+    found: set[str] = set()
+    for directory in site_directories():
+        with contextlib.suppress(OSError):
+            names = sorted(n for n in os.listdir(directory) if n.endswith(".pth"))
+        for name in names:
+            with contextlib.suppress(OSError, UnicodeDecodeError):
+                for line in Path(directory, name).read_text().splitlines():
+                    line = line.rstrip()
+                    if not line or line.startswith(("#", "import ", "import\t")):
+                        continue
+                    found.add(os.path.abspath(os.path.join(directory, line)))
+    return found
+
+
+def editable_mapping() -> dict[str, str]:
+    """Top-level name -> package directory (or module file) of the editable installs this process has
+    loaded (setuptools' ``__editable__`` finders)."""
+    mapping: dict[str, str] = {}
+    for name, module in list(sys.modules.items()):
+        values = getattr(module, "MAPPING", None) if name.startswith("__editable__") else None
+        if isinstance(values, dict):
+            mapping |= {str(k): str(v) for k, v in values.items() if isinstance(v, str) and os.path.exists(v)}
+    return mapping
+
+
+def server_path() -> list[str]:
+    """``sys.path`` for the agent server: this process's, without the working directory and without the
+    directories added by ``.pth`` path lines."""
+    hooked = pth_directories()
+    cwd = os.path.realpath(os.getcwd())
+    path = []
+    for entry in sys.path:
+        if not entry or os.path.realpath(entry) == cwd:
+            continue
+        if os.path.abspath(entry) in hooked:
+            continue
+        path.append(entry)
+    return path
+
+
+def _editable_install(dist: metadata.Distribution) -> bool:
+    with contextlib.suppress(ValueError, TypeError):
+        return bool(json.loads(dist.read_text("direct_url.json") or "{}").get("dir_info", {}).get("editable"))
+    return False
+
+
+def distribution_hooks(dist: metadata.Distribution) -> list[str]:
+    """The files of ``dist`` that ``site`` runs or reads at every interpreter start (see the module
+    docstring): top-level ``.pth`` files and start-up modules, relative to the site directory."""
+    editable = _editable_install(dist)
+    hooks = []
+    for file in dist.files or ():
+        parts = Path(str(file)).parts
+        if len(parts) != 1:
+            continue
+        name = parts[0]
+        pth = name.endswith(".pth") and not (editable and name.startswith("__editable__"))
+        if pth or name.split(".")[0] in STARTUP_MODULES:
+            hooks.append(name)
+    return sorted(hooks)
+
+
+def check_site_hooks(solvers: Iterable[Any], site_hooks: dict[str, list[str]], allow: bool) -> None:
+    """ValueError naming the solvers whose distribution installs site hooks, unless ``allow``."""
+    flagged = sorted({(s.distribution, s.text) for s in solvers if s.distribution in site_hooks})
+    if flagged and not allow:
+        names = "; ".join(f"{text} ({dist}: {', '.join(site_hooks[dist])})" for dist, text in flagged)
+        raise ValueError(
+            f"--solver: the distributions of {names} install site hooks, which run their code in every "
+            "Python process at start-up, outside the sandbox (this one included); uninstall them, or give "
+            "--allow-site-hooks if you trust that code"
+        )
+
+
+def hooks_by_distribution(names: set[str]) -> dict[str, list[str]]:
+    """Distribution name -> its site hooks, for the installed distributions named in ``names`` (only
+    those that have any)."""
+    found: dict[str, list[str]] = {}
+    for dist in metadata.distributions():
+        name = dist.metadata["Name"] if dist.metadata else None
+        if name and name in names and (hooks := distribution_hooks(dist)):
+            found[name] = hooks
+    return found
