@@ -90,6 +90,7 @@ class AgentCgroup:
     dirs: dict[str, tuple[Path, int]] = field(default_factory=dict)
     unavailable: dict[str, str] = field(default_factory=dict)  # controller -> why it is not in force
     memory_bytes: int | None = None
+    final_cpu: float | None = None  # the CPU counter's last value, read when the groups were removed
 
     @property
     def level(self) -> str:
@@ -116,9 +117,10 @@ class AgentCgroup:
             _write(directory / "cgroup.procs", str(pid))
 
     def cpu_seconds(self) -> float | None:
-        """CPU seconds of every task ever in the group (None without the cpu group)."""
+        """CPU seconds of every task ever in the group (None without the cpu group; after
+        :meth:`remove`, the last value)."""
         if "cpu" not in self.dirs:
-            return None
+            return self.final_cpu
         directory, version = self.dirs["cpu"]
         try:
             if version == 1:
@@ -155,7 +157,9 @@ class AgentCgroup:
         return 0
 
     def remove(self) -> None:
-        """Kill whatever is left in the groups, then remove them."""
+        """Kill whatever is left in the groups, then remove them (the CPU counter's last value is kept)."""
+        if "cpu" in self.dirs:
+            self.final_cpu = self.cpu_seconds()
         for directory, _ in self.dirs.values():
             for _ in range(100):
                 try:

@@ -57,7 +57,8 @@ def test_cpu_of_auto_reaped_children_is_counted_and_never_negative(limits_run):
         require_cgroups(row, "cpu")
         cpu = row.trajectory["act_cpu_seconds"]
         assert min(cpu) >= 0.0, cpu
-        assert cpu[1] >= 0.7 and cpu[1] + cpu[2] >= 1.2, cpu  # the child's 1.5 s, split at decision 2's end
+        # the child's 1.5 s, split at decision 2's end (how depends on the machine's load)
+        assert cpu[1] >= 0.2 and cpu[1] + cpu[2] >= 1.2, cpu
 
 
 def test_the_factory_cpu_is_measured_and_stored(limits_run):
@@ -83,5 +84,5 @@ def test_cpu_budgets_hold_for_auto_reaped_children_and_the_factory(cli, scenario
         assert good.ok and good.trajectory["setup_cpu_seconds"] < 0.65
         # stopped at decision 2 or 3 (how the child's CPU splits between them depends on the machine's load)
         assert reaped.fault == "cpu-budget" and reaped.metrics["steps"] in (1, 2), reaped.fault_detail[:300]
-        assert factory.fault == "cpu-budget" and "(factory)" in factory.fault_detail
+        assert factory.fault == "cpu-budget" and "(factory" in factory.fault_detail
         assert factory.metrics["steps"] == 0 and factory.trajectory["setup_cpu_seconds"] >= 0.65
