@@ -6,8 +6,15 @@ repetition k) is keyed by a 256-bit key K:
 
     environment seed = HMAC-SHA256(K, "environment" ‖ H ‖ C ‖ i ‖ k)     (256 bits, observation noise)
     agent seed       = HMAC-SHA256(K, "agent" ‖ H ‖ C ‖ i ‖ k)[:16]      (128 bits, a plain integer)
+    agent seed       = HMAC-SHA256(K, "agent" ‖ H ‖ C ‖ i ‖ k ‖ S)[:16]  (seed scheme "per-solver")
 
-(‖: the canonical JSON list of the parts). The leaderboard uses its results store's **secret** as K
+(‖: the canonical JSON list of the parts; S the solver string of the leaderboard entry). Which agent
+derivation a store uses is its **seed scheme** (:data:`SEED_SCHEMES`, recorded in the store's meta):
+``"common"`` (every solver's agent gets the same seed at the same episode; every store written before the
+scheme was recorded, and every store that imports a published secret of such a table, keeps it, so the
+published tables reproduce) or ``"per-solver"`` (new stores: each solver's agent has a stream of its own,
+so no two solvers' agents can coordinate through a shared stream). The environment's seed is the same
+for every solver in both. The leaderboard uses its results store's **secret** as K
 (created with :func:`new_secret` when the store is created, never shown to agents): the agent receives only
 its seed as an integer, so its Generator's seed material is an HMAC output that reveals neither the
 scenario, nor the environment's noise, nor anything else. Every solver of one store meets the same truth
@@ -33,6 +40,8 @@ from typing import Any
 import numpy as np
 
 SECRET_BYTES = 32
+#: The agent-seed derivations (see the module docstring); the first is that of stores without a record.
+SEED_SCHEMES = ("common", "per-solver")
 #: The key of the public streams of local tools (not a secret: see the module docstring).
 PUBLIC_KEY = b"ccsbench public episode streams"
 
@@ -83,13 +92,20 @@ class EpisodeSeeds:
 
 
 def episode_seeds(
-    secret: bytes, scenario_set_hash: str, config_hash: str, index: int, repetition: int
+    secret: bytes,
+    scenario_set_hash: str,
+    config_hash: str,
+    index: int,
+    repetition: int,
+    solver: str | None = None,
 ) -> EpisodeSeeds:
-    """The seeds of episode (index, repetition) of a scenario set and POMDP configuration."""
+    """The seeds of episode (index, repetition) of a scenario set and POMDP configuration; with ``solver``
+    (a solver string), the agent's seed of the ``"per-solver"`` scheme, else of the ``"common"`` one."""
     key = (scenario_set_hash, config_hash, int(index), int(repetition))
+    agent_key = key if solver is None else (*key, str(solver))
     return EpisodeSeeds(
         environment=int.from_bytes(_digest(secret, "environment", *key), "big"),
-        agent=int.from_bytes(_digest(secret, "agent", *key)[:16], "big"),
+        agent=int.from_bytes(_digest(secret, "agent", *agent_key)[:16], "big"),
     )
 
 

@@ -375,6 +375,13 @@ def configure_secret(parser: argparse.ArgumentParser) -> None:
         default=None,
         help="use this (published) secret for a new database, to reproduce a published store bit for bit",
     )
+    parser.add_argument(
+        "--seed-scheme",
+        choices=("common", "per-solver"),
+        default="common",
+        help="with --set: the seed scheme of the published store (its meta 'seed_scheme'; default common, "
+        "that of every store written before ccsbench recorded it, including the committed tables)",
+    )
 
 
 def run_secret(args: argparse.Namespace) -> int:
@@ -382,7 +389,7 @@ def run_secret(args: argparse.Namespace) -> int:
     if args.set is not None:
         secret = parse_secret(args.set)
         with Store(args.db) as store:
-            store.import_secret(secret)
+            store.import_secret(secret, seed_scheme=args.seed_scheme)
         print(
             f"{args.db}: secret imported; runs on it reproduce the store that published it", file=sys.stderr
         )
@@ -391,6 +398,11 @@ def run_secret(args: argparse.Namespace) -> int:
         raise ValueError(f"--db: {args.db} does not exist")
     with Store(args.db) as store:
         print(store.reveal_secret())
+        print(
+            f"{args.db}: seed scheme {store.seed_scheme} (reproduce with --set HEX --seed-scheme "
+            f"{store.seed_scheme})",
+            file=sys.stderr,
+        )
     print(
         f"{args.db}: secret revealed (the store records it): whoever knows it can compute the noise of every "
         "episode and the realizations of its prior draws; reports of this store say so from now on",

@@ -334,6 +334,7 @@ def plan(
         sandbox=options.sandbox,
     )
     secret = store.secret
+    seed_solvers = {solver.text: store.seed_solver(solver.text) for solver in solvers}
     tasks = []
     for solver in solvers:
         for index, realization in enumerate(scenario_set.realizations):
@@ -349,7 +350,9 @@ def plan(
                         config_name=scenario_set.config_name,
                         config_hash=chash,
                         realization=realization.to_dict(),
-                        seeds=episode_seeds(secret, scenario_set.hash, chash, index, repetition),
+                        seeds=episode_seeds(
+                            secret, scenario_set.hash, chash, index, repetition, seed_solvers[solver.text]
+                        ),
                         deadline_seconds=options.deadline_seconds,
                         memory_mb=options.memory_mb,
                         server=server,

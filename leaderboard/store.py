@@ -108,6 +108,7 @@ def _create(db: sqlite3.Connection) -> None:
     _execute_script(db, _SCHEMA)
     db.execute("INSERT INTO meta VALUES ('secret', ?)", (episode.new_secret().hex(),))
     db.execute("INSERT INTO meta VALUES ('secret_origin', 'generated')")
+    db.execute("INSERT INTO meta VALUES ('seed_scheme', 'per-solver')")
 
 
 #: user_version -> function upgrading a connection from that version to SCHEMA_VERSION (None: refused).
@@ -353,15 +354,34 @@ class Store:
             self._set_meta({"secret_revealed_at": _now()})
         return self.secret.hex()
 
-    def import_secret(self, secret: bytes, origin: str = "imported") -> None:
+    def import_secret(
+        self, secret: bytes, origin: str = "imported", seed_scheme: str = episode.SEED_SCHEMES[0]
+    ) -> None:
         """Use a published store's secret (to reproduce it); only for a store without episodes. ``origin``
-        is what reports say of it (``"imported"``, or ``"published"`` for a public set's default store)."""
+        is what reports say of it (``"imported"``, or ``"published"`` for a public set's default store);
+        ``seed_scheme`` that of the published store (default ``"common"``, the scheme of every table
+        published before the scheme was recorded, the committed tables among them)."""
+        if seed_scheme not in episode.SEED_SCHEMES:
+            raise StoreError(
+                f"--seed-scheme: expected one of {list(episode.SEED_SCHEMES)}, got {seed_scheme!r}"
+            )
         if self.count():
             raise StoreError(
                 f"--db: {self.path} already holds {self.count()} episode(s) played with its own secret; "
                 "import a secret into a new --db"
             )
-        self._set_meta({"secret": secret.hex(), "secret_origin": origin})
+        self._set_meta({"secret": secret.hex(), "secret_origin": origin, "seed_scheme": seed_scheme})
+
+    @property
+    def seed_scheme(self) -> str:
+        """How the agents' seeds are derived (``ccsbench_core.episode.SEED_SCHEMES``): ``"per-solver"`` for
+        a store created by this ccsbench, ``"common"`` for an older store or one that imported a published
+        secret of such a store."""
+        return self._meta("seed_scheme") or episode.SEED_SCHEMES[0]
+
+    def seed_solver(self, solver: str) -> str | None:
+        """The solver argument of :func:`ccsbench_core.episode.episode_seeds` for ``solver`` here."""
+        return solver if self.seed_scheme == "per-solver" else None
 
     @property
     def isolation(self) -> dict[str, int]:

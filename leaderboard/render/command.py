@@ -162,7 +162,7 @@ def play(
     scenario_set = resolve(scenarios)
     if not 0 <= scenario < len(scenario_set):
         raise ValueError(f"--scenario: expected an index in [0, {len(scenario_set) - 1}], got {scenario}")
-    env_rng, agent_rng, extra_rng = _streams(scenario_set, scenario, repetition, db)
+    env_rng, agent_rng, extra_rng = _streams(scenario_set, scenario, repetition, db, solver)
     pomdp = SpillpointPOMDP(scenario_set.config)
     name, overrides = parse_solver(solver)
     spec = (registry or discover()).spec(name)
@@ -179,7 +179,7 @@ def play(
 
 
 def _streams(
-    scenario_set: Any, scenario: int, repetition: int, db: str | Path | None
+    scenario_set: Any, scenario: int, repetition: int, db: str | Path | None, solver: str = ""
 ) -> tuple[np.random.Generator, np.random.Generator, np.random.Generator]:
     """(environment, agent, extra) Generators of an episode: the store's or the public ones (see play)."""
     if db is None:
@@ -193,7 +193,7 @@ def _streams(
             raise ValueError(f"--repetition: expected an integer >= 0, got {repetition}")
         with Store(db, readonly=True) as store:
             key = (scenario_set.hash, config_hash(scenario_set.config), scenario, repetition)
-            seeds = episode_seeds(store.secret, *key)
+            seeds = episode_seeds(store.secret, *key, store.seed_solver(solver))
     return seeds.environment_rng(), seeds.agent_rng(), seeds.extra_rng()
 
 

@@ -142,3 +142,52 @@ def test_registered_sets_are_public_and_files_private(tmp_path):
     path = tmp_path / "private-v1.json"
     path.write_text(json.dumps(registered()["paper-v1"].to_dict() | {"id": "private-v1"}))
     assert not load_file(path).public and not resolve(str(path)).public
+
+
+def test_per_solver_agent_seeds_keep_the_environment_common():
+    common = episode_seeds(A, "s", "c", 2, 1)
+    first, second = episode_seeds(A, "s", "c", 2, 1, "random"), episode_seeds(A, "s", "c", 2, 1, "greedy")
+    assert first.environment == second.environment == common.environment  # paired comparisons unchanged
+    assert len({first.agent, second.agent, common.agent}) == 3
+    message = json.dumps(["agent", "s", "c", 2, 1, "random"], separators=(",", ":")).encode()
+    assert first.agent == int.from_bytes(hmac.new(A, message, hashlib.sha256).digest()[:16], "big")
+
+
+def test_the_seed_scheme_is_recorded_and_old_or_imported_stores_keep_theirs(tmp_path):
+    with Store(tmp_path / "new.sqlite") as store:
+        assert store.seed_scheme == "per-solver" and store.seed_solver("random") == "random"
+    with Store(tmp_path / "published.sqlite") as store:  # the secret of a committed table
+        store.import_secret(A)
+        assert store.seed_scheme == "common" and store.seed_solver("random") is None
+    with Store(tmp_path / "later.sqlite") as store:
+        store.import_secret(A, seed_scheme="per-solver")
+        assert store.seed_scheme == "per-solver"
+        with pytest.raises(StoreError, match="--seed-scheme: expected one of"):
+            store.import_secret(A, seed_scheme="shared")
+    old = tmp_path / "new.sqlite"
+    connection = sqlite3.connect(old)
+    with connection:
+        connection.execute("DELETE FROM meta WHERE key = 'seed_scheme'")  # a store of an older ccsbench
+    connection.close()
+    with Store(old, readonly=True) as store:
+        assert store.seed_scheme == "common"
+
+
+def test_a_run_plans_the_agent_seeds_of_its_store_scheme(tmp_path):
+    from leaderboard import runner
+
+    scenario_set = resolve("dev-v1")
+    solvers = [
+        runner.SolverRun(text=t, name=t, overrides={}, parameters={}, version="1", distribution="x")
+        for t in ("random", "greedy")
+    ]
+    for name, imported, differ in (("new", False, True), ("imported", True, False)):
+        with Store(tmp_path / f"{name}.sqlite") as store:
+            if imported:
+                store.import_secret(A)
+            tasks = runner.plan(scenario_set, solvers, runner.RunOptions(), store)
+        by_key = {(t.key.solver, t.key.scenario_index): t.seeds for t in tasks}
+        for index in range(len(scenario_set)):
+            a, b = by_key[("random", index)], by_key[("greedy", index)]
+            assert a.environment == b.environment
+            assert (a.agent != b.agent) == differ, name
