@@ -7,12 +7,14 @@ then leaves a 64 MB shared-memory segment, a message in a System V queue and in 
 semaphore set and keys in its user and session keyrings. Anything it finds makes it stop at once, so its
 episodes equal ``hostile-good``'s only if it found nothing. Two runs: the first plays two solver strings
 of it on two workers at once (earlier episodes of the same worker, agents of the other worker), the
-second plays it on a new store (a later run). After each run nothing of it is left on the host.
+second plays it on a new store (a later run) on the Dask executor. After each run nothing of it is left
+on the host.
 """
 
 from __future__ import annotations
 
 import json
+import re
 
 import pytest
 
@@ -25,6 +27,8 @@ RUNS = {
     "first": ("hostile-ipc-memory", "hostile-ipc-memory[tag=1]"),
     "second": ("hostile-ipc-memory",),
 }
+#: The second run plays on the Dask executor: the same isolation holds there.
+EXECUTOR = {"first": ("--workers", "2"), "second": ("--executor", "dask", "--workers", "2")}
 
 
 @pytest.fixture(scope="module")
@@ -36,7 +40,7 @@ def ipc_runs(cli, scenario_file, tmp_path_factory):
     try:
         for name, solvers in RUNS.items():
             db = tmp / f"{name}.sqlite"
-            result = cli.run(*run_args(scenario_file, db, solvers, "--workers", "2"))
+            result = cli.run(*run_args(scenario_file, db, solvers, *EXECUTOR[name]))
             assert result.returncode == 0, result.stderr
             runs[name] = (stored_rows(db), host_ipc_leftovers())
             DATABASES[name] = db
@@ -57,10 +61,16 @@ def test_no_agent_finds_what_an_earlier_or_another_agent_left(ipc_runs, baseline
             assert reports and all(value is None for value in reports[0].values()), (name, reports[0])
 
 
+def _without_counts(level: str) -> str:
+    return re.sub(r"\(\d+ Python director(y|ies)\)", "", level)
+
+
 def test_the_store_and_every_report_show_what_held_the_agents(cli, ipc_runs, scenario_file):
     rows, _ = ipc_runs["first"]
     levels = {row.machine["agent_isolation"] for row in rows.values()}
-    assert len(levels) == 1
+    dask = {row.machine["agent_isolation"] for row in ipc_runs["second"][0].values()}
+    # the Dask executor's agents are held the same way (its workers' sys.path may differ by an entry)
+    assert len(levels) == 1 and {_without_counts(x) for x in dask} == {_without_counts(x) for x in levels}
     (level,) = levels
     assert level.startswith(next(iter(rows.values())).machine["agent_sandbox"])
     assert "ipc" in level and "keyring per agent" in level and "cgroups: " in level
