@@ -19,7 +19,7 @@ from typing import Any
 from ccsbench_core.agent import Parameter, SolverSpec
 from ccsbench_core.plugins import ENTRY_POINT_GROUP, BrokenPlugin, PluginSource, Registry, SolverEntry
 from ccsbench_core.plugins import entry_point_sources as _entry_point_sources
-from leaderboard.isolation import MAX_MESSAGE_BYTES, AgentServer, AgentSetup, ServerOptions
+from leaderboard.isolation import MAX_CATALOG_BYTES, AgentServer, AgentSetup, ServerOptions
 from leaderboard.sitehooks import hooks_by_distribution
 
 #: Parameter kinds that can cross the sandbox boundary, by name.
@@ -65,7 +65,7 @@ def _describe(server: AgentServer, locator: dict[str, str]) -> dict[str, Any]:
     try:
         if not conn.poll(DESCRIBE_SECONDS):
             return {"error": f"import timed out: no description within {DESCRIBE_SECONDS:g} s"}
-        message = json.loads(conn.recv_bytes(MAX_MESSAGE_BYTES))
+        message = json.loads(conn.recv_bytes(MAX_CATALOG_BYTES))
     except (EOFError, OSError, ValueError) as error:
         return {"error": f"the plugin's process failed: {error}"}
     finally:

@@ -45,11 +45,28 @@ from leaderboard import sandbox, sitehooks
 from leaderboard.agentserver import AGENT_FAULT_KINDS, BOOTSTRAP, CONTROL_BYTES
 from leaderboard.cgroups import AgentCgroup, agent_cgroup
 
-#: Largest answer accepted from an agent (bytes of JSON); a longer one is a malformed action.
-MAX_MESSAGE_BYTES = 16 * 1024 * 1024
 #: The key of a decision's info listing the numba kernels the agent process compiled so far after the
 #: warm-up (present only when it compiled any).
 COMPILED_IN_SANDBOX = "compiled_in_sandbox"
+#: Largest ``info`` of one decision (bytes of its JSON); a larger one is the fault ``malformed-action``.
+MAX_INFO_BYTES = 64 * 1024
+#: Largest answer accepted from an agent (bytes of JSON: the action, its info and the envelope); a longer
+#: one is a malformed action.
+MAX_MESSAGE_BYTES = 4 * MAX_INFO_BYTES
+#: Largest plugin description (``describe`` mode: every solver, its parameters and their docs).
+MAX_CATALOG_BYTES = 16 * 1024 * 1024
+#: What a stored episode can hold besides its agent infos (trajectory, states, metrics, provenance, the
+#: fault detail), per step and per episode: with MAX_INFO_BYTES, the bound of :func:`max_row_bytes`.
+ROW_STEP_BYTES, ROW_FIXED_BYTES = 8 * 1024, 64 * 1024
+
+
+def max_row_bytes(max_steps: int) -> int:
+    """The most a stored episode of at most ``max_steps`` decisions can take (bytes): every decision's
+    info at :data:`MAX_INFO_BYTES` plus the rest of the row (the room check of a run reserves it for every
+    episode in flight)."""
+    return int(max_steps) * (MAX_INFO_BYTES + ROW_STEP_BYTES) + ROW_FIXED_BYTES
+
+
 #: A dead agent whose peak resident memory reached this fraction of its cap is a memory fault.
 MEMORY_FAULT_FRACTION = 0.9
 #: A decision may use this much more CPU than its budget (relative, plus absolute seconds) before it is
@@ -292,6 +309,7 @@ class RemoteAgent(Agent):
         self.cpu_limit = cpu_limit(cpu_seconds)
         self._info: dict[str, Any] = {}
         self._closed = False
+        self._received_bytes = 0
         self.decision_cpu_seconds: list[float] = []
         self.setup_cpu_seconds = 0.0
         self.cgroups: AgentCgroup | None = agent_cgroup(setup.memory_mb) if cgroups else None
@@ -360,6 +378,11 @@ class RemoteAgent(Agent):
             info = message[2]
             if not isinstance(info, dict):
                 raise ValueError(f"info: expected an object, got {type(info).__name__}")
+            if self._received_bytes > MAX_INFO_BYTES and (size := len(json.dumps(info))) > MAX_INFO_BYTES:
+                raise ValueError(
+                    f"an info of {size} bytes, over the cap of {MAX_INFO_BYTES} bytes per decision "
+                    "(leaderboard.isolation.MAX_INFO_BYTES)"
+                )
         except Exception as error:  # whatever the agent sent: its fault, never the environment's
             self.close()
             raise AgentFault("malformed-action", f"act() returned {error}") from None
@@ -423,11 +446,16 @@ class RemoteAgent(Agent):
     def _receive(self) -> list[Any]:
         try:
             data = self._conn.recv_bytes(MAX_MESSAGE_BYTES)
+            self._received_bytes = len(data)
         except (EOFError, ConnectionResetError):
             raise self._died() from None
         except OSError as error:  # longer than MAX_MESSAGE_BYTES
             self.close()
-            raise AgentFault("malformed-action", f"cannot read the agent's answer: {error}") from None
+            raise AgentFault(
+                "malformed-action",
+                f"cannot read the agent's answer ({error}): at most {MAX_MESSAGE_BYTES} bytes, an info at "
+                f"most {MAX_INFO_BYTES} bytes per decision",
+            ) from None
         try:
             message = json.loads(data)
         except (ValueError, UnicodeDecodeError):

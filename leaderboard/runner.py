@@ -61,6 +61,7 @@ from leaderboard.isolation import (
     ServerOptions,
     agent_server,
     close_agent_server,
+    max_row_bytes,
     trusted_preload,
 )
 from leaderboard.records import INFRASTRUCTURE_FAULTS, EpisodeKey, EpisodeRow
@@ -731,8 +732,11 @@ def execute(
     """Run ``tasks`` and store each row as soon as it arrives; returns the number of rows stored."""
     if not tasks:
         return 0
-    store.check_space(len(tasks))
     workers = options.workers or os.cpu_count() or 1
+    longest = max(
+        CCSConfig.preset(t.config_name).max_steps for t in {t.config_name: t for t in tasks}.values()
+    )
+    store.check_space(len(tasks), reserve_bytes=min(workers, len(tasks)) * max_row_bytes(longest))
     if options.executor == "dask":
         rows = run_dask(tasks, workers, options.scheduler)
     else:

@@ -291,16 +291,17 @@ class Store:
                 self._db.execute("ROLLBACK")
             raise StoreError(self._not_writable(error)) from None
 
-    def check_space(self, episodes: int) -> None:
+    def check_space(self, episodes: int, reserve_bytes: int = 0) -> None:
         """StoreError unless the database's file system has room for ``episodes`` more rows (estimated
         from the mean size of the stored rows, :data:`DEFAULT_ROW_BYTES` for an empty store) plus
-        :data:`SPACE_MARGIN_BYTES` for the WAL; checked before a run so that no work is lost to a full
-        disk."""
+        ``reserve_bytes`` (a run reserves the largest possible row for every episode in flight,
+        ``leaderboard.isolation.max_row_bytes``) plus :data:`SPACE_MARGIN_BYTES` for the WAL; checked
+        before a run so that no work is lost to a full disk."""
         mean = self._db.execute(
             "SELECT AVG(LENGTH(trajectory) + LENGTH(metrics) + LENGTH(pomdp_config) + LENGTH(machine) "
             "+ LENGTH(fault_detail) + 512) FROM episodes"
         ).fetchone()[0]
-        need = episodes * int(mean or DEFAULT_ROW_BYTES) + SPACE_MARGIN_BYTES
+        need = episodes * int(mean or DEFAULT_ROW_BYTES) + int(reserve_bytes) + SPACE_MARGIN_BYTES
         free = shutil.disk_usage(self.path.resolve().parent).free
         if free < need:
             raise StoreError(

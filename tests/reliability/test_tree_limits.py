@@ -22,6 +22,7 @@ EXPECTED = {
     "hostile-memfd": "memory",  # 2 GB in a memfd: the tree's memory cap, the kernel's OOM killer
     "hostile-children-memory": None,  # at most three of the four children hold their memory at once
     "hostile-fork-flood": None,  # fewer than 300 forks succeed (pids.max)
+    "hostile-big-info": "malformed-action",  # an info of 128 KB at every decision from the third
 }
 TWINS = ("hostile-cpu-reaped", "hostile-factory-cpu", "hostile-children-memory", "hostile-fork-flood")
 
@@ -47,6 +48,8 @@ def test_each_hoarder_is_held_to_its_twin_or_to_a_memory_fault(limits_run, basel
             assert row.fault == kind, (solver, row.fault, row.fault_detail[:300])
             if solver in TWINS:
                 assert comparable(row) == reference[row.key.scenario_index], solver
+    for row in _rows(limits_run, "hostile-big-info"):  # the first oversized info ends the episode, scored
+        assert "over the cap of 65536 bytes per decision" in row.fault_detail and row.metrics["steps"] == 2
     for row in _rows(limits_run, "hostile-memfd"):
         assert "ended by the kernel at the tree's memory cap" in row.fault_detail
         assert row.metrics["steps"] == 2  # scored up to the decision that hoarded

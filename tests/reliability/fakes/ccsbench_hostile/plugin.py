@@ -301,6 +301,8 @@ class HostileAgent(ScheduleAgent):
     def info(self) -> dict:
         if self.failure == "info-raise" and self.steps == FAULT_STEP:
             raise RuntimeError("deliberate failure in info")
+        if self.failure == "big-info" and self.steps >= FAULT_STEP:  # 128 KB at every decision: a huge row
+            return {"padding": "x" * (128 << 10)}
         return {"spy": self.spy_report} if self.spy_report else {}
 
     def _spawn_children(self) -> None:
@@ -329,7 +331,7 @@ def _factory(failure: str) -> Callable:
 FAILURES = (
     "none", "slow", "factory-raise", "observe-raise", "wrong-phase", "print", "spawn", "spy", "seed-cheat",
     "leak-exit", "leak-sleep", "cpu-liar", "ipc-memory", "info-raise", "cpu-reaped", "factory-cpu", "memfd",
-    "children-memory", "fork-flood", *ACT_FAULTS,
+    "children-memory", "fork-flood", "big-info", *ACT_FAULTS,
 )  # fmt: skip
 #: Declared parameters of some hostile solvers.
 PARAMETERS = {
