@@ -211,17 +211,34 @@ def _outermost(paths: Iterable[str], covered: Sequence[str]) -> list[str]:
     return chosen
 
 
-def _sensitive(root: str) -> tuple[list[str], list[str]]:
-    """Version-control directories and database files below ``root`` (not following symlinks)."""
+#: System directories searched, when the sandbox is built by root, for files and directories that other
+#: users may not read (``/etc/shadow``, private keys): masked, so that an agent mapped to root reads no
+#: more of them than an unprivileged user would.
+PRIVATE_SEARCHED = ("/etc",)
+
+
+def _private(path: str) -> bool:
+    """True for a file or directory (not a symlink) that other users may not read."""
+    try:
+        mode = os.lstat(path).st_mode
+    except OSError:
+        return False
+    return not (mode & 0o004) and not os.path.islink(path)
+
+
+def _sensitive(root: str, private: bool = False) -> tuple[list[str], list[str]]:
+    """Version-control directories and database files below ``root`` (not following symlinks); with
+    ``private``, also what other users may not read."""
     dirs, files = [], []
     for parent, subdirs, names in os.walk(root):
         for name in list(subdirs):
-            if name in VCS_NAMES:
+            if name in VCS_NAMES or (private and _private(os.path.join(parent, name))):
                 dirs.append(os.path.join(parent, name))
                 subdirs.remove(name)
         for name in names:
-            if name in VCS_NAMES or name.endswith(DATABASE_SUFFIXES):
-                files.append(os.path.join(parent, name))
+            path = os.path.join(parent, name)
+            if name in VCS_NAMES or name.endswith(DATABASE_SUFFIXES) or (private and _private(path)):
+                files.append(path)
     return dirs, files
 
 
@@ -234,8 +251,10 @@ def plan_sandbox(staging: str, hidden: Iterable[str] = (), extra_paths: Iterable
     system = tuple(p for p in SYSTEM_PATHS if os.path.lexists(p))
     binds = _outermost([*python_paths(), *map(os.path.abspath, extra_paths)], system)
     masked_dirs, masked_files = [], []
-    for path in binds:
-        dirs, files = _sensitive(path)
+    as_root = os.geteuid() == 0  # the agent is root mapped into its namespaces: hide root's private files
+    searched = [*binds, *(p for p in PRIVATE_SEARCHED if as_root and p in system and not os.path.islink(p))]
+    for path in searched:
+        dirs, files = _sensitive(path, private=as_root)
         masked_dirs += dirs
         masked_files += files
     inside = [*system, *binds]

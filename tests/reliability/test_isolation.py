@@ -61,15 +61,25 @@ def test_no_agent_finds_what_an_earlier_or_another_agent_left(ipc_runs, baseline
             assert reports and all(value is None for value in reports[0].values()), (name, reports[0])
 
 
+def test_an_agent_reads_no_private_file_even_when_the_leaderboard_runs_as_root(ipc_runs):
+    for rows, _ in ipc_runs.values():
+        for row in rows.values():
+            require_sandbox(row)
+            report = next(info["spy"] for info in row.trajectory["agent_info"] if "spy" in info)
+            for path, outcome in report["private_files"].items():
+                assert outcome == "ok: 0" or outcome.startswith("refused"), (path, outcome)
+
+
 def _without_counts(level: str) -> str:
-    return re.sub(r"\(\d+ Python director(y|ies)\)", "", level)
+    return re.sub(r"\(\d+ Python director(y|ies)\), \d+ path\(s\) masked", "", level)
 
 
 def test_the_store_and_every_report_show_what_held_the_agents(cli, ipc_runs, scenario_file):
     rows, _ = ipc_runs["first"]
     levels = {row.machine["agent_isolation"] for row in rows.values()}
     dask = {row.machine["agent_isolation"] for row in ipc_runs["second"][0].values()}
-    # the Dask executor's agents are held the same way (its workers' sys.path may differ by an entry)
+    # the Dask executor's agents are held the same way (its workers' sys.path may differ by an entry, and
+    # so may the number of masked paths in it)
     assert len(levels) == 1 and {_without_counts(x) for x in dask} == {_without_counts(x) for x in levels}
     (level,) = levels
     assert level.startswith(next(iter(rows.values())).machine["agent_sandbox"])
