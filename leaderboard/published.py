@@ -38,6 +38,8 @@ COMMITTED_TABLES: dict[str, Path] = {
 TIMING_COLUMNS = ("Decision time", "CPU per decision")
 #: Placeholder of a left-out cell or value.
 ELIDED = "…"
+#: Report lines that describe the machine that ran, not the results (left out of the comparison).
+MACHINE_LINES = ("- Agent isolation (",)
 
 
 def default_db(scenarios: str) -> Path:
@@ -56,9 +58,12 @@ def published_secret(scenarios: str) -> bytes | None:
 
 def comparable_table(markdown: str) -> list[str]:
     """The lines of a Markdown report with what differs between machines left out: the cells of the
-    timing columns (:data:`TIMING_COLUMNS`) and the time of the latest finished episode."""
+    timing columns (:data:`TIMING_COLUMNS`), the time of the latest finished episode and the lines of the
+    agents' isolation (:data:`MACHINE_LINES`: the sandbox and control groups of the machine that ran)."""
     lines, timing = [], set()
     for line in markdown.rstrip().splitlines():
+        if line.startswith(MACHINE_LINES):
+            continue
         line = re.sub(r"latest finished [0-9T:.+\-]+", f"latest finished {ELIDED}", line.rstrip())
         if not line.startswith("|"):
             timing = set()

@@ -170,6 +170,11 @@ def test_the_check_against_a_committed_table_ignores_timings_only():
         TABLE.replace("12 ms | 11 ms", "40 ms | 39 ms").replace("11:00:00.123", "17:42:01.001") + "\n\n"
     )
     assert published.table_differences(other_machine, TABLE) == []
+    isolated = TABLE.replace(
+        "+00:00.\n",
+        "+00:00.\n- Agent isolation (2 episode(s)): user+mount+net+ipc+pid namespaces; cgroups: ...\n",
+    )  # what held the agents on the machine that ran (not in the tables committed before it was shown)
+    assert isolated != TABLE and published.table_differences(isolated, TABLE) == []
     for changed in (
         TABLE.replace("1.00 ± 0.10", "1.01 ± 0.10"),  # a number
         TABLE.replace("| 0 |\n| 2", "| 1 crash |\n| 2"),  # a fault

@@ -170,7 +170,10 @@ def _spy_reports(rows):
 
 
 def _empty_or_absent(outcome: str) -> bool:
-    return outcome == "ok: 0" or outcome.startswith("refused: FileNotFoundError")
+    """Read as empty (a masked file), absent, or refused by a masked directory (mode 0)."""
+    return outcome == "ok: 0" or outcome.startswith(
+        ("refused: FileNotFoundError", "refused: PermissionError")
+    )
 
 
 def test_the_agent_cannot_find_the_true_state(fault_run):
@@ -228,7 +231,8 @@ def test_the_agent_has_no_network_no_extra_descriptors_and_a_whitelisted_environ
         # stdin, stdout, stderr, the agent's socket, and the descriptor listing itself
         assert len(spy["descriptors"]) <= 5, spy["descriptors"]
     firsts = {id(row): spy for row, spy in reversed(_spy_reports(rows))}  # decision 2 of each episode
-    assert len(firsts) == 2 and all(spy["scratch_before"] == [] for spy in firsts.values())  # a new scratch
+    # a new scratch: nothing but the empty directory of ccsbench's private numba cache, made before agent code
+    assert len(firsts) == 2 and all(set(spy["scratch_before"]) <= {"numba-cache"} for spy in firsts.values())
 
 
 def test_seed_material_reveals_nothing(fault_run):
