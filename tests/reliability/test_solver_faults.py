@@ -231,7 +231,7 @@ def test_the_agent_has_no_network_no_extra_descriptors_and_a_whitelisted_environ
         # stdin, stdout, stderr, the agent's socket, and the descriptor listing itself
         assert len(spy["descriptors"]) <= 5, spy["descriptors"]
     firsts = {id(row): spy for row, spy in reversed(_spy_reports(rows))}  # decision 2 of each episode
-    # a new scratch: nothing but the empty directory of ccsbench's private numba cache, made before agent code
+    # a new scratch: nothing but the directory of ccsbench's private numba cache, made before any agent code
     assert len(firsts) == 2 and all(set(spy["scratch_before"]) <= {"numba-cache"} for spy in firsts.values())
 
 
