@@ -4,7 +4,7 @@ is not zero."""
 
 import numpy as np
 import pytest
-from ccsbench_core.ccs import Inject
+from ccsbench_core.ccs import CCSObservation, Inject, Observe, Stop
 
 from .test_agent import NO_LEAK, build, drilled
 
@@ -65,3 +65,135 @@ def test_the_observation_worth_sorts_unsorted_draws_and_subtracts_the_base_likel
     for c, locations in enumerate(agent.configurations):
         expected = config.lambda_trapped * agent.pomdp.discount * volume + config.lambda_obs * len(locations)
         assert worth[c] == pytest.approx(expected)
+
+
+# ---------------------------------------------------------------------------------------------------------
+# what the first mutation pass left alive (benchmarks/RESULTS.md, "Test power")
+
+LEAK = CCSObservation(True, False)
+
+
+def test_a_leak_is_remembered_and_ends_the_risk_accounting_and_the_belief_updates(monkeypatch):
+    agent = build()
+    drilled(agent, 0.5)
+    budget = agent.risk_budget
+    calls = []
+    monkeypatch.setattr(agent.filter, "update", lambda *a: calls.append(a))
+    agent._inject(0.01, 0.2, "test")
+    agent.observe(Inject(0.01), LEAK)
+    agent.observe(Inject(0.01), NO_LEAK)  # a later quiet reading does not forget the leak
+    assert agent.leak_seen and agent.risk_budget == budget and calls == []
+    assert agent.act() == Stop()
+
+
+def test_only_an_inject_under_episode_allocation_spends_the_budget_and_only_its_own_risk():
+    agent = build({"eps": 0.05})
+    drilled(agent, 0.5)
+    agent._inject(0.01, 0.02, "test")
+    agent.observe(Observe(agent.configurations[0]), NO_LEAK)  # not an Inject: nothing is spent
+    assert agent.risk_budget == pytest.approx(0.05)
+    agent.observe(Inject(0.01), NO_LEAK)  # the risk of an Inject the agent did not choose is 0 (reset)
+    assert agent.risk_budget == pytest.approx(0.05)
+    agent._inject(0.01, 1.0, "test")  # a certain leak that did not happen leaves nothing
+    agent.observe(Inject(0.01), NO_LEAK)
+    assert agent.risk_budget == 0.0
+    per_decision = build({"eps": 0.05, "risk_allocation": "decision"})
+    drilled(per_decision, 0.5)
+    per_decision._inject(0.01, 0.02, "test")
+    per_decision.observe(Inject(0.01), NO_LEAK)
+    assert per_decision.risk_budget == pytest.approx(0.05)
+
+
+def test_a_failed_belief_update_is_a_planner_error_and_its_time_is_measured(monkeypatch):
+    from ccsbench_core.agent import PLANNER_ERROR
+
+    from ccsbench_chance import agent as agent_module
+
+    agent = build()
+    drilled(agent, 0.5)
+    clock = iter([10.0, 12.5])
+    monkeypatch.setattr(agent_module.time, "process_time", lambda: next(clock))
+
+    def broken(*_):
+        raise RuntimeError("no particle explains the reading")
+
+    monkeypatch.setattr(agent.filter, "update", broken)
+    agent.observe(Inject(0.01), NO_LEAK)
+    assert agent.belief_cpu_seconds == pytest.approx(2.5)
+    monkeypatch.undo()
+    assert agent.act() == Stop()
+    assert agent.info[PLANNER_ERROR] == "belief update failed: RuntimeError: no particle explains the reading"
+
+
+def test_the_budget_quantile_at_its_edges():
+    from ccsbench_chance.agent import _budget_quantile
+
+    values = np.array([0.1, 0.2, 0.3])
+    ones = np.ones(3)
+    assert _budget_quantile(values, np.zeros(3), np.zeros(3), 0.5) == 0.0  # no weight left
+    assert _budget_quantile(values, ones, np.zeros(3), 1.0) == 0.3  # a level of 1 allows the largest
+    # log factors far from 0 neither overflow nor underflow: only their differences count
+    big = np.array([700.0, 700.0, 800.0])
+    assert _budget_quantile(values, ones, big, 0.1) == _budget_quantile(values, ones, big - 800.0, 0.1) == 0.3
+    assert _budget_quantile(values, ones, np.array([800.0, 0.0, 0.0]), 0.5) == 0.1
+
+
+def _worth_agent(monkeypatch, remaining, **overrides):
+    """An agent whose tail draws are ``remaining`` (equal weights) and whose observations tell nothing."""
+    agent = build({"observe_at_stop": "posterior", **overrides})
+    drilled(agent, 0.5)
+    n = len(remaining)
+    theta = np.tile(agent.pomdp.state_params(agent.belief.particles[0]), (n, 1))
+    agent._tail_sample = (theta, np.full(n, 1.0 / n), np.asarray(remaining, dtype=float))
+    agent.risk_budget = 0.01
+    monkeypatch.setattr(agent.pomdp, "history_loglik", lambda params, history: np.zeros(n))
+    return agent
+
+
+def test_the_worth_counts_a_volume_equal_to_the_smallest_step_and_needs_outcomes(monkeypatch):
+    smallest = float(build().step_volumes[0])
+    agent = _worth_agent(monkeypatch, np.full(50, smallest))
+    config = agent.pomdp.config
+    worth = agent._observation_worth(np.full(5, 1.0), np.full(5, 0.2), None)
+    gain = config.lambda_trapped * agent.pomdp.discount * smallest
+    assert worth == {
+        c: pytest.approx(gain + config.lambda_obs * len(loc)) for c, loc in enumerate(agent.configurations)
+    }
+    assert (
+        _worth_agent(monkeypatch, np.full(50, smallest), voi_samples=0)._observation_worth(
+            np.full(5, 1.0), np.full(5, 0.2), None
+        )
+        == {}
+    )  # no outcome to simulate: no worth
+
+
+def test_the_worth_makes_its_own_tail_draws_when_no_step_check_made_any(monkeypatch):
+    agent = _worth_agent(monkeypatch, np.full(50, 0.05))
+    sample = agent._tail_sample
+    agent._tail_sample = None
+    calls = []
+
+    def step_tail(r, w, allowed, volumes):
+        calls.append((allowed, list(volumes)))
+        agent._tail_sample = sample
+
+    monkeypatch.setattr(agent, "_step_tail", step_tail)
+    worth = agent._observation_worth(np.full(5, 1.0), np.full(5, 0.2), None)
+    assert calls == [(0.01, [float(agent.step_volumes[0])])] and len(worth) == len(agent.configurations)
+
+
+def test_past_its_cpu_deadline_the_worth_simulates_one_outcome_per_configuration(monkeypatch):
+    agent = _worth_agent(monkeypatch, np.full(50, 0.05), voi_samples=6)
+    outcomes = []
+    real = agent.pomdp.gen
+
+    def gen(state, action, rng):
+        outcomes.append(action)
+        return real(state, action, rng)
+
+    monkeypatch.setattr(agent.pomdp, "gen", gen)
+    agent._observation_worth(np.full(5, 1.0), np.full(5, 0.2), deadline=0.0)  # long past
+    assert len(outcomes) == len(agent.configurations) and agent.info.get("budget_stopped") is True
+    outcomes.clear()
+    agent._observation_worth(np.full(5, 1.0), np.full(5, 0.2), deadline=None)
+    assert len(outcomes) == 6 * len(agent.configurations)
