@@ -209,7 +209,7 @@ def summarise(session: Path) -> dict[str, object]:
     return {
         "module": rows[0][0] if rows else str(session),
         "mutants": total,
-        "outside the target functions": skipped,
+        "skipped": skipped,  # outside the target functions, or (--survivors-of) no survivor before
         "run": len(rows),
         **counts,
         "score": counts["killed"] / decided if decided else float("nan"),

@@ -75,7 +75,9 @@ def test_a_light_lowest_draw_keeps_one_predictive_atom():
 @pytest.mark.parametrize(
     "args, match",
     [
-        ((np.array([]),), "r, w"),
+        ((np.array([]),), "two 1-d arrays of one non-zero size"),  # empty
+        ((np.array(1.0),), "two 1-d arrays"),  # 0-d
+        ((np.array([1.0, 2.0, 3.0]), np.array([1.0, 1.0])), "one non-zero size"),  # fewer weights
         ((np.array([1.0, np.nan]),), "finite"),
         ((np.array([1.0, 2.0]), np.array([-1.0, 1.0])), "weights"),
         ((np.array([1.0, 2.0]), None, 1), "tail_points"),
@@ -140,3 +142,9 @@ def test_two_distinct_values_and_a_small_spacing_extrapolate_too():
     assert tail.probability_below(0.15) == pytest.approx(1 / 3 + 0.25 / 3)
     many = PredictiveTail(np.array([32.0, 1.0, 16.0, 2.0, 8.0, 4.0]))
     assert many.probability_below(1.5) == pytest.approx(1 / 7 + 0.5 / 7)  # F doubles from 1 to 2
+
+
+def test_one_draw_is_enough():
+    """A single draw (M = 1): F(r_1) = 1/2, nothing to extrapolate with below it."""
+    tail = PredictiveTail(np.array([0.4]))
+    assert tail.probability_below(0.4) == pytest.approx(0.5) and tail.probability_below(0.1) == 0.0
