@@ -45,8 +45,7 @@ _EXPORTS = {
     "POSTERIORS": "ccsbench_core.beliefs",
     "belief_parameter": "ccsbench_core.beliefs",
     "posterior_updater": "ccsbench_core.beliefs",
-    # playing and checking
-    "simulate": "ccsbench_core.simulate",
+    # checking (``simulate`` stays in ccsbench_core.simulate: a re-export would clash with that module)
     "conformance_tests": "ccsbench_core.testing",
 }
 

@@ -30,6 +30,11 @@ def test_every_public_name_is_its_defining_modules_object():
     for name, module in ccsbench_core._EXPORTS.items():
         assert getattr(ccsbench_core, name) is getattr(importlib.import_module(module), name), name
     assert set(ccsbench_core.__all__) == {"__version__", *ccsbench_core._EXPORTS}
+    # no public name is also a submodule: importing the submodule would replace the name on the package
+    import pkgutil
+
+    submodules = {m.name for m in pkgutil.iter_modules(ccsbench_core.__path__)}
+    assert set(ccsbench_core._EXPORTS) & submodules == set()
     with pytest.raises(AttributeError, match="no attribute 'nothing'"):
         ccsbench_core.nothing  # noqa: B018
 
