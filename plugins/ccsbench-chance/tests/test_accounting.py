@@ -111,7 +111,7 @@ def test_a_failed_belief_update_is_a_planner_error_and_its_time_is_measured(monk
 
     agent = build()
     drilled(agent, 0.5)
-    clock = iter([10.0, 12.5])
+    clock = iter([3.0, 10.5])
     monkeypatch.setattr(agent_module.time, "process_time", lambda: next(clock))
 
     def broken(*_):
@@ -119,7 +119,7 @@ def test_a_failed_belief_update_is_a_planner_error_and_its_time_is_measured(monk
 
     monkeypatch.setattr(agent.filter, "update", broken)
     agent.observe(Inject(0.01), NO_LEAK)
-    assert agent.belief_cpu_seconds == pytest.approx(2.5)
+    assert agent.belief_cpu_seconds == pytest.approx(7.5)
     monkeypatch.undo()
     assert agent.act() == Stop()
     assert agent.info[PLANNER_ERROR] == "belief update failed: RuntimeError: no particle explains the reading"
@@ -132,6 +132,7 @@ def test_the_budget_quantile_at_its_edges():
     ones = np.ones(3)
     assert _budget_quantile(values, np.zeros(3), np.zeros(3), 0.5) == 0.0  # no weight left
     assert _budget_quantile(values, ones, np.zeros(3), 1.0) == 0.3  # a level of 1 allows the largest
+    assert _budget_quantile(np.arange(4.0), np.ones(4), np.zeros(4), 1.0) == 3.0
     # log factors far from 0 neither overflow nor underflow: only their differences count
     big = np.array([700.0, 700.0, 800.0])
     assert _budget_quantile(values, ones, big, 0.1) == _budget_quantile(values, ones, big - 800.0, 0.1) == 0.3
@@ -197,3 +198,36 @@ def test_past_its_cpu_deadline_the_worth_simulates_one_outcome_per_configuration
     outcomes.clear()
     agent._observation_worth(np.full(5, 1.0), np.full(5, 0.2), deadline=None)
     assert len(outcomes) == 6 * len(agent.configurations)
+
+
+def test_the_worth_with_one_outcome_and_none_and_a_deadline_still_ahead(monkeypatch):
+    agent = _worth_agent(monkeypatch, np.full(50, 0.05), voi_samples=1)
+    sample, agent._tail_sample = agent._tail_sample, None
+    calls = []
+
+    def step_tail(r, w, allowed, volumes):
+        calls.append(allowed)
+        agent._tail_sample = sample
+
+    monkeypatch.setattr(agent, "_step_tail", step_tail)
+    assert len(agent._observation_worth(np.full(5, 1.0), np.full(5, 0.2), None)) == len(agent.configurations)
+    assert len(calls) == 1  # one outcome is enough to be worth drawing the tail
+    none = _worth_agent(monkeypatch, np.full(50, 0.05), voi_samples=0)
+    none._tail_sample = None
+    monkeypatch.setattr(none, "_step_tail", lambda *a: calls.append("drawn"))
+    assert none._observation_worth(np.full(5, 1.0), np.full(5, 0.2), None) == {} and len(calls) == 1
+    ahead = _worth_agent(monkeypatch, np.full(50, 0.05), voi_samples=6)
+    outcomes = []
+    real = ahead.pomdp.gen
+    monkeypatch.setattr(ahead.pomdp, "gen", lambda s, a, rng: outcomes.append(a) or real(s, a, rng))
+    ahead._observation_worth(np.full(5, 1.0), np.full(5, 0.2), deadline=1e12)  # far ahead: every outcome
+    assert len(outcomes) == 6 * len(ahead.configurations) and "budget_stopped" not in ahead.info
+
+
+def test_the_risk_allocation_is_compared_by_value():
+    """A risk_allocation string that is equal but not the same object as the literal still allocates."""
+    agent = build({"eps": 0.05, "risk_allocation": "".join(["epi", "sode"])})
+    drilled(agent, 0.5)
+    agent._inject(0.01, 0.02, "test")
+    agent.observe(Inject(0.01), NO_LEAK)
+    assert agent.risk_budget == pytest.approx((0.05 - 0.02) / 0.98)
