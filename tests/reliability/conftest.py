@@ -13,21 +13,18 @@ import pytest
 
 from ccsbench_core.scenarios import generate
 
-from .tools import BASELINE_SOLVERS, SET_SIZE, Cli, run_args, stored_rows
+from .tools import BASELINE_SOLVERS, SET_SIZE, Cli, run_args, stored_rows, write_dist_info
 
 
 @pytest.fixture(scope="session")
 def hostile_site(tmp_path_factory) -> Path:
     """A directory with the dist-info of the hostile distribution (its code is in ``fakes/``)."""
-    site = tmp_path_factory.mktemp("site")
-    info = site / "ccsbench_hostile-0.1.dist-info"
-    info.mkdir()
-    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: ccsbench-hostile\nVersion: 0.1\n")
-    (info / "entry_points.txt").write_text(
-        "[ccsbench]\nhostile = ccsbench_hostile.plugin\nhostile-broken = ccsbench_hostile.broken\n"
-        "hostile-import = ccsbench_hostile.importspy\n"
-    )
-    return site
+    entry_points = {
+        "hostile": "ccsbench_hostile.plugin",
+        "hostile-broken": "ccsbench_hostile.broken",
+        "hostile-import": "ccsbench_hostile.importspy",
+    }
+    return write_dist_info(tmp_path_factory.mktemp("site"), "ccsbench-hostile", "0.1", entry_points)
 
 
 @pytest.fixture(scope="session")

@@ -13,7 +13,7 @@ import pytest
 from ccsbench_core.agent import PLANNER_ERROR
 from leaderboard.isolation import COMPILED_IN_SANDBOX
 
-from .tools import Cli, run_args, stored_rows
+from .tools import Cli, run_args, stored_rows, write_dist_info
 
 PLUGIN = textwrap.dedent(
     '''
@@ -74,11 +74,10 @@ PLUGIN = textwrap.dedent(
 
 @pytest.fixture(scope="module")
 def kernel_cli(tmp_path_factory) -> Cli:
-    site = tmp_path_factory.mktemp("kernel-site")
-    info = site / "ccsbench_kernelplugin-0.1.dist-info"
-    info.mkdir()
-    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: ccsbench-kernelplugin\nVersion: 0.1\n")
-    (info / "entry_points.txt").write_text("[ccsbench]\nkernelplugin = ccsbench_kernelplugin\n")
+    site = write_dist_info(
+        tmp_path_factory.mktemp("kernel-site"), "ccsbench-kernelplugin", "0.1",
+        {"kernelplugin": "ccsbench_kernelplugin"},
+    )  # fmt: skip
     (site / "ccsbench_kernelplugin.py").write_text(PLUGIN)
     return Cli(site, tmp_path_factory.mktemp("kernel-cwd"))
 

@@ -77,6 +77,17 @@ class Cli:
         return subprocess.CompletedProcess(process.args, process.returncode, out, err)
 
 
+def write_dist_info(site: Path, name: str, version: str, entry_points: dict[str, str]) -> Path:
+    """A ``NAME-VERSION.dist-info`` in ``site`` announcing ``entry_points`` (entry-point name -> module) in
+    the ``ccsbench`` group: an installed distribution as importlib.metadata sees it. Returns ``site``."""
+    info = site / f"{name.replace('-', '_')}-{version}.dist-info"
+    info.mkdir()
+    (info / "METADATA").write_text(f"Metadata-Version: 2.1\nName: {name}\nVersion: {version}\n")
+    lines = "".join(f"{key} = {value}\n" for key, value in entry_points.items())
+    (info / "entry_points.txt").write_text(f"[ccsbench]\n{lines}")
+    return site
+
+
 def prepare_db(db: Path) -> Path:
     """A new store at ``db`` with the shared test :data:`SECRET` (an existing one is left as it is)."""
     if not db.exists():
