@@ -39,7 +39,7 @@ from dataclasses import dataclass
 from multiprocessing.connection import Connection, wait
 from typing import Any
 
-from ccsbench_core.agent import Agent
+from ccsbench_core.agent import Agent, decision_cpu_limit
 from ccsbench_core.codec import decode_dataclass
 from leaderboard import sandbox, sitehooks
 from leaderboard.agentserver import AGENT_FAULT_KINDS, BOOTSTRAP, CONTROL_BYTES
@@ -69,10 +69,6 @@ def max_row_bytes(max_steps: int) -> int:
 
 #: A dead agent whose peak resident memory reached this fraction of its cap is a memory fault.
 MEMORY_FAULT_FRACTION = 0.9
-#: A decision may use this much more CPU than its budget (relative, plus absolute seconds) before it is
-#: stopped: the kernel's accounting has a resolution of one clock tick and a search loop checks its clock
-#: between iterations.
-CPU_TOLERANCE, CPU_GRACE_SECONDS = 0.10, 0.10
 #: CPU seconds the agent's construction (plugin import and factory) may use unless the run sets another
 #: setup budget (``--setup-cpu-seconds``); past ``cpu_limit`` of it the agent is stopped: ``cpu-budget``.
 SETUP_CPU_SECONDS = 60.0
@@ -99,9 +95,10 @@ class AgentFault(Exception):  # noqa: N818 - a fault of the agent, not an error 
         self.setup_cpu_seconds: float | None = None
 
 
-def cpu_limit(cpu_seconds: float | None) -> float | None:
-    """The enforced CPU seconds of one decision for a budget of ``cpu_seconds`` (None: no limit)."""
-    return None if cpu_seconds is None else cpu_seconds * (1 + CPU_TOLERANCE) + CPU_GRACE_SECONDS
+#: The enforced CPU seconds of one decision for a budget of ``cpu_seconds`` (None: no limit): the core's
+#: :func:`~ccsbench_core.agent.decision_cpu_limit` (the budget plus 10% and 0.1 s), the bound the
+#: conformance kit holds a solver to as well.
+cpu_limit = decision_cpu_limit
 
 
 # ---------------------------------------------------------------------------------------------------------

@@ -529,29 +529,36 @@ class FiniteTree(RootListedTree):
         """The tree's nodes without their particles: ``total_n``, ``tried``, ``n``, ``v``, ``a_labels``,
         ``generated`` (the arguments of :func:`ccsbench_core.planning.bounded_tree`; ``lazy`` changes
         nothing here: finite trees are small)."""
-        keys = ("total_n", "tried", "n", "v", "a_labels", "generated")
-        lists = self.as_lists()
-        return {k: lists[k] for k in keys}
-
-    def as_lists(self) -> dict[str, list[Any]]:
-        """The tree in the generic ``POMCPOWTree``'s list layout (fields ``total_n``, ``tried``, ``n``,
-        ``v``, ``a_labels``, ``generated``, ``o_labels``, ``b_states``, ``b_rewards``, ``b_cumw``)."""
-        bi, b_act, ai, av, _, p_state, p_reward, p_cumw, kids = self.arrays
-        t = self.tables
+        bi, b_act, ai, av, kids = (
+            self.arrays[0],
+            self.arrays[1],
+            self.arrays[2],
+            self.arrays[3],
+            self.arrays[8],
+        )
         nb, na = self.n_belief_nodes, self.n_action_nodes
-
-        def particles(h: int) -> slice:
-            return slice(bi[h, P_START], bi[h, P_START] + bi[h, P_COUNT])
-
         return {
             "total_n": bi[:nb, TOTAL_N].tolist(),
             "tried": [b_act[h, : bi[h, TRIED_N]].tolist() for h in range(nb)],
             "n": ai[:na, AN_N].tolist(),
             "v": av[:na].tolist(),
-            "a_labels": [t.actions[a] for a in ai[:na, AN_ACT].tolist()],
+            "a_labels": [self.tables.actions[a] for a in ai[:na, AN_ACT].tolist()],
             "generated": [
                 kids[ai[ha, K_START] : ai[ha, K_START] + ai[ha, K_COUNT]].tolist() for ha in range(na)
             ],
+        }
+
+    def as_lists(self) -> dict[str, list[Any]]:
+        """The tree in the generic ``POMCPOWTree``'s list layout (fields ``total_n``, ``tried``, ``n``,
+        ``v``, ``a_labels``, ``generated``, ``o_labels``, ``b_states``, ``b_rewards``, ``b_cumw``)."""
+        bi, p_state, p_reward, p_cumw = self.arrays[0], self.arrays[5], self.arrays[6], self.arrays[7]
+        t = self.tables
+        nb = self.n_belief_nodes
+
+        def particles(h: int) -> slice:
+            return slice(bi[h, P_START], bi[h, P_START] + bi[h, P_COUNT])
+
+        return self.structure() | {
             "o_labels": [None] + [t.observations[o] for o in bi[1:nb, OBS].tolist()],
             "b_states": [[t.states[s] for s in p_state[particles(h)].tolist()] for h in range(nb)],
             "b_rewards": [p_reward[particles(h)].tolist() for h in range(nb)],
