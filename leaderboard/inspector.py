@@ -16,9 +16,11 @@ is an analysis of a finished episode, never something an agent sees.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 from collections.abc import Iterator, Mapping
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
@@ -103,12 +105,10 @@ def _root_rows(info: Mapping[str, Any]) -> list[tuple[str, int, float]]:
     tree = info.get(TREE_INFO)
     if isinstance(tree, Mapping):
         return [(c["label"], int(c["n"]), float(c["q"])) for c in tree.get("children", [])]
-    root = (info.get("search") or {}).get("root") if isinstance(info.get("search"), Mapping) else None
-    rows = []
-    for item in root or []:
-        label = item.get("action", item.get("label", "?"))
-        rows.append((str(label), int(item.get("n", 0)), float(item.get("q", item.get("value", np.nan)))))
-    return rows
+    search = info.get("search")
+    root = (search.get("root") or []) if isinstance(search, Mapping) else []
+    # the shape of ccsbench_core.planning.root_statistics, which every shipped tree search reports
+    return [(str(item.get("action")), int(item.get("n", 0)), float(item.get("q", np.nan))) for item in root]
 
 
 def report(row: EpisodeRow, step: int, depth: int, width: int) -> str:
@@ -141,15 +141,17 @@ def draw(row: EpisodeRow, step: int, out: Path) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from ccsbench_core import spillpoint
     from ccsbench_core.ccs import CCSConfig, SpillpointPOMDP
     from leaderboard.render.drawing import draw_frame
     from leaderboard.render.frames import trajectory_frames
 
-    frames = trajectory_frames(row.scenario, row.trajectory, row.pomdp_config)
-    frame = frames[step]
-    pomdp = SpillpointPOMDP(CCSConfig(grid_nodes=int(row.pomdp_config.get("grid_nodes", 51))))
-    belief = _observer_belief(pomdp, row, step)
-    frame = type(frame)(**{**frame.__dict__, "belief": belief, "belief_label": "SIR observer"})
+    frame = trajectory_frames(row.scenario, row.trajectory, row.pomdp_config)[step]
+    nodes = int(row.pomdp_config.get("grid_nodes", spillpoint.DEFAULT_GRID.shape[0]))
+    frame = dataclasses.replace(
+        frame, belief=_observer_belief(SpillpointPOMDP(CCSConfig(grid_nodes=nodes)), row, step),
+        belief_label="SIR observer",
+    )  # fmt: skip
     fig, (left, right) = plt.subplots(1, 2, figsize=(11, 3.8), gridspec_kw={"width_ratios": [3, 2]})
     draw_frame(left, frame)
     rows = sorted(_root_rows(decision(row, step)["info"]), key=lambda r: -r[1])[:12]
@@ -168,18 +170,15 @@ def draw(row: EpisodeRow, step: int, out: Path) -> Path:
 
 
 def _observer_belief(pomdp: Any, row: EpisodeRow, step: int) -> np.ndarray:
-    from ccsbench_core.beliefs import SIRFilter
+    """θ rows of the SIR observer of ``ccsbench render`` fed the episode's first ``step`` pairs."""
     from ccsbench_core.ccs.codec import decode_action, decode_observation
+    from leaderboard.render.command import observer_beliefs
 
-    rng = np.random.default_rng(0)
-    sir = SIRFilter(pomdp, n_particles=200, max_cpu_seconds=10.0)
-    belief = sir.initial_belief(rng)
-    pairs = zip(row.trajectory.get("actions", []), row.trajectory.get("observations", []), strict=False)
-    for t, (action, observation) in enumerate(pairs):
-        if t >= step:
-            break
-        belief = sir.update(belief, decode_action(action), decode_observation(observation), rng)
-    return np.stack([pomdp.state_params(s) for s in belief.particles])
+    played = SimpleNamespace(
+        actions=[decode_action(a) for a in row.trajectory.get("actions", [])[:step]],
+        observations=[decode_observation(o) for o in row.trajectory.get("observations", [])[:step]],
+    )
+    return observer_beliefs(pomdp, played, np.random.default_rng(0), 200, 10.0)[-1]
 
 
 def main(args: argparse.Namespace) -> int:
