@@ -157,16 +157,18 @@ def cache_privately(directory: str) -> int:
 
     os.makedirs(directory, exist_ok=True)
     numba.config.CACHE_DIR = directory
-    redirected = 0
-    for module in list(sys.modules.values()):
-        for obj in list(getattr(module, "__dict__", {}).values()):
-            if _is_dispatcher(obj) and not isinstance(obj._cache, NullCache):
-                try:
-                    obj._cache = FunctionCache(obj.py_func)
-                except Exception:  # no locator accepts the function: compile in memory only
-                    obj._cache = NullCache()
-                redirected += 1
-    return redirected
+    loaded = {
+        id(obj): obj
+        for module in list(sys.modules.values())
+        for obj in list(getattr(module, "__dict__", {}).values())
+        if _is_dispatcher(obj) and not isinstance(obj._cache, NullCache)
+    }  # each kernel once, however many modules import it
+    for obj in loaded.values():
+        try:
+            obj._cache = FunctionCache(obj.py_func)
+        except Exception:  # no locator accepts the function: compile in memory only
+            obj._cache = NullCache()
+    return len(loaded)
 
 
 @dataclass

@@ -733,9 +733,7 @@ def execute(
     if not tasks:
         return 0
     workers = options.workers or os.cpu_count() or 1
-    longest = max(
-        CCSConfig.preset(t.config_name).max_steps for t in {t.config_name: t for t in tasks}.values()
-    )
+    longest = max(CCSConfig.preset(name).max_steps for name in {t.config_name for t in tasks})
     store.check_space(len(tasks), reserve_bytes=min(workers, len(tasks)) * max_row_bytes(longest))
     if options.executor == "dask":
         rows = run_dask(tasks, workers, options.scheduler)

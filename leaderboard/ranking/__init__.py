@@ -240,6 +240,7 @@ def _stats(
     metric = {name: [_metric(r, name, fault_penalty) for r in scored] for name in _EPISODE_METRICS}
     leaks = [v for v in metric["leaked"] if math.isfinite(v)]
     leaked = sum(1 for v in leaks if v >= 0.5)
+    planner_errors = [r.planner_errors for r in figures.rows]  # each row's trajectory read once
     faults = Counter(r.fault for r in figures.rows if not r.ok)
     return SolverStats(
         solver=figures.solver,
@@ -273,8 +274,8 @@ def _stats(
         versions=tuple(sorted({r.solver_version for r in figures.rows})),
         distributions=tuple(sorted({r.distribution for r in figures.rows})),
         constraint=figures.constraint,
-        planner_error_episodes=sum(1 for r in figures.rows if r.planner_errors),
-        planner_error_decisions=sum(r.planner_errors for r in figures.rows),
+        planner_error_episodes=sum(1 for n in planner_errors if n),
+        planner_error_decisions=sum(planner_errors),
     )
 
 
