@@ -23,7 +23,7 @@ from leaderboard import published, runner
 from leaderboard.catalog import sandboxed_registry
 from leaderboard.records import EpisodeRow
 from leaderboard.sitehooks import check_site_hooks
-from leaderboard.store import DEFAULT_DB, Store
+from leaderboard.store import DEFAULT_DB, Store, store_files
 
 FORMATS = ("table", "md", "html", "json", "csv")
 
@@ -237,8 +237,9 @@ def evaluate(
 
 def _hidden(args: argparse.Namespace) -> list[str]:
     """What the describing processes must not read either: the run's store files and scenario file."""
-    base = Path(args.db if args.db is not None else published.default_db(args.scenarios)).resolve()
-    paths = [str(base), str(base.with_name(base.name + "-wal")), str(base.with_name(base.name + "-shm"))]
+    paths = [
+        str(p) for p in store_files(args.db if args.db is not None else published.default_db(args.scenarios))
+    ]
     if args.scenarios.endswith(".json"):
         paths.append(str(Path(args.scenarios).resolve()))
     return paths

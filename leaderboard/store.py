@@ -322,8 +322,7 @@ class Store:
     @property
     def files(self) -> tuple[Path, ...]:
         """The database file and its WAL and shared-memory files (what an agent must never read)."""
-        base = self.path.resolve()
-        return (base, base.with_name(base.name + "-wal"), base.with_name(base.name + "-shm"))
+        return store_files(self.path)
 
     # -- the secret ------------------------------------------------------------------------------------
 
@@ -493,6 +492,12 @@ class Store:
 
     def count(self) -> int:
         return self._db.execute("SELECT COUNT(*) FROM episodes").fetchone()[0]
+
+
+def store_files(path: str | Path) -> tuple[Path, ...]:
+    """The database file at ``path`` and its WAL and shared-memory files, resolved (they need not exist)."""
+    base = Path(path).resolve()
+    return (base, base.with_name(base.name + "-wal"), base.with_name(base.name + "-shm"))
 
 
 def _now() -> str:
