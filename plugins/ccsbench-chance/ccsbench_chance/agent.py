@@ -246,10 +246,11 @@ class ChanceConstrainedAgent(Agent):
             action = self._choose(drilled, deadline)
         except Exception as exc:  # never crash an episode: fall back to the safe action and report it
             action = self._safe_action(drilled)
+            error = planner_error(exc)
             self._note(
-                reason=f"planner error: {planner_error(exc)}",
+                reason=f"planner error: {error}",
                 traceback=traceback.format_exc(limit=3),
-                **{PLANNER_ERROR: planner_error(exc)},
+                **{PLANNER_ERROR: error},
             )
         self._info["action"] = type(action).__name__
         self._info["planning_cpu_seconds"] = time.process_time() - start
