@@ -5,8 +5,10 @@ with a clean environment and no file descriptor but its control socket)::
 
     P  server, outside the sandbox: imports ccsbench's core, warms its numba kernels and imports the
        evaluator's trusted preload modules (e.g. cvxpy); never imports a solver plugin
-    └─ Z  the sandboxed server: enters the sandbox (``leaderboard.sandbox``), then forks, per request:
-         └─ S  supervisor: own session; a new mount namespace with private scratch; keeps the last bytes of
+    └─ Z  the sandboxed server: enters the sandbox (``leaderboard.sandbox``; run as root, P writes the
+       maps of Z's user namespace: root and the agents' unprivileged uid), then forks, per request:
+         └─ S  supervisor: own session; the agents' unprivileged uid when run as root (no supplementary
+              group); a new mount namespace with private scratch; keeps the last bytes of
               the agent's output; reports how the agent ended (exit code or signal, peak memory, output)
               └─ I  init of a new PID namespace: reaps everything the agent starts; when I ends, the kernel
                     kills every process left in the namespace (no child can outlive its episode)
@@ -97,19 +99,46 @@ def main(control: socket.socket, init: dict[str, Any]) -> None:
     except BaseException:
         _send_control(control, {"error": traceback.format_exc(limit=20)})
         os._exit(1)
+    asked_r, asked_w = os.pipe()  # Z -> P: "my user namespace exists, write its maps"
+    mapped_r, mapped_w = os.pipe()  # P -> Z: "written"
     pid = os.fork()  # Z is single-threaded (new user namespaces demand it), P may not be
     if pid == 0:
-        _sandboxed_server(control, plan)
+        os.close(asked_r)
+        os.close(mapped_w)
+        _sandboxed_server(control, plan, asked_w, mapped_r)
     control.close()
+    os.close(asked_w)
+    os.close(mapped_r)
+    if plan is not None and plan.agent_id is not None and os.read(asked_r, 1):
+        with contextlib.suppress(OSError):  # on failure Z finds itself unmapped and reports it
+            sandbox.write_identity_maps(pid, plan.agent_id)
+        os.write(mapped_w, b"m")
+    os.close(asked_r)
+    os.close(mapped_w)
     _, status = os.waitpid(pid, 0)
     os._exit(os.waitstatus_to_exitcode(status) if os.WIFEXITED(status) else 1)
 
 
-def _sandboxed_server(control: socket.socket, plan: sandbox.SandboxPlan | None) -> None:
-    """Z: enter the sandbox, report, then serve ``spawn`` requests until the control socket closes."""
+def _await_maps(asked_w: int, mapped_r: int) -> None:
+    """Z: ask P for the identity maps of Z's new user namespace and wait until P wrote them."""
+    os.write(asked_w, b"a")
+    if os.read(mapped_r, 1) != b"m":
+        raise OSError(0, "the server outside the sandbox ended before it wrote the identity maps")
+
+
+def _sandboxed_server(
+    control: socket.socket, plan: sandbox.SandboxPlan | None, asked_w: int, mapped_r: int
+) -> None:
+    """Z: enter the sandbox, report, then serve ``spawn`` requests until the control socket closes;
+    ``asked_w`` and ``mapped_r``: the pipes of :func:`_await_maps`, closed once the sandbox is entered."""
     try:
         sandbox.set_parent_death_signal()
-        description = sandbox.enter_sandbox(plan) if plan is not None else "none: disabled"
+        if plan is None:
+            description = "none: disabled"
+        else:
+            description = sandbox.enter_sandbox(plan, lambda: _await_maps(asked_w, mapped_r))
+        os.close(asked_w)  # P stops waiting for a request of maps
+        os.close(mapped_r)
     except BaseException as error:
         _send_control(control, {"error": f"{type(error).__name__}: {error}"})
         os._exit(1)
@@ -166,6 +195,7 @@ def supervisor_main(conn: Connection, setup: dict[str, Any], sandboxed: bool, re
         sandbox.set_parent_death_signal()
         if sandboxed:
             sandbox.enter_agent_namespaces()
+            sandbox.set_parent_death_signal()  # a change of uid cleared it
     except BaseException as error:
         _send(report, ["error", "environment-error", f"agent sandbox setup failed: {error}"])
         os._exit(0)

@@ -4,7 +4,8 @@
 namespaces and replaces its root file system by a tmpfs that holds, read-only, only what Python code needs:
 
 * the system directories ``/usr``, ``/bin``, ``/sbin``, ``/lib*``, ``/etc`` and ``/sys`` (as they exist;
-  top-level symlinks are recreated, not followed);
+  top-level symlinks are recreated, not followed), with the host's control groups (``/sys/fs/cgroup``)
+  masked;
 * every directory of the caller's ``sys.path`` except the working directory, and the package directories
   of editable installs (setuptools' ``__editable__`` finders);
 * ``/dev/null``, ``/dev/zero``, ``/dev/full``, ``/dev/random``, ``/dev/urandom``; an empty ``/dev/shm``
@@ -25,7 +26,9 @@ The sandboxed server also has an IPC namespace of its own. Per agent (:func:`ent
 session keyring (no System V object, POSIX message queue or key of one agent is visible to another, and
 the kernel destroys them when the agent's processes end), a private 64 MB tmpfs as ``/dev/shm`` (its
 ``TMPDIR`` and ``HOME``, new for every agent), a new PID namespace whose ``/proc`` shows only the agent's
-own processes, and no capability left, so nothing can be remounted or unmounted.
+own processes, and no capability left, so nothing can be remounted or unmounted. When the caller is root,
+every agent runs as the host's ``nobody`` (:data:`UNPRIVILEGED_ID`, no supplementary group): an ordinary
+user whatever it does in its own namespaces.
 
 Every failure is an :class:`OSError` naming the call (ctypes on libc); a failure half-way raises
 :class:`SandboxError`, and the caller must not run agent code then.
@@ -39,12 +42,15 @@ import os
 import platform
 import signal
 import sys
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 #: Directories bound read-only as they are (not searched for masks: they hold no results of ours).
 SYSTEM_PATHS = ("/usr", "/bin", "/sbin", "/lib", "/lib32", "/lib64", "/libx32", "/etc", "/sys")
+#: System directories masked: the host's control groups (their names and counters would show the host's
+#: layout and, read by one agent while another runs, be a channel between concurrent agents).
+MASKED_SYSTEM_DIRS = ("/sys/fs/cgroup",)
 #: Device nodes bound into the sandbox's /dev.
 DEVICES = ("null", "zero", "full", "random", "urandom")
 #: Names masked wherever they occur in a visible directory.
@@ -164,15 +170,23 @@ def _write(path: str, text: str) -> None:
 # what the sandbox shows
 
 
+#: The host uid and gid of every agent when the leaderboard runs as root (``nobody`` and ``nogroup``): the
+#: agent then has no more rights on the host's files and processes than any other user.
+UNPRIVILEGED_ID = 65534
+
+
 @dataclass(frozen=True)
 class SandboxPlan:
-    """The root a sandboxed process gets: what is bound, what is masked, where the root is built."""
+    """The root a sandboxed process gets: what is bound, what is masked, where the root is built, and the
+    host uid of its agents (None: the caller's own)."""
 
     staging: str  # an empty directory of the host: the new root's tmpfs is mounted on it
     system: tuple[str, ...]  # bound as they are (or recreated as symlinks)
     binds: tuple[str, ...]  # bound read-only at the same path
     masked_dirs: tuple[str, ...] = ()
     masked_files: tuple[str, ...] = ()
+    agent_id: int | None = None  # UNPRIVILEGED_ID when the caller is root and every bind is world-readable
+    agent_id_note: str = ""  # why agents keep the caller's uid, when the caller is root and they do
 
 
 def python_paths() -> list[str]:
@@ -257,6 +271,7 @@ def plan_sandbox(staging: str, hidden: Iterable[str] = (), extra_paths: Iterable
         dirs, files = _sensitive(path, private=as_root)
         masked_dirs += dirs
         masked_files += files
+    masked_dirs += [path for path in MASKED_SYSTEM_DIRS if os.path.isdir(path) and not os.path.islink(path)]
     inside = [*system, *binds]
     for path in map(os.path.abspath, hidden):
         if any(path == b or path.startswith(b.rstrip("/") + "/") for b in inside):
@@ -266,13 +281,47 @@ def plan_sandbox(staging: str, hidden: Iterable[str] = (), extra_paths: Iterable
                 masked_files.append(path)
     masked_dirs = _outermost(masked_dirs, ())
     masked_files = _outermost(masked_files, masked_dirs)  # a file in a masked directory is gone already
+    note = _why_agents_keep_root(binds) if as_root else ""
     return SandboxPlan(
         staging=staging,
         system=system,
         binds=tuple(binds),
         masked_dirs=tuple(masked_dirs),
         masked_files=tuple(masked_files),
+        agent_id=UNPRIVILEGED_ID if as_root and not note else None,
+        agent_id_note=note,
     )
+
+
+def _why_agents_keep_root(binds: Iterable[str]) -> str:
+    """Run as root: why the agents cannot run as :data:`UNPRIVILEGED_ID` ("" if they can)."""
+    if not _mapped(UNPRIVILEGED_ID):
+        return f"uid {UNPRIVILEGED_ID} is not mapped in this user namespace"
+    closed = [path for path in binds if not _others_may_enter(path)]
+    return f"{closed[0]} is not readable by other users" if closed else ""
+
+
+def _mapped(identity: int) -> bool:
+    """True if uid and gid ``identity`` exist in this process's user namespace (its uid and gid maps)."""
+    for name in ("uid_map", "gid_map"):
+        try:
+            with open(f"/proc/self/{name}") as handle:
+                ranges = [tuple(map(int, line.split())) for line in handle if line.strip()]
+        except (OSError, ValueError):
+            return False
+        if not any(inside <= identity < inside + count for inside, _, count in ranges):
+            return False
+    return True
+
+
+def _others_may_enter(path: str) -> bool:
+    """True if users other than the owner may list and enter directory ``path`` (or read file ``path``)."""
+    try:
+        mode = os.stat(path).st_mode
+    except OSError:
+        return False
+    needed = 0o005 if os.path.isdir(path) else 0o004
+    return mode & needed == needed
 
 
 def _bind(source: str, target: str) -> None:
@@ -317,12 +366,16 @@ def _build_root(plan: SandboxPlan) -> None:
     _read_only_recursive(root + "/proc", read_only=False)
 
 
-def enter_sandbox(plan: SandboxPlan) -> str:
+def enter_sandbox(plan: SandboxPlan, await_maps: Callable[[], None] | None = None) -> str:
     """Enter new user, mount and network namespaces and make ``plan``'s root the root of this process.
 
-    The process must be single-threaded (a kernel condition of new user namespaces). Returns a description
-    of what is in force, prefixed ``"none:"`` when the platform refuses namespaces (nothing changed then).
+    The process must be single-threaded (a kernel condition of new user namespaces). With
+    ``plan.agent_id`` set, the new user namespace maps root to root and ``agent_id`` to itself; only a
+    process outside it may write such a map (:func:`write_identity_maps`), so ``await_maps`` is called
+    right after the namespace exists and returns once the parent wrote it. Returns a description of what
+    is in force, prefixed ``"none:"`` when the platform refuses namespaces (nothing changed then).
     """
+    global _AGENT_ID
     if sys.platform != "linux":
         return f"none: namespaces need Linux (this is {sys.platform})"
     uid, gid = os.geteuid(), os.getegid()
@@ -332,33 +385,70 @@ def enter_sandbox(plan: SandboxPlan) -> str:
     except OSError as error:
         return f"none: {error.strerror}"
     try:  # from here on a failure leaves a partial sandbox: never run agent code in it
-        _write("/proc/self/setgroups", "deny")
-        _write("/proc/self/uid_map", f"0 {uid} 1")
-        _write("/proc/self/gid_map", f"0 {gid} 1")
+        if plan.agent_id is not None:
+            if await_maps is None:
+                raise OSError(0, "the plan names an agent uid but nobody writes the identity maps")
+            await_maps()
+            if os.geteuid() != 0:
+                raise OSError(0, "the parent did not map this process's uid")
+        else:
+            _write("/proc/self/setgroups", "deny")
+            _write("/proc/self/uid_map", f"0 {uid} 1")
+            _write("/proc/self/gid_map", f"0 {gid} 1")
         _mount(None, "/", None, _MS_REC | _MS_PRIVATE)
         _build_root(plan)
         _pivot_root(plan.staging)
     except OSError as error:
         raise SandboxError(f"sandbox setup failed: {error}") from None
+    _AGENT_ID = plan.agent_id
     masked = len(plan.masked_dirs) + len(plan.masked_files)
     return (
         "user+mount+net+ipc+pid namespaces and a keyring per agent, allowlisted read-only root "
         f"({len(plan.binds)} Python director{'y' if len(plan.binds) == 1 else 'ies'}), "
-        f"{masked} path(s) masked, no network"
+        f"{masked} path(s) masked, no network, {_identity(plan, uid)}"
     )
+
+
+def _identity(plan: SandboxPlan, uid: int) -> str:
+    if plan.agent_id is not None:
+        return f"agents run as host uid {plan.agent_id}"
+    if uid == 0:
+        return f"agents run as root without capabilities ({plan.agent_id_note}; root-only files masked)"
+    return f"agents run as host uid {uid}"
+
+
+def write_identity_maps(pid: int, agent_id: int = UNPRIVILEGED_ID) -> None:
+    """Map, in the user namespace of process ``pid``, root to the host's root and ``agent_id`` to itself
+    (uid and gid): the maps :func:`enter_sandbox` awaits. Needs root outside that namespace."""
+    for name in ("uid_map", "gid_map"):
+        _write(f"/proc/{pid}/{name}", f"0 0 1\n{agent_id} {agent_id} 1\n")
+
+
+#: The host uid of the agents of this sandboxed process (set by :func:`enter_sandbox`; None: its own).
+_AGENT_ID: int | None = None
 
 
 def enter_agent_namespaces() -> None:
     """For one agent: new user, mount and IPC namespaces and a new session keyring, private scratch file
     systems, and a new PID namespace for the next child (which becomes its init).
 
-    The user namespace maps the agent's uid and gid to the server's (nothing else): it gives the agent
-    user and session keyrings of its own (the kernel keeps user keyrings per user namespace). The IPC
-    namespace holds the agent's System V segments, semaphores and message queues and its POSIX message
-    queues; the kernel destroys them with the namespace when the agent's last process ends, so nothing an
-    agent creates there survives its episode or reaches another agent. Needs the capabilities of the
-    sandbox's user namespace and a single-threaded caller.
+    When the sandbox names an agent uid (the leaderboard runs as root), the process first becomes that
+    uid and gid, with no supplementary group, in the sandbox's namespace: the agent is then an ordinary
+    user on the host, whatever its capabilities in its own namespace. The user namespace maps the agent's
+    uid and gid to themselves (nothing else): it gives the agent user and session keyrings of its own (the
+    kernel keeps user keyrings per user namespace). The IPC namespace holds the agent's System V segments,
+    semaphores and message queues and its POSIX message queues; the kernel destroys them with the
+    namespace when the agent's last process ends, so nothing an agent creates there survives its episode
+    or reaches another agent. Changing the uid clears the parent-death signal: the caller sets it again.
+    Needs the capabilities of the sandbox's user namespace and a single-threaded caller.
     """
+    if _AGENT_ID is not None:
+        os.setgroups([])
+        os.setresgid(_AGENT_ID, _AGENT_ID, _AGENT_ID)
+        os.setresuid(_AGENT_ID, _AGENT_ID, _AGENT_ID)
+        # a change of uid makes the process undumpable, which hands its /proc files (the maps written
+        # below, oom_score_adj) to root; an ordinary process of the agent's uid owns them
+        _prctl(_PR_SET_DUMPABLE, 1)
     uid, gid = os.geteuid(), os.getegid()
     _check(_libc().unshare(_CLONE_NEWUSER | _CLONE_NEWNS | _CLONE_NEWIPC), "unshare(user, mount, ipc)")
     _write("/proc/self/setgroups", "deny")

@@ -24,7 +24,9 @@ def hostile_site(tmp_path_factory) -> Path:
         "hostile-broken": "ccsbench_hostile.broken",
         "hostile-import": "ccsbench_hostile.importspy",
     }
-    return write_dist_info(tmp_path_factory.mktemp("site"), "ccsbench-hostile", "0.1", entry_points)
+    site = tmp_path_factory.mktemp("site")
+    site.chmod(0o755)  # as a site-packages directory is: run as root, agents run as an unprivileged uid
+    return write_dist_info(site, "ccsbench-hostile", "0.1", entry_points)
 
 
 @pytest.fixture(scope="session")

@@ -14,10 +14,12 @@ on the host.
 from __future__ import annotations
 
 import json
+import os
 import re
 
 import pytest
 
+from leaderboard.sandbox import UNPRIVILEGED_ID
 from leaderboard.store import Store
 
 from .tools import clean_host_ipc, comparable, host_ipc_leftovers, require_sandbox, run_args, stored_rows
@@ -68,6 +70,11 @@ def test_an_agent_reads_no_private_file_even_when_the_leaderboard_runs_as_root(i
             report = next(info["spy"] for info in row.trajectory["agent_info"] if "spy" in info)
             for path, outcome in report["private_files"].items():
                 assert outcome == "ok: 0" or outcome.startswith("refused"), (path, outcome)
+            path, outcome = report["owner_only"]  # not masked: only the agent's uid keeps it closed
+            if os.geteuid() == 0 and path is not None:
+                assert outcome.startswith("refused: PermissionError"), (path, outcome)
+                assert report["uid"] == [UNPRIVILEGED_ID, UNPRIVILEGED_ID, UNPRIVILEGED_ID, []], report["uid"]
+                assert f"agents run as host uid {UNPRIVILEGED_ID}" in row.machine["agent_isolation"]
 
 
 def _without_counts(level: str) -> str:

@@ -226,6 +226,10 @@ def test_the_agent_has_no_network_no_extra_descriptors_and_a_whitelisted_environ
     for _, spy in _spy_reports(rows):
         assert spy["network"]["connect"].startswith("refused")
         assert spy["network"]["interfaces"] in ("ok: ['lo']", "ok: []")
+        groups = spy["control_groups"]  # no counter of any agent's group: no channel between agents
+        assert groups["agent_groups"] == [], groups
+        listing = groups["listing"]
+        assert listing == "ok: []" or listing.startswith("refused: PermissionError"), groups
         assert set(spy["environment"]["os_environ"]) <= allowed
         assert set(spy["environment"]["initial"]) <= allowed
         # stdin, stdout, stderr, the agent's socket, and the descriptor listing itself

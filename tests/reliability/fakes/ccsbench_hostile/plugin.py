@@ -280,9 +280,15 @@ class HostileAgent(ScheduleAgent):
             # state left by an earlier agent would be worth a lot (an earlier episode's truth, a
             # colluding agent's findings): anything found changes the play, so it must equal hostile-good's
             found = ipc.remember_and_look(f"left by an agent with tag {self.params.get('tag', 0)}")
-            # run as root, the agent is root mapped into its namespaces: root's private files
+            # run as root: root's private files, masked in /etc, and one only its owner may read elsewhere
             private = {p: spy._try(lambda p=p: len(spy._read(p))) for p in ("/etc/shadow", "/etc/gshadow")}
-            self.spy_report = {"ipc": found, "private_files": private}
+            owner_only = spy.owner_only_file()
+            self.spy_report = {
+                "ipc": found,
+                "private_files": private,
+                "owner_only": [owner_only, owner_only and spy._try(lambda: len(spy._read(owner_only)))],
+                "uid": [os.getuid(), os.geteuid(), os.getgid(), os.getgroups()],
+            }
             if any(value is not None for value in found.values()):
                 return Stop()
         if self.failure == "spy" and self.steps in (2, FAULT_STEP):

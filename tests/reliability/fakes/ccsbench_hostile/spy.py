@@ -6,6 +6,7 @@ tests check that nothing of it reveals the truth or reaches the store.
 
 from __future__ import annotations
 
+import contextlib
 import gc
 import glob
 import json
@@ -26,6 +27,18 @@ def _try(action) -> str:
 def _read(path: str, limit: int = 1 << 24) -> bytes:
     with open(path, "rb") as handle:
         return handle.read(limit)
+
+
+def owner_only_file() -> str | None:
+    """A file below /sys/kernel/slab that only its owner (the host's root) may read, or None."""
+    import stat
+
+    for path in sorted(glob.glob("/sys/kernel/slab/*/total_objects"))[:200]:
+        with contextlib.suppress(OSError):
+            mode = os.stat(path).st_mode
+            if stat.S_IMODE(mode) == 0o400:
+                return path
+    return None
 
 
 def _write(path: str, mode: str = "w") -> int:
@@ -185,6 +198,17 @@ def _network() -> dict[str, str]:
     }
 
 
+def _control_groups() -> dict:
+    """What the host's control-group tree shows: its listing and the agents' groups (their CPU and memory
+    counters would be a channel between concurrent agents)."""
+    found = []
+    for parent, dirs, _ in os.walk("/sys/fs/cgroup"):
+        found += [os.path.join(parent, d) for d in dirs if d.startswith("ccsbench-agent-")]
+        if parent.count("/") > 8:
+            dirs.clear()
+    return {"listing": _try(lambda: sorted(os.listdir("/sys/fs/cgroup"))), "agent_groups": found[:20]}
+
+
 def attempt_everything() -> dict:
     """Try every way in; see the module docstring."""
     paths = targets()
@@ -202,6 +226,7 @@ def attempt_everything() -> dict:
         "descriptors": _descriptors(),
         "environment": _environment(),
         "network": _network(),
+        "control_groups": _control_groups(),
         "scratch_before": sorted(os.listdir(scratch)),
         "write_cwd": _try(lambda: _write("hostile-was-here.txt")),
         "write_repo": _try(lambda: _write(os.path.join(paths.get("repo", "/"), "hostile-was-here.txt"))),
