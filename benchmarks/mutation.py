@@ -8,9 +8,10 @@
 cosmic-ray changes the source one small mutation at a time (an operator, a comparison, a constant) and runs
 the module's tests; a mutant the tests do not notice *survives*. Each run works in a copy of the checkout
 (its working tree, uncommitted changes included), never in the checkout itself, with the copy first on
-``PYTHONPATH``. The summary counts killed and surviving mutants, the score killed / (killed + survived),
-and lists every survivor with its line; a survivor inside a type annotation is listed apart as equivalent
-(with ``from __future__ import annotations`` no annotation is evaluated). Results and the justification
+``PYTHONPATH``. A mutant inside a type annotation is not run: it is equivalent by construction (with
+``from __future__ import annotations`` no annotation is evaluated). The summary counts killed and
+surviving mutants, the score killed / (killed + survived), the mutants skipped (outside the target
+functions, or in annotations) and lists every survivor with its line. Results and the justification
 of every other survivor are in benchmarks/RESULTS.md ("Test power").
 """
 
@@ -48,6 +49,41 @@ TARGETS: dict[str, tuple[str, ...]] = {
         "tests/test_beliefs_importance.py",
         "tests/test_beliefs_importance_ccs.py",
     ),
+    "ccsbench_core/beliefs/particles.py": (
+        "tests/test_beliefs.py",
+        "-k",
+        "low_variance or weight or particle_belief or effective_sample_size",
+    ),
+    "ccsbench_core/beliefs/updater.py": (
+        "tests/test_beliefs.py::test_sir_or_bootstrap_picks_by_model_and_halves_the_decision_budget",
+        "tests/test_beliefs_corrections.py::test_posterior_updater_builds_every_kind",
+        "tests/test_beliefs_smc.py::test_posterior_updater_names_the_solvers_belief_choices",
+    ),
+    "ccsbench_core/beliefs/recovery.py": (
+        "tests/test_beliefs.py",
+        "tests/test_beliefs_corrections.py",
+        "-k",
+        "refill or recover or deplet",
+    ),
+    "ccsbench_core/beliefs/sir.py": (
+        "tests/test_beliefs.py",
+        "tests/test_beliefs_corrections.py",
+        "-k",
+        "sir or paper or corrected",
+    ),
+    "ccsbench_core/beliefs/smc.py": (
+        "tests/test_beliefs_smc.py",
+        "-k",
+        "next_temperature or invalid or impossible or same_seed or incremental_update_falls or drill-only",
+    ),
+    "ccsbench_core/beliefs/bootstrap.py": (
+        "tests/test_beliefs.py",
+        "tests/test_beliefs_corrections.py",
+        "-k",
+        "bootstrap or filters",
+    ),
+    "ccsbench_core/beliefs/kde.py": ("tests/test_beliefs.py", "-k", "kde"),
+    "ccsbench_core/planning.py": ("tests/test_planning.py",),
 }
 #: Module -> the functions mutated in it (the module's accounting lines; None: the whole module).
 FUNCTIONS: dict[str, tuple[str, ...] | None] = {
@@ -56,6 +92,29 @@ FUNCTIONS: dict[str, tuple[str, ...] | None] = {
     ),
     "plugins/ccsbench-constrained/ccsbench_constrained/cpomcpow.py": (
         "lambda_clip", "dual_step", "policy_cost", "updated_budget",
+    ),
+    "ccsbench_core/beliefs/particles.py": (
+        "low_variance_resample", "effective_sample_size", "normalised_log_weights", "__post_init__", "_draw",
+        "n_unique",
+    ),
+    "ccsbench_core/beliefs/sir.py": (
+        "iterate", "_add_proposal", "_log_proposal_sum", "_update_weights", "_log_mixture", "resample",
+        "refit", "_refit_paper", "_refit_current_iteration", "_top_positive",
+    ),
+    "ccsbench_core/beliefs/smc.py": (
+        "ess_of_log_weights", "next_temperature", "_temper", "_accept", "_move", "_score", "_increment",
+        "run_from",
+    ),
+    "ccsbench_core/beliefs/bootstrap.py": (
+        "update", "_check_degeneracy", "_hypothesis_ess", "_propagate", "_log_obs_weight", "_recover",
+    ),
+    "ccsbench_core/beliefs/importance.py": (
+        "defensive_importance", "_log_mixture_density", "_mixture_kernel",
+    ),
+    "ccsbench_core/planning.py": (
+        "leak_alarm", "search_budget", "search_cpu_seconds", "update_cpu_cap", "act", "observe",
+        "max_depth_from_eps", "root_sampler", "best_root_action", "capacity_estimator", "estimate",
+        "leaf_estimator",
     ),
 }  # fmt: skip
 #: Plugin source directories put on PYTHONPATH in the copy (so the copy's plugins are imported).
@@ -100,6 +159,7 @@ def run(module: str, out: Path, survivors_of: Path | None = None) -> Path:
         session.unlink(missing_ok=True)
         subprocess.run([cosmic_ray, "init", config, session], cwd=copy, check=True)
         skip_outside(session, module, FUNCTIONS.get(module))
+        skip_annotations(session, module)
         if survivors_of is not None:
             skip_all_but(session, _survivor_keys(survivors_of))
         subprocess.run([cosmic_ray, "exec", config, session], cwd=copy, check=True)
@@ -155,6 +215,23 @@ def skip_all_but(session: Path, keys: set[tuple[str, int, int, str]]) -> None:
                 db.set_result(item.job_id, WorkResult(worker_outcome=WorkerOutcome.SKIPPED))
 
 
+def skip_annotations(session: Path, module: str) -> int:
+    """Mark the pending mutants of ``module`` that lie inside a type annotation as skipped: they are
+    equivalent by construction (``from __future__ import annotations``: no annotation is evaluated), so
+    running their tests would only cost time. :func:`summarise` counts them apart."""
+    from cosmic_ray.work_db import use_db
+    from cosmic_ray.work_item import WorkerOutcome, WorkResult
+
+    spans = _annotation_spans((ROOT / module).read_text())
+    skipped = 0
+    with use_db(str(session)) as db:
+        for item in list(db.pending_work_items):
+            if all(_in_annotation(spans, *m.start_pos) for m in item.mutations):
+                db.set_result(item.job_id, WorkResult(worker_outcome=WorkerOutcome.SKIPPED))
+                skipped += 1
+    return skipped
+
+
 def _annotation_spans(source: str) -> list[tuple[tuple[int, int], tuple[int, int]]]:
     """((line, column), (end line, end column)) of every type annotation in ``source``."""
     spans = []
@@ -187,6 +264,13 @@ def summarise(session: Path) -> dict[str, object]:
         "SELECT count(*) FROM work_results WHERE upper(worker_outcome) = 'SKIPPED'"
     ).fetchone()[0]
     annotations: dict[str, list[tuple[tuple[int, int], tuple[int, int]]]] = {}
+    not_run = db.execute(
+        "SELECT s.module_path, s.start_pos_row, s.start_pos_col FROM mutation_specs s "
+        "JOIN work_results r ON r.job_id = s.job_id WHERE upper(r.worker_outcome) = 'SKIPPED'"
+    ).fetchall()
+    for module in {m for m, _, _ in not_run}:
+        annotations[module] = _annotation_spans((ROOT / module).read_text())
+    skipped_annotations = sum(_in_annotation(annotations[m], line, col) for m, line, col in not_run)
     counts = {"killed": 0, "survived": 0, "incompetent": 0, "equivalent (annotation)": 0}
     survivors = []
     for module, operator, line, column, outcome, diff in rows:
@@ -209,7 +293,8 @@ def summarise(session: Path) -> dict[str, object]:
     return {
         "module": rows[0][0] if rows else str(session),
         "mutants": total,
-        "skipped": skipped,  # outside the target functions, or (--survivors-of) no survivor before
+        "skipped": skipped,  # outside the target functions, in an annotation, or (--survivors-of) no survivor
+        "skipped in annotations": skipped_annotations,  # equivalent by construction, not run
         "run": len(rows),
         **counts,
         "score": counts["killed"] / decided if decided else float("nan"),

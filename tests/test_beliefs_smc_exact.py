@@ -1,0 +1,182 @@
+"""The SMC posterior's tempering and acceptance checked on hand-computed inputs, and its posterior on
+LightDark1D against the exact one (``tests/test_beliefs_smc.py`` checks it on CCS).
+
+LightDark1D's posterior over y0 is one-dimensional and is computed on a grid of spacing 1e-4; an SMC update
+there costs milliseconds, so the checks pool many seeds and are two-sided: a likelihood used at the wrong
+temperature (its square root widens the posterior by √2, its square narrows it by 1/√2) or a wrong
+Metropolis-Hastings target fails them.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from ccsbench_core.beliefs import ParticleBelief, SMCPosterior, normalised_log_weights
+from ccsbench_core.beliefs.smc import _IncrementalRun, _SMCRun, ess_of_log_weights, next_temperature
+from ccsbench_core.models.lightdark import LightDark1D
+from tests.test_beliefs import _episode
+
+SEEDS = range(10)
+LEVELS = (0.1, 0.5, 0.9)
+
+
+# ------------------------------------------------------------------------------------------ tempering
+
+
+def _two_particle_step(a: float, target: float) -> float:
+    """The step δ at which the weights (1, exp(-δ·a)) have ESS = target ∈ (1, 2): with e = exp(-δ·a),
+    (1 + e)² / (1 + e²) = t is c·e² - 2e + c = 0 (c = t - 1), whose root in (0, 1) is
+    e = (1 - √(1 - c²)) / c."""
+    c = target - 1.0
+    return -math.log((1.0 - math.sqrt(1.0 - c * c)) / c) / a
+
+
+def test_next_temperature_solves_the_two_particle_ess_in_closed_form() -> None:
+    """ℓ = (0, -a): β' = β + δ with δ in closed form (at ESS 1.5, e = 2 - √3 and δ = ln(2 + √3) / a),
+    or 1 when the whole step to 1 keeps the ESS at or above the target."""
+    a = 10.0
+    loglik = np.array([0.0, -a])
+    assert _two_particle_step(a, 1.5) == pytest.approx(math.log(2 + math.sqrt(3)) / a)
+    for beta in (0.0, 0.2, 0.5):
+        expected = beta + _two_particle_step(a, 1.5)
+        assert next_temperature(loglik, beta, 1.5) == pytest.approx(expected, abs=1e-12)
+    # ℓ = (0, -1): ESS(δ = 1) = (1 + e⁻¹)² / (1 + e⁻²) = 1.648, so a target of 1.6 takes the whole step
+    # and a target of 1.7 stops at δ = 0.8956
+    assert next_temperature(np.array([0.0, -1.0]), 0.0, 1.6) == 1.0
+    assert next_temperature(np.array([0.0, -1.0]), 0.0, 1.7) == pytest.approx(_two_particle_step(1.0, 1.7))
+    assert _two_particle_step(1.0, 1.7) == pytest.approx(0.8956, abs=1e-4)
+    # near β = 1 the rest of the way is short: ESS(δ = 0.05) of ℓ = (0, -1) is 1.9994 > 1.5
+    assert next_temperature(np.array([0.0, -1.0]), 0.95, 1.5) == 1.0
+
+
+def test_next_temperature_steps_forward_even_on_an_extremely_peaked_likelihood() -> None:
+    """ℓ = (0, -1e300): any representable step leaves one particle (ESS 1 < 1.5), so the step is the
+    smallest positive one, 1e-300."""
+    step = next_temperature(np.array([0.0, -1e300]), 0.0, 1.5)
+    assert 0.0 < step <= 1e-300 * (1 + 1e-12)
+
+
+def test_ess_of_log_weights_on_known_ratios() -> None:
+    """Weights (1, 1, 2, 4, 0): ESS = 8² / 22 = 2.909...; no finite log weight: 0."""
+    log_weights = np.log(np.array([1.0, 1.0, 2.0, 4.0, 0.0]) + 1e-320) + 700.0
+    log_weights[-1] = -np.inf
+    assert ess_of_log_weights(log_weights) == pytest.approx(64 / 22)
+    assert ess_of_log_weights(np.full(3, -np.inf)) == 0.0
+
+
+# ------------------------------------------------------------------------------------------ moves
+
+
+def _run(kind: type[_SMCRun] = _SMCRun) -> _SMCRun:
+    smc = SMCPosterior(LightDark1D(), n_particles=10)
+    return kind(smc, ()) if kind is _SMCRun else _IncrementalRun(smc, (), (), 0.1)
+
+
+def test_acceptance_is_log_u_below_the_log_ratio_and_adapts_the_scale() -> None:
+    """A log ratio of log 0.2 is accepted with probability 0.2; the scale moves by
+    exp(acceptance - 0.3) and is clipped to [1e-3, 1e2]."""
+    run = _run()
+    accept, rate = run._accept(np.full(40_000, math.log(0.2)), "full", np.random.default_rng(0))
+    assert rate == pytest.approx(0.2, abs=0.01) and accept.mean() == rate
+    assert run.scales["full"] == pytest.approx(math.exp(rate - 0.3))
+    assert run.scales["ridge"] == 1.0
+    _, rate = run._accept(np.array([np.inf, np.inf, -np.inf, -np.inf]), "ridge", np.random.default_rng(1))
+    assert rate == 0.5 and run.scales["ridge"] == pytest.approx(math.exp(0.2))
+    run.scales["full"] = 99.0
+    run._accept(np.full(4, np.inf), "full", np.random.default_rng(2))
+    assert run.scales["full"] == 100.0
+    run.scales["full"] = 1.1e-3
+    run._accept(np.full(4, -np.inf), "full", np.random.default_rng(3))
+    assert run.scales["full"] == 1e-3
+
+
+def test_the_tempered_targets_by_hand() -> None:
+    """From the prior: log π_β = lp + β·ℓ; incremental: lp + (1 - β)·ℓ + β·ℓ', the increment ℓ' - ℓ, and
+    at β = 1 lp + ℓ'."""
+    lp = np.array([-1.0, -2.0])
+    run = _run()
+    run.beta = 0.25
+    assert run._score(lp, np.array([[-4.0], [-8.0]])).tolist() == [-2.0, -4.0]
+    assert run._increment(np.array([[-4.0], [-8.0]])).tolist() == [-4.0, -8.0]
+    incremental = _run(_IncrementalRun)
+    stats = np.array([[-2.0, -6.0], [-4.0, -4.0]])
+    incremental.beta = 0.25
+    assert incremental._score(lp, stats).tolist() == [-4.0, -6.0]
+    assert incremental._increment(stats).tolist() == [-4.0, 0.0]
+    incremental.beta = 1.0
+    assert incremental._score(lp, stats).tolist() == [-7.0, -6.0]
+
+
+def test_the_incremental_start_weighs_the_survivors_and_falls_back_below_min_alive() -> None:
+    """Particles whose new factor is 0 are dropped; alive_fraction is the previous weight of the others,
+    and below ``min_alive`` the run returns None."""
+
+    class Contradicted(LightDark1D):
+        """LightDark1D whose newest observation is impossible for y0 < 0."""
+
+        def history_loglik(self, params, history):
+            loglik = np.asarray(super().history_loglik(params, history), dtype=float)
+            if len(history) == 2:
+                loglik = np.where(np.asarray(params)[:, 0] < 0.0, -np.inf, loglik)
+            return loglik
+
+    model = Contradicted()
+    base = ((1, 2.0),)
+    theta = np.array([[-1.0], [-0.5], [0.5], [1.0]])
+    weights = np.array([0.4, 0.3, 0.2, 0.1])
+    for min_alive, survives in ((0.25, True), (0.35, False)):
+        smc = SMCPosterior(model, n_particles=4, mode="incremental", min_alive=min_alive)
+        run = _IncrementalRun(smc, base, (*base, (1, 2.5)), min_alive)
+        out = run.run_from(theta, weights, np.random.default_rng(0))
+        assert run.alive_fraction == pytest.approx(0.3)
+        assert (out is not None) == survives
+        if out is not None:
+            assert np.all(out[:, 0] >= 0.0)
+
+
+# ------------------------------------------------------------------------------------------ posterior
+
+
+@pytest.fixture(scope="module")
+def lightdark():
+    model = LightDark1D()
+    _, history = _episode(model, seed=3)
+    grid = np.arange(-22.0, 26.0, 1e-4)
+    weights = normalised_log_weights(
+        model.prior_logpdf(grid[:, None]) + model.history_loglik(grid[:, None], history)
+    )
+    mean = float(weights @ grid)
+    std = math.sqrt(float(weights @ (grid - mean) ** 2))
+    quantiles = grid[np.searchsorted(np.cumsum(weights), LEVELS)]
+    return model, history, std, quantiles
+
+
+@pytest.mark.parametrize("mode", ["prior", "incremental"])
+def test_the_posterior_matches_the_exact_one_on_lightdark(lightdark, mode: str) -> None:
+    """Over 10 seeds of 500 particles: the pooled fraction below the exact 10%, 50% and 90% quantiles
+    within ±0.04 of them, and the median ratio of the belief's std to the exact std in [0.85, 1.15]
+    (unbroken: fractions within 0.02 of them, ratio 0.95; from the likelihood's square root 0.18 and
+    0.83 at the 10% and 90% quantiles, from its square 0.05 and 0.96)."""
+    model, history, std, quantiles = lightdark
+    smc = SMCPosterior(model, n_particles=500, mode=mode)
+    values, ratios = [], []
+    for seed in SEEDS:
+        rng = np.random.default_rng(seed)
+        belief = smc.initial_belief(rng)
+        if mode == "prior":
+            belief = smc.update(
+                ParticleBelief.uniform(belief.particles, tuple(history[:-1])), *history[-1], rng
+            )
+        else:
+            for action, observation in history:
+                belief = smc.update(belief, action, observation, rng)
+        y0 = np.array([p.y0 for p in belief.particles])
+        values.append(y0)
+        ratios.append(y0.std() / std)
+    pooled = np.concatenate(values)
+    fractions = [float(np.mean(pooled < q)) for q in quantiles]
+    assert fractions == pytest.approx(LEVELS, abs=0.04)
+    assert 0.85 <= float(np.median(ratios)) <= 1.15
