@@ -4,6 +4,7 @@
     python benchmarks/mutation.py --changed main       # the target modules changed since main
     python benchmarks/mutation.py --report S.sqlite    # summarise a finished cosmic-ray session
     python benchmarks/mutation.py MODULE --survivors-of S.sqlite   # rerun only S's survivors
+    python benchmarks/mutation.py MODULE --resume      # finish an interrupted session (in --out)
 
 cosmic-ray changes the source one small mutation at a time (an operator, a comparison, a constant) and runs
 the module's tests; a mutant the tests do not notice *survives*. Each run works in a copy of the checkout
@@ -71,10 +72,14 @@ TARGETS: dict[str, tuple[str, ...]] = {
         "-k",
         "sir or paper or corrected",
     ),
+    # the CCS posterior tests take 10 to 30 s per mutant on a shared 2-core machine: the mutation run
+    # holds smc.py with the exact checks on LightDark1D and the CCS tests that need no posterior
     "ccsbench_core/beliefs/smc.py": (
+        "tests/test_beliefs_smc_exact.py",
         "tests/test_beliefs_smc.py",
         "-k",
-        "next_temperature or invalid or impossible or same_seed or incremental_update_falls or drill-only",
+        "exact or closed_form or peaked or known_ratios or acceptance or by_hand or min_alive or lightdark "
+        "or next_temperature or invalid or impossible",
     ),
     "ccsbench_core/beliefs/bootstrap.py": (
         "tests/test_beliefs.py",
@@ -102,8 +107,7 @@ FUNCTIONS: dict[str, tuple[str, ...] | None] = {
         "refit", "_refit_paper", "_refit_current_iteration", "_top_positive",
     ),
     "ccsbench_core/beliefs/smc.py": (
-        "ess_of_log_weights", "next_temperature", "_temper", "_accept", "_move", "_score", "_increment",
-        "run_from",
+        "ess_of_log_weights", "next_temperature", "_temper", "_accept", "_score", "_increment", "run_from",
     ),
     "ccsbench_core/beliefs/bootstrap.py": (
         "update", "_check_degeneracy", "_hypothesis_ess", "_propagate", "_log_obs_weight", "_recover",
@@ -117,6 +121,9 @@ FUNCTIONS: dict[str, tuple[str, ...] | None] = {
         "leaf_estimator",
     ),
 }  # fmt: skip
+#: Module -> seconds after which a mutant's test run counts as killed (a mutant can loop forever; 300 s
+#: for the others).
+TIMEOUTS: dict[str, float] = {"ccsbench_core/beliefs/smc.py": 60.0}
 #: Plugin source directories put on PYTHONPATH in the copy (so the copy's plugins are imported).
 PLUGIN_PATHS = sorted(str(p.relative_to(ROOT)) for p in (ROOT / "plugins").glob("ccsbench-*") if p.is_dir())
 
@@ -138,15 +145,17 @@ def _config(copy: Path, module: str, tests: tuple[str, ...]) -> str:
     arguments = " ".join(shlex.quote(t) for t in tests)
     command = f"env PYTHONPATH={path} {sys.executable} -m pytest -x -q -p no:cacheprovider {arguments}"
     return (
-        f'[cosmic-ray]\nmodule-path = "{module}"\ntimeout = 300.0\nexcluded-modules = []\n'
+        f'[cosmic-ray]\nmodule-path = "{module}"\ntimeout = {TIMEOUTS.get(module, 300.0)}\n'
+        f"excluded-modules = []\n"
         f'test-command = "{command}"\n\n[cosmic-ray.distributor]\nname = "local"\n'
     )
 
 
-def run(module: str, out: Path, survivors_of: Path | None = None) -> Path:
+def run(module: str, out: Path, survivors_of: Path | None = None, resume: bool = False) -> Path:
     """Run cosmic-ray over ``module`` in a copy of the checkout; returns the session file (in ``out``).
     ``survivors_of``: an earlier session of the module; only its survivors are run again (after new
-    tests, to see which they kill)."""
+    tests, to see which they kill). ``resume``: run only the mutants an interrupted session in ``out``
+    left pending."""
     cosmic_ray = Path(sys.executable).with_name("cosmic-ray")
     with tempfile.TemporaryDirectory(prefix="ccsbench-mutation-") as tmp:
         copy = Path(tmp)
@@ -156,12 +165,13 @@ def run(module: str, out: Path, survivors_of: Path | None = None) -> Path:
         session = out / (Path(module).stem + ("-survivors" if survivors_of is not None else "") + ".sqlite")
         if survivors_of is not None and session.resolve() == survivors_of.resolve():
             raise ValueError(f"--survivors-of: {survivors_of} would be overwritten by this run's session")
-        session.unlink(missing_ok=True)
-        subprocess.run([cosmic_ray, "init", config, session], cwd=copy, check=True)
-        skip_outside(session, module, FUNCTIONS.get(module))
-        skip_annotations(session, module)
-        if survivors_of is not None:
-            skip_all_but(session, _survivor_keys(survivors_of))
+        if not (resume and session.exists()):
+            session.unlink(missing_ok=True)
+            subprocess.run([cosmic_ray, "init", config, session], cwd=copy, check=True)
+            skip_outside(session, module, FUNCTIONS.get(module))
+            skip_annotations(session, module)
+            if survivors_of is not None:
+                skip_all_but(session, _survivor_keys(survivors_of))
         subprocess.run([cosmic_ray, "exec", config, session], cwd=copy, check=True)
     return session
 
@@ -317,6 +327,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--survivors-of", type=Path, metavar="SESSION", help="run only the survivors of this earlier session"
     )
+    parser.add_argument("--resume", action="store_true", help="finish the interrupted sessions in --out")
     parser.add_argument("--out", type=Path, default=Path("mutation-sessions"), help="where sessions go")
     args = parser.parse_args(argv)
     if args.report is not None:
@@ -328,7 +339,9 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"modules: not a target: {', '.join(unknown)} (targets: {', '.join(TARGETS)})")
     args.out.mkdir(parents=True, exist_ok=True)
     for module in modules:
-        print(json.dumps(summarise(run(module, args.out.resolve(), args.survivors_of)), indent=2))
+        print(
+            json.dumps(summarise(run(module, args.out.resolve(), args.survivors_of, args.resume)), indent=2)
+        )
     return 0
 
 

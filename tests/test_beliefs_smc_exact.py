@@ -180,3 +180,14 @@ def test_the_posterior_matches_the_exact_one_on_lightdark(lightdark, mode: str) 
     fractions = [float(np.mean(pooled < q)) for q in quantiles]
     assert fractions == pytest.approx(LEVELS, abs=0.04)
     assert 0.85 <= float(np.median(ratios)) <= 1.15
+
+
+@pytest.mark.parametrize("final_moves", [0, 3])
+def test_every_stage_makes_its_moves_and_the_last_its_final_moves_too(lightdark, final_moves: int) -> None:
+    """LightDark's prior has no edge, so every move evaluates ℓ once per particle: the evaluations are
+    the support's prior draws plus N · (stages · moves_per_stage + final_moves)."""
+    model, history, *_ = lightdark
+    smc = SMCPosterior(model, n_particles=50, moves_per_stage=1, final_moves=final_moves)
+    _, info = smc.posterior_params(tuple(history), np.random.default_rng(0))
+    assert info["stages"] >= 2  # intermediate stages, where only moves_per_stage moves are made
+    assert info["loglik_evaluations"] == info["prior_draws"] + 50 * (info["stages"] + final_moves)

@@ -1,0 +1,80 @@
+"""Edge cases of the particle machinery where a wrong line changes the answer (found by mutation testing,
+benchmarks/RESULTS.md "Test power"): rounding at the end of the cumulative weights, empty inputs, shapes."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ccsbench_core.beliefs import ParticleBelief, effective_sample_size, low_variance_resample
+
+
+class HighestUniform(np.random.Generator):
+    """A generator whose uniform draws are the largest value rounding can give: ``high`` itself from
+    ``ParticleBelief`` (low + (high - low)·u rounds up for u near 1), the float below ``high`` for the
+    offset of the low-variance resampler."""
+
+    def __init__(self, exact_high: bool) -> None:
+        super().__init__(np.random.PCG64(0))
+        self.exact_high = exact_high
+
+    def uniform(self, low=0.0, high=1.0, size=None):  # type: ignore[override]
+        value = float(high) if self.exact_high else float(np.nextafter(high, low))
+        return value if size is None else np.full(size, value)
+
+
+def test_the_last_pointer_rounding_onto_the_total_picks_the_last_particle_of_positive_weight() -> None:
+    """Weights (1, 0), n = 2: step 0.5, offset just below 0.5; the second pointer rounds to 1.0 = c_n, which
+    ``searchsorted`` puts past the end. It belongs to particle 0, never to the zero-weight particle 1."""
+    pointers = np.nextafter(0.5, 0.0) + 0.5 * np.arange(2)
+    assert pointers[-1] == 1.0  # the rounding this test is about
+    assert low_variance_resample(np.array([1.0, 0.0]), 2, HighestUniform(exact_high=False)).tolist() == [0, 0]
+    weights = np.array([0.5, 0.5, 0.0, 0.0])
+    assert set(low_variance_resample(weights, 4, HighestUniform(exact_high=False)).tolist()) <= {0, 1}
+
+
+def test_a_draw_at_the_top_of_the_cumulative_weights_is_a_particle_of_positive_weight() -> None:
+    belief = ParticleBelief(("a", "b", "c"), np.array([0.25, 0.75, 0.0]))
+    assert belief.sample(HighestUniform(exact_high=True)) == "b"
+    assert belief.sample_many(HighestUniform(exact_high=True), 3) == ["b", "b", "b"]
+
+
+def test_the_effective_sample_size_of_no_weight_is_zero() -> None:
+    assert effective_sample_size(np.array([])) == 0.0
+    assert effective_sample_size(np.zeros(2)) == 0.0
+
+
+def test_a_belief_refuses_weights_of_another_shape() -> None:
+    """More weights than particles, or one column of weights per particle, are refused like fewer."""
+    with pytest.raises(ValueError, match=r"weights: expected shape \(2,\)"):
+        ParticleBelief(("a", "b"), np.array([0.25, 0.25, 0.5]))
+    with pytest.raises(ValueError, match=r"weights: expected shape \(2,\)"):
+        ParticleBelief(("a", "b"), np.array([[0.5], [0.5]]))
+
+
+# ------------------------------------------------------------------------------------------ updater choice
+
+
+def test_the_belief_parameter_documents_its_choices_and_refuses_a_default_outside_them() -> None:
+    from ccsbench_core.beliefs import belief_parameter
+
+    parameter = belief_parameter("smc", ("smc", "bootstrap"))
+    assert parameter.default == "smc" and parameter.choices == ("smc", "bootstrap")
+    assert parameter.doc == (
+        "posterior updater: smc (calibrated SMC from the prior), bootstrap (with near-degeneracy refill)"
+    )
+    with pytest.raises(ValueError, match="belief: choices and default"):
+        belief_parameter("bootstrap", ("smc",))  # a known default that is not a choice
+    with pytest.raises(ValueError, match="belief: choices and default"):
+        belief_parameter("smc", ("smc", "kalman"))  # an unknown choice
+
+
+def test_a_belief_named_at_run_time_builds_its_updater() -> None:
+    """The kind compares by value: a name assembled at run time (from a command line, a preset file) is
+    not the same string object as the literal."""
+    from ccsbench_core.beliefs import posterior_updater
+    from ccsbench_core.models import LightDark1D
+
+    kind = "-".join(["smc", "incremental"])
+    assert posterior_updater(kind, LightDark1D(), 50, 20, 5.0).mode == "incremental"
+    assert posterior_updater("-".join(["smc", ""])[:-1], LightDark1D(), 50, 20, 5.0).mode == "prior"
