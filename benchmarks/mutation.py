@@ -51,11 +51,13 @@ TARGETS: dict[str, tuple[str, ...]] = {
         "tests/test_beliefs_importance_ccs.py",
     ),
     "ccsbench_core/beliefs/particles.py": (
+        "tests/test_beliefs_power.py",
         "tests/test_beliefs.py",
         "-k",
-        "low_variance or weight or particle_belief or effective_sample_size",
+        "low_variance or weight or particle_belief or effective_sample_size or power",
     ),
     "ccsbench_core/beliefs/updater.py": (
+        "tests/test_beliefs_power.py",
         "tests/test_beliefs.py::test_sir_or_bootstrap_picks_by_model_and_halves_the_decision_budget",
         "tests/test_beliefs_corrections.py::test_posterior_updater_builds_every_kind",
         "tests/test_beliefs_smc.py::test_posterior_updater_names_the_solvers_belief_choices",

@@ -185,9 +185,23 @@ def test_the_posterior_matches_the_exact_one_on_lightdark(lightdark, mode: str) 
 @pytest.mark.parametrize("final_moves", [0, 3])
 def test_every_stage_makes_its_moves_and_the_last_its_final_moves_too(lightdark, final_moves: int) -> None:
     """LightDark's prior has no edge, so every move evaluates ℓ once per particle: the evaluations are
-    the support's prior draws plus N · (stages · moves_per_stage + final_moves)."""
+    the support's prior draws plus N · (stages · moves_per_stage + final_moves). With one move per stage
+    each stage's first (and only) move is a full move: the ridge move's scale is never adapted."""
     model, history, *_ = lightdark
-    smc = SMCPosterior(model, n_particles=50, moves_per_stage=1, final_moves=final_moves)
+    smc = SMCPosterior(model, n_particles=50, ess_target=0.9, moves_per_stage=1, final_moves=final_moves)
     _, info = smc.posterior_params(tuple(history), np.random.default_rng(0))
-    assert info["stages"] >= 2  # intermediate stages, where only moves_per_stage moves are made
+    assert info["stages"] >= 3  # intermediate stages, where only moves_per_stage moves are made
     assert info["loglik_evaluations"] == info["prior_draws"] + 50 * (info["stages"] + final_moves)
+    if final_moves == 0:
+        assert info["scales"]["ridge"] == 1.0 and info["scales"]["full"] != 1.0
+    assert info["forced_final"] is False
+
+
+def test_the_last_allowed_stage_jumps_to_one_and_says_so(lightdark) -> None:
+    """With max_stages = 1 a history that needs several stages is tempered in one jump to β = 1."""
+    model, history, *_ = lightdark
+    smc = SMCPosterior(model, n_particles=50, max_stages=1)
+    _, info = smc.posterior_params(tuple(history), np.random.default_rng(0))
+    assert info["betas"] == [1.0] and info["forced_final"] is True
+    _, free = SMCPosterior(model, n_particles=50).posterior_params(tuple(history), np.random.default_rng(0))
+    assert len(free["betas"]) >= 2 and free["forced_final"] is False
