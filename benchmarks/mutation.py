@@ -28,6 +28,7 @@ import sqlite3
 import subprocess
 import sys
 import tempfile
+import tomllib
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -126,6 +127,14 @@ FUNCTIONS: dict[str, tuple[str, ...] | None] = {
 #: Module -> seconds after which a mutant's test run counts as killed (a mutant can loop forever; 300 s
 #: for the others).
 TIMEOUTS: dict[str, float] = {"ccsbench_core/beliefs/smc.py": 60.0}
+#: Module -> environment variables of its test command ({copy}: the copy of the checkout). The CCS
+#: reference of importance.py's tests (2,000,000 prior draws, about 30 s) is computed once, before the
+#: mutants, and kept in the copy: it does not use importance.py, so a mutant cannot change it.
+ENVIRONMENT: dict[str, dict[str, str]] = {
+    "ccsbench_core/beliefs/importance.py": {
+        "CCSBENCH_IMPORTANCE_REFERENCE_CACHE": "{copy}/importance-reference.pickle"
+    },
+}
 #: Plugin source directories put on PYTHONPATH in the copy (so the copy's plugins are imported).
 PLUGIN_PATHS = sorted(str(p.relative_to(ROOT)) for p in (ROOT / "plugins").glob("ccsbench-*") if p.is_dir())
 
@@ -145,7 +154,10 @@ def _copy_checkout(destination: Path) -> None:
 def _config(copy: Path, module: str, tests: tuple[str, ...]) -> str:
     path = os.pathsep.join([str(copy / p) for p in PLUGIN_PATHS] + [str(copy)])
     arguments = " ".join(shlex.quote(t) for t in tests)
-    command = f"env PYTHONPATH={path} {sys.executable} -m pytest -x -q -p no:cacheprovider {arguments}"
+    variables = "".join(f"{k}={v.format(copy=copy)} " for k, v in ENVIRONMENT.get(module, {}).items())
+    command = (
+        f"env {variables}PYTHONPATH={path} {sys.executable} -m pytest -x -q -p no:cacheprovider {arguments}"
+    )
     return (
         f'[cosmic-ray]\nmodule-path = "{module}"\ntimeout = {TIMEOUTS.get(module, 300.0)}\n'
         f"excluded-modules = []\n"
@@ -164,6 +176,9 @@ def run(module: str, out: Path, survivors_of: Path | None = None, resume: bool =
         _copy_checkout(copy)
         config = copy / "mutation.toml"
         config.write_text(_config(copy, module, TARGETS[module]))
+        if module in ENVIRONMENT:  # the unmutated copy's test run first: it fills the caches
+            command = tomllib.loads(config.read_text())["cosmic-ray"]["test-command"]
+            subprocess.run(shlex.split(command), cwd=copy, check=True)
         session = out / (Path(module).stem + ("-survivors" if survivors_of is not None else "") + ".sqlite")
         if survivors_of is not None and session.resolve() == survivors_of.resolve():
             raise ValueError(f"--survivors-of: {survivors_of} would be overwritten by this run's session")

@@ -14,6 +14,10 @@ collapse the effective sample to 0.6% of the draws.
 
 from __future__ import annotations
 
+import os
+import pickle
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -39,12 +43,22 @@ FUNCTIONS = {
 LEVELS = (0.02, 0.5)
 
 
+#: A file that keeps the reference between runs (set by benchmarks/mutation.py only: the mutation run of
+#: importance.py reruns these tests once per mutant, and the reference, which does not use importance.py,
+#: costs about 30 s). Unset, as in CI, the reference is computed afresh.
+REFERENCE_CACHE = os.environ.get("CCSBENCH_IMPORTANCE_REFERENCE_CACHE")
+
+
 @pytest.fixture(scope="module")
 def ccs_case():
     pomdp = SpillpointPOMDP()
     rng = np.random.default_rng(1)
     state = pomdp.state_from_realization(0.25, 0.45, 0.15, 0.9)
     history = ((Drill(0.5), pomdp.gen(state, Drill(0.5), rng).observation),)
+    if REFERENCE_CACHE is not None and Path(REFERENCE_CACHE).exists():
+        with Path(REFERENCE_CACHE).open("rb") as cached:
+            particles, ess, checks = pickle.load(cached)
+        return pomdp, history, particles, SMCPosterior(pomdp)._floor_var, ess, checks
     theta = np.asarray(pomdp.sample_prior_params(rng, REFERENCE_DRAWS), dtype=float)
     loglik = np.asarray(pomdp.history_loglik(theta, history), dtype=float)
     weights = normalised_log_weights(np.where(np.isnan(loglik), -np.inf, loglik))
@@ -59,6 +73,9 @@ def ccs_case():
             threshold = float(values[order][np.searchsorted(cumulative, level)])
             p = float(weights[values < threshold].sum())
             checks.append((name, direction, threshold, p, float(np.sqrt(p * (1 - p) / ess))))
+    if REFERENCE_CACHE is not None:
+        with Path(REFERENCE_CACHE).open("wb") as cache:
+            pickle.dump((particles, ess, checks), cache)
     return pomdp, history, particles, SMCPosterior(pomdp)._floor_var, ess, checks
 
 
