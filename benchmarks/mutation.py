@@ -64,10 +64,11 @@ TARGETS: dict[str, tuple[str, ...]] = {
         "tests/test_beliefs_smc.py::test_posterior_updater_names_the_solvers_belief_choices",
     ),
     "ccsbench_core/beliefs/recovery.py": (
+        "tests/test_beliefs_power.py",
         "tests/test_beliefs.py",
         "tests/test_beliefs_corrections.py",
         "-k",
-        "refill or recover or deplet",
+        "refill or recover or deplet or power",
     ),
     "ccsbench_core/beliefs/sir.py": (
         "tests/test_beliefs.py",
@@ -126,7 +127,7 @@ FUNCTIONS: dict[str, tuple[str, ...] | None] = {
 }  # fmt: skip
 #: Module -> seconds after which a mutant's test run counts as killed (a mutant can loop forever; 300 s
 #: for the others).
-TIMEOUTS: dict[str, float] = {"ccsbench_core/beliefs/smc.py": 60.0}
+TIMEOUTS: dict[str, float] = {"ccsbench_core/beliefs/smc.py": 60.0, "ccsbench_core/beliefs/recovery.py": 60.0}
 #: Module -> environment variables of its test command ({copy}: the copy of the checkout). The CCS
 #: reference of importance.py's tests (2,000,000 prior draws, about 30 s) is computed once, before the
 #: mutants, and kept in the copy: it does not use importance.py, so a mutant cannot change it.

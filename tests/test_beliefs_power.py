@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from ccsbench_core.beliefs import ParticleBelief, effective_sample_size, low_variance_resample
+from ccsbench_core.models import LightDark1D
 
 
 class HighestUniform(np.random.Generator):
@@ -73,8 +74,37 @@ def test_a_belief_named_at_run_time_builds_its_updater() -> None:
     """The kind compares by value: a name assembled at run time (from a command line, a preset file) is
     not the same string object as the literal."""
     from ccsbench_core.beliefs import posterior_updater
-    from ccsbench_core.models import LightDark1D
 
     kind = "-".join(["smc", "incremental"])
     assert posterior_updater(kind, LightDark1D(), 50, 20, 5.0).mode == "incremental"
     assert posterior_updater("-".join(["smc", ""])[:-1], LightDark1D(), 50, 20, 5.0).mode == "prior"
+
+
+# ------------------------------------------------------------------------------------------ prior refill
+
+
+class CountingLightDark(LightDark1D):
+    """LightDark1D that records the size of each batch of prior draws."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.drawn: list[int] = []
+
+    def sample_prior_params(self, rng: np.random.Generator, n: int) -> np.ndarray:
+        self.drawn.append(int(n))
+        return super().sample_prior_params(rng, n)
+
+
+def test_the_refill_draws_whole_batches_and_stops_at_the_sample_budget_or_the_ess() -> None:
+    """Batches of 30 under a budget of 100 draw 30, 30, 30, 10 (the last one cut to the budget) when the
+    ESS target is out of reach; with an empty history every weight is equal (ESS = 30 after one batch),
+    so a target of 30 stops after the first batch."""
+    from ccsbench_core.beliefs import prior_refill
+
+    model = CountingLightDark()
+    history = ((1, 2.0), (1, 3.0))
+    states, info = prior_refill(model, history, 5, np.random.default_rng(0), 30, 100, target_ess=1e9)
+    assert model.drawn == [30, 30, 30, 10] and info["refill_samples"] == 100 and len(states) == 5
+    model = CountingLightDark()
+    _, info = prior_refill(model, (), 5, np.random.default_rng(0), 30, 100, target_ess=30.0)
+    assert model.drawn == [30] and info["refill_samples"] == 30 and info["refill_ess"] == pytest.approx(30.0)
