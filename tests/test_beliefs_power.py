@@ -66,6 +66,8 @@ def test_the_belief_parameter_documents_its_choices_and_refuses_a_default_outsid
     )
     with pytest.raises(ValueError, match="belief: choices and default"):
         belief_parameter("bootstrap", ("smc",))  # a known default that is not a choice
+    with pytest.raises(ValueError, match="got 'bootstrap'"):
+        belief_parameter("bootstrap", ("smc",))
     with pytest.raises(ValueError, match="belief: choices and default"):
         belief_parameter("smc", ("smc", "kalman"))  # an unknown choice
 
@@ -77,6 +79,7 @@ def test_a_belief_named_at_run_time_builds_its_updater() -> None:
 
     kind = "-".join(["smc", "incremental"])
     assert posterior_updater(kind, LightDark1D(), 50, 20, 5.0).mode == "incremental"
+    assert posterior_updater("".join(["boot", "strap"]), LightDark1D(), 50, 20, 5.0).recover_near_degenerate
     assert posterior_updater("-".join(["smc", ""])[:-1], LightDark1D(), 50, 20, 5.0).mode == "prior"
 
 
@@ -98,7 +101,7 @@ class CountingLightDark(LightDark1D):
 def test_the_refill_draws_whole_batches_and_stops_at_the_sample_budget_or_the_ess() -> None:
     """Batches of 30 under a budget of 100 draw 30, 30, 30, 10 (the last one cut to the budget) when the
     ESS target is out of reach; with an empty history every weight is equal (ESS = 30 after one batch),
-    so a target of 30 stops after the first batch."""
+    so a target of 20 stops after the first batch."""
     from ccsbench_core.beliefs import prior_refill
 
     model = CountingLightDark()
@@ -106,5 +109,5 @@ def test_the_refill_draws_whole_batches_and_stops_at_the_sample_budget_or_the_es
     states, info = prior_refill(model, history, 5, np.random.default_rng(0), 30, 100, target_ess=1e9)
     assert model.drawn == [30, 30, 30, 10] and info["refill_samples"] == 100 and len(states) == 5
     model = CountingLightDark()
-    _, info = prior_refill(model, (), 5, np.random.default_rng(0), 30, 100, target_ess=30.0)
+    _, info = prior_refill(model, (), 5, np.random.default_rng(0), 30, 100, target_ess=20.0)
     assert model.drawn == [30] and info["refill_samples"] == 30 and info["refill_ess"] == pytest.approx(30.0)

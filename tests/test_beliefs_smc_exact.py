@@ -48,6 +48,8 @@ def test_next_temperature_solves_the_two_particle_ess_in_closed_form() -> None:
     assert next_temperature(np.array([0.0, -1.0]), 0.0, 1.6) == 1.0
     assert next_temperature(np.array([0.0, -1.0]), 0.0, 1.7) == pytest.approx(_two_particle_step(1.0, 1.7))
     assert _two_particle_step(1.0, 1.7) == pytest.approx(0.8956, abs=1e-4)
+    # ℓ = (0, 0, -1): ESS(δ = 1) = (2 + e⁻¹)² / (2 + e⁻²) = 2.626 >= 2.5 (the weights of -ℓ would give 2.371)
+    assert next_temperature(np.array([0.0, 0.0, -1.0]), 0.0, 2.5) == 1.0
     # near β = 1 the rest of the way is short: ESS(δ = 0.05) of ℓ = (0, -1) is 1.9994 > 1.5
     assert next_temperature(np.array([0.0, -1.0]), 0.95, 1.5) == 1.0
 
@@ -195,6 +197,10 @@ def test_every_stage_makes_its_moves_and_the_last_its_final_moves_too(lightdark,
     if final_moves == 0:
         assert info["scales"]["ridge"] == 1.0 and info["scales"]["full"] != 1.0
     assert info["forced_final"] is False
+    # with two moves per stage the second is a ridge move
+    smc = SMCPosterior(model, n_particles=50, ess_target=0.9, moves_per_stage=2, final_moves=0)
+    _, info = smc.posterior_params(tuple(history), np.random.default_rng(0))
+    assert info["scales"]["ridge"] != 1.0
 
 
 def test_the_last_allowed_stage_jumps_to_one_and_says_so(lightdark) -> None:
@@ -203,5 +209,9 @@ def test_the_last_allowed_stage_jumps_to_one_and_says_so(lightdark) -> None:
     smc = SMCPosterior(model, n_particles=50, max_stages=1)
     _, info = smc.posterior_params(tuple(history), np.random.default_rng(0))
     assert info["betas"] == [1.0] and info["forced_final"] is True
+    _, info = SMCPosterior(model, n_particles=50, max_stages=2, ess_target=0.9).posterior_params(
+        tuple(history), np.random.default_rng(0)
+    )
+    assert len(info["betas"]) == 2 and info["betas"][-1] == 1.0 and info["forced_final"] is True
     _, free = SMCPosterior(model, n_particles=50).posterior_params(tuple(history), np.random.default_rng(0))
     assert len(free["betas"]) >= 2 and free["forced_final"] is False
