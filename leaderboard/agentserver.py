@@ -55,36 +55,14 @@ CONTROL_BYTES = 1 << 20
 #: there (infrastructure faults and ``plugin-broken`` are named only by the supervisor and the environment).
 AGENT_FAULT_KINDS = ("factory-error", "act-error", "observe-error", "memory", "malformed-action", "crash")
 
-#: The agent server's first code (run with ``python -s -S -P``: no site hook has run): the explicit
-#: ``sys.path`` and, for editable installs, a finder of their mapping (top-level name -> package directory
-#: or module file), registered as an ``__editable__`` module so that the sandbox shows those directories.
-BOOTSTRAP = """\
-import importlib.util, json, socket, sys, types
-control = socket.socket(fileno=int(sys.argv[1]))
-init = json.loads(control.recv(1 << 20))
-sys.path[:] = init["sys_path"]
-class _EditableFinder:
-    MAPPING = dict(init.get("editable", {}))
-    @classmethod
-    def find_spec(cls, name, path=None, target=None):
-        where = cls.MAPPING.get(name) if "." not in name else None
-        if where is None:
-            return None
-        if where.endswith(".py"):
-            return importlib.util.spec_from_file_location(name, where)
-        return importlib.util.spec_from_file_location(
-            name, where + "/__init__.py", submodule_search_locations=[where])
-sys.meta_path.append(_EditableFinder)
-_module = types.ModuleType("__editable___ccsbench_agent_server_finder")
-_module.MAPPING = _EditableFinder.MAPPING
-sys.modules[_module.__name__] = _module
-from leaderboard.agentserver import main
-main(control, init)
-"""
-
-
 # ---------------------------------------------------------------------------------------------------------
 # the server: P and Z
+
+
+def start(control_fd: int, init: dict[str, Any]) -> None:
+    """The server's entry (:func:`leaderboard.sitehooks.start_hookless`): ``control_fd`` is its end of the
+    control socket (SEQPACKET)."""
+    main(socket.socket(fileno=control_fd), init)
 
 
 def main(control: socket.socket, init: dict[str, Any]) -> None:

@@ -31,7 +31,6 @@ import re
 import signal
 import socket
 import subprocess
-import sys
 import tempfile
 import time
 from collections.abc import Hashable, Sequence
@@ -42,7 +41,7 @@ from typing import Any
 from ccsbench_core.agent import Agent, decision_cpu_limit
 from ccsbench_core.codec import decode_dataclass
 from leaderboard import sandbox, sitehooks
-from leaderboard.agentserver import AGENT_FAULT_KINDS, BOOTSTRAP, CONTROL_BYTES
+from leaderboard.agentserver import AGENT_FAULT_KINDS, CONTROL_BYTES
 from leaderboard.cgroups import AgentCgroup, agent_cgroup
 
 #: The key of a decision's info listing the numba kernels the agent process compiled so far after the
@@ -162,27 +161,24 @@ class AgentServer:
         self.options = options
         self._staging = tempfile.mkdtemp(prefix="ccsbench-root-")
         self._control, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
-        env = sandbox.environment()
-        # no site hook (.pth file, sitecustomize) runs in the server: python -s -S -P with a whitelisted
-        # environment and an explicit sys.path (leaderboard.sitehooks)
-        self.process = subprocess.Popen(
-            [sys.executable, "-s", "-S", "-P", "-c", BOOTSTRAP, str(theirs.fileno())],
-            pass_fds=[theirs.fileno()],
-            env=env,
-            stdin=subprocess.DEVNULL,
-            start_new_session=True,
-            cwd="/",
-        )
-        theirs.close()
         init = {
-            "sys_path": sitehooks.server_path(),
-            "editable": sitehooks.editable_mapping(),
             "staging": self._staging,
             "hidden": list(options.hidden_paths),
             "preload": list(options.preload),
             "sandbox": options.sandbox,
         }
-        self._control.send(json.dumps(init).encode())
+        # no site hook (.pth file, sitecustomize) runs in the server (leaderboard.sitehooks), whose
+        # environment is the sandbox's whitelist
+        self.process = sitehooks.start_hookless(
+            "leaderboard.agentserver:start",
+            theirs.fileno(),
+            init,
+            env=sandbox.environment(),
+            stdin=subprocess.DEVNULL,
+            start_new_session=True,
+            cwd="/",
+        )
+        theirs.close()
         reply = self._reply(SERVER_START_SECONDS)
         if "ready" not in reply:
             self.close()

@@ -3,7 +3,8 @@
 Process layout (local executor)::
 
     main process ── owns the store and its secret, plans, writes one row per finished episode
-      └─ W environment workers (spawned, long-lived; hold the true states; die with the main process)
+      └─ W environment workers (long-lived, started without site hooks: ``leaderboard.sitehooks``; hold
+           the true states; die with the main process)
            └─ the worker's agent server (sandboxed; ``leaderboard.agentserver``)
                 └─ one sandboxed agent process tree per episode (sees only actions and observations;
                    killed at the per-decision deadline or past its CPU budget; ``leaderboard.isolation``)
@@ -36,11 +37,13 @@ import multiprocessing
 import os
 import platform
 import signal
+import socket
+import subprocess
 import time
 import traceback
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
-from multiprocessing.connection import wait
+from multiprocessing.connection import Connection, wait
 from typing import Any
 
 import numpy as np
@@ -53,6 +56,7 @@ from ccsbench_core.plugins import BrokenPlugin, Registry, expand_sweep, format_s
 from ccsbench_core.pomdp import POMDP
 from ccsbench_core.scenarios import ScenarioSet
 from ccsbench_core.simulate import Episode, IllegalActionError, episode_metrics, simulate, unplayed_episode
+from leaderboard import sitehooks
 from leaderboard.isolation import (
     SETUP_CPU_SECONDS,
     AgentFault,
@@ -588,22 +592,46 @@ def _worker_main(conn: Any) -> None:
             conn.send(("error", traceback.format_exc(limit=20)))
 
 
+def worker_entry(fd: int, start: dict[str, Any]) -> None:
+    """A worker's entry (:func:`leaderboard.sitehooks.start_hookless`): ``fd`` is its end of the socket of
+    pickled tasks and rows."""
+    _worker_main(Connection(fd))
+
+
 class _Worker:
-    def __init__(self, ctx: multiprocessing.context.BaseContext):
-        self.conn, child = ctx.Pipe(duplex=True)
-        # not a daemon: daemonic processes may not start the agent processes
-        self.process = ctx.Process(target=_worker_main, args=(child,), daemon=False)
-        self.process.start()
-        child.close()
+    """One environment worker: a process started without site hooks and a connection to it."""
+
+    def __init__(self) -> None:
+        ours, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_STREAM)
+        # not a daemon: it starts the agent server; no site hook runs in it (leaderboard.sitehooks)
+        self.process = sitehooks.start_hookless(
+            "leaderboard.runner:worker_entry", theirs.fileno(), {}, stdin=subprocess.DEVNULL
+        )
+        theirs.close()
+        self.conn = Connection(ours.detach())
+        self.sentinel = os.pidfd_open(self.process.pid) if hasattr(os, "pidfd_open") else None
         self.task: EpisodeTask | None = None
+
+    def waitables(self) -> list[Any]:
+        """What :func:`multiprocessing.connection.wait` waits on: its connection and its exit."""
+        return [self.conn] if self.sentinel is None else [self.conn, self.sentinel]
+
+    def exit_code(self, timeout: float) -> int | None:
+        """The process's exit code (negative: the signal that ended it) once it ended, None if it did not
+        end within ``timeout`` seconds."""
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            return self.process.wait(timeout=timeout)
+        return None
 
     def stop(self) -> None:
         with contextlib.suppress(OSError):
             self.conn.send(None)
-        self.process.join(timeout=10)
-        if self.process.is_alive():
+        if self.exit_code(timeout=10) is None:
             self.process.kill()
-            self.process.join()
+            self.process.wait()
+        self.conn.close()
+        if self.sentinel is not None:
+            os.close(self.sentinel)
 
 
 def run_local(
@@ -614,10 +642,9 @@ def run_local(
     ``skip(task)`` is asked just before a task is dispatched (True: drop it, e.g. another run on the same
     store has finished it meanwhile).
     """
-    ctx = multiprocessing.get_context("spawn")
     pending = list(reversed(tasks))
     attempts: dict[EpisodeKey, int] = {}
-    pool = [_Worker(ctx) for _ in range(min(workers, len(tasks)))]
+    pool = [_Worker() for _ in range(min(workers, len(tasks)))]
     try:
         while pending or any(w.task is not None for w in pool):
             for worker in pool:
@@ -629,9 +656,9 @@ def run_local(
             busy = [w for w in pool if w.task is not None]
             if not busy:
                 break
-            ready = wait([w.conn for w in busy] + [w.process.sentinel for w in busy])
+            ready = wait([waitable for w in busy for waitable in w.waitables()])
             for i, worker in enumerate(pool):
-                if worker.task is None or (worker.conn not in ready and worker.process.sentinel not in ready):
+                if worker.task is None or not any(waitable in ready for waitable in worker.waitables()):
                     continue
                 task, worker.task = worker.task, None
                 message = _receive(worker)
@@ -646,15 +673,15 @@ def run_local(
                     yield lost_worker_row(task, _death_of(worker))
                 else:
                     pending.append(task)
-                pool[i] = _Worker(ctx)
+                worker.stop()
+                pool[i] = _Worker()
     finally:
         for worker in pool:
             worker.stop()
 
 
 def _death_of(worker: _Worker) -> str:
-    worker.process.join(timeout=10)
-    code = worker.process.exitcode
+    code = worker.exit_code(timeout=10)
     how = f" (signal {signal.Signals(-code).name})" if code is not None and code < 0 else ""
     return f"the environment worker died while playing the episode: exit code {code}{how}"
 

@@ -6,11 +6,13 @@ distribution that installs a ``.pth`` file (or a top-level ``sitecustomize``/``u
 runs its code in every Python process, before ccsbench runs any: in the main process, which holds the
 store's secret, and in the agent server before it enters the sandbox.
 
-* The agent server is started without ``site`` (``python -s -S -P`` with a whitelisted environment, which
-  holds no ``PYTHON*`` variable but ``PYTHONHASHSEED``) and with an explicit ``sys.path``,
-  :func:`server_path`: the main process's ``sys.path`` without the directories ``.pth`` path lines added;
-  the packages of editable installs (whose ``.pth`` files install an import finder) are found through their
-  finders' mappings (:func:`editable_mapping`), data, not code. The sandbox shows those directories only.
+* The agent server and the environment workers are started without ``site`` (:func:`start_hookless`:
+  ``python -s -S -P``; the server also with a whitelisted environment, which holds no ``PYTHON*`` variable
+  but ``PYTHONHASHSEED``) and with an explicit ``sys.path``, :func:`server_path`: the main process's
+  ``sys.path`` without the directories ``.pth`` path lines added; the packages of editable installs (whose
+  ``.pth`` files install an import finder) are found through their finders' mappings
+  (:func:`editable_mapping`), data, not code. The sandbox shows those directories only. Dask's workers are
+  Dask's processes: on ``--executor dask`` site hooks run in them, as in the main process.
 * :func:`distribution_hooks` lists what a distribution installs that ``site`` would run: ``ccsbench
   solvers`` flags it, ``ccsbench run`` and ``ccsbench leaderboard`` refuse its solvers unless
   ``--allow-site-hooks`` is given (its hooks have run in the main process by then: only the evaluator can
@@ -25,6 +27,7 @@ import contextlib
 import json
 import os
 import site
+import subprocess
 import sys
 from collections.abc import Iterable
 from importlib import metadata
@@ -33,6 +36,57 @@ from typing import Any
 
 #: Top-level module names ``site`` imports at start-up.
 STARTUP_MODULES = ("sitecustomize", "usercustomize")
+
+#: The first code of a process started by :func:`start_hookless` (``python -s -S -P``: no site hook has
+#: run): read the start message (JSON) from the descriptor ``argv[2]``, set the explicit ``sys.path`` and,
+#: for editable installs, a finder of their mapping (top-level name -> package directory or module file),
+#: registered as an ``__editable__`` module so that the sandbox shows those directories, then call the
+#: message's ``entry`` (``module:function``) with the descriptor ``argv[1]`` and the message.
+BOOTSTRAP = """\
+import importlib, importlib.util, json, os, sys, types
+with os.fdopen(int(sys.argv[2]), "rb") as _start:
+    init = json.loads(_start.read())
+sys.path[:] = init["sys_path"]
+class _EditableFinder:
+    MAPPING = dict(init.get("editable", {}))
+    @classmethod
+    def find_spec(cls, name, path=None, target=None):
+        where = cls.MAPPING.get(name) if "." not in name else None
+        if where is None:
+            return None
+        if where.endswith(".py"):
+            return importlib.util.spec_from_file_location(name, where)
+        return importlib.util.spec_from_file_location(
+            name, where + "/__init__.py", submodule_search_locations=[where])
+sys.meta_path.append(_EditableFinder)
+_module = types.ModuleType("__editable___ccsbench_hookless_finder")
+_module.MAPPING = _EditableFinder.MAPPING
+sys.modules[_module.__name__] = _module
+_name, _, _function = init["entry"].partition(":")
+getattr(importlib.import_module(_name), _function)(int(sys.argv[1]), init)
+"""
+
+
+def start_hookless(entry: str, fd: int, message: dict[str, Any], **popen: Any) -> subprocess.Popen[bytes]:
+    """Start ``python -s -S -P`` (no site hook runs, see the module docstring) calling ``entry``
+    (``module:function``) with descriptor ``fd`` (passed on) and ``message`` plus the process's
+    ``sys_path`` (:func:`server_path`) and ``editable`` mapping; ``popen``: more arguments of
+    :class:`subprocess.Popen`."""
+    start = {"sys_path": server_path(), "editable": editable_mapping(), "entry": entry} | message
+    start_r, start_w = os.pipe()
+    try:
+        keep = ["-B"] if sys.flags.dont_write_bytecode else []  # as this process does
+        # the entry is repeated last on the command line, for process listings only
+        command = [sys.executable, "-s", "-S", "-P", *keep, "-c", BOOTSTRAP, str(fd), str(start_r), entry]
+        process = subprocess.Popen(command, pass_fds=[fd, start_r], **popen)
+    except BaseException:
+        os.close(start_w)
+        raise
+    finally:
+        os.close(start_r)
+    with contextlib.suppress(BrokenPipeError), os.fdopen(start_w, "wb") as handle:
+        handle.write(json.dumps(start).encode())  # a process that died unread is seen by its caller
+    return process
 
 
 def site_directories() -> list[str]:

@@ -5,8 +5,8 @@ The test builds a virtual environment of its own (this one's packages added as a
 distribution ``ccsbench-hostile-pth``: its ``hostile_pth.pth`` names a planted directory and records the
 command line of every process it runs in; its solver ``hostile-pth-look`` (``ccsbench_hostile.pthplugin``)
 reports whether the planted directory is in view inside the sandbox. ``ccsbench solvers`` flags the
-distribution, ``ccsbench run`` refuses it without ``--allow-site-hooks``; with it, the hook never runs in the
-agent server and the directory is not in the sandbox.
+distribution, ``ccsbench run`` refuses it without ``--allow-site-hooks``; with it, the hook runs in the main
+process only (never in an environment worker or an agent server) and the directory is not in the sandbox.
 """
 
 from __future__ import annotations
@@ -87,7 +87,8 @@ def test_run_refuses_it_unless_told_and_its_hooks_never_reach_the_agent_server(
     assert result.returncode == 0, result.stderr
     hooked_processes = _processes_hooked(markers)
     assert any("leaderboard.cli" in line for line in hooked_processes)  # the hook is live: it ran in main
-    assert not [line for line in hooked_processes if "leaderboard.agentserver" in line]
+    # and nowhere else: not in the environment workers, the agent servers or the catalog's server
+    assert [line for line in hooked_processes if "leaderboard.cli" not in line] == []
     for row in stored_rows(db).values():
         require_sandbox(row)
         report = next(info["spy"] for info in row.trajectory["agent_info"] if "spy" in info)

@@ -11,6 +11,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import re
 import signal
 import sqlite3
 import subprocess
@@ -226,8 +227,9 @@ def cmdline(pid: int) -> str:
 
 
 def environment_workers(main_pid: int) -> list[int]:
-    """The spawned environment workers (or Dask workers) of a ``ccsbench run`` process."""
-    return [p for p in children(main_pid) if "spawn_main" in cmdline(p)]
+    """The environment workers (or Dask workers) of a ``ccsbench run`` process."""
+    marks = "leaderboard.runner:worker_entry|spawn_main"  # ours (leaderboard.sitehooks) or Dask's
+    return [p for p in children(main_pid) if re.search(marks, cmdline(p))]
 
 
 def busy(worker: int) -> bool:
