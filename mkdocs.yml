@@ -45,7 +45,7 @@ plugins:
             show_root_full_path: true
             show_symbol_type_heading: true
             members_order: source
-            filters: ["!^_"]
+            filters: public  # the names in each module's __all__ (tests/test_public_api.py)
             merge_init_into_class: true
             separate_signature: true
             show_signature_annotations: true

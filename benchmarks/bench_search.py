@@ -6,14 +6,14 @@ Run: ``.venv/bin/pytest benchmarks/bench_search.py --benchmark-only --benchmark-
 * **CCS**: POMCPOW with the paper's settings (5000 tree queries, c = 20, k_obs 10, α_obs 0.3, k_act 10,
   α_act 0.5, capacity leaf estimate) from the 200-particle SIR posterior after Drill(0.5) on
   θ = (0.15, 0.3, 0.25, 1.0), once per search core (``generic``: the pure-Python oracle; ``compiled``:
-  ``ccsbench_core.ccs.compiled``). ``test_ccs_search_core_ratio`` times both interleaved in one run
+  ``ccsbench_core._compiled.ccs``). ``test_ccs_search_core_ratio`` times both interleaved in one run
   (same seeds, so both build the same trees, which it checks) and reports the ratio; it also times the
   first decision of an episode (the undrilled prior, where 200 × 9 fill curves are packed).
   Target: >= 50,000 tree queries per second with the compiled core on one core.
 * **Tiger** at depth 10 with 5000 simulations from the uniform belief, c = 50, γ = 0.95:
   our POMCPOW (action widening, zero leaf value) and a POMCP-equivalent configuration of it (all actions,
   observation widening unbounded, random-rollout leaf value of 10 steps), each once per search core
-  (``generic``; ``compiled``: ``ccsbench_core.finite.compiled``, Tiger being a FiniteModel), and
+  (``generic``; ``compiled``: ``ccsbench_core._compiled.finite``, Tiger being a FiniteModel), and
   pomdp-py's POMCP (random rollouts, 100 particles, its own Tiger model). Target: the compiled core
   >= 5x pomdp-py's simulations per second. ``test_tiger_speed_ratio`` times the five interleaved in one
   run (the same seed for both cores of a configuration, so both build the same tree, which it checks)

@@ -7,7 +7,7 @@ The solver's default settings (5000 simulations, depth 20, c = 20, nodes keyed b
 value 0.1·λ_trapped·(capacity − trapped)) from the guess of best-guess-mdp: one draw from the 200-particle
 SIR posterior after Drill(0.5) on θ = (0.15, 0.3, 0.25, 1.0) (``drilled``, the first UCT decision of an
 episode), and the same guess after six Inject(0.07) (``injected``, later in the episode), once per search
-core (``generic``: the pure-Python oracle; ``compiled``: ``ccsbench_core.ccs.compiled_uct``).
+core (``generic``: the pure-Python oracle; ``compiled``: ``ccsbench_core._compiled.ccs_uct``).
 ``test_uct_search_core_ratio`` times both interleaved in one run (same seeds, so both build the same trees,
 which it checks) and reports the ratios. A UCT simulation is the tree query of this search.
 """

@@ -20,6 +20,21 @@ import numpy as np
 
 from ccsbench_core.pomdp import POMDP
 
+__all__ = [
+    "CPU_GRACE_SECONDS",
+    "CPU_TOLERANCE",
+    "PLANNER_ERROR",
+    "PROBLEMS",
+    "Agent",
+    "AgentFactory",
+    "Budget",
+    "Parameter",
+    "SolverSpec",
+    "decision_cpu_limit",
+    "planner_error",
+    "unsupported_reason",
+]
+
 #: The key of :attr:`Agent.info` by which an agent reports that this decision is a fallback: it caught an
 #: error of its own planner and played a safe action instead. The value is a one-line description, such as
 #: :func:`planner_error` makes. Every report counts these decisions per solver and flags them like faults.

@@ -17,6 +17,8 @@ from typing import Any
 
 import numpy as np
 
+__all__ = ["decode_dataclass", "to_jsonable"]
+
 
 def to_jsonable(obj: Any) -> Any:
     """A JSON-serialisable copy of ``obj``.

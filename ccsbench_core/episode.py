@@ -39,6 +39,19 @@ from typing import Any
 
 import numpy as np
 
+__all__ = [
+    "PUBLIC_KEY",
+    "SECRET_BYTES",
+    "SEED_SCHEMES",
+    "EpisodeSeeds",
+    "episode_seeds",
+    "new_secret",
+    "parse_secret",
+    "prior_draw_seed",
+    "public_seeds",
+    "true_state",
+]
+
 SECRET_BYTES = 32
 #: The agent-seed derivations (see the module docstring); the first is that of stores without a record.
 SEED_SCHEMES = ("common", "per-solver")

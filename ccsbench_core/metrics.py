@@ -11,6 +11,18 @@ import numpy as np
 
 from ccsbench_core.pomdp import ConstraintSpec
 
+__all__ = [
+    "aggregate",
+    "check_confidence",
+    "constraint_metrics",
+    "constraint_summary",
+    "cost_metric_names",
+    "discounted_return",
+    "mean_std",
+    "normal_quantile",
+    "wilson_interval",
+]
+
 
 def discounted_return(rewards: Sequence[float], discount: float) -> float:
     """Σ_t γ^t r_t."""

@@ -37,6 +37,31 @@ from ccsbench_core.pomdp import POMDP, CapacityConfig, CapacityModel
 if TYPE_CHECKING:  # the filters are needed for annotations only; agents import them themselves
     from ccsbench_core.beliefs import BeliefUpdater
 
+__all__ = [
+    "LEAF_KINDS",
+    "MAX_TREE_NODES",
+    "MIN_SEARCH_CPU_SECONDS",
+    "TREE_INFO",
+    "UNIFORM_BLOCK",
+    "AllSamplesTerminalError",
+    "BeliefTrackingAgent",
+    "LeafEstimator",
+    "RootListedTree",
+    "best_root_action",
+    "bounded_tree",
+    "capacity_estimator",
+    "leaf_estimator",
+    "leak_alarm",
+    "max_depth_from_eps",
+    "offers_capacity_bound",
+    "root_sampler",
+    "root_statistics",
+    "search_budget",
+    "search_cpu_seconds",
+    "uniform_stream",
+    "update_cpu_cap",
+]
+
 # ---------------------------------------------------------------------------------------------------------
 # observations
 

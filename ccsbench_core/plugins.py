@@ -59,6 +59,27 @@ import pluggy
 
 from ccsbench_core.agent import SolverSpec
 
+__all__ = [
+    "ENTRY_POINT_GROUP",
+    "PROJECT",
+    "SOLVER_NAME_RE",
+    "SWEEP_SEPARATOR",
+    "BrokenPlugin",
+    "Duplicate",
+    "PluginSource",
+    "Registry",
+    "SolverEntry",
+    "ccsbench_solvers",
+    "discover",
+    "entry_point_sources",
+    "expand_sweep",
+    "format_solver",
+    "hookimpl",
+    "hookspec",
+    "parse_solver",
+    "parse_value",
+]
+
 #: Project name of the hook namespace; plugins mark their functions with :data:`hookimpl`.
 PROJECT = "ccsbench"
 #: Entry-point group scanned by :func:`discover`.

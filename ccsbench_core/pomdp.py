@@ -41,6 +41,24 @@ from typing import Any, Generic, NamedTuple, Protocol, TypeVar, runtime_checkabl
 
 import numpy as np
 
+__all__ = [
+    "CONSTRAINT_KINDS",
+    "POMDP",
+    "A",
+    "BatchTransitionModel",
+    "CapacityConfig",
+    "CapacityModel",
+    "ConstrainedModel",
+    "ConstraintSpec",
+    "CostStep",
+    "O",
+    "ReplayModel",
+    "S",
+    "Step",
+    "constraint_of",
+    "step_cost",
+]
+
 S = TypeVar("S", bound=Hashable)
 A = TypeVar("A", bound=Hashable)
 O = TypeVar("O", bound=Hashable)  # noqa: E741

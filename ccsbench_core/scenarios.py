@@ -38,6 +38,22 @@ import numpy as np
 from ccsbench_core.ccs import CCSConfig, config_hash
 from ccsbench_core.episode import EpisodeSeeds, public_seeds
 
+__all__ = [
+    "ID_PATTERN",
+    "MAX_PRIOR_DRAW",
+    "PRIOR_DRAW",
+    "REALIZATION_FIELDS",
+    "Realization",
+    "ScenarioSet",
+    "content_hash",
+    "generate",
+    "load_file",
+    "parse",
+    "prior_draw",
+    "registered",
+    "resolve",
+]
+
 ID_PATTERN = re.compile(r"^[a-z0-9][a-z0-9._-]*-v[0-9]+$")
 #: ``prior:N`` or ``prior:N@preset``: a secret draw of N realizations from the preset's prior.
 PRIOR_DRAW = re.compile(r"^prior:([0-9]+)(?:@([A-Za-z0-9_-]+))?$")

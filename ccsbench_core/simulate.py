@@ -33,6 +33,16 @@ from ccsbench_core.codec import to_jsonable
 from ccsbench_core.metrics import constraint_metrics
 from ccsbench_core.pomdp import POMDP, constraint_of, step_cost
 
+__all__ = [
+    "MAX_STEPS",
+    "Episode",
+    "IllegalActionError",
+    "episode_metrics",
+    "generic_metrics",
+    "simulate",
+    "unplayed_episode",
+]
+
 #: Default episode length cap (the paper's CCS episodes have at most 50 steps).
 MAX_STEPS = 50
 

@@ -45,6 +45,17 @@ from typing import Any
 from ccsbench_core import kernels
 from leaderboard import sandbox
 
+__all__ = [
+    "AGENT_FAULT_KINDS",
+    "BOOTSTRAP",
+    "CONTROL_BYTES",
+    "OUTPUT_TAIL_BYTES",
+    "PluginBrokenError",
+    "describe_plugins",
+    "main",
+    "supervisor_main",
+]
+
 #: Bytes of the agent's combined stdout/stderr kept for the fault detail (the rest is discarded).
 OUTPUT_TAIL_BYTES = 8 * 1024
 #: Largest control message (bytes).

@@ -22,6 +22,8 @@ from ccsbench_core.plugins import entry_point_sources as _entry_point_sources
 from leaderboard.isolation import MAX_CATALOG_BYTES, AgentServer, AgentSetup, ServerOptions
 from leaderboard.sitehooks import hooks_by_distribution
 
+__all__ = ["DESCRIBE_SECONDS", "KINDS", "Catalog", "sandboxed_registry"]
+
 #: Parameter kinds that can cross the sandbox boundary, by name.
 KINDS: dict[str, type] = {"int": int, "float": float, "bool": bool, "str": str}
 #: Seconds one plugin may take to import and describe itself.

@@ -30,6 +30,8 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+__all__ = ["CGROUPS_ENV", "PIDS_MAX", "PREFIX", "AgentCgroup", "agent_cgroup"]
+
 #: Processes and threads an agent's tree may hold at once (``pids.max``); numba, BLAS and a multiprocessing
 #: pool of a few workers fit in easily.
 PIDS_MAX = 256

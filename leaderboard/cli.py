@@ -22,6 +22,21 @@ from ccsbench_core import __version__
 from ccsbench_core.plugins import Registry, parse_solver
 from ccsbench_core.tables import plain_table
 
+__all__ = [
+    "APP_DEPENDENCIES",
+    "BUILTIN_SUBCOMMANDS",
+    "EXIT_USAGE",
+    "Configure",
+    "Run",
+    "Subcommand",
+    "build_parser",
+    "installed_solvers",
+    "main",
+    "register_subcommand",
+    "solver_rows",
+    "subcommands",
+]
+
 Configure = Callable[[argparse.ArgumentParser], None]
 Run = Callable[[argparse.Namespace], int]
 

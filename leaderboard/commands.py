@@ -25,6 +25,20 @@ from leaderboard.records import EpisodeRow
 from leaderboard.sitehooks import check_site_hooks
 from leaderboard.store import DEFAULT_DB, Store, store_files
 
+__all__ = [
+    "FORMATS",
+    "add_agent_limits",
+    "configure_draw",
+    "configure_leaderboard",
+    "configure_run",
+    "configure_secret",
+    "evaluate",
+    "run_draw",
+    "run_leaderboard",
+    "run_run",
+    "run_secret",
+]
+
 FORMATS = ("table", "md", "html", "json", "csv")
 
 

@@ -15,6 +15,8 @@ from ccsbench_core.ccs import CCSConfig, CCSObservation, Drill, Inject, Observe,
 from ccsbench_core.ccs.policies import ScheduleAgent
 from ccsbench_core.simulate import Episode, simulate
 
+__all__ = ["add_arguments", "main", "run", "step_table"]
+
 
 def _describe(action: Hashable) -> str:
     if isinstance(action, Drill):

@@ -45,6 +45,31 @@ from leaderboard import sandbox, sitehooks
 from leaderboard.agentserver import AGENT_FAULT_KINDS, BOOTSTRAP, CONTROL_BYTES
 from leaderboard.cgroups import AgentCgroup, agent_cgroup
 
+__all__ = [
+    "COMPILED_IN_SANDBOX",
+    "CPU_POLL_SECONDS",
+    "MAX_CATALOG_BYTES",
+    "MAX_INFO_BYTES",
+    "MAX_MESSAGE_BYTES",
+    "MEMORY_FAULT_FRACTION",
+    "ROW_FIXED_BYTES",
+    "ROW_STEP_BYTES",
+    "SERVER_START_SECONDS",
+    "SETUP_CPU_SECONDS",
+    "TRUSTED_PRELOAD",
+    "AgentFault",
+    "AgentServer",
+    "AgentSetup",
+    "RemoteAgent",
+    "ServerOptions",
+    "agent_server",
+    "close_agent_server",
+    "cpu_limit",
+    "max_row_bytes",
+    "tree_cpu_seconds",
+    "trusted_preload",
+]
+
 #: The key of a decision's info listing the numba kernels the agent process compiled so far after the
 #: warm-up (present only when it compiled any).
 COMPILED_IN_SANDBOX = "compiled_in_sandbox"

@@ -25,6 +25,8 @@ from leaderboard.commands import _checked_scenarios, add_agent_limits, evaluate
 from leaderboard.sitehooks import check_site_hooks
 from leaderboard.store import DEFAULT_DB, Store
 
+__all__ = ["BUDGET_KINDS", "add_arguments", "entry_labels", "main", "parse_budgets"]
+
 #: ``--budget-kind`` -> the budget limit it varies.
 BUDGET_KINDS = {"tree-queries": "tree_queries", "cpu-seconds": "cpu_seconds"}
 

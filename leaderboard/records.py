@@ -7,6 +7,15 @@ from typing import Any
 
 from ccsbench_core.agent import PLANNER_ERROR
 
+__all__ = [
+    "FAULT_KINDS",
+    "INFRASTRUCTURE_FAULTS",
+    "REPLACEABLE_FAULTS",
+    "SOLVER_FAULTS",
+    "EpisodeKey",
+    "EpisodeRow",
+]
+
 #: Kinds of fault an episode can end with (``EpisodeRow.fault``); None means the episode completed.
 FAULT_KINDS = (
     "factory-error",  # the solver's factory raised

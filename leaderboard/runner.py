@@ -68,6 +68,30 @@ from leaderboard.records import INFRASTRUCTURE_FAULTS, EpisodeKey, EpisodeRow
 from leaderboard.sandbox import make_undumpable, set_parent_death_signal
 from leaderboard.store import Store
 
+__all__ = [
+    "BUDGET_LABEL",
+    "DEFAULT_DEADLINE_SECONDS",
+    "DEFAULT_MEMORY_MB",
+    "SANDBOX_ENV",
+    "EpisodeTask",
+    "RunOptions",
+    "SolverRun",
+    "check_provenance",
+    "execute",
+    "format_budget_label",
+    "hidden_package_data",
+    "lost_worker_row",
+    "machine_info",
+    "plan",
+    "playable",
+    "resolve_solvers",
+    "run_dask",
+    "run_episode",
+    "run_local",
+    "solver_budget",
+    "split_budget_label",
+]
+
 DEFAULT_DEADLINE_SECONDS = 300.0
 DEFAULT_MEMORY_MB = 4096
 #: Environment variable: "0" runs agents without the namespaces sandbox (debugging only).

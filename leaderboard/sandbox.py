@@ -43,6 +43,30 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
+__all__ = [
+    "DATABASE_SUFFIXES",
+    "DEVICES",
+    "ENVIRONMENT_WHITELIST",
+    "PRIVATE_SEARCHED",
+    "SCRATCH_DIRS",
+    "SCRATCH_SIZE",
+    "SYSTEM_PATHS",
+    "VCS_NAMES",
+    "SandboxError",
+    "SandboxPlan",
+    "close_other_descriptors",
+    "drop_capabilities",
+    "enter_agent_namespaces",
+    "enter_sandbox",
+    "environment",
+    "join_new_session_keyring",
+    "make_undumpable",
+    "mount_private_proc",
+    "plan_sandbox",
+    "python_paths",
+    "set_parent_death_signal",
+]
+
 #: Directories bound read-only as they are (not searched for masks: they hold no results of ours).
 SYSTEM_PATHS = ("/usr", "/bin", "/sbin", "/lib", "/lib32", "/lib64", "/libx32", "/etc", "/sys")
 #: Device nodes bound into the sandbox's /dev.

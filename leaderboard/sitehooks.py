@@ -31,6 +31,17 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
+__all__ = [
+    "STARTUP_MODULES",
+    "check_site_hooks",
+    "distribution_hooks",
+    "editable_mapping",
+    "hooks_by_distribution",
+    "pth_directories",
+    "server_path",
+    "site_directories",
+]
+
 #: Top-level module names ``site`` imports at start-up.
 STARTUP_MODULES = ("sitecustomize", "usercustomize")
 

@@ -34,6 +34,18 @@ from ccsbench_core import episode
 from ccsbench_core.ccs import config_hash  # noqa: F401 - the key of stored results, re-exported
 from leaderboard.records import REPLACEABLE_FAULTS, EpisodeKey, EpisodeRow
 
+__all__ = [
+    "DEFAULT_DB",
+    "DEFAULT_ROW_BYTES",
+    "MIGRATIONS",
+    "SCHEMA_VERSION",
+    "SPACE_MARGIN_BYTES",
+    "SQLITE_MAGIC",
+    "Store",
+    "StoreError",
+    "store_files",
+]
+
 SCHEMA_VERSION = 2
 DEFAULT_DB = Path("ccsbench-results.sqlite")
 #: The first bytes of every SQLite 3 file.

@@ -5,5 +5,7 @@ inside the sandbox (``leaderboard.agentserver``)."""
 
 from ccsbench_core import kernels
 
+__all__ = ["WARMED"]
+
 #: The warm-ups run, in order (``module.function``).
 WARMED = kernels.warm_all()

@@ -7,7 +7,8 @@ import dataclasses
 import numpy as np
 import pytest
 
-from ccsbench_core.finite import FiniteModel, POMDPTables, compiled
+from ccsbench_core._compiled import finite as compiled
+from ccsbench_core.finite import FiniteModel, POMDPTables
 from ccsbench_core.models import LightDark1D, Tiger
 from ccsbench_core.models.tiger import ACTIONS, OBSERVATIONS, STATES
 

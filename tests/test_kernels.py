@@ -26,9 +26,9 @@ def test_every_kernel_module_of_the_core_is_covered_by_a_warm_up():
     assert {
         "ccsbench_core.spillpoint._kernels",
         "ccsbench_core.beliefs.importance",
-        "ccsbench_core.ccs.compiled",
-        "ccsbench_core.ccs.compiled_uct",
-        "ccsbench_core.finite.compiled",
+        "ccsbench_core._compiled.ccs",
+        "ccsbench_core._compiled.ccs_uct",
+        "ccsbench_core._compiled.finite",
     } <= defining
     assert kernels.uncovered_modules() == []
 

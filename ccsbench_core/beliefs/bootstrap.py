@@ -50,6 +50,8 @@ from ccsbench_core.beliefs.particles import (
 from ccsbench_core.beliefs.recovery import prior_refill
 from ccsbench_core.pomdp import POMDP, ReplayModel
 
+__all__ = ["BootstrapFilter", "LogObservationModel"]
+
 
 @runtime_checkable
 class LogObservationModel(Protocol):

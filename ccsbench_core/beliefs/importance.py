@@ -35,6 +35,15 @@ from numba import njit
 from ccsbench_core import kernels
 from ccsbench_core.pomdp import ReplayModel
 
+__all__ = [
+    "DEFAULT_BANDWIDTHS",
+    "DEFAULT_CENTRES",
+    "DEFAULT_DOF",
+    "DEFAULT_PRIOR_SHARE",
+    "ImportanceDraws",
+    "defensive_importance",
+]
+
 #: Bandwidths h_k of the mixture, in units of the population's covariance.
 DEFAULT_BANDWIDTHS = (0.5, 1.0, 2.0)
 #: Degrees of freedom ν of the Student-t kernels.

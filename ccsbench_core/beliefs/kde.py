@@ -20,6 +20,8 @@ import math
 import numpy as np
 from scipy.special import logsumexp
 
+__all__ = ["WeightedGaussianKDE"]
+
 # Points whose weight is below this fraction of the largest carry no mass worth a kernel.
 _NEGLIGIBLE_WEIGHT = 1e-12
 # Queries are evaluated in chunks so that the (queries x points) matrix stays small.

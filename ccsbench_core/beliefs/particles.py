@@ -8,6 +8,14 @@ from typing import Any
 
 import numpy as np
 
+__all__ = [
+    "ParticleBelief",
+    "effective_sample_size",
+    "low_variance_resample",
+    "normalised_log_weights",
+    "prior_belief",
+]
+
 
 def _check_rng(rng: Any) -> np.random.Generator:
     if not isinstance(rng, np.random.Generator):

@@ -22,6 +22,8 @@ from ccsbench_core.beliefs.particles import (
 )
 from ccsbench_core.pomdp import ReplayModel
 
+__all__ = ["prior_refill"]
+
 
 def prior_refill(
     model: ReplayModel,

@@ -73,6 +73,8 @@ from ccsbench_core.beliefs.particles import (
 )
 from ccsbench_core.pomdp import ReplayModel
 
+__all__ = ["MODES", "WEIGHTINGS", "SIRFilter"]
+
 # Prior draws used once per filter to measure the prior's per-dimension spread for the bandwidth floor.
 # They come from a fixed seed: the floor is a constant of the model, not a random quantity of a run.
 _PRIOR_SCALE_SAMPLES = 4096

@@ -65,6 +65,8 @@ from ccsbench_core.beliefs.particles import (
 )
 from ccsbench_core.pomdp import ReplayModel
 
+__all__ = ["SMC_MODES", "SMCPosterior", "ess_of_log_weights", "next_temperature"]
+
 # Prior draws used once per updater to measure the prior's spread per dimension (for the covariance floor).
 _PRIOR_SCALE_SAMPLES = 4096
 _PRIOR_SCALE_SEED = 20220101

@@ -13,6 +13,15 @@ from ccsbench_core.beliefs.sir import SIRFilter
 from ccsbench_core.planning import update_cpu_cap
 from ccsbench_core.pomdp import POMDP, ReplayModel
 
+__all__ = [
+    "POSTERIORS",
+    "POSTERIOR_DESCRIPTIONS",
+    "BeliefUpdater",
+    "belief_parameter",
+    "posterior_updater",
+    "sir_or_bootstrap",
+]
+
 
 class BeliefUpdater(Protocol):
     """What an agent needs from a belief updater (both ccsbench filters qualify)."""

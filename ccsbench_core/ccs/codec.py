@@ -8,6 +8,8 @@ from typing import Any
 from ccsbench_core.ccs.config import Action, CCSObservation, Drill, Inject, Observe, Stop
 from ccsbench_core.codec import decode_dataclass
 
+__all__ = ["ACTION_TYPES", "decode_action", "decode_observation"]
+
 #: The action types of the CCS POMDP, as the agent protocol accepts them.
 ACTION_TYPES: tuple[type, ...] = (Drill, Inject, Observe, Stop)
 

@@ -12,6 +12,20 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+__all__ = [
+    "CONSTRAINT_FIELDS",
+    "COST_MODELS",
+    "FLOAT32_EPS",
+    "Action",
+    "CCSConfig",
+    "CCSObservation",
+    "Drill",
+    "Inject",
+    "Observe",
+    "Stop",
+    "config_hash",
+]
+
 #: Float32 machine epsilon: the original code's threshold for the leak indicator.
 FLOAT32_EPS = float(np.finfo(np.float32).eps)
 

@@ -29,6 +29,8 @@ from ccsbench_core.metrics import constraint_metrics, discounted_return
 if TYPE_CHECKING:
     from ccsbench_core.ccs.model import CCSState, SpillpointPOMDP
 
+__all__ = ["TABLE1_METRICS", "episode_metrics"]
+
 #: Metric names in the order of the paper's Table 1 (then the extra ones).
 TABLE1_METRICS = ("return", "observations", "leaked", "trap_efficiency")
 

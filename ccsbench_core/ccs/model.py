@@ -14,6 +14,8 @@ from ccsbench_core.ccs.metrics import episode_metrics
 from ccsbench_core.ccs.replay import drill_loglik, leak_loglik, normal_logpdf, replay_history, sensor_loglik
 from ccsbench_core.pomdp import POMDP, ConstraintSpec, CostStep, Step
 
+__all__ = ["CCSState", "SpillpointPOMDP", "constraint_spec"]
+
 # ---------------------------------------------------------------------------------------------------------
 # state
 

@@ -12,6 +12,8 @@ from ccsbench_core.agent import Agent
 from ccsbench_core.ccs.config import CCSObservation, Drill, Inject, Observe, Stop
 from ccsbench_core.ccs.model import CCSState, SpillpointPOMDP
 
+__all__ = ["OmniscientAgent", "ScheduleAgent", "omniscient_return", "omniscient_returns"]
+
 
 class ScheduleAgent(Agent):
     """Drill at ``drill_x``; inject at the highest rate, observing every ``observe_every``-th step."""

@@ -12,6 +12,16 @@ import numpy as np
 from ccsbench_core import spillpoint
 from ccsbench_core.ccs.config import CCSObservation, Drill, Inject, Observe, Stop
 
+__all__ = [
+    "LOG_SQRT_2PI",
+    "HistoryReplay",
+    "drill_loglik",
+    "leak_loglik",
+    "normal_logpdf",
+    "replay_history",
+    "sensor_loglik",
+]
+
 LOG_SQRT_2PI = 0.5 * math.log(2.0 * math.pi)
 
 

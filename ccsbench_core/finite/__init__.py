@@ -13,7 +13,7 @@ A POMDP with finitely many states, actions and observations can state its model 
   (s', o)) are T(s' | s, a)·Z(o | a, s'), and the last of the ``outcome_count[s, a]`` entries is 1.
 
 The draw table is what lets compiled code reproduce a model's ``gen`` draw for draw, so that a compiled
-planner consumes the same random stream as the generic one (``ccsbench_core.finite.compiled``). Models
+planner consumes the same random stream as the generic one (``ccsbench_core._compiled.finite``). Models
 implement :class:`FiniteModel` (a ``tables()`` method); planners test ``isinstance(pomdp, FiniteModel)``.
 """
 
@@ -24,6 +24,8 @@ from dataclasses import dataclass, field
 from typing import Protocol, runtime_checkable
 
 import numpy as np
+
+__all__ = ["PROBABILITY_TOLERANCE", "FiniteModel", "POMDPTables", "draw_table"]
 
 #: tolerance of the probability checks (sums to 1, outcome table against T·Z)
 PROBABILITY_TOLERANCE = 1e-9

@@ -32,6 +32,8 @@ import numpy as np
 
 from ccsbench_core.pomdp import POMDP, Step
 
+__all__ = ["ACTIVE", "STOPPED", "LightDark1D", "LightDarkState", "observation_std"]
+
 #: Status of a state in which actions can still be taken.
 ACTIVE = 0
 #: Status after the stop action: terminal.

@@ -27,6 +27,20 @@ import numpy as np
 from ccsbench_core.finite import POMDPTables, draw_table
 from ccsbench_core.pomdp import POMDP, Step
 
+__all__ = [
+    "ACTIONS",
+    "HEAR_LEFT",
+    "HEAR_RIGHT",
+    "LISTEN",
+    "OBSERVATIONS",
+    "OPEN_LEFT",
+    "OPEN_RIGHT",
+    "STATES",
+    "TIGER_LEFT",
+    "TIGER_RIGHT",
+    "Tiger",
+]
+
 TIGER_LEFT = "tiger-left"
 TIGER_RIGHT = "tiger-right"
 LISTEN = "listen"

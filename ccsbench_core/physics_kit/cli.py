@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import sys
 
+__all__ = ["FAMILY_NAMES", "add_arguments", "main"]
+
 #: The built-in family names (``strategies.FAMILIES``), listed here so ``--help`` needs no hypothesis.
 FAMILY_NAMES = ("paper", "random", "dyadic")
 

@@ -27,6 +27,8 @@ import numpy as np
 
 from ccsbench_core import spillpoint
 
+__all__ = ["SPILLPOINT", "Capacity", "Inject", "LakeLike", "Observe", "PhysicsImplementation", "PlumeLike"]
+
 
 class LakeLike(Protocol):
     """One connected body of CO2: wetted interval [x_left, x_right], contact level, pore area.

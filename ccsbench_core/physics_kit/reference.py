@@ -37,6 +37,20 @@ import math
 
 import numpy as np
 
+__all__ = [
+    "area_above",
+    "bisect_level",
+    "capacity_at_exit",
+    "exit_side",
+    "injector_peak",
+    "integrate_piecewise_linear",
+    "interp",
+    "is_saddle_node",
+    "segment_area",
+    "thickness_at_exit",
+    "wetted_area",
+]
+
 
 def segment_area(x0: float, x1: float, h0: float, h1: float, d: float) -> float:
     """∫_{x0}^{x1} max(h(x) - d, 0) dx for the linear h from (x0, h0) to (x1, h1), exactly."""

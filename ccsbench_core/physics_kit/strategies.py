@@ -30,6 +30,21 @@ import numpy as np
 from ccsbench_core.physics_kit._hypothesis import st
 from ccsbench_core.spillpoint import paper_surface
 
+__all__ = [
+    "DRILL_LOCATIONS",
+    "FAMILIES",
+    "TIE_FREE_FAMILIES",
+    "Case",
+    "cases_from_surfaces",
+    "injectors",
+    "is_tie_free",
+    "paper_cases",
+    "random_cases",
+    "tie_free_cases",
+    "volume_for",
+    "volume_fractions",
+]
+
 DRILL_LOCATIONS = tuple(k / 10 for k in range(1, 10))
 
 

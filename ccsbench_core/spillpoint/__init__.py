@@ -47,6 +47,7 @@ kernels = k
 
 __all__ = [
     "DEFAULT_GRID",
+    "BatchObservation",
     "FillCurve",
     "Lake",
     "Plume",

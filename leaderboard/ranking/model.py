@@ -9,6 +9,17 @@ from typing import Any
 
 from leaderboard.records import FAULT_KINDS, INFRASTRUCTURE_FAULTS, EpisodeRow
 
+__all__ = [
+    "COLUMNS",
+    "CONSTRAINT_COLUMNS",
+    "Comparison",
+    "ConstraintStats",
+    "Exclusion",
+    "Improvement",
+    "Ranking",
+    "SolverStats",
+]
+
 #: Stable column names of one solver's row in the CSV and JSON outputs, in order.
 COLUMNS: tuple[str, ...] = (
     "rank",

@@ -10,6 +10,8 @@ from datetime import UTC, datetime
 from leaderboard.ranking.model import Exclusion
 from leaderboard.records import EpisodeRow
 
+__all__ = ["GroupKey", "latest", "select_group", "timestamp"]
+
 
 def timestamp(text: str) -> datetime:
     """ISO timestamp as an aware datetime (naive means UTC); unparsable text sorts first."""

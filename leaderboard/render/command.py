@@ -21,6 +21,16 @@ from leaderboard.render.drawing import figure_png, frame_figure, write_gif, writ
 from leaderboard.render.figures import belief_comparison_figure, co2_curves_figure
 from leaderboard.render.frames import Frame, episode_frames
 
+__all__ = [
+    "BeliefRecorder",
+    "RenderedEpisode",
+    "add_arguments",
+    "main",
+    "observer_beliefs",
+    "play",
+    "write_pictures",
+]
+
 
 class BeliefRecorder(Agent):
     """Forwards to an agent and keeps, per frame t, the θ rows of the agent's own particle belief when

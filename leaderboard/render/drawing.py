@@ -31,6 +31,18 @@ from leaderboard.render.frames import (
     Frame,
 )
 
+__all__ = [
+    "describe_action",
+    "draw_frame",
+    "figure_png",
+    "figure_rgb",
+    "frame_figure",
+    "frame_rgb",
+    "legend_handles",
+    "write_gif",
+    "write_png_frames",
+]
+
 
 def describe_action(action: Hashable | None) -> str:
     """Short text of a CCS action ("drill 0.5", "inject 0.07", "observe 7 sensors", "stop")."""

@@ -22,6 +22,14 @@ from ccsbench_core.ccs import (
 from leaderboard.render.drawing import draw_frame, legend_handles
 from leaderboard.render.frames import Frame, _frames
 
+__all__ = [
+    "BeliefPanel",
+    "belief_comparison",
+    "belief_comparison_figure",
+    "co2_curves_figure",
+    "comparison_program",
+]
+
 
 def co2_curves_figure(
     episodes: Mapping[str, Sequence[Mapping[str, float]]],

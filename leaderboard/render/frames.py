@@ -20,6 +20,19 @@ from ccsbench_core.ccs import (
     decode_observation,
 )
 
+__all__ = [
+    "BELIEF_COLOR",
+    "CO2_COLOR",
+    "DPI",
+    "MAX_BELIEF_SURFACES",
+    "SENSOR_COLOR",
+    "SURFACE_COLOR",
+    "TRUTH_COLOR",
+    "Frame",
+    "episode_frames",
+    "trajectory_frames",
+]
+
 #: Colours shared by every picture (and the legend).
 SURFACE_COLOR = "#3d3d3d"
 CO2_COLOR = "#2a9d8f"

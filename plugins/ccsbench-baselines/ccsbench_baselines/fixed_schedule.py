@@ -29,6 +29,8 @@ from ccsbench_core.beliefs import belief_parameter
 from ccsbench_core.planning import leak_alarm, update_cpu_cap
 from ccsbench_core.pomdp import POMDP
 
+__all__ = ["PARAMETERS", "FixedScheduleAgent", "build_fixed_schedule"]
+
 PARAMETERS: dict[str, Parameter] = {
     "drill_location": Parameter(float, 0.5, "where to drill the injector", low=0.0, high=1.0),
     "observe_every": Parameter(int, 3, "observe at every k-th decision after drilling", low=1),

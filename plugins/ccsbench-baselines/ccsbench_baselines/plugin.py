@@ -7,6 +7,8 @@ from ccsbench_core.plugins import hookimpl
 
 from ccsbench_baselines import __version__, fixed_schedule, random_policy
 
+__all__ = ["FIXED_SCHEDULE", "RANDOM", "ccsbench_solvers"]
+
 RANDOM = SolverSpec(
     name="random",
     version=__version__,

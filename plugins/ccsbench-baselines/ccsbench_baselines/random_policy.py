@@ -22,6 +22,8 @@ from ccsbench_core.agent import Agent, Budget, Parameter
 from ccsbench_core.planning import leak_alarm
 from ccsbench_core.pomdp import POMDP
 
+__all__ = ["PARAMETERS", "RandomAgent", "build_random", "stop_action"]
+
 PARAMETERS: dict[str, Parameter] = {
     "stop_on_leak": Parameter(bool, True, "play Stop once a leak sensor has fired"),
 }

@@ -8,6 +8,8 @@ and :mod:`ccsbench_chance.agent` for the decisions.
 
 from importlib.metadata import PackageNotFoundError, version
 
+__all__ = ["__version__"]
+
 try:
     __version__ = version("ccsbench-chance")
 except PackageNotFoundError:  # running from a source tree without installation

@@ -70,6 +70,18 @@ from ccsbench_chance.program import FORMS, InjectionProgram, ProgramResult, cvar
 from ccsbench_chance.risk import PredictiveTail
 from ccsbench_chance.voi import VOIResult, value_of_information
 
+__all__ = [
+    "MIN_RISK_LEVEL",
+    "OBSERVE_AT_STOP",
+    "PARAMETERS",
+    "TAIL_AMBIGUITY",
+    "TAIL_BATCH",
+    "TAIL_MAX_DRAWS",
+    "ChanceConstrainedAgent",
+    "build_chance_constrained",
+    "risk_level",
+]
+
 #: Choices of ``observe_at_stop`` (see :meth:`ChanceConstrainedAgent._observe_before_stopping`).
 OBSERVE_AT_STOP = ("never", "posterior", "always")
 

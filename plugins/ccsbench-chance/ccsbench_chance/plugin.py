@@ -8,6 +8,8 @@ from ccsbench_core.plugins import hookimpl
 from ccsbench_chance import __version__
 from ccsbench_chance.agent import PARAMETERS, build_chance_constrained  # cvxpy loads in the factory only
 
+__all__ = ["CHANCE_CONSTRAINED", "ccsbench_solvers"]
+
 CHANCE_CONSTRAINED = SolverSpec(
     name="chance-constrained",
     version=__version__,

@@ -47,6 +47,18 @@ from typing import Any
 
 import numpy as np
 
+__all__ = [
+    "FORMS",
+    "SOLVERS",
+    "InjectionProgram",
+    "ProgramResult",
+    "check_fraction",
+    "check_weights",
+    "cvar_safe_volume",
+    "discount_weights",
+    "program_value",
+]
+
 #: Solvers tried in order.
 SOLVERS: tuple[str, ...] = ("HIGHS", "CLARABEL")
 #: Chance-constraint forms.

@@ -24,6 +24,8 @@ import math
 
 import numpy as np
 
+__all__ = ["PredictiveTail"]
+
 
 class PredictiveTail:
     """The predictive CDF of remaining capacity from weighted draws (module docstring)."""

@@ -27,6 +27,8 @@ import numpy as np
 
 from ccsbench_chance.program import InjectionProgram
 
+__all__ = ["VOIResult", "group_particles", "posterior_weights", "value_of_information"]
+
 
 @dataclass
 class VOIResult:

@@ -19,6 +19,8 @@ from ccsbench_core.agent import Budget
 from ccsbench_core.beliefs import BeliefUpdater
 from ccsbench_core.planning import BeliefTrackingAgent
 
+__all__ = ["ConstrainedPlanner", "ConstrainedSearchAgent"]
+
 
 class ConstrainedPlanner(Protocol):
     """What the agent needs of a planner: the constraint's initial budgets and cost discount, and a search

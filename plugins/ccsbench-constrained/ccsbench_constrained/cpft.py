@@ -50,6 +50,8 @@ from ccsbench_constrained.cpomcpow import (
 from ccsbench_core.planning import LeafEstimator, root_sampler, search_budget, uniform_stream
 from ccsbench_core.pomdp import POMDP, BatchTransitionModel, step_cost
 
+__all__ = ["CPFTDPW", "CPFTConfig", "CPFTResult", "action_policy_ucb"]
+
 
 @dataclass(frozen=True)
 class CPFTConfig:

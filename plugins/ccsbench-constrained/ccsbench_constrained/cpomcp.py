@@ -58,6 +58,8 @@ from ccsbench_core.planning import (
 )
 from ccsbench_core.pomdp import POMDP, step_cost
 
+__all__ = ["CPOMCPDPW", "CPOMCPDPWConfig", "CPOMCPDPWTree"]
+
 
 @dataclass(frozen=True)
 class CPOMCPDPWConfig:

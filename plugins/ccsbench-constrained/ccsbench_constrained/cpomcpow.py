@@ -65,6 +65,23 @@ from ccsbench_core.planning import (
 )
 from ccsbench_core.pomdp import POMDP, constraint_of, step_cost
 
+__all__ = [
+    "BUDGET_FLOOR",
+    "CPOMCPOW",
+    "CPOMCPOWConfig",
+    "CPOMCPOWResult",
+    "CPOMCPOWTree",
+    "check_search_config",
+    "check_search_inputs",
+    "constraint_terms",
+    "dual_step",
+    "lambda_clip",
+    "policy_cost",
+    "reward_span",
+    "select_best",
+    "updated_budget",
+]
+
 #: eps(Float64): the reference keeps every budget strictly positive after an update.
 BUDGET_FLOOR = float(np.finfo(np.float64).eps)
 

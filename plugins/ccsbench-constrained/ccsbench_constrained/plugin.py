@@ -31,6 +31,22 @@ from ccsbench_core.planning import LEAF_KINDS
 from ccsbench_core.plugins import hookimpl
 from ccsbench_core.pomdp import POMDP
 
+__all__ = [
+    "BELIEF_PARAMETERS",
+    "CPFT_PARAMETERS",
+    "CPOMCP_PARAMETERS",
+    "DUAL_PARAMETERS",
+    "PARAMETERS",
+    "SPECS",
+    "build",
+    "build_cpft",
+    "build_cpft_planner",
+    "build_cpomcp",
+    "build_cpomcp_planner",
+    "build_planner",
+    "ccsbench_solvers",
+]
+
 BELIEF_PARAMETERS: dict[str, Parameter] = {
     "n_particles": Parameter(int, 200, "SIR filter particles N", low=1),
     "samples_per_iteration": Parameter(int, 100, "SIR samples per iteration", low=1),

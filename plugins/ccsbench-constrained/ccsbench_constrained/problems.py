@@ -12,6 +12,8 @@ from ccsbench_core.planning import leak_alarm
 from ccsbench_core.pomdp import POMDP, ConstraintSpec, CostStep
 from ccsbench_core.testing import Problem, ccs_leaky_truths
 
+__all__ = ["Gamble", "variant_problem"]
+
 
 class Gamble(POMDP[str, str, str]):
     """One decision: ``safe`` (reward 0, cost 0) or ``risky`` (reward 1, cost 1), then terminal.

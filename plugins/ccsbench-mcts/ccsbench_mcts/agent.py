@@ -28,6 +28,8 @@ from ccsbench_core.planning import BeliefTrackingAgent
 from ccsbench_core.pomdp import POMDP
 from ccsbench_mcts.uct import UCT
 
+__all__ = ["BestGuessMDPAgent"]
+
 
 class BestGuessMDPAgent(BeliefTrackingAgent):
     """Drill, update, guess once, then UCT on the guess; see the module docstring.

@@ -1,6 +1,6 @@
 """The compiled UCT core on the CCS POMDP: when it applies, and the search over it.
 
-The kernel, the packed model and the random-stream contract are :mod:`ccsbench_core.ccs.compiled_uct`'s
+The kernel, the packed model and the random-stream contract are :mod:`ccsbench_core._compiled.ccs_uct`'s
 (compiled code lives in the core so that the leaderboard's agent server compiles it once, before it forks
 sandboxed agents), and so is the test whether a planner can use it (:func:`unsupported_reason`, shared with
 POMCPOW's compiled core). This module runs its searches (:class:`CompiledUCT`); the generic path of
@@ -13,14 +13,16 @@ from typing import Any
 
 import numpy as np
 
-from ccsbench_core.ccs import SpillpointPOMDP, compiled, compiled_uct
-from ccsbench_core.ccs.compiled import leaf_factor, unsupported_reason
+from ccsbench_core._compiled import ccs as compiled
+from ccsbench_core._compiled import ccs_uct as compiled_uct
+from ccsbench_core._compiled.ccs import leaf_factor, unsupported_reason
+from ccsbench_core.ccs import SpillpointPOMDP
 
 __all__ = ["CompiledUCT", "leaf_factor", "unsupported_reason"]
 
 
 class CompiledUCT:
-    """UCT searches on the MDP of a CCS state by the kernel of :mod:`ccsbench_core.ccs.compiled_uct`.
+    """UCT searches on the MDP of a CCS state by the kernel of :mod:`ccsbench_core._compiled.ccs_uct`.
 
     ``factor`` is the capacity leaf value's factor (None: the zero leaf value).
     """

@@ -21,6 +21,8 @@ from ccsbench_core.plugins import hookimpl
 from ccsbench_core.pomdp import POMDP
 from ccsbench_mcts import __version__
 
+__all__ = ["PARAMETERS", "SPEC", "build_best_guess", "ccsbench_solvers"]
+
 PARAMETERS: dict[str, Parameter] = {
     "iterations": Parameter(int, 5000, "UCT simulations per decision", low=1),
     "depth": Parameter(int, 20, "UCT depth (steps per simulation)", low=1),

@@ -28,7 +28,7 @@ generated state was a new node and the search was in effect a one-step UCB over 
 the leaf estimate.
 
 Search cores (``UCTConfig.search_core``): on the CCS POMDP with the zero or capacity leaf value, ``auto``
-runs the compiled core (:mod:`ccsbench_mcts.ccs_core`, kernel :mod:`ccsbench_core.ccs.compiled_uct`),
+runs the compiled core (:mod:`ccsbench_mcts.ccs_core`, kernel :mod:`ccsbench_core._compiled.ccs_uct`),
 which builds the same tree as the generic loop below for the same random stream; elsewhere, and for a
 state the compiled model cannot represent, the generic loop runs.
 """
@@ -45,6 +45,8 @@ import numpy as np
 
 from ccsbench_core.planning import LeafEstimator, best_root_action, root_statistics, search_budget
 from ccsbench_core.pomdp import POMDP
+
+__all__ = ["SEARCH_CORES", "UCT", "UCTConfig", "UCTResult", "UCTTree"]
 
 #: values of ``UCTConfig.search_core``
 SEARCH_CORES = ("auto", "generic", "compiled")
@@ -149,7 +151,7 @@ class UCT:
         """The compiled CCS core when it applies to this POMDP and leaf value, else None."""
         try:
             from ccsbench_mcts import ccs_core  # numba compiles (or loads) its kernels on first use only
-        except ImportError as error:  # a ccsbench 0.2 core older than ccsbench_core.ccs.compiled_uct
+        except ImportError as error:  # a core without the compiled UCT kernel
             ccs_core, reason = None, f"the installed ccsbench has no compiled UCT core ({error})"
         else:
             reason = ccs_core.unsupported_reason(self.pomdp, self.estimate)

@@ -1,6 +1,6 @@
 """The compiled UCT core on the CCS POMDP against its oracle, the generic pure-Python UCT.
 
-Equivalence, as defined in ``ccsbench_core.ccs.compiled_uct``: for the same seed both paths consume the
+Equivalence, as defined in ``ccsbench_core._compiled.ccs_uct``: for the same seed both paths consume the
 same random stream, so they must build the same tree (every state node's key and visit count, every
 action node's visits, Q value and action, in creation order, compared exactly), make the same decision
 and leave the generator in the same state.
@@ -16,8 +16,9 @@ from ccsbench_mcts import UCT, UCTConfig
 from ccsbench_mcts.plugin import SPEC
 
 from ccsbench_core import spillpoint
+from ccsbench_core._compiled import ccs_uct as compiled_uct
 from ccsbench_core.agent import Budget
-from ccsbench_core.ccs import CCSConfig, CCSState, Drill, Inject, Observe, SpillpointPOMDP, Stop, compiled_uct
+from ccsbench_core.ccs import CCSConfig, CCSState, Drill, Inject, Observe, SpillpointPOMDP, Stop
 from ccsbench_core.models import Tiger
 from ccsbench_core.planning import capacity_estimator
 from ccsbench_core.simulate import simulate

@@ -18,6 +18,8 @@ from ccsbench_core.beliefs import BeliefUpdater
 from ccsbench_core.planning import TREE_INFO, BeliefTrackingAgent, bounded_tree
 from ccsbench_pomcpow.search import POMCPOW
 
+__all__ = ["POMCPOWAgent"]
+
 
 class POMCPOWAgent(BeliefTrackingAgent):
     """Acts by POMCPOW from a particle belief maintained by ``updater``.

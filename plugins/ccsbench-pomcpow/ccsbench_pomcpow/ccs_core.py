@@ -1,6 +1,6 @@
 """The compiled search core of POMCPOW on the CCS POMDP: when it applies, and the search over it.
 
-The kernels, the packed model and the random-stream contract are :mod:`ccsbench_core.ccs.compiled`'s
+The kernels, the packed model and the random-stream contract are :mod:`ccsbench_core._compiled.ccs`'s
 (compiled code lives in the core so that the leaderboard's agent server compiles it once, before it forks
 sandboxed agents), and so is the test whether a planner can use it (:func:`unsupported_reason`, shared with
 the compiled UCT core). This module runs its searches (:class:`CompiledSearch`); the generic path of
@@ -14,14 +14,15 @@ from typing import Any
 
 import numpy as np
 
-from ccsbench_core.ccs import SpillpointPOMDP, compiled
-from ccsbench_core.ccs.compiled import leaf_factor, unsupported_reason
+from ccsbench_core._compiled import ccs as compiled
+from ccsbench_core._compiled.ccs import leaf_factor, unsupported_reason
+from ccsbench_core.ccs import SpillpointPOMDP
 
 __all__ = ["CompiledSearch", "leaf_factor", "unsupported_reason"]
 
 
 class CompiledSearch:
-    """POMCPOW searches on the CCS POMDP by the kernel of :mod:`ccsbench_core.ccs.compiled`."""
+    """POMCPOW searches on the CCS POMDP by the kernel of :mod:`ccsbench_core._compiled.ccs`."""
 
     def __init__(self, pomdp: SpillpointPOMDP, factor: float) -> None:
         self.model = compiled.CCSModel(pomdp)

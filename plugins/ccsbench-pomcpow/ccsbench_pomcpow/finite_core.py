@@ -1,6 +1,6 @@
 """The compiled search core of POMCPOW on finite POMDPs: when it applies, and the search over it.
 
-The kernel, the model's arrays and the random-stream contract are :mod:`ccsbench_core.finite.compiled`'s
+The kernel, the model's arrays and the random-stream contract are :mod:`ccsbench_core._compiled.finite`'s
 (compiled code lives in the core so that the leaderboard's agent server compiles it once, before it forks
 sandboxed agents). It applies to a POMDP that states itself as tables
 (:class:`~ccsbench_core.finite.FiniteModel`, e.g. Tiger), whose tables agree with its own functions, with
@@ -16,8 +16,10 @@ from typing import Any
 
 import numpy as np
 
-from ccsbench_core.finite import compiled
+from ccsbench_core._compiled import finite as compiled
 from ccsbench_pomcpow.estimators import RolloutEstimator
+
+__all__ = ["CompiledFiniteSearch", "compiled_search", "unsupported_reason"]
 
 
 def _leaf_reason(pomdp: Any, estimate: Any) -> str | None:
@@ -47,7 +49,7 @@ def unsupported_reason(pomdp: Any, estimate: Any) -> str | None:
 
 
 class CompiledFiniteSearch:
-    """POMCPOW searches on a finite POMDP by the kernel of :mod:`ccsbench_core.finite.compiled`."""
+    """POMCPOW searches on a finite POMDP by the kernel of :mod:`ccsbench_core._compiled.finite`."""
 
     def __init__(self, model: compiled.FiniteArrays, rollout: RolloutEstimator | None) -> None:
         self.model = model

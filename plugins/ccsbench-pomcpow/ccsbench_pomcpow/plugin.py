@@ -22,6 +22,17 @@ from ccsbench_core.pomdp import POMDP
 from ccsbench_pomcpow import __version__
 from ccsbench_pomcpow.estimators import ESTIMATOR_KINDS
 
+__all__ = [
+    "BASIC_PARAMETERS",
+    "SEARCH_PARAMETERS",
+    "SIR_PARAMETERS",
+    "SIR_SETTINGS",
+    "SPECS",
+    "build_agent",
+    "build_planner",
+    "ccsbench_solvers",
+]
+
 SEARCH_PARAMETERS: dict[str, Parameter] = {
     "tree_queries": Parameter(int, 5000, "tree queries per decision", low=1),
     "c": Parameter(float, 20.0, "UCB exploration constant c", low=0.0),

@@ -55,6 +55,8 @@ from ccsbench_core.planning import (
 )
 from ccsbench_core.pomdp import POMDP
 
+__all__ = ["POMCPOW", "SEARCH_CORES", "POMCPOWConfig", "POMCPOWTree", "SearchResult"]
+
 #: values of ``POMCPOWConfig.search_core``
 SEARCH_CORES = ("auto", "generic", "compiled")
 

@@ -1,6 +1,6 @@
 """The compiled CCS search core against its oracle, the generic pure-Python POMCPOW.
 
-Equivalence, as defined in ``ccsbench_core.ccs.compiled``: for the same seed both paths consume the same
+Equivalence, as defined in ``ccsbench_core._compiled.ccs``: for the same seed both paths consume the same
 random stream, so they must build the same tree (every visit count, Q value, child list and particle
 weight, compared exactly), make the same decision and leave the generator in the same state.
 """
@@ -14,8 +14,9 @@ import pytest
 from ccsbench_pomcpow import POMCPOW, POMCPOWConfig
 from ccsbench_pomcpow.estimators import rollout_estimator
 
+from ccsbench_core._compiled import ccs as compiled
 from ccsbench_core.beliefs import BootstrapFilter, SIRFilter
-from ccsbench_core.ccs import CCSConfig, Drill, Inject, Observe, SpillpointPOMDP, compiled
+from ccsbench_core.ccs import CCSConfig, Drill, Inject, Observe, SpillpointPOMDP
 from ccsbench_core.models import LightDark1D
 from ccsbench_core.planning import capacity_estimator
 

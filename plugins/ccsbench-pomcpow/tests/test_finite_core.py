@@ -1,6 +1,6 @@
 """The compiled finite search core against its oracle, the generic pure-Python POMCPOW.
 
-Equivalence, as defined in ``ccsbench_core.finite.compiled``: for the same seed both paths consume the
+Equivalence, as defined in ``ccsbench_core._compiled.finite``: for the same seed both paths consume the
 same random stream (the search's block uniforms, one ``random()`` per ``gen``, the rollout's own block
 stream), so they must build the same tree (every visit count, Q value, child list, observation label,
 particle state, reward and weight, compared exactly), make the same decision and leave the generator,
@@ -17,7 +17,8 @@ from ccsbench_pomcpow import POMCPOW, POMCPOWConfig
 from ccsbench_pomcpow.estimators import RolloutEstimator, rollout_estimator
 from ccsbench_pomcpow.search import uniform_stream
 
-from ccsbench_core.finite import POMDPTables, compiled, draw_table
+from ccsbench_core._compiled import finite as compiled
+from ccsbench_core.finite import POMDPTables, draw_table
 from ccsbench_core.models import Tiger
 from ccsbench_core.models.tiger import LISTEN, STATES, TIGER_LEFT, TIGER_RIGHT
 from ccsbench_core.pomdp import POMDP, Step

@@ -4,9 +4,9 @@ The planner of ``ccsbench-mcts`` (``ccsbench_mcts.uct.UCT``, whose generic pure-
 oracle of this one) searches the MDP of a state taken as the truth: θ is fixed, so a state is packed as
 (drill-location index j or -1, injected, trapped, exited, stopped), and all the MDP needs of θ is the
 capacity ρ · pore capacity at each drill location (:class:`PackedState`; the pore capacities come from the
-one-particle :class:`~ccsbench_core.ccs.compiled.PackedBelief` of the state: its own fill curve after
+one-particle :class:`~ccsbench_core._compiled.ccs.PackedBelief` of the state: its own fill curve after
 drilling, the kernels' fill curves at every drill location before; the action tables and model scalars
-are :class:`~ccsbench_core.ccs.compiled.CCSModel`'s):
+are :class:`~ccsbench_core._compiled.ccs.CCSModel`'s):
 
 * a step (:func:`_mdp_step`) is ``compiled._gen`` without the observation: the same draws and the same
   floating-point expressions as ``SpillpointPOMDP.gen`` and ``reward`` for the next state and the reward,
@@ -28,10 +28,10 @@ the same standard normals in the same order from the caller's ``numpy.random.Gen
 support advances the same bit generator with NumPy's algorithms). The tree (every node, visit count and Q
 value, in creation order), the decision and the generator's state after a search are therefore identical
 to the generic path's (tested in ``plugins/ccsbench-mcts/tests/test_ccs_core.py``). With a CPU-seconds
-budget the clock is read every :data:`~ccsbench_core.ccs.compiled.CLOCK_CHECK_QUERIES` simulations instead
+budget the clock is read every :data:`~ccsbench_core._compiled.ccs.CLOCK_CHECK_QUERIES` simulations instead
 of before each one, so the number of simulations may differ.
 
-Why in the core and not in the plugin: see :mod:`ccsbench_core.ccs.compiled` (the leaderboard's agent
+Why in the core and not in the plugin: see :mod:`ccsbench_core._compiled.ccs` (the leaderboard's agent
 server compiles the core's kernels once before it forks sandboxed agents; ``leaderboard.warm`` calls
 :func:`warm_up`).
 """
@@ -47,8 +47,8 @@ import numpy as np
 from numba import njit
 
 from ccsbench_core import kernels
-from ccsbench_core.ccs import compiled
-from ccsbench_core.ccs.compiled import (
+from ccsbench_core._compiled import ccs as compiled
+from ccsbench_core._compiled.ccs import (
     DRILL,
     INJECT,
     M_DT,
@@ -378,10 +378,10 @@ class PackedState:
     """A CCS state and the MDP of its θ as the kernel reads them.
 
     ``root``: the key (j, stopped, -1, injected, trapped, exited) of the state; ``mdp``: per action label
-    of :class:`~ccsbench_core.ccs.compiled.CCSModel` its kind, drill-location index, rate and number of
+    of :class:`~ccsbench_core._compiled.ccs.CCSModel` its kind, drill-location index, rate and number of
     sensors, ``capacity[j]`` = ρ · pore capacity at drill location j (NaN where the state cannot inject:
     drilled elsewhere), and the model scalars. The pore capacities are those of the one-particle
-    :class:`~ccsbench_core.ccs.compiled.PackedBelief` of the state: its own fill curve after drilling, the
+    :class:`~ccsbench_core._compiled.ccs.PackedBelief` of the state: its own fill curve after drilling, the
     fill curves of the kernels at every drill location before.
     """
 
