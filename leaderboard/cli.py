@@ -241,8 +241,8 @@ BUILTIN_SUBCOMMANDS: tuple[Subcommand, ...] = (
     Subcommand(
         "profile",
         "play one solver at several planning budgets: return, leak and trap efficiency against budget",
-        run="leaderboard.profiles:main",
-        configure="leaderboard.profiles:add_arguments",
+        run="leaderboard.profile_command:main",
+        configure="leaderboard.profile_command:add_arguments",
     ),
     Subcommand(
         "export",

@@ -17,10 +17,10 @@ from rich.console import Console
 
 from leaderboard import runner
 from leaderboard.cli import main
-from leaderboard.profiles import entry_labels, parse_budgets
-from leaderboard.ranking.profile import budget_profile
+from leaderboard.profile_command import entry_labels, parse_budgets
+from leaderboard.ranking.budget_statistics import budget_profile
 from leaderboard.records import EpisodeKey, EpisodeRow
-from leaderboard.report import profile as report
+from leaderboard.report import budget_reports as report
 
 Z95 = 1.959963984540054  # the 0.975 standard normal quantile
 

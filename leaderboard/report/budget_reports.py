@@ -1,6 +1,6 @@
 """Reports of a budget profile (``ccsbench profile``): a table (terminal via rich, Markdown, CSV, JSON), a
 plot of return, leak fraction and trap efficiency against the budget (PNG), and a self-contained HTML page
-that embeds the plot. Definitions: :mod:`leaderboard.ranking.profile`.
+that embeds the plot. Definitions: :mod:`leaderboard.ranking.budget_statistics`.
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ from rich.console import Console
 from rich.table import Table
 from rich.text import Text
 
-from leaderboard.ranking.profile import BudgetPoint, BudgetProfile, Change
+from leaderboard.ranking.budget_statistics import BudgetPoint, BudgetProfile, Change
 from leaderboard.report import html as report_html
 from leaderboard.report.plots import Image
 from leaderboard.report.text import DASH, FLAG, faults, interval, num, seconds

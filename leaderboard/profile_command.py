@@ -6,7 +6,7 @@ per budget on the scenario set, each budget as its own leaderboard entry ``NAME[
 the store keeps every budget's episodes apart with the budget in their provenance, a rerun resumes, and
 ``ccsbench leaderboard --solvers 'NAME@tree_queries=100,NAME@tree_queries=1000'`` ranks the budgets
 against each other or against any other solver. It then prints the profile
-(:mod:`leaderboard.ranking.profile`) and with ``--out DIR`` writes it as Markdown, CSV, JSON, a PNG
+(:mod:`leaderboard.ranking.budget_statistics`) and with ``--out DIR`` writes it as Markdown, CSV, JSON, a PNG
 plot and an HTML page.
 """
 
@@ -121,8 +121,8 @@ def _options(args: argparse.Namespace) -> runner.RunOptions:
 
 def main(args: argparse.Namespace) -> int:
     """``ccsbench profile``."""
-    from leaderboard.ranking.profile import budget_profile
-    from leaderboard.report import profile as report
+    from leaderboard.ranking.budget_statistics import budget_profile
+    from leaderboard.report import budget_reports as report
 
     kind = BUDGET_KINDS[args.budget_kind]
     budgets = parse_budgets(args.budgets, kind)
