@@ -35,15 +35,15 @@ import math
 import time
 from collections.abc import Callable, Hashable, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
-from ccsbench_constrained.cpomcpow import (
-    check_search_config,
+from ccsbench_constrained.dual_ascent import (
+    DualAscentConfig,
     check_search_inputs,
     constraint_terms,
-    dual_step,
+    grow_with_dual_ascent,
     lambda_clip,
     policy_cost,
 )
@@ -54,32 +54,28 @@ __all__ = ["CPFTDPW", "CPFTConfig", "CPFTResult", "action_policy_ucb"]
 
 
 @dataclass(frozen=True)
-class CPFTConfig:
+class CPFTConfig(DualAscentConfig):
     """Search parameters (CMCTS.jl names; defaults are sisl/CPOMDPExperiments'
     ``experiments/run_spillpoint.jl``: 100 iterations, depth 10, c 30, ν 0, k_s 10, α_s 0.3, a
-    10-particle search filter, constant dual step 1e4, λ_0 = 1000)."""
+    10-particle search filter, constant dual step 1e4, λ_0 = 1000); the fields every dual-ascent planner
+    has are :class:`~ccsbench_constrained.dual_ascent.DualAscentConfig`'s. ``k_state`` and
+    ``alpha_state`` are the belief widening, ``search_particles`` the size of the search's filter."""
+
+    budget_field: ClassVar[str] = "n_iterations"
+    nonnegative: ClassVar[tuple[str, ...]] = (
+        "exploration_constant", "nu", "k_action", "k_state", "dual_step", "init_lambda",
+    )  # fmt: skip
+    exponents: ClassVar[tuple[str, ...]] = ("alpha_action", "alpha_state")
 
     n_iterations: int | None = 100
-    cpu_seconds: float | None = None
     depth: int = 10
     exploration_constant: float = 30.0
-    nu: float = 0.0
-    k_action: float = 10.0
-    alpha_action: float = 0.5
     k_state: float = 10.0
     alpha_state: float = 0.3
-    enable_action_pw: bool = True
     search_particles: int = 10
-    dual_step: float = 1e4
-    init_lambda: float = 1000.0
-    lambda_max: float | None = None
 
     def __post_init__(self) -> None:
-        check_search_config(
-            self, "n_iterations",
-            ("exploration_constant", "nu", "k_action", "k_state", "dual_step", "init_lambda"),
-            ("alpha_action", "alpha_state"),
-        )  # fmt: skip
+        super().__post_init__()
         if not isinstance(self.depth, int) or self.depth < 1:
             raise ValueError(f"depth: expected an integer >= 1, got {self.depth!r}")
         if not isinstance(self.search_particles, int) or self.search_particles < 1:
@@ -190,16 +186,25 @@ class CPFTDPW:
         root = tree.add_belief(list(particles), w)
         uniform = uniform_stream(rng)
         lam = [self.config.init_lambda] * self.n_costs
-        limit = queries if queries is not None else math.inf
         start = time.process_time()
-        deadline = start + seconds if seconds is not None else math.inf
-        done = 0
-        while done < limit and (done == 0 or time.process_time() < deadline):
-            done += 1
+
+        def query() -> bool:
             self._simulate(tree, root, self.config.depth, rng, uniform, lam)
-            greedy = action_policy_ucb(tree, root, lam, 0.0, 0.0)
-            sa = greedy[int(uniform() * len(greedy))]
-            dual_step(lam, tree.qc[sa], budget, self.config.dual_step, self.lambda_max)
+            return True
+
+        done, _ = grow_with_dual_ascent(
+            query,
+            lambda: action_policy_ucb(tree, root, lam, 0.0, 0.0),
+            tree.qc,
+            lam,
+            budget,
+            alpha=self.config.dual_step,
+            lam_max=self.lambda_max,
+            uniform=uniform,
+            queries=queries,
+            seconds=seconds,
+            start=start,
+        )
         elapsed = time.process_time() - start
         policy = action_policy_ucb(tree, root, lam, 0.0, self.config.nu)
         chosen = policy[int(uniform() * len(policy))]

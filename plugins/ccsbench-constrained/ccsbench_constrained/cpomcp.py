@@ -32,22 +32,22 @@ and an observation node never gathers more than the state that created it. Defau
 from __future__ import annotations
 
 import inspect
-import math
 import time
 from collections.abc import Callable, Hashable, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
 from ccsbench_constrained.cpft import CPFTResult, action_policy_ucb
-from ccsbench_constrained.cpomcpow import (
-    check_search_config,
+from ccsbench_constrained.dual_ascent import (
+    DualAscentConfig,
     check_search_inputs,
     constraint_terms,
-    dual_step,
+    grow_with_dual_ascent,
     lambda_clip,
     policy_cost,
+    root_sample_query,
 )
 from ccsbench_core.planning import (
     AllSamplesTerminalError,
@@ -62,29 +62,31 @@ __all__ = ["CPOMCPDPW", "CPOMCPDPWConfig", "CPOMCPDPWTree"]
 
 
 @dataclass(frozen=True)
-class CPOMCPDPWConfig:
-    """Search parameters (CPOMCPDPWSolver names; defaults are ``experiments/run_spillpoint.jl``'s)."""
+class CPOMCPDPWConfig(DualAscentConfig):
+    """Search parameters (CPOMCPDPWSolver names; defaults are ``experiments/run_spillpoint.jl``'s); the
+    fields every dual-ascent planner has are :class:`~ccsbench_constrained.dual_ascent.DualAscentConfig`'s.
+    ``c`` is the UCB exploration constant, ``k_observation`` and ``alpha_observation`` the observation
+    widening."""
+
+    budget_field: ClassVar[str] = "tree_queries"
+    nonnegative: ClassVar[tuple[str, ...]] = (
+        "c",
+        "nu",
+        "k_action",
+        "k_observation",
+        "dual_step",
+        "init_lambda",
+    )
+    exponents: ClassVar[tuple[str, ...]] = ("alpha_action", "alpha_observation")
 
     tree_queries: int | None = 100
-    cpu_seconds: float | None = None
     max_depth: int = 10
     c: float = 30.0
-    nu: float = 0.0
-    k_action: float = 10.0
-    alpha_action: float = 0.5
     k_observation: float = 10.0
     alpha_observation: float = 0.3
-    enable_action_pw: bool = True
-    dual_step: float = 1e4
-    init_lambda: float = 1000.0
-    lambda_max: float | None = None
 
     def __post_init__(self) -> None:
-        check_search_config(
-            self, "tree_queries",
-            ("c", "nu", "k_action", "k_observation", "dual_step", "init_lambda"),
-            ("alpha_action", "alpha_observation"),
-        )  # fmt: skip
+        super().__post_init__()
         if not isinstance(self.max_depth, int) or self.max_depth < 1:
             raise ValueError(f"max_depth: expected an integer >= 1, got {self.max_depth!r}")
 
@@ -161,25 +163,25 @@ class CPOMCPDPW:
         tree = CPOMCPDPWTree(self.n_costs)
         uniform = uniform_stream(rng)
         lam = [self.config.init_lambda] * self.n_costs
-        limit = queries if queries is not None else math.inf
         start = time.process_time()
-        deadline = start + seconds if seconds is not None else math.inf
-        done = terminal = 0
-        while done < limit and (done == 0 or time.process_time() < deadline):
-            done += 1
-            s = sample_root(uniform())
-            if self.pomdp.is_terminal(s):
-                terminal += 1
-                continue  # no dual step, as the reference
-            self._simulate(tree, 0, s, self.config.max_depth, rng, uniform, lam)
-            greedy = action_policy_ucb(tree, 0, lam, 0.0, 0.0)  # type: ignore[arg-type]
-            dual_step(
-                lam,
-                tree.qc[greedy[int(uniform() * len(greedy))]],
-                budget,
-                self.config.dual_step,
-                self.lambda_max,
-            )
+        done, terminal = grow_with_dual_ascent(
+            root_sample_query(
+                sample_root,
+                self.pomdp.is_terminal,
+                lambda s: self._simulate(tree, 0, s, self.config.max_depth, rng, uniform, lam),
+                uniform,
+            ),
+            lambda: action_policy_ucb(tree, 0, lam, 0.0, 0.0),  # type: ignore[arg-type]
+            tree.qc,
+            lam,
+            budget,
+            alpha=self.config.dual_step,
+            lam_max=self.lambda_max,
+            uniform=uniform,
+            queries=queries,
+            seconds=seconds,
+            start=start,
+        )
         elapsed = time.process_time() - start
         if done == terminal:
             raise AllSamplesTerminalError(f"all {done} states sampled from the root belief were terminal")

@@ -38,9 +38,9 @@ expected-cost variants (as the reference) and 1 for a chance constraint.
 
 The tree is kept in flat lists indexed by node id, as ccsbench's POMCPOW (``ccsbench_pomcpow.search``,
 whose structure this module follows without depending on that distribution); the block-drawn uniforms,
-the root sampler and the depth cap are :mod:`ccsbench_core.planning`'s, shared with it. The helpers of the
-dual ascent at the end of this module (:func:`dual_step`, :func:`policy_cost`, :func:`lambda_clip`) serve
-CPFT-DPW too.
+the root sampler and the depth cap are :mod:`ccsbench_core.planning`'s, shared with it. The search loop,
+the dual ascent and the budget update are :mod:`ccsbench_constrained.dual_ascent`'s, shared with CPOMCP-DPW
+and CPFT-DPW (this module re-exports the helpers).
 """
 
 from __future__ import annotations
@@ -51,10 +51,24 @@ from bisect import bisect_right
 from collections.abc import Callable, Hashable, Sequence
 from dataclasses import dataclass
 from operator import itemgetter
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
+from ccsbench_constrained.dual_ascent import (
+    BUDGET_FLOOR,
+    DualAscentConfig,
+    check_search_config,
+    check_search_inputs,
+    constraint_terms,
+    dual_step,
+    grow_with_dual_ascent,
+    lambda_clip,
+    policy_cost,
+    reward_span,
+    root_sample_query,
+    updated_budget,
+)
 from ccsbench_core.planning import (
     AllSamplesTerminalError,
     LeafEstimator,
@@ -82,43 +96,36 @@ __all__ = [
     "updated_budget",
 ]
 
-#: eps(Float64): the reference keeps every budget strictly positive after an update.
-BUDGET_FLOOR = float(np.finfo(np.float64).eps)
-
 
 @dataclass(frozen=True)
-class CPOMCPOWConfig:
+class CPOMCPOWConfig(DualAscentConfig):
     """Search parameters (CPOMCPOW.jl names; defaults are sisl/CPOMDPExperiments'
-    ``experiments/run_spillpoint.jl`` for the ICAPS 2023 CCS experiment).
+    ``experiments/run_spillpoint.jl`` for the ICAPS 2023 CCS experiment); the fields every dual-ascent
+    planner has are :class:`~ccsbench_constrained.dual_ascent.DualAscentConfig`'s.
 
-    ``tree_queries`` and ``cpu_seconds`` bound one search (at least one must be set). ``dual_step`` is
-    the constant α of ``ConstantAlphaSchedule``; ``init_lambda`` λ_0 for every cost component;
-    ``lambda_max`` of ``None`` is the reference's clip (r_max − r_min) / (1 − γ) / β_0.
+    ``tree_queries`` and ``cpu_seconds`` bound one search (at least one must be set); ``c`` is the
+    exploration constant of MaxCUCB and ``final_nu`` the ν of the final decision; ``k_observation`` and
+    ``alpha_observation`` the observation widening; ``check_repeat_obs`` merges repeated observations;
+    the depth is min(``max_depth``, ceil(log ``eps`` / log γ)).
     """
 
+    budget_field: ClassVar[str] = "tree_queries"
+    nonnegative: ClassVar[tuple[str, ...]] = (
+        "c", "nu", "final_nu", "k_action", "k_observation", "dual_step", "init_lambda",
+    )  # fmt: skip
+    exponents: ClassVar[tuple[str, ...]] = ("alpha_action", "alpha_observation")
+
     tree_queries: int | None = 1000
-    cpu_seconds: float | None = None
     c: float = 30.0
-    nu: float = 0.0
     final_nu: float = 0.1
-    k_action: float = 10.0
-    alpha_action: float = 0.5
     k_observation: float = 10.0
     alpha_observation: float = 0.3
-    enable_action_pw: bool = True
     check_repeat_obs: bool = False
     eps: float = 0.01
     max_depth: int | None = 10
-    dual_step: float = 1e4
-    init_lambda: float = 1000.0
-    lambda_max: float | None = None
 
     def __post_init__(self) -> None:
-        check_search_config(
-            self, "tree_queries",
-            ("c", "nu", "final_nu", "k_action", "k_observation", "dual_step", "init_lambda"),
-            ("alpha_action", "alpha_observation"),
-        )  # fmt: skip
+        super().__post_init__()
         if not 0.0 < self.eps < 1.0:
             raise ValueError(f"eps: expected a value in (0, 1), got {self.eps!r}")
         if self.max_depth is not None and (not isinstance(self.max_depth, int) or self.max_depth < 1):
@@ -345,8 +352,23 @@ class CPOMCPOW:
         uniform = uniform_stream(rng)
         lam = [self.config.init_lambda] * self.n_costs
         start = time.process_time()
-        done, terminal = self._grow(
-            tree, sample_root, rng, uniform, lam, tuple(budget), queries, seconds, start
+        done, terminal = grow_with_dual_ascent(
+            root_sample_query(
+                sample_root,
+                self.pomdp.is_terminal,
+                lambda s: self._simulate(tree, 0, s, self.max_depth, rng, uniform, lam),
+                uniform,
+            ),
+            lambda: select_best(tree, 0, lam, 0.0, 0.0)[0],
+            tree.cv,
+            lam,
+            tuple(budget),
+            alpha=self.config.dual_step,
+            lam_max=self.lambda_max,
+            uniform=uniform,
+            queries=queries,
+            seconds=seconds,
+            start=start,
         )
         elapsed = time.process_time() - start
         if done == terminal:
@@ -369,35 +391,6 @@ class CPOMCPOW:
             "root": tree.root_stats(),
         }
         return CPOMCPOWResult(tree.a_labels[chosen], tuple(policy), cost_memory, tuple(lam), tree, stats)
-
-    def _grow(
-        self,
-        tree: CPOMCPOWTree,
-        sample_root: Callable[[float], Any],
-        rng: np.random.Generator,
-        uniform: Callable[[], float],
-        lam: list[float],
-        budget: tuple[float, ...],
-        queries: int | None,
-        seconds: float | None,
-        start: float,
-    ) -> tuple[int, int]:
-        """Tree queries, each followed by a dual step on ``lam`` (in place); returns (queries, terminal)."""
-        limit = queries if queries is not None else math.inf
-        deadline = start + seconds if seconds is not None else math.inf
-        alpha, lam_max = self.config.dual_step, self.lambda_max
-        is_terminal, clock = self.pomdp.is_terminal, time.process_time
-        done = terminal = 0
-        while done < limit and (done == 0 or clock() < deadline):
-            done += 1
-            s = sample_root(uniform())
-            if is_terminal(s):
-                terminal += 1
-                continue  # the reference skips the dual step too
-            self._simulate(tree, 0, s, self.max_depth, rng, uniform, lam)
-            best, _ = select_best(tree, 0, lam, 0.0, 0.0)
-            dual_step(lam, tree.cv[best[int(uniform() * len(best))]], budget, alpha, lam_max)
-        return done, terminal
 
     def _simulate(
         self,
@@ -499,100 +492,3 @@ class CPOMCPOW:
                 else tuple(p + (ck - p) / n for p, ck in zip(previous, immediate, strict=True))
             )
         return R, C
-
-
-def reward_span(pomdp: POMDP) -> float | None:
-    """r_max − r_min of one step where the POMDP states it (the reference's ``max_reward − min_reward``
-    for the CCS: λ_trapped · max rate · Δt minus the dearest observation), else None."""
-    config = getattr(pomdp, "config", None)
-    needed = ("lambda_trapped", "injection_rates", "dt", "lambda_obs", "observation_configurations")
-    if config is None or not all(hasattr(config, name) for name in needed):
-        return None
-    max_reward = config.lambda_trapped * max(config.injection_rates) * config.dt
-    min_reward = min(config.lambda_obs * len(c) for c in config.observation_configurations)
-    return float(max_reward - min(min_reward, 0.0))
-
-
-def check_search_config(
-    config: Any, queries_name: str, nonnegative: Sequence[str], exponents: Sequence[str]
-) -> None:
-    """ValueError naming the field for a search configuration out of range: no budget (``queries_name``
-    and ``cpu_seconds`` both None), queries not an integer >= 1, cpu_seconds <= 0, a field of
-    ``nonnegative`` not a finite number >= 0, an exponent outside [0, 1], or lambda_max <= 0."""
-    queries, seconds = getattr(config, queries_name), config.cpu_seconds
-    if queries is None and seconds is None:
-        raise ValueError(f"{queries_name}, cpu_seconds: at least one budget must be set")
-    if queries is not None and (not isinstance(queries, int) or queries < 1):
-        raise ValueError(f"{queries_name}: expected an integer >= 1, got {queries!r}")
-    if seconds is not None and not seconds > 0:
-        raise ValueError(f"cpu_seconds: expected a number > 0, got {seconds!r}")
-    for name in nonnegative:
-        value = getattr(config, name)
-        if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
-            raise ValueError(f"{name}: expected a finite number >= 0, got {value!r}")
-    for name in exponents:
-        value = getattr(config, name)
-        if not 0.0 <= value <= 1.0:
-            raise ValueError(f"{name}: expected a value in [0, 1], got {value!r}")
-    if config.lambda_max is not None and not config.lambda_max > 0:
-        raise ValueError(f"lambda_max: expected a number > 0 or None, got {config.lambda_max!r}")
-
-
-def constraint_terms(pomdp: POMDP) -> tuple[int, float, tuple[float, ...]]:
-    """(m, γ_c, β_0) of the POMDP's constraint: the number of costs, their discount and the initial
-    budgets; (0, 1.0, ()) without a constraint."""
-    constraint = constraint_of(pomdp)
-    if constraint is None:
-        return 0, 1.0, ()
-    return constraint.n_costs, constraint.cost_discount, constraint.budgets
-
-
-def lambda_clip(pomdp: POMDP, initial_budget: Sequence[float], configured: float | None) -> tuple[float, ...]:
-    """λ_max per cost: ``configured``, or the reference's (r_max − r_min) / (1 − γ) / β_0 (inf for
-    β_0 = 0, as Julia's x / 0, for γ = 1, and where the reward range is unknown)."""
-    if configured is not None:
-        return (configured,) * len(initial_budget)
-    span, gamma = reward_span(pomdp), pomdp.discount
-    return tuple(
-        math.inf if span is None or gamma >= 1.0 or beta <= 0.0 else span / (1.0 - gamma) / beta
-        for beta in initial_budget
-    )
-
-
-def check_search_inputs(particles: Sequence[Any], budget: Sequence[float], n_costs: int) -> None:
-    """ValueError for an empty root belief or a budget without one value per cost."""
-    if len(particles) == 0:
-        raise ValueError("particles: the root belief needs at least one particle")
-    if len(budget) != n_costs:
-        raise ValueError(f"budget: expected {n_costs} values (one per cost), got {list(budget)}")
-
-
-def dual_step(
-    lam: list[float],
-    cost_estimate: Sequence[float],
-    budget: Sequence[float],
-    alpha: float,
-    lam_max: Sequence[float],
-) -> None:
-    """One dual ascent step in place: λ_k ← clip(λ_k + α·(cv_k − β̂_k), 0, λ_max,k)."""
-    for k, (cost, beta) in enumerate(zip(cost_estimate, budget, strict=True)):
-        lam[k] = min(max(lam[k] + alpha * (cost - beta), 0.0), lam_max[k])
-
-
-def policy_cost(
-    policy: Sequence[int], top_level_costs: dict[int, tuple[float, ...]], zero: tuple[float, ...]
-) -> tuple[float, ...]:
-    """The expected immediate cost of a uniform draw from ``policy`` (root action nodes): Σ_a c(a) / |π|,
-    c(a) the running mean of a's immediate cost (0 for a node never backed up)."""
-    return tuple(
-        sum(top_level_costs.get(node, zero)[k] for node in policy) / len(policy) for k in range(len(zero))
-    )
-
-
-def updated_budget(
-    budget: Sequence[float], cost_memory: Sequence[float], cost_discount: float
-) -> tuple[float, ...]:
-    """The budget-update wrapper after a step: β̂ ← max(0, (β̂ − E[c]) / γ_c) + eps(Float64)."""
-    return tuple(
-        max(0.0, (b - c) / cost_discount) + BUDGET_FLOOR for b, c in zip(budget, cost_memory, strict=True)
-    )

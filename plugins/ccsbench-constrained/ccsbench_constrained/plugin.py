@@ -112,27 +112,35 @@ PARAMETERS: dict[str, Parameter] = {
 }
 
 
+def _dual_ascent_fields(params: Mapping[str, Any]) -> dict[str, Any]:
+    """The configuration fields every dual-ascent planner has (``DualAscentConfig``), from resolved
+    solver parameters."""
+    return {
+        "nu": params["nu"],
+        "k_action": params["k_action"],
+        "alpha_action": params["alpha_action"],
+        "enable_action_pw": params["enable_action_pw"],
+        "dual_step": params["dual_step"],
+        "init_lambda": params["init_lambda"],
+        "lambda_max": params["lambda_max"] or None,
+    }
+
+
 def build_planner(pomdp: POMDP, params: Mapping[str, Any]) -> Any:
     """A CPOMCPOW planner configured from resolved solver parameters."""
     from ccsbench_constrained.cpomcpow import CPOMCPOW, CPOMCPOWConfig
     from ccsbench_core.planning import leaf_estimator
 
     config = CPOMCPOWConfig(
+        **_dual_ascent_fields(params),
         tree_queries=params["tree_queries"],
         c=params["c"],
-        nu=params["nu"],
         final_nu=params["final_nu"],
-        k_action=params["k_action"],
-        alpha_action=params["alpha_action"],
         k_observation=params["k_observation"],
         alpha_observation=params["alpha_observation"],
-        enable_action_pw=params["enable_action_pw"],
         check_repeat_obs=params["check_repeat_obs"],
         eps=params["eps"],
         max_depth=params["max_depth"] or None,
-        dual_step=params["dual_step"],
-        init_lambda=params["init_lambda"],
-        lambda_max=params["lambda_max"] or None,
     )
     return CPOMCPOW(pomdp, config, leaf_estimator(params["leaf_estimate"], pomdp, params["leaf_scale"]))
 
@@ -143,19 +151,13 @@ def build_cpft_planner(pomdp: POMDP, params: Mapping[str, Any]) -> Any:
     from ccsbench_core.planning import leaf_estimator
 
     config = CPFTConfig(
+        **_dual_ascent_fields(params),
         n_iterations=params["tree_queries"],
         depth=params["depth"],
         exploration_constant=params["c"],
-        nu=params["nu"],
-        k_action=params["k_action"],
-        alpha_action=params["alpha_action"],
         k_state=params["k_state"],
         alpha_state=params["alpha_state"],
-        enable_action_pw=params["enable_action_pw"],
         search_particles=params["search_particles"],
-        dual_step=params["dual_step"],
-        init_lambda=params["init_lambda"],
-        lambda_max=params["lambda_max"] or None,
     )
     return CPFTDPW(pomdp, config, leaf_estimator(params["leaf_estimate"], pomdp, params["leaf_scale"]))
 
@@ -166,18 +168,12 @@ def build_cpomcp_planner(pomdp: POMDP, params: Mapping[str, Any]) -> Any:
     from ccsbench_core.planning import leaf_estimator
 
     config = CPOMCPDPWConfig(
+        **_dual_ascent_fields(params),
         tree_queries=params["tree_queries"],
         max_depth=params["max_depth"],
         c=params["c"],
-        nu=params["nu"],
-        k_action=params["k_action"],
-        alpha_action=params["alpha_action"],
         k_observation=params["k_observation"],
         alpha_observation=params["alpha_observation"],
-        enable_action_pw=params["enable_action_pw"],
-        dual_step=params["dual_step"],
-        init_lambda=params["init_lambda"],
-        lambda_max=params["lambda_max"] or None,
     )
     return CPOMCPDPW(pomdp, config, leaf_estimator(params["leaf_estimate"], pomdp, params["leaf_scale"]))
 
