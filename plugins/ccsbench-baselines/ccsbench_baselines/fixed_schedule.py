@@ -24,9 +24,9 @@ from collections.abc import Hashable, Mapping
 from typing import Any
 
 import numpy as np
-from ccsbench_core.agent import Agent, Budget, Parameter
+from ccsbench_core.agent import Budget, Parameter
 from ccsbench_core.beliefs import belief_parameter
-from ccsbench_core.planning import leak_alarm, update_cpu_cap
+from ccsbench_core.planning import BeliefTrackingAgent, update_cpu_cap
 from ccsbench_core.pomdp import POMDP
 
 __all__ = ["PARAMETERS", "FixedScheduleAgent", "build_fixed_schedule"]
@@ -47,8 +47,10 @@ PARAMETERS: dict[str, Parameter] = {
 }
 
 
-class FixedScheduleAgent(Agent):
-    """The fixed-schedule expert; see the module docstring."""
+class FixedScheduleAgent(BeliefTrackingAgent):
+    """The fixed-schedule expert; see the module docstring. Its belief update runs at the start of
+    the next ``act()`` (:class:`~ccsbench_core.planning.BeliefTrackingAgent`), inside the decision's
+    budget."""
 
     def __init__(
         self,
@@ -62,7 +64,6 @@ class FixedScheduleAgent(Agent):
 
         config = _ccs_config(pomdp)
         self.pomdp = pomdp
-        self.rng = rng
         self.drill = Drill(_drill_location(config, params["drill_location"]))
         self.observe_action = Observe(_configuration(config, params["observe_configuration"]))
         self.injects = [Inject(r) for r in sorted(config.injection_rates, reverse=True)]
@@ -70,49 +71,39 @@ class FixedScheduleAgent(Agent):
         self.observe_every = int(params["observe_every"])
         self.safety_samples = int(params["safety_samples"])
         # The whole decision budget caps the update (no search shares it): no decision_cpu_seconds.
-        self.filter = posterior_updater(
+        updater = posterior_updater(
             str(params["belief"]),
             pomdp,
             n_particles=int(params["belief_particles"]),
             samples_per_iteration=int(params["samples_per_iteration"]),
             max_cpu_seconds=update_cpu_cap(float(params["belief_cpu_seconds"]), budget.cpu_seconds),
         )
-        self.belief = self.filter.initial_belief(rng)
-        self.decisions = 0
-        self.leak_seen = False
-        self._info: dict[str, Any] = {}
+        super().__init__(updater, budget, rng)
 
-    def act(self) -> Hashable:
-        t = self.decisions
-        self.decisions += 1
+    def decide(self) -> tuple[Hashable, dict[str, Any]]:
+        """The schedule's action for decision t = ``decisions`` − 1 (module docstring), with its
+        reason."""
+        t = self.decisions - 1
         if t == 0:
-            return self._decide(self.drill, "drill")
-        if self.leak_seen:
-            return self._decide(self.stop, "leak")
+            return self._decided(self.drill, "drill")
+        if self.alarm:
+            return self._decided(self.stop, "leak")
         if t % self.observe_every == 0:
-            return self._decide(self.observe_action, "schedule")
+            return self._decided(self.observe_action, "schedule")
         samples = self.belief.sample_many(self.rng, self.safety_samples)
         for inject in self.injects:
             if all(self.pomdp.gen(s, inject, self.rng).reward >= 0.0 for s in samples):
-                return self._decide(inject, "safe")
-        return self._decide(self.stop, "no safe rate")
+                return self._decided(inject, "safe")
+        return self._decided(self.stop, "no safe rate")
 
-    def observe(self, action: Hashable, observation: Hashable) -> None:
-        self.leak_seen = self.leak_seen or leak_alarm(observation)
-        self.belief = self.filter.update(self.belief, action, observation, self.rng)
-
-    def _decide(self, action: Hashable, reason: str) -> Hashable:
-        self._info = {
+    def _decided(self, action: Hashable, reason: str) -> tuple[Hashable, dict[str, Any]]:
+        return action, {
             "decision": self.decisions - 1,
             "reason": reason,
             "belief_unique": self.belief.n_unique,
             "belief": dict(self.belief.info),
+            "belief_update_seconds": self.update_seconds,
         }
-        return action
-
-    @property
-    def info(self) -> dict[str, Any]:
-        return dict(self._info)
 
 
 def _ccs_config(pomdp: POMDP) -> Any:

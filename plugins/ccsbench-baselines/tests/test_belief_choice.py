@@ -75,10 +75,10 @@ def test_every_belief_drives_the_schedule(belief: str, kind: type, filter_name: 
     pomdp = SpillpointPOMDP()
     params = {"belief": belief, "belief_particles": 60, "samples_per_iteration": 40}
     agent = FIXED_SCHEDULE.build(pomdp, params, Budget(cpu_seconds=3.0), np.random.default_rng(1))
-    assert isinstance(agent.filter, kind) and agent.filter.n_particles == 60
+    assert isinstance(agent.updater, kind) and agent.updater.n_particles == 60
     if kind is SIRFilter:
-        assert agent.filter.max_cpu_seconds == 3.0  # the whole decision budget: no search shares it
-        assert agent.filter.mode == ("corrected" if belief == "sir-corrected" else "paper")
+        assert agent.updater.max_cpu_seconds == 3.0  # the whole budget: no search shares it
+        assert agent.updater.mode == ("corrected" if belief == "sir-corrected" else "paper")
     truth = pomdp.state_from_realization(*REALIZATIONS[0])
     episode = simulate(pomdp, agent, truth, np.random.default_rng(2), max_steps=6)
     assert episode.actions[0] == Drill(0.5)

@@ -44,7 +44,7 @@ def test_full_paper_realization_with_paper_settings():
     pomdp = SpillpointPOMDP()
     truth = pomdp.state_from_realization(0.11, 0.24, 0.063, 1.0)
     agent = FIXED_SCHEDULE.build(pomdp, {}, Budget(), np.random.default_rng(2))
-    assert agent.filter.n_particles == 400
+    assert agent.updater.n_particles == 400
     ep = simulate(pomdp, agent, truth, np.random.default_rng(2))
     # The expert is cautious: on this realization it stores CO2 without leaking.
     assert ep.metrics["leaked"] == 0.0
@@ -65,7 +65,9 @@ def test_highest_safe_rate_then_stop():
     s1 = _after_drill(pomdp, agent, truth)
     # Capacity ≈ 0.0019: a 0.07 step (0.007) leaks, a 0.01 step (0.001) does not.
     assert 0.001 < pomdp.remaining_capacity(s1) < 0.007
-    agent.belief = ParticleBelief.uniform([s1] * 5)
+    # the pending update of the drill's observation gives this belief
+    believed = ParticleBelief.uniform([s1] * 5)
+    agent.absorb = lambda action, observation: setattr(agent, "belief", believed)
     assert agent.act() == Inject(0.01)
     s2 = pomdp.gen(s1, Inject(0.01), np.random.default_rng(0)).next_state
     agent.belief = ParticleBelief.uniform([s2] * 5)
@@ -78,6 +80,7 @@ def test_stops_after_a_leak():
     truth = pomdp.state_from_realization(*CCS_LEAKY_REALIZATIONS[0])
     agent = _agent(pomdp)
     s1 = _after_drill(pomdp, agent, truth)
+    agent.act()  # the agent's second decision (whatever it is), then a leak
     step = pomdp.gen(s1, Inject(0.07), np.random.default_rng(0))
     assert leak_alarm(step.observation)
     agent.observe(Inject(0.07), step.observation)
@@ -87,8 +90,8 @@ def test_stops_after_a_leak():
 
 def test_cpu_budget_caps_the_belief_update():
     pomdp = SpillpointPOMDP()
-    assert _agent(pomdp, budget=Budget(cpu_seconds=0.5)).filter.max_cpu_seconds == 0.5
-    assert _agent(pomdp, budget=Budget(cpu_seconds=100.0)).filter.max_cpu_seconds == 60.0
+    assert _agent(pomdp, budget=Budget(cpu_seconds=0.5)).updater.max_cpu_seconds == 0.5
+    assert _agent(pomdp, budget=Budget(cpu_seconds=100.0)).updater.max_cpu_seconds == 60.0
 
 
 def test_bad_parameters_and_problems():
