@@ -163,7 +163,8 @@ def test_agent_belief_is_drawn_when_the_agent_exposes_one():
         "fixed-schedule[belief_particles=20,samples_per_iteration=20]", "paper-v1", 0, belief="agent"
     )
     assert played.frames[0].belief is not None and played.frames[0].belief_label == "agent's belief"
-    assert all(f.belief is not None for f in played.frames)  # updated in observe(): current at every frame
+    # a BeliefTrackingAgent absorbs an observation in the next act(): current at every frame but the last
+    assert all(f.belief is not None for f in played.frames[:-1])
 
 
 def test_play_rejects_bad_input():
