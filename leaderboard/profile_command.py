@@ -6,7 +6,7 @@ per budget on the scenario set, each budget as its own leaderboard entry ``NAME[
 the store keeps every budget's episodes apart with the budget in their provenance, a rerun resumes, and
 ``ccsbench leaderboard --solvers 'NAME@tree_queries=100,NAME@tree_queries=1000'`` ranks the budgets
 against each other or against any other solver. It then prints the profile
-(:mod:`leaderboard.ranking.profile`) and with ``--out DIR`` writes it as Markdown, CSV, JSON, a PNG
+(:mod:`leaderboard.ranking.budget_statistics`) and with ``--out DIR`` writes it as Markdown, CSV, JSON, a PNG
 plot and an HTML page.
 """
 
@@ -24,6 +24,8 @@ from leaderboard.catalog import sandboxed_registry
 from leaderboard.commands import _checked_scenarios, add_agent_limits, evaluate
 from leaderboard.sitehooks import check_site_hooks
 from leaderboard.store import DEFAULT_DB, Store
+
+__all__ = ["BUDGET_KINDS", "add_arguments", "entry_labels", "main", "parse_budgets"]
 
 #: ``--budget-kind`` -> the budget limit it varies.
 BUDGET_KINDS = {"tree-queries": "tree_queries", "cpu-seconds": "cpu_seconds"}
@@ -119,8 +121,8 @@ def _options(args: argparse.Namespace) -> runner.RunOptions:
 
 def main(args: argparse.Namespace) -> int:
     """``ccsbench profile``."""
-    from leaderboard.ranking.profile import budget_profile
-    from leaderboard.report import profile as report
+    from leaderboard.ranking.budget_statistics import budget_profile
+    from leaderboard.report import budget_reports as report
 
     kind = BUDGET_KINDS[args.budget_kind]
     budgets = parse_budgets(args.budgets, kind)
