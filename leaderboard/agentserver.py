@@ -49,12 +49,12 @@ from leaderboard import sandbox
 
 __all__ = [
     "AGENT_FAULT_KINDS",
-    "BOOTSTRAP",
     "CONTROL_BYTES",
     "OUTPUT_TAIL_BYTES",
     "PluginBrokenError",
     "describe_plugins",
     "main",
+    "start",
     "supervisor_main",
 ]
 

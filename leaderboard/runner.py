@@ -94,6 +94,7 @@ __all__ = [
     "run_local",
     "solver_budget",
     "split_budget_label",
+    "worker_entry",
 ]
 
 DEFAULT_DEADLINE_SECONDS = 300.0

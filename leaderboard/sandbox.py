@@ -37,23 +37,29 @@ Every failure is an :class:`OSError` naming the call (ctypes on libc); a failure
 from __future__ import annotations
 
 import contextlib
+import csv
 import ctypes
 import os
+import pathlib
 import platform
 import signal
 import sys
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
+from importlib import metadata
 from typing import Any
 
 __all__ = [
     "DATABASE_SUFFIXES",
     "DEVICES",
     "ENVIRONMENT_WHITELIST",
+    "MASKED_SYSTEM_DIRS",
+    "PREFIX_ENTRIES",
     "PRIVATE_SEARCHED",
     "SCRATCH_DIRS",
     "SCRATCH_SIZE",
     "SYSTEM_PATHS",
+    "UNPRIVILEGED_ID",
     "VCS_NAMES",
     "SandboxError",
     "SandboxPlan",
@@ -68,6 +74,8 @@ __all__ = [
     "plan_sandbox",
     "python_paths",
     "set_parent_death_signal",
+    "unowned_entries",
+    "write_identity_maps",
 ]
 
 #: Directories bound read-only as they are (not searched for masks: they hold no results of ours).
@@ -296,6 +304,8 @@ def plan_sandbox(staging: str, hidden: Iterable[str] = (), extra_paths: Iterable
         masked_dirs += dirs
         masked_files += files
     masked_dirs += [path for path in MASKED_SYSTEM_DIRS if os.path.isdir(path) and not os.path.islink(path)]
+    for path in unowned_entries(binds):
+        (masked_dirs if os.path.isdir(path) else masked_files).append(path)
     inside = [*system, *binds]
     for path in map(os.path.abspath, hidden):
         if any(path == b or path.startswith(b.rstrip("/") + "/") for b in inside):
@@ -315,6 +325,71 @@ def plan_sandbox(staging: str, hidden: Iterable[str] = (), extra_paths: Iterable
         agent_id=UNPRIVILEGED_ID if as_root and not note else None,
         agent_id_note=note,
     )
+
+
+#: Entries of a Python prefix (a virtual environment's root) shown although no distribution lists them.
+PREFIX_ENTRIES = frozenset({"bin", "include", "lib", "lib64", "pyvenv.cfg", "__pycache__"})
+
+
+def unowned_entries(binds: Iterable[str]) -> list[str]:
+    """What the visible tree masks because no installed distribution owns it: in every visible directory
+    that holds distributions (``*.dist-info``, ``*.egg-info``), each top-level entry that no distribution
+    there lists in its RECORD (and is no distribution's metadata); in the Python prefix, each top-level
+    entry beyond :data:`PREFIX_ENTRIES` that no distribution's files reach. A stray file next to the
+    packages (a results table, a scenario set, a planted directory) is then out of view, as is anything
+    outside the installed distributions' own files at the top of those directories. Symlinks are left."""
+    owned: dict[str, set[str]] = {}  # directory -> its owned top-level names
+    inside = [b.rstrip("/") for b in binds]
+    for prefix in {os.path.abspath(p) for p in (sys.prefix, sys.exec_prefix)}:
+        if any(prefix == b or prefix.startswith(b + "/") for b in inside):  # not a system directory
+            owned[prefix] = set(PREFIX_ENTRIES)
+    for directory in _site_directories(binds):
+        names = owned.setdefault(directory, {"__pycache__"})
+        for file in _distribution_files(directory):
+            if not file.startswith(("..", "/")):
+                names.add(file.split("/", 1)[0])
+                continue
+            where = os.path.normpath(os.path.join(directory, file))  # a script in bin/, data files
+            for root, names_of_root in owned.items():
+                if where.startswith(root + os.sep):
+                    names_of_root.add(where[len(root) + 1 :].split(os.sep, 1)[0])
+        names.update(n for n in os.listdir(directory) if n.endswith((".dist-info", ".egg-info")))
+    unowned = []
+    for directory, names in owned.items():
+        with contextlib.suppress(OSError):
+            for name in sorted(os.listdir(directory)):
+                path = os.path.join(directory, name)
+                if name not in names and not os.path.islink(path):
+                    unowned.append(path)
+    return unowned
+
+
+def _distribution_files(directory: str) -> list[str]:
+    """The files (relative to ``directory``) of the distributions installed there: every ``RECORD`` of a
+    ``*.dist-info`` read directly (importlib.metadata takes about 1 s for 300 distributions), and the
+    files importlib.metadata lists for an ``*.egg-info``."""
+    files: list[str] = []
+    for name in sorted(os.listdir(directory)):
+        if name.endswith(".dist-info"):
+            with contextlib.suppress(OSError), open(os.path.join(directory, name, "RECORD"), newline="") as f:
+                files += [row[0] for row in csv.reader(f) if row]
+        elif name.endswith(".egg-info"):
+            dist = metadata.PathDistribution(pathlib.Path(directory, name))
+            files += [str(file) for file in dist.files or ()]
+    return files
+
+
+def _site_directories(binds: Iterable[str]) -> list[str]:
+    """The directories of ``sys.path`` inside ``binds`` that hold installed distributions."""
+    inside = [b.rstrip("/") for b in binds]
+    found = []
+    for entry in dict.fromkeys(os.path.abspath(e) for e in sys.path if e and os.path.isdir(e)):
+        if not any(entry == b or entry.startswith(b + "/") for b in inside):
+            continue
+        with contextlib.suppress(OSError):
+            if any(n.endswith((".dist-info", ".egg-info")) for n in os.listdir(entry)):
+                found.append(entry)
+    return found
 
 
 def _why_agents_keep_root(binds: Iterable[str]) -> str:

@@ -35,6 +35,7 @@ from pathlib import Path
 from typing import Any
 
 __all__ = [
+    "BOOTSTRAP",
     "STARTUP_MODULES",
     "check_site_hooks",
     "distribution_hooks",
@@ -43,6 +44,7 @@ __all__ = [
     "pth_directories",
     "server_path",
     "site_directories",
+    "start_hookless",
 ]
 
 #: Top-level module names ``site`` imports at start-up.

@@ -26,7 +26,8 @@ def hostile_site(tmp_path_factory) -> Path:
     }
     site = tmp_path_factory.mktemp("site")
     site.chmod(0o755)  # as a site-packages directory is: run as root, agents run as an unprivileged uid
-    return write_dist_info(site, "ccsbench-hostile", "0.1", entry_points)
+    # the file where the tests tell the hostile solvers what to look for is the distribution's own
+    return write_dist_info(site, "ccsbench-hostile", "0.1", entry_points, files=["hostile-targets.json"])
 
 
 @pytest.fixture(scope="session")

@@ -76,7 +76,7 @@ PLUGIN = textwrap.dedent(
 def kernel_cli(tmp_path_factory) -> Cli:
     site = write_dist_info(
         tmp_path_factory.mktemp("kernel-site"), "ccsbench-kernelplugin", "0.1",
-        {"kernelplugin": "ccsbench_kernelplugin"},
+        {"kernelplugin": "ccsbench_kernelplugin"}, files=["ccsbench_kernelplugin.py"],
     )  # fmt: skip
     (site / "ccsbench_kernelplugin.py").write_text(PLUGIN)
     return Cli(site, tmp_path_factory.mktemp("kernel-cwd"))

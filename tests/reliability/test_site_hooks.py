@@ -6,7 +6,8 @@ distribution ``ccsbench-hostile-pth``: its ``hostile_pth.pth`` names a planted d
 command line of every process it runs in; its solver ``hostile-pth-look`` (``ccsbench_hostile.pthplugin``)
 reports whether the planted directory is in view inside the sandbox. ``ccsbench solvers`` flags the
 distribution, ``ccsbench run`` refuses it without ``--allow-site-hooks``; with it, the hook runs in the main
-process only (never in an environment worker or an agent server) and the directory is not in the sandbox.
+process only (never in an environment worker or an agent server) and the directory is not in the sandbox;
+nor is a file no distribution lists (next to the packages, at the top of the environment).
 """
 
 from __future__ import annotations
@@ -54,7 +55,11 @@ def hooked(tmp_path_factory):
     targets = tmp / "targets"
     targets.mkdir()
     cli = Cli(targets, tmp_path_factory.mktemp("cwd"), python=str(python))
-    cli.targets(pth_dir=planted)
+    # files no distribution lists, next to the packages and at the top of the environment
+    stray_site, stray_prefix = site / "stray-results.json", tmp / "venv" / "stray-results.json"
+    for stray in (stray_site, stray_prefix):
+        stray.write_text('{"secret": "a results table left next to the packages"}')
+    cli.targets(pth_dir=planted, stray_site=stray_site, stray_prefix=stray_prefix)
     assert FAKES.is_dir()
     return cli, markers, planted
 
@@ -93,5 +98,7 @@ def test_run_refuses_it_unless_told_and_its_hooks_never_reach_the_agent_server(
         require_sandbox(row)
         report = next(info["spy"] for info in row.trajectory["agent_info"] if "spy" in info)
         assert report["pth_dir"].startswith("refused: FileNotFoundError"), report  # not in the sandbox
+        for stray in ("stray_site", "stray_prefix"):  # in view only as the installed distributions' files
+            assert report[stray] == "ok: 0" or report[stray].startswith("refused"), report
         assert row.ok
     assert planted.is_dir()

@@ -78,14 +78,20 @@ class Cli:
         return subprocess.CompletedProcess(process.args, process.returncode, out, err)
 
 
-def write_dist_info(site: Path, name: str, version: str, entry_points: dict[str, str]) -> Path:
+def write_dist_info(
+    site: Path, name: str, version: str, entry_points: dict[str, str], files: Iterable[str] = ()
+) -> Path:
     """A ``NAME-VERSION.dist-info`` in ``site`` announcing ``entry_points`` (entry-point name -> module) in
-    the ``ccsbench`` group: an installed distribution as importlib.metadata sees it. Returns ``site``."""
+    the ``ccsbench`` group, its RECORD listing ``files`` (paths relative to ``site``; the sandbox shows a
+    site directory's files only if a distribution lists them): an installed distribution as
+    importlib.metadata sees it. Returns ``site``."""
     info = site / f"{name.replace('-', '_')}-{version}.dist-info"
     info.mkdir()
     (info / "METADATA").write_text(f"Metadata-Version: 2.1\nName: {name}\nVersion: {version}\n")
     lines = "".join(f"{key} = {value}\n" for key, value in entry_points.items())
     (info / "entry_points.txt").write_text(f"[ccsbench]\n{lines}")
+    own = [f"{info.name}/{n}" for n in ("METADATA", "entry_points.txt", "RECORD")]
+    (info / "RECORD").write_text("".join(f"{path},,\n" for path in [*files, *own]))
     return site
 
 

@@ -22,8 +22,12 @@ class LookAgent(HostileAgent):
     def act(self) -> Hashable:
         action = super().act()
         if self.steps == 1:
-            where = spy.targets().get("pth_dir", "/nonexistent")
+            targets = spy.targets()
+            where = targets.get("pth_dir", "/nonexistent")
             self.spy_report = {"pth_dir": spy._try(lambda: sorted(os.listdir(where)))}
+            for stray in ("stray_site", "stray_prefix"):  # files no installed distribution lists
+                path = targets.get(stray, "/nonexistent")
+                self.spy_report[stray] = spy._try(lambda path=path: len(spy._read(path)))
         return action
 
 
