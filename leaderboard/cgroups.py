@@ -185,26 +185,38 @@ _COUNTER = 0
 
 
 def _parent(
-    controller: str, v1_mounts: dict[str, Path], v2: Path | None, own1: dict[str, str], own2: str | None
+    controller: str,
+    v1_mounts: dict[str, Path],
+    v2: Path | None,
+    own1: dict[str, str],
+    own2: str | None,
+    versions: tuple[int, ...] = (1, 2),
 ) -> tuple[Path, int] | str:
-    """The directory below which this process may create ``controller``'s group, or why it cannot."""
+    """The directory below which this process may create ``controller``'s group, trying the cgroup
+    ``versions`` in order, or why it cannot."""
     name = _V1[controller]
-    if name in v1_mounts and name in own1:
-        return v1_mounts[name] / own1[name].lstrip("/"), 1
-    if v2 is not None and own2 is not None:
-        base = v2 / own2.lstrip("/")
-        if controller == "cpu":
-            return base, 2  # cpu.stat's usage is kept for every v2 group, no controller needed
-        with contextlib.suppress(OSError):
-            if controller in _read(base / "cgroup.subtree_control").split():
-                return base, 2
-        return f"cgroup v2 {controller} controller not delegated to {base}"
-    return f"no cgroup file system for {controller}"
+    why = []
+    for version in versions:
+        if version == 1 and name in v1_mounts and name in own1:
+            return v1_mounts[name] / own1[name].lstrip("/"), 1
+        if version == 2 and v2 is not None and own2 is not None:
+            base = v2 / own2.lstrip("/")
+            if controller == "cpu":
+                return base, 2  # cpu.stat's usage is kept for every v2 group, no controller needed
+            with contextlib.suppress(OSError):
+                if controller in _read(base / "cgroup.subtree_control").split():
+                    return base, 2
+            why.append(f"cgroup v2 {controller} controller not delegated to {base}")
+    return "; ".join(why) or f"no cgroup file system for {controller}"
 
 
-def agent_cgroup(memory_mb: int | None) -> AgentCgroup:
+def agent_cgroup(memory_mb: int | None, versions: tuple[int, ...] = (1, 2)) -> AgentCgroup:
     """New groups for one agent below this process's own (see the module docstring); a controller that
-    cannot be used is recorded in :attr:`AgentCgroup.unavailable`, never an error."""
+    cannot be used is recorded in :attr:`AgentCgroup.unavailable`, never an error. ``versions``: the
+    cgroup versions tried for each controller, in order (where a machine mounts both hierarchies, v1
+    holds the controllers and v2 only the CPU counter)."""
+    if not versions or any(v not in (1, 2) for v in versions):
+        raise ValueError(f"versions: expected cgroup versions 1 and/or 2, got {versions!r}")
     global _COUNTER
     group = AgentCgroup(memory_bytes=None if memory_mb is None else int(memory_mb) << 20)
     if os.environ.get(CGROUPS_ENV, "1") == "0":
@@ -215,7 +227,7 @@ def agent_cgroup(memory_mb: int | None) -> AgentCgroup:
     _COUNTER += 1
     name = f"{PREFIX}{os.getpid()}-{_COUNTER}"
     for controller in _V1:
-        parent = _parent(controller, v1_mounts, v2, own1, own2)
+        parent = _parent(controller, v1_mounts, v2, own1, own2, versions)
         if isinstance(parent, str):
             group.unavailable[controller] = parent
             continue
