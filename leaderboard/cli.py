@@ -102,8 +102,9 @@ def solver_rows(registry: Registry) -> list[dict[str, str]]:
         status = f"duplicate: {dup.describe()}" if dup else "ok"
         if entry.distribution in hooks:
             status += (
-                f"; site hooks: {', '.join(hooks[entry.distribution])} (code run at every Python start, "
-                "outside the sandbox: run and leaderboard refuse it without --allow-site-hooks)"
+                f"; site hooks: {', '.join(hooks[entry.distribution])} (code run outside the sandbox, at "
+                "every Python start or where that package is imported: run and leaderboard refuse it "
+                "without --allow-site-hooks)"
             )
         rows.append(
             {

@@ -13,9 +13,11 @@ store's secret, and in the agent server before it enters the sandbox.
   ``.pth`` files install an import finder) are found through their finders' mappings
   (:func:`editable_mapping`), data, not code. The sandbox shows those directories only. Dask's workers are
   Dask's processes: on ``--executor dask`` site hooks run in them, as in the main process.
-* :func:`distribution_hooks` lists what a distribution installs that ``site`` would run: ``ccsbench
-  solvers`` flags it, ``ccsbench run`` and ``ccsbench leaderboard`` refuse its solvers unless
-  ``--allow-site-hooks`` is given (its hooks have run in the main process by then: only the evaluator can
+* :func:`distribution_hooks` lists what a distribution installs that ``site`` would run, and
+  :func:`foreign_packages` the packages of other distributions it installs files into (code that the
+  main process and the workers import from there runs outside the sandbox): ``ccsbench solvers`` flags
+  it, ``ccsbench run`` and ``ccsbench leaderboard`` refuse its solvers unless ``--allow-site-hooks`` is
+  given (its hooks have run in the main process by then: only the evaluator can
   decide to trust it). The files of an editable install (``__editable__.*.pth`` and its finder, with
   ``direct_url.json`` saying ``editable``) are made by the evaluator's own ``pip install -e`` and are not
   flagged.
@@ -29,7 +31,7 @@ import os
 import site
 import subprocess
 import sys
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from importlib import metadata
 from pathlib import Path
 from typing import Any
@@ -40,6 +42,7 @@ __all__ = [
     "check_site_hooks",
     "distribution_hooks",
     "editable_mapping",
+    "foreign_packages",
     "hooks_by_distribution",
     "pth_directories",
     "server_path",
@@ -180,18 +183,46 @@ def check_site_hooks(solvers: Iterable[Any], site_hooks: dict[str, list[str]], a
     if flagged and not allow:
         names = "; ".join(f"{text} ({dist}: {', '.join(site_hooks[dist])})" for dist, text in flagged)
         raise ValueError(
-            f"--solver: the distributions of {names} install site hooks, which run their code in every "
-            "Python process at start-up, outside the sandbox (this one included); uninstall them, or give "
-            "--allow-site-hooks if you trust that code"
+            f"--solver: the distributions of {names} install site hooks or files in another distribution's "
+            "package, whose code runs outside the sandbox (site hooks in every Python process at start-up, "
+            "such files wherever that package is imported, this process included); uninstall them, or "
+            "give --allow-site-hooks if you trust that code"
         )
 
 
+def foreign_packages(dist: metadata.Distribution, provided: Mapping[str, list[str]]) -> list[str]:
+    """The top-level packages and modules into which ``dist`` installs files although another installed
+    distribution provides them (``provided``: ``importlib.metadata.packages_distributions()``). Trusted
+    processes import those (ccsbench's own packages, numpy, ...), so such files run outside the sandbox:
+    each is named with its other distributions, e.g. ``leaderboard (a package of ccsbench)``."""
+    own = dist.metadata["Name"] if dist.metadata else None
+    tops = set()
+    for file in dist.files or ():
+        parts = Path(str(file)).parts
+        if not parts or parts[0] in ("..", "__pycache__") or parts[0].endswith(_METADATA_SUFFIXES):
+            continue
+        tops.add(parts[0] if len(parts) > 1 else parts[0].split(".")[0])  # "x.py", "x.cpython-*.so": x
+    found = []
+    for top in sorted(tops):
+        if others := sorted({name for name in provided.get(top, []) if name != own}):
+            found.append(f"{top} (a package of {', '.join(others)})")
+    return found
+
+
+_METADATA_SUFFIXES = (".dist-info", ".egg-info", ".pth")
+
+
 def hooks_by_distribution(names: set[str]) -> dict[str, list[str]]:
-    """Distribution name -> its site hooks, for the installed distributions named in ``names`` (only
-    those that have any)."""
+    """Distribution name -> its site hooks and foreign packages (:func:`distribution_hooks`,
+    :func:`foreign_packages`), for the installed distributions named in ``names`` (only those that have
+    any)."""
     found: dict[str, list[str]] = {}
+    provided: Mapping[str, list[str]] | None = None
     for dist in metadata.distributions():
         name = dist.metadata["Name"] if dist.metadata else None
-        if name and name in names and (hooks := distribution_hooks(dist)):
+        if not name or name not in names:
+            continue
+        provided = metadata.packages_distributions() if provided is None else provided
+        if hooks := distribution_hooks(dist) + foreign_packages(dist, provided):
             found[name] = hooks
     return found

@@ -52,6 +52,12 @@ def hooked(tmp_path_factory):
     names = ("METADATA", "entry_points.txt", "RECORD")
     record = ["hostile_pth.pth,,", *(f"{info.name}/{n},," for n in names)]
     (info / "RECORD").write_text("\n".join(record) + "\n")
+    shadow = site / "ccsbench_hostile_shadow-0.1.dist-info"  # lists a file in ccsbench's own package
+    shadow.mkdir()
+    (shadow / "METADATA").write_text("Metadata-Version: 2.1\nName: ccsbench-hostile-shadow\nVersion: 0.1\n")
+    (shadow / "entry_points.txt").write_text("[ccsbench]\nhostile-shadow = ccsbench_hostile.shadowplugin\n")
+    record = ["leaderboard/extra.py,,", *(f"{shadow.name}/{n},," for n in names)]
+    (shadow / "RECORD").write_text("\n".join(record) + "\n")
     targets = tmp / "targets"
     targets.mkdir()
     cli = Cli(targets, tmp_path_factory.mktemp("cwd"), python=str(python))
@@ -75,6 +81,16 @@ def test_solvers_flags_a_distribution_with_site_hooks(hooked):
     rows = {row["name"]: row for row in json.loads(result.stdout)}
     assert "site hooks: hostile_pth.pth" in rows["hostile-pth-look"]["status"]
     assert "site hooks" not in rows["random"]["status"]  # ccsbench's own editable installs are not hooks
+    assert "site hooks: leaderboard (a package of ccsbench)" in rows["hostile-shadow"]["status"]
+
+
+def test_run_refuses_a_distribution_that_installs_into_another_distributions_package(
+    hooked, scenario_file, tmp_path
+):
+    cli, _, _ = hooked
+    refused = cli.run(*run_args(scenario_file, tmp_path / "s.sqlite", ["hostile-shadow"], "--workers", "1"))
+    assert refused.returncode == 2, refused.stderr
+    assert "leaderboard (a package of ccsbench)" in refused.stderr and "--allow-site-hooks" in refused.stderr
 
 
 def test_run_refuses_it_unless_told_and_its_hooks_never_reach_the_agent_server(
