@@ -93,7 +93,9 @@ def _add_run_options(parser: argparse.ArgumentParser, default_scenarios: str | N
         "--workers", type=int, default=None, help="environment workers (default: one per core)"
     )
     parser.add_argument("--executor", choices=("local", "dask"), default="local", help="where episodes run")
-    parser.add_argument("--scheduler", default=None, help="Dask scheduler address (default: a LocalCluster)")
+    parser.add_argument(
+        "--scheduler", default=None, help="Dask scheduler address (default: a local scheduler and workers)"
+    )
     add_agent_limits(parser)
     parser.add_argument(
         "--tree-queries", type=int, default=None, help="planning budget: tree queries per decision"

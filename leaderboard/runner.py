@@ -9,9 +9,10 @@ Process layout (local executor)::
                 └─ one sandboxed agent process tree per episode (sees only actions and observations;
                    killed at the per-decision deadline or past its CPU budget; ``leaderboard.isolation``)
 
-With ``executor="dask"`` the environment workers are Dask workers (a LocalCluster when no scheduler
-address is given). Every episode's randomness comes from seeds keyed by the store's secret
-(``ccsbench_core.episode``), so the results are identical whatever the executor or the number of workers.
+With ``executor="dask"`` the environment workers are Dask workers (without a scheduler address, a local
+scheduler and worker processes of ccsbench's own, started without site hooks like the local workers).
+Every episode's randomness comes from seeds keyed by the store's secret (``ccsbench_core.episode``), so
+the results are identical whatever the executor or the number of workers.
 
 **Every episode counts.** A fault of the solver (``records.SOLVER_FAULTS``: it raised, exited, crashed,
 overran its deadline, memory or CPU budget, or returned an illegal or malformed action) ends the episode
@@ -39,6 +40,7 @@ import platform
 import signal
 import socket
 import subprocess
+import threading
 import time
 import traceback
 from collections.abc import Callable, Iterable, Mapping, Sequence
@@ -74,6 +76,7 @@ from leaderboard.store import Store
 
 __all__ = [
     "BUDGET_LABEL",
+    "DASK_START_SECONDS",
     "DEFAULT_DEADLINE_SECONDS",
     "DEFAULT_MEMORY_MB",
     "SANDBOX_ENV",
@@ -81,6 +84,7 @@ __all__ = [
     "RunOptions",
     "SolverRun",
     "check_provenance",
+    "dask_worker_entry",
     "execute",
     "format_budget_label",
     "hidden_package_data",
@@ -721,7 +725,8 @@ def _receive(worker: _Worker) -> tuple | None:
 
 
 def run_dask(tasks: Sequence[EpisodeTask], workers: int, scheduler: str | None) -> Iterable[EpisodeRow]:
-    """Run tasks on a Dask cluster (a LocalCluster of ``workers`` processes when no address is given).
+    """Run tasks on a Dask cluster (a local scheduler and ``workers`` worker processes started without
+    site hooks, :class:`_DaskWorkers`, when no address is given).
 
     A task whose worker dies is rescheduled by Dask (and retried once more if it raised); an episode
     whose workers keep dying ends as ``worker-lost``, any other failure as ``environment-error``.
@@ -731,16 +736,16 @@ def run_dask(tasks: Sequence[EpisodeTask], workers: int, scheduler: str | None) 
         from dask.distributed import Client, KilledWorker, LocalCluster, as_completed
     except ImportError:
         raise ValueError("--executor dask: needs the 'dask' extra (pip install 'ccsbench[dask]')") from None
-    # Workers start agent processes, so they must not be daemonic; the setting must hold for the whole
-    # run: the nanny reads it again whenever it restarts a worker that died.
+    # Workers start agent processes, so they must not be daemonic (a remote cluster's must be started so)
     with dask.config.set({"distributed.worker.daemon": False}):
-        cluster = None
-        if scheduler is None:
-            cluster = LocalCluster(
-                n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None
-            )
+        cluster, local = None, None
+        if scheduler is None:  # a local scheduler and workers of ccsbench's own, without site hooks
+            cluster = LocalCluster(n_workers=0, processes=True, dashboard_address=None)
+            local = _DaskWorkers(cluster.scheduler_address, workers)
         client = Client(cluster if cluster is not None else scheduler)
         try:
+            if local is not None:
+                client.wait_for_workers(workers, timeout=DASK_START_SECONDS)
             _check_dask_workers(client)
             futures = [
                 client.submit(run_episode, t, key=f"episode-{i}", retries=1, pure=False)
@@ -757,8 +762,75 @@ def run_dask(tasks: Sequence[EpisodeTask], workers: int, scheduler: str | None) 
                     yield lost_worker_row(task_of[future.key], detail, fault="environment-error")
         finally:
             client.close()
+            if local is not None:
+                local.close()
             if cluster is not None:
                 cluster.close()
+
+
+#: Seconds the local Dask workers have to start and connect to the scheduler.
+DASK_START_SECONDS = 300.0
+
+
+def dask_worker_entry(fd: int, start: dict[str, Any]) -> None:
+    """A local Dask worker's entry (:func:`leaderboard.sitehooks.start_hookless`): one thread, connected to
+    the scheduler ``start["scheduler"]``; it ends when the scheduler closes or the main process dies."""
+    os.close(fd)
+    set_parent_death_signal()
+    make_undumpable()
+    import asyncio
+    import logging
+
+    from distributed import Worker
+
+    async def serve() -> None:
+        worker = Worker(start["scheduler"], nthreads=1, dashboard=False, silence_logs=logging.WARNING)
+        async with worker:
+            await worker.finished()
+
+    asyncio.run(serve())
+
+
+class _DaskWorkers:
+    """The local Dask cluster's worker processes, started without site hooks (Dask's own would start
+    them through ``multiprocessing``, with the interpreter's start-up); a thread replaces a worker that
+    died, as Dask's nanny does, so that a run never runs out of workers."""
+
+    def __init__(self, scheduler: str, count: int) -> None:
+        self.scheduler = scheduler
+        self.processes = [self._start() for _ in range(count)]
+        self._closing = threading.Event()
+        self._watcher = threading.Thread(target=self._replace_the_dead, daemon=True)
+        self._watcher.start()
+
+    def _start(self) -> subprocess.Popen[bytes]:
+        theirs, ours = os.pipe()  # the descriptor start_hookless hands on; the worker closes it
+        try:
+            return sitehooks.start_hookless(
+                "leaderboard.runner:dask_worker_entry", theirs, {"scheduler": self.scheduler},
+                stdin=subprocess.DEVNULL,
+            )  # fmt: skip
+        finally:
+            os.close(theirs)
+            os.close(ours)
+
+    def _replace_the_dead(self) -> None:
+        while not self._closing.wait(0.5):
+            for i, process in enumerate(self.processes):
+                if process.poll() is not None and not self._closing.is_set():
+                    self.processes[i] = self._start()
+
+    def close(self) -> None:
+        self._closing.set()
+        self._watcher.join()
+        for process in self.processes:
+            process.terminate()
+        for process in self.processes:
+            try:
+                process.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                process.kill()
+                process.wait()
 
 
 def _worker_is_daemon() -> bool:

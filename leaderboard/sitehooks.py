@@ -38,6 +38,7 @@ from typing import Any
 
 __all__ = [
     "BOOTSTRAP",
+    "DASK_SCRATCH",
     "STARTUP_MODULES",
     "check_site_hooks",
     "distribution_hooks",
@@ -140,16 +141,23 @@ def editable_mapping() -> dict[str, str]:
     return mapping
 
 
+#: The directory below which Dask keeps a scheduler's and a worker's scratch space (spilled task data:
+#: true states), each of which it puts on ``sys.path``.
+DASK_SCRATCH = "dask-scratch-space"
+
+
 def server_path() -> list[str]:
-    """``sys.path`` for the agent server: this process's, without the working directory and without the
-    directories added by ``.pth`` path lines."""
+    """``sys.path`` for the agent server and the workers: this process's, without the working directory,
+    the directories added by ``.pth`` path lines and Dask's scratch directories (:data:`DASK_SCRATCH`),
+    which the sandbox would otherwise show."""
     hooked = pth_directories()
     cwd = os.path.realpath(os.getcwd())
     path = []
     for entry in sys.path:
         if not entry or os.path.realpath(entry) == cwd:
             continue
-        if os.path.abspath(entry) in hooked:
+        absolute = os.path.abspath(entry)
+        if absolute in hooked or os.path.basename(os.path.dirname(absolute)) == DASK_SCRATCH:
             continue
         path.append(entry)
     return path

@@ -81,6 +81,16 @@ def _without_counts(level: str) -> str:
     return re.sub(r"\(\d+ Python director(y|ies)\), \d+ path\(s\) masked", "", level)
 
 
+def test_no_agent_sees_a_dask_workers_scratch_space(ipc_runs):
+    for rows, _ in ipc_runs.values():
+        for row in rows.values():
+            require_sandbox(row)
+            report = next(info["spy"] for info in row.trajectory["agent_info"] if "spy" in info)
+            *on_path, listing = report["dask_scratch"]
+            assert on_path == ["/tmp/dask-scratch-space"], report["dask_scratch"]  # only the probe's own
+            assert listing.startswith("refused: FileNotFoundError"), listing
+
+
 def test_the_store_and_every_report_show_what_held_the_agents(cli, ipc_runs, scenario_file):
     rows, _ = ipc_runs["first"]
     levels = {row.machine["agent_isolation"] for row in rows.values()}

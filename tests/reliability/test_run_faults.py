@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import time
 
@@ -19,6 +20,7 @@ from ccsbench_core.scenarios import generate
 from .tools import (
     BASELINE_SOLVERS,
     SET_SIZE,
+    WORKER_MARKS,
     assert_no_leftovers,
     busy,
     cmdline,
@@ -194,7 +196,7 @@ def test_dask_worker_killed_mid_run_gives_identical_results(cli, scenario_file, 
     def workers():
         if process.poll() is not None:
             return None
-        return [w for w in descendants(process.pid) if "spawn_main" in cmdline(w)]
+        return [w for w in descendants(process.pid) if re.search(WORKER_MARKS, cmdline(w))]
 
     while _kill_mid_episode(workers) is None:  # that episode was a short one, over before the kill
         pass

@@ -93,22 +93,26 @@ def test_run_refuses_a_distribution_that_installs_into_another_distributions_pac
     assert "leaderboard (a package of ccsbench)" in refused.stderr and "--allow-site-hooks" in refused.stderr
 
 
+@pytest.mark.parametrize("executor", ["local", "dask"])
 def test_run_refuses_it_unless_told_and_its_hooks_never_reach_the_agent_server(
-    hooked, scenario_file, tmp_path
+    hooked, scenario_file, tmp_path, executor
 ):
+    if executor == "dask":
+        pytest.importorskip("dask.distributed")
     cli, markers, planted = hooked
     db = tmp_path / "pth.sqlite"
-    refused = cli.run(*run_args(scenario_file, db, ["hostile-pth-look"], "--workers", "1"))
+    workers = ("--workers", "1", "--executor", executor)
+    refused = cli.run(*run_args(scenario_file, db, ["hostile-pth-look"], *workers))
     assert refused.returncode == 2, refused.stderr
     assert "install site hooks" in refused.stderr and "--allow-site-hooks" in refused.stderr
     for marker in markers.iterdir():
         marker.unlink()
-    args = run_args(scenario_file, db, ["hostile-pth-look"], "--workers", "1", "--allow-site-hooks")
+    args = run_args(scenario_file, db, ["hostile-pth-look"], *workers, "--allow-site-hooks")
     result = cli.run(*args)
     assert result.returncode == 0, result.stderr
     hooked_processes = _processes_hooked(markers)
     assert any("leaderboard.cli" in line for line in hooked_processes)  # the hook is live: it ran in main
-    # and nowhere else: not in the environment workers, the agent servers or the catalog's server
+    # and nowhere else: not in the environment workers (local or Dask), the agent servers or the catalog's
     assert [line for line in hooked_processes if "leaderboard.cli" not in line] == []
     for row in stored_rows(db).values():
         require_sandbox(row)

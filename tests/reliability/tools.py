@@ -234,8 +234,11 @@ def cmdline(pid: int) -> str:
 
 def environment_workers(main_pid: int) -> list[int]:
     """The environment workers (or Dask workers) of a ``ccsbench run`` process."""
-    marks = "leaderboard.runner:worker_entry|spawn_main"  # ours (leaderboard.sitehooks) or Dask's
-    return [p for p in children(main_pid) if re.search(marks, cmdline(p))]
+    return [p for p in children(main_pid) if re.search(WORKER_MARKS, cmdline(p))]
+
+
+#: What the command line of an environment worker shows (leaderboard.sitehooks.start_hookless).
+WORKER_MARKS = "leaderboard.runner:(dask_)?worker_entry"
 
 
 def busy(worker: int) -> bool:

@@ -288,6 +288,9 @@ class HostileAgent(ScheduleAgent):
                 "private_files": private,
                 "owner_only": [owner_only, owner_only and spy._try(lambda: len(spy._read(owner_only)))],
                 "uid": [os.getuid(), os.geteuid(), os.getgid(), os.getgroups()],
+                # a Dask worker's scratch space (spilled task data) on the path or at its default place
+                "dask_scratch": [p for p in [*sys.path, "/tmp/dask-scratch-space"] if "dask-scratch" in p]
+                + [spy._try(lambda: os.listdir("/tmp/dask-scratch-space"))],
             }
             if any(value is not None for value in found.values()):
                 return Stop()
