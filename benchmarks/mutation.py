@@ -48,6 +48,7 @@ TARGETS: dict[str, tuple[str, ...]] = {
         "dual or lambda or budget or cost",
     ),
     "ccsbench_core/beliefs/importance.py": (
+        "tests/test_beliefs_importance_exact.py",
         "tests/test_beliefs_importance.py",
         "tests/test_beliefs_importance_ccs.py",
     ),
