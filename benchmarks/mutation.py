@@ -72,6 +72,7 @@ TARGETS: dict[str, tuple[str, ...]] = {
         "refill or recover or deplet or power",
     ),
     "ccsbench_core/beliefs/sir.py": (
+        "tests/test_beliefs_sir_exact.py",
         "tests/test_beliefs.py",
         "tests/test_beliefs_corrections.py",
         "-k",

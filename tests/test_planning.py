@@ -393,3 +393,59 @@ def test_uniform_stream_is_the_generators_block_draws():
     got = [draw() for _ in range(UNIFORM_BLOCK + 2)]
     reference = np.random.default_rng(3)
     assert got == reference.random(UNIFORM_BLOCK).tolist() + reference.random(UNIFORM_BLOCK).tolist()[:2]
+
+
+def test_root_sampler_with_equal_weights_is_floor_of_u_m_and_closes_at_u_one():
+    """Equal weights take the documented shortcut i = floor(u·m), the compiled cores' formula: at
+    u = 3/10 with ten weights of 0.1 it gives index 3, where the cumulative sums (0.30000000000000004 >
+    0.3·0.9999999999999999) would give 2. u = 1, the closed end, draws the last particle."""
+    from ccsbench_core.planning import root_sampler
+
+    items = list("abcdefghij")
+    for weights in (None, [0.1] * 10, [2.5] * 10):
+        draw = root_sampler(items, weights)
+        assert [draw(k / 10) for k in range(10)] == items
+        assert [draw(k / 10 - 1e-9) for k in range(1, 10)] == items[:-1]
+    assert root_sampler(["a", "b", "c"], [1.0, 0.0, 3.0])(1.0) == "c"
+    assert root_sampler(["a", "b", "c"], [1.0, 3.0, 0.0])(1.0) == "c"  # the last, whatever its weight
+
+
+def test_max_depth_from_eps_is_the_first_depth_whose_discount_is_below_eps():
+    """Against counting: the smallest d >= 1 with γ^d <= ε, found by multiplying (no case lies within
+    1e-9 of a power of γ, where the float logarithms could round either way)."""
+    from ccsbench_core.planning import max_depth_from_eps
+
+    checked = 0
+    for discount in (0.1, 0.3, 0.5, 0.9, 0.95, 0.99, 0.999):
+        for eps in (0.95, 0.9, 0.5, 0.2, 0.1, 0.01, 1e-3, 1e-6):
+            d, power = 1, discount
+            while power > eps:
+                d, power = d + 1, power * discount
+            if min(abs(power / eps - 1.0), abs(power / discount / eps - 1.0)) < 1e-9:  # ε ≈ a power of γ
+                continue
+            assert max_depth_from_eps(discount, eps) == d, (discount, eps)
+            checked += 1
+    assert checked >= 45
+    assert max_depth_from_eps(0.1, 0.9) == 1  # γ¹ already below ε: one step, never zero
+    assert max_depth_from_eps(1.0, 0.01) == 1000  # no discount: the cap
+
+
+@pytest.mark.parametrize(
+    ("discount", "eps", "name"),
+    [(0.9, 0.0, "eps"), (0.9, 1.0, "eps"), (0.9, -0.1, "eps"), (0.9, 1.5, "eps"), (0.0, 0.1, "discount"),
+     (-0.5, 0.1, "discount"), (1.0001, 0.1, "discount"), (2.0, 0.1, "discount")],
+)  # fmt: skip
+def test_max_depth_from_eps_refuses_values_outside_its_ranges(discount, eps, name):
+    from ccsbench_core.planning import max_depth_from_eps
+
+    with pytest.raises(ValueError, match=name):
+        max_depth_from_eps(discount, eps)
+
+
+def test_leaf_estimator_reads_a_kind_built_at_run_time():
+    """A kind that is equal to "zero" but not the interned literal (joined at run time) is still zero."""
+    zero = "".join(["ze", "ro"])
+    assert zero == "zero" and zero is not "zero"  # noqa: F632
+    assert leaf_estimator(zero, Reservoir()) is None  # type: ignore[arg-type]
+    auto = "".join(["au", "to"])
+    assert leaf_estimator(auto, Tiger()) is None
