@@ -73,7 +73,8 @@ def test_the_mixture_density_is_the_mean_of_scipys_student_t_densities(h, dof) -
     sigma = _kernel_covariance(PARTICLES)
     chol = np.linalg.cholesky(sigma)
     assert abs(chol[2, 0]) > 0.1 and abs(chol[1, 0]) > 0.1  # a factor that differs from its transpose
-    theta = np.concatenate([PARTICLES[:2] + 0.01, rng.standard_normal((40, 3)) * 3.0, [[60.0, -80.0, 40.0]]])
+    far = [[60.0, -80.0, 40.0], [1e50, -2e50, 1e50]]  # the last: every kernel's density below 1e-323
+    theta = np.concatenate([PARTICLES[:2] + 0.01, rng.standard_normal((40, 3)) * 3.0, far])
     for centres in (PARTICLES, PARTICLES[3:4]):
         got = _log_mixture_density(theta, centres, chol, np.asarray(h, dtype=float), dof)
         np.testing.assert_allclose(got, _scipy_log_t_mixture(theta, centres, sigma, h, dof), rtol=1e-10)

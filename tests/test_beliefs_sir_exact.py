@@ -21,8 +21,8 @@ from ccsbench_core.beliefs.sir import _SIRRun
 
 
 class ToyReplay:
-    """θ ~ N(0, 2²) with no prior mass above 3; a reading at 1.0 with σ = 0.7; NaN (impossible) below
-    −2.5. A state is the tuple (θ,)."""
+    """θ ~ N(0, 2²) with no prior mass above 3; each reading at 1.0 with σ = 0.7; NaN (impossible) below
+    −2.5; a reading None is impossible everywhere. A state is the tuple (θ,)."""
 
     param_names = ("x",)
 
@@ -35,6 +35,8 @@ class ToyReplay:
 
     def history_loglik(self, params: np.ndarray, history) -> np.ndarray:
         x = np.asarray(params)[:, 0]
+        if any(o is None for _, o in history):
+            return np.full(x.shape, -np.inf)
         ll = len(history) * stats.norm.logpdf(x, loc=1.0, scale=0.7)
         return np.where(x < -2.5, np.nan, ll)
 
@@ -114,3 +116,33 @@ def test_sir_refit_at_an_ess_of_exactly_n_elite_keeps_the_weighted_samples(mode:
     run.refit()
     assert run.elite_refits == 1
     np.testing.assert_array_equal(np.sort(run.kde.points[:, 0]), [0.0, 1.0, 2.0])
+
+
+def test_sir_depletion_of_two_particles_runs_every_iteration() -> None:
+    """No sample ever has a positive weight: no distinct particle (n_unique 0), so even two particles do
+    not stop the update as 'unique'; it runs its three iterations and recovers predictively."""
+    model = ToyReplay()
+    sir = SIRFilter(model, n_particles=2, samples_per_iteration=5, max_iterations=3)
+    rng = np.random.default_rng(1)
+    prior = sir.initial_belief(rng)
+    belief = sir.update(prior, "read", None, rng)
+    info = belief.info
+    assert info["depleted"] is True and info["n_unique"] == 0
+    assert info["iterations"] == 3 and info["stopped_by"] == "iterations"
+
+
+def test_sir_corrected_mode_named_at_run_time_refits_on_the_current_iteration() -> None:
+    """A mode equal to "corrected" but built at run time refits on the current iteration: ten stored
+    samples of weight 1, then an iteration with four of weight e⁻⁵. The corrected refit fits those four
+    (their ESS is 4 = n_e); the paper's would fit the resample of all stored samples, the first ten."""
+    mode = "".join(["corr", "ected"])
+    assert mode == "corrected" and mode is not "corrected"  # noqa: F632
+    sir = SIRFilter(ToyReplay(), n_particles=10, samples_per_iteration=10, elite_fraction=0.4, mode=mode)
+    run = _SIRRun(sir, (("read", 1.0),), PROPOSALS[0])
+    run.params = np.arange(20.0)[:, None]
+    run.log_weights = np.concatenate([np.zeros(10), np.where(np.arange(10) < 4, -5.0, -np.inf)])
+    run.iteration_start = 10
+    run.resample(np.random.default_rng(0))
+    run.refit()
+    assert run.elite_refits == 0
+    np.testing.assert_array_equal(np.sort(run.kde.points[:, 0]), [10.0, 11.0, 12.0, 13.0])
