@@ -50,6 +50,12 @@ def test_next_temperature_solves_the_two_particle_ess_in_closed_form() -> None:
     assert _two_particle_step(1.0, 1.7) == pytest.approx(0.8956, abs=1e-4)
     # ℓ = (0, 0, -1): ESS(δ = 1) = (2 + e⁻¹)² / (2 + e⁻²) = 2.626 >= 2.5 (the weights of -ℓ would give 2.371)
     assert next_temperature(np.array([0.0, 0.0, -1.0]), 0.0, 2.5) == 1.0
+    # ℓ = (0, 0, 1), the mirror image: ESS(δ = 1) = 2.371 < 2.5 (the weights of -ℓ would give 2.626, and
+    # take the whole step), so the step solves (2 + x)² / (2 + x²) = 2.5 for x = e^δ: 1.5x² - 4x + 1 = 0,
+    # x = (4 + √10) / 3, δ = 0.8702
+    step = next_temperature(np.array([0.0, 0.0, 1.0]), 0.0, 2.5)
+    assert step == pytest.approx(math.log((4.0 + math.sqrt(10.0)) / 3.0), abs=1e-12)
+    assert step == pytest.approx(0.8702, abs=1e-4)
     # near β = 1 the rest of the way is short: ESS(δ = 0.05) of ℓ = (0, -1) is 1.9994 > 1.5
     assert next_temperature(np.array([0.0, -1.0]), 0.95, 1.5) == 1.0
 
