@@ -408,6 +408,18 @@ def test_root_sampler_with_equal_weights_is_floor_of_u_m_and_closes_at_u_one():
         assert [draw(k / 10 - 1e-9) for k in range(1, 10)] == items[:-1]
     assert root_sampler(["a", "b", "c"], [1.0, 0.0, 3.0])(1.0) == "c"
     assert root_sampler(["a", "b", "c"], [1.0, 3.0, 0.0])(1.0) == "c"  # the last, whatever its weight
+    # weights (1, 1, 2) rise from the first: W = (1, 2, 4), u = 0.5 is at W = 2, so c (floor(u·m) gives b)
+    rising = root_sampler(["a", "b", "c"], [1.0, 1.0, 2.0])
+    assert [rising(u) for u in (0.24, 0.25, 0.49, 0.5)] == list("abbc")
+    assert root_sampler(["a"], [2.0])(0.7) == "a"
+
+
+@pytest.mark.parametrize("bad", [[1.0, 1.0, 1.0], [1.0, -0.5], [-1.0, -2.0]])
+def test_root_sampler_refuses_too_many_or_negative_weights(bad):
+    from ccsbench_core.planning import root_sampler
+
+    with pytest.raises(ValueError, match="weights"):
+        root_sampler(["a", "b"], bad)
 
 
 def test_max_depth_from_eps_is_the_first_depth_whose_discount_is_below_eps():
