@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import time
 from collections.abc import Hashable
 from typing import Any
@@ -461,3 +462,26 @@ def test_leaf_estimator_reads_a_kind_built_at_run_time():
     assert leaf_estimator(zero, Reservoir()) is None  # type: ignore[arg-type]
     auto = "".join(["au", "to"])
     assert leaf_estimator(auto, Tiger()) is None
+
+
+def test_the_update_cpu_is_the_clocks_difference_on_a_fake_clock(monkeypatch):
+    """On a clock that reads 10 s when act() starts and 25 s after the update, the update took 15 s (not,
+    say, 25 mod 10): the decision's search gets 20 − 15 = 5 s of its 20 s."""
+    readings = itertools.chain([10.0], itertools.repeat(25.0))
+    agent = RecordingAgent(CountingUpdater(), Budget(cpu_seconds=20.0), np.random.default_rng(0))
+    agent.observe("a0", "o0")
+    monkeypatch.setattr(time, "process_time", lambda: next(readings))
+    agent.act()
+    monkeypatch.undo()
+    assert agent.update_seconds == 15.0 and agent.seen[-1]["search_cpu"] == 5.0
+
+
+def test_best_root_action_counts_a_child_visited_once_as_visited():
+    labels = ["stop", "drill"]
+    assert best_root_action([0, 1], [1, 0], [-1.0, 0.0], labels) == "stop"  # drill never visited
+
+
+def test_leaf_estimator_default_scale_is_the_papers_tenth():
+    """V̂(s) = 0.1 · λ_trapped · remaining capacity by default: 0.1 · 3 · (2 − 0.5) on the tank."""
+    assert leaf_estimator("capacity", Reservoir())(0.5) == pytest.approx(0.45)  # type: ignore[arg-type, misc]
+    assert leaf_estimator("auto", Reservoir())(0.5) == pytest.approx(0.45)  # type: ignore[arg-type, misc]
