@@ -191,6 +191,7 @@ def test_the_smallest_accepted_arguments() -> None:
         ({"centres": 2.0}, "centres"),
         ({"centres": -3}, "centres"),
         ({"bandwidths": [[1.0]]}, "bandwidths"),
+        ({"bandwidths": 1.0}, "bandwidths"),
         ({"bandwidths": (1.0, 0.0)}, "bandwidths"),
         ({"dof": -1.0}, "dof"),
         ({"dof": float("nan")}, "dof"),
