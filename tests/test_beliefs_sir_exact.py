@@ -48,17 +48,19 @@ class ToyReplay:
 
 
 FLOOR = np.array([0.3])
-#: the proposals of the iterations: K1, K2, K2 again (a refit that kept it), K3
+#: the proposals of the iterations: K1, K2, K2 again (a refit that kept it), K3, K3 again
 PROPOSALS = [
     WeightedGaussianKDE(np.array([[-2.2], [0.4]]), None, 1.0, FLOOR),
     WeightedGaussianKDE(np.array([[2.6], [1.0], [2.9]]), np.array([0.5, 0.2, 0.3]), 1.0, FLOOR),
     None,
     WeightedGaussianKDE(np.array([[-3.5]]), None, 1.0, np.array([1.5])),
+    None,
 ]
 
 
 def _store(weighting: str, prior_fraction: float) -> tuple[_SIRRun, list[WeightedGaussianKDE]]:
     model = ToyReplay()
+    weighting = "".join(list(weighting))  # built at run time: equal to the literal, not the same object
     sir = SIRFilter(model, n_particles=20, samples_per_iteration=40, prior_fraction=prior_fraction,
                     weighting=weighting)  # fmt: skip
     run = _SIRRun(sir, (("read", 1.0),), PROPOSALS[0])
@@ -77,13 +79,13 @@ def test_sir_stored_weights_are_their_definition(weighting: str, prior_fraction:
     run, used = _store(weighting, prior_fraction)
     model, f = ToyReplay(), prior_fraction
     theta = run.params
-    assert theta.shape == (160, 1) and run.iterations == 4 and run.iteration_start == 120
+    assert theta.shape == (200, 1) and run.iterations == 5 and run.iteration_start == 160
     log_prior = model.prior_logpdf(theta)
     ll = model.history_loglik(theta, (("read", 1.0),))
     alive = np.isfinite(log_prior) & np.isfinite(ll)
-    assert 0 < np.count_nonzero(~alive) < 80  # both kinds of dead sample occur, and live ones
-    if weighting == "all-proposals":  # (1/4)·(K1 + 2·K2 + K3) at every stored sample
-        kbar = logsumexp([k.logpdf(theta) for k in used], axis=0) - np.log(4)
+    assert 0 < np.count_nonzero(~alive) < 100  # both kinds of dead sample occur, and live ones
+    if weighting == "all-proposals":  # (1/5)·(K1 + 2·K2 + 2·K3) at every stored sample
+        kbar = logsumexp([k.logpdf(theta) for k in used], axis=0) - np.log(5)
     else:  # each sample against its own iteration's proposal
         kbar = np.concatenate([k.logpdf(theta[40 * i : 40 * (i + 1)]) for i, k in enumerate(used)])
     with np.errstate(divide="ignore", invalid="ignore"):  # dead samples: q may be 0 there
