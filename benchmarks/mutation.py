@@ -88,6 +88,7 @@ TARGETS: dict[str, tuple[str, ...]] = {
         "or next_temperature or invalid or impossible",
     ),
     "ccsbench_core/beliefs/bootstrap.py": (
+        "tests/test_beliefs_bootstrap_exact.py",
         "tests/test_beliefs.py",
         "tests/test_beliefs_corrections.py",
         "-k",

@@ -413,6 +413,9 @@ def test_root_sampler_with_equal_weights_is_floor_of_u_m_and_closes_at_u_one():
     rising = root_sampler(["a", "b", "c"], [1.0, 1.0, 2.0])
     assert [rising(u) for u in (0.24, 0.25, 0.49, 0.5)] == list("abbc")
     assert root_sampler(["a"], [2.0])(0.7) == "a"
+    # weights (2, 1, 1) fall from the first: W = (2, 3, 4), u = 0.4 is below W = 2, so a (floor gives b)
+    assert root_sampler(["a", "b", "c"], [2.0, 1.0, 1.0])(0.4) == "a"
+    assert root_sampler(["a", "b"], [1.0, 3.0])(1.0) == "b"  # u = 1 with an even number of particles
 
 
 @pytest.mark.parametrize("bad", [[1.0, 1.0, 1.0], [1.0, -0.5], [-1.0, -2.0]])
