@@ -13,6 +13,7 @@ import dataclasses
 from collections.abc import Sequence
 
 import numpy as np
+import pytest
 
 from ccsbench_core.beliefs import BootstrapFilter, ParticleBelief
 from ccsbench_core.models.lightdark import ACTIVE, LightDark1D, LightDarkState
@@ -77,6 +78,7 @@ def test_bootstrap_propagates_only_weighted_live_particles() -> None:
     belief = _update(pomdp, [Cell(0), Cell(1), Cell(2, done=True)], [0.5, 0.0, 0.5])
     assert pomdp.propagated == [Cell(0)]
     assert {p.value for p in belief.particles} == {1}
+    assert belief.info["depleted"] is False and belief.info["ess"] == 1.0  # the others weigh exactly 0
 
 
 def test_bootstrap_predictive_recovery_keeps_only_live_particles() -> None:
@@ -123,3 +125,16 @@ def test_bootstrap_rejects_a_prior_refill_worse_than_its_particles() -> None:
     assert info["refill_ess"] < info["degeneracy_ess"]
     assert info["refill_rejected"] is True and info["recovery"] == "none"
     assert {p.y0 for p in updated.particles} <= set(y0.tolist())
+
+
+def test_bootstrap_degeneracy_pools_the_copies_of_a_replay_state() -> None:
+    """Four particles, three copies of s and one t, equally likely (y = 4 and 6 after one step, both at
+    distance 1 from the light, observed at 5): the ESS over particles is 4; over the two distinct
+    hypotheses, weighing 3/4 and 1/4, it is 1 / (9/16 + 1/16) = 1.6. A generic POMDP's states are not
+    pooled: its degeneracy ESS is the particles' 4."""
+    s, t = LightDarkState(ACTIVE, 3.0, 3.0), LightDarkState(ACTIVE, 5.0, 5.0)
+    bf = BootstrapFilter(LightDark1D(), n_particles=10)
+    info = bf.update(ParticleBelief.uniform([s, s, s, t]), 1, 5.0, np.random.default_rng(0)).info
+    assert info["ess"] == pytest.approx(4.0) and info["degeneracy_ess"] == pytest.approx(1.6)
+    generic = _update(TablePOMDP(), [Cell(0), Cell(0), Cell(0), Cell(1)]).info
+    assert generic["ess"] == pytest.approx(4.0) and generic["degeneracy_ess"] == pytest.approx(4.0)
