@@ -94,7 +94,7 @@ TARGETS: dict[str, tuple[str, ...]] = {
         "-k",
         "bootstrap or filters",
     ),
-    "ccsbench_core/beliefs/kde.py": ("tests/test_beliefs.py", "-k", "kde"),
+    "ccsbench_core/beliefs/kde.py": ("tests/test_beliefs_kde_exact.py", "tests/test_beliefs.py", "-k", "kde"),
     "ccsbench_core/planning.py": ("tests/test_planning.py",),
 }
 #: Module -> the functions mutated in it (the module's accounting lines; None: the whole module).
