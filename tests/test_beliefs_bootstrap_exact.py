@@ -73,12 +73,19 @@ def test_bootstrap_a_negative_density_is_impossible() -> None:
 
 
 def test_bootstrap_propagates_only_weighted_live_particles() -> None:
-    """Weights (0.5, 0, 0.5) over a live, a zero-weight and a terminal particle: one transition."""
+    """Weights (0, 0.5, 0.5) over a zero-weight, a live and a terminal particle: one transition."""
     pomdp = TablePOMDP()
-    belief = _update(pomdp, [Cell(0), Cell(1), Cell(2, done=True)], [0.5, 0.0, 0.5])
+    belief = _update(pomdp, [Cell(1), Cell(0), Cell(2, done=True)], [0.0, 0.5, 0.5])
     assert pomdp.propagated == [Cell(0)]
     assert {p.value for p in belief.particles} == {1}
     assert belief.info["depleted"] is False and belief.info["ess"] == 1.0  # the others weigh exactly 0
+
+
+def test_bootstrap_propagates_every_copy_of_a_generic_state() -> None:
+    """A generic POMDP's transitions may be random: three copies of a state take three transitions."""
+    pomdp = TablePOMDP()
+    _update(pomdp, [Cell(0), Cell(0), Cell(0)])
+    assert pomdp.propagated == [Cell(0)] * 3
 
 
 def test_bootstrap_predictive_recovery_keeps_only_live_particles() -> None:
@@ -138,3 +145,12 @@ def test_bootstrap_degeneracy_pools_the_copies_of_a_replay_state() -> None:
     assert info["ess"] == pytest.approx(4.0) and info["degeneracy_ess"] == pytest.approx(1.6)
     generic = _update(TablePOMDP(), [Cell(0), Cell(0), Cell(0), Cell(1)]).info
     assert generic["ess"] == pytest.approx(4.0) and generic["degeneracy_ess"] == pytest.approx(4.0)
+
+
+@pytest.mark.parametrize(("min_ess", "near"), [(2.0, False), (2.0000001, True), (1.9999999, False)])
+def test_bootstrap_near_degeneracy_is_an_ess_strictly_below_min_ess(min_ess: float, near: bool) -> None:
+    """Two equally likely hypotheses (y = 4 and 6, observed at the light, 5): ESS exactly 2.0."""
+    s, t = LightDarkState(ACTIVE, 3.0, 3.0), LightDarkState(ACTIVE, 5.0, 5.0)
+    bf = BootstrapFilter(LightDark1D(), n_particles=10, min_ess=min_ess)
+    info = bf.update(ParticleBelief.uniform([s, t]), 1, 5.0, np.random.default_rng(0)).info
+    assert info["degeneracy_ess"] == 2.0 and info["near_degenerate"] is near
