@@ -63,6 +63,7 @@ def test_bootstrap_one_nan_or_infinite_density_makes_the_update_non_finite() -> 
     for bad in (float("nan"), float("inf")):
         info = _update(TablePOMDP({0: bad}), [Cell(0), Cell(1), Cell(2)]).info
         assert info["depleted"] is True and info["depletion"] == "non-finite", bad
+        assert info["ess"] == 0.0  # no usable weight
         assert info["recovery"] == "predictive"
 
 
