@@ -71,3 +71,35 @@ def test_kde_draws_follow_the_mixture_along_every_direction() -> None:
             return np.sum(weights[:, None] * stats.norm.cdf((x[None, :] - centres[:, None]) / scale), axis=0)
 
         assert stats.kstest(draws @ u, cdf).statistic < 1.95 / np.sqrt(m), u
+
+
+def test_kde_of_a_single_point_is_the_floor_gaussian() -> None:
+    kde = WeightedGaussianKDE(np.array([[1.0, 2.0]]), None, 0.5, np.array([0.1, 0.3]))
+    np.testing.assert_allclose(kde.covariance, np.diag([0.01, 0.09]), rtol=1e-15, atol=0)
+    expected = stats.multivariate_normal([1.0, 2.0], np.diag([0.01, 0.09])).logpdf([[1.1, 1.5]])
+    assert kde.logpdf(np.array([[1.1, 1.5]]))[0] == pytest.approx(expected, rel=1e-12)
+
+
+def test_kde_of_more_than_a_chunk_of_points_evaluates_one_query_at_a_time() -> None:
+    """2²⁰ + 1 points: a single query's row is already more than one chunk of elements."""
+    points = np.linspace(-1.0, 1.0, (1 << 20) + 1)[:, None]
+    kde = WeightedGaussianKDE(points, None, 1.0, np.array([0.5]))
+    got = kde.logpdf(np.array([[0.0], [3.0]]))
+    sd = np.sqrt(kde.covariance[0, 0])
+    expected = [np.log(np.mean(stats.norm.pdf(x, loc=points[:, 0], scale=sd))) for x in (0.0, 3.0)]
+    np.testing.assert_allclose(got, expected, rtol=1e-9)
+
+
+@pytest.mark.parametrize(
+    ("weights", "floor", "name"),
+    [
+        (np.ones(2), np.array([0.1, 0.1]), "weights"),
+        (np.ones(4), np.array([0.1, 0.1]), "weights"),
+        (None, np.array([0.1, 0.1, 0.1]), "floor_std"),
+        (None, np.array([0.1]), "floor_std"),
+        (None, np.array([0.1, -0.1]), "floor_std"),
+    ],
+)
+def test_kde_refuses_weights_or_a_floor_of_the_wrong_shape_or_sign(weights, floor, name) -> None:
+    with pytest.raises(ValueError, match=name):
+        WeightedGaussianKDE(np.zeros((3, 2)), weights, 0.5, floor)
