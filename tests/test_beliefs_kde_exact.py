@@ -95,6 +95,8 @@ def test_kde_of_more_than_a_chunk_of_points_evaluates_one_query_at_a_time() -> N
     [
         (np.ones(2), np.array([0.1, 0.1]), "weights"),
         (np.ones(4), np.array([0.1, 0.1]), "weights"),
+        (np.array([1.0, -0.5, 1.0]), np.array([0.1, 0.1]), "weights"),
+        (np.zeros(3), np.array([0.1, 0.1]), "weights"),
         (None, np.array([0.1, 0.1, 0.1]), "floor_std"),
         (None, np.array([0.1]), "floor_std"),
         (None, np.array([0.1, -0.1]), "floor_std"),
