@@ -99,6 +99,7 @@ DIRECTIONS = [np.array(u, dtype=float) for u in ([1, 0, 0], [0, 0, 1], [1, -1, 0
         (PARTICLES, (0.5, 1.0, 2.0), 4.0, 0.3),
         (PARTICLES, (1.5,), 9.0, 0.1),
         (PARTICLES[1:2], (1.0, 2.0), 3.0, 0.0),  # one particle: the floor alone spreads it
+        (PARTICLES[2:4], (1.0,), 5.0, 0.0),  # two particles: their covariance already counts
     ],
 )
 def test_the_draws_follow_the_mixture_along_every_direction(particles, h, dof, prior_share) -> None:
