@@ -19,7 +19,7 @@ import pytest
 from scipy import stats
 from scipy.special import logsumexp
 
-from ccsbench_core.beliefs.importance import _log_mixture_density, defensive_importance
+from ccsbench_core.beliefs.importance import _log_mixture_density, _mixture_kernel, defensive_importance
 
 PRIOR_SD = np.array([3.0, 2.0, 4.0])
 PARTICLES = np.array(
@@ -78,6 +78,18 @@ def test_the_mixture_density_is_the_mean_of_scipys_student_t_densities(h, dof) -
     for centres in (PARTICLES, PARTICLES[3:4]):
         got = _log_mixture_density(theta, centres, chol, np.asarray(h, dtype=float), dof)
         np.testing.assert_allclose(got, _scipy_log_t_mixture(theta, centres, sigma, h, dof), rtol=1e-10)
+
+
+def test_the_mixture_kernel_run_as_python_gives_the_compiled_values() -> None:
+    """The compiled kernel does not check its indices; its source run as Python does (one centre, three
+    bandwidths: the smallest scratch buffer)."""
+    rng = np.random.default_rng(6)
+    y, centres = rng.standard_normal((7, 3)), rng.standard_normal((1, 3))
+    log_norm, inv_scale = np.array([-1.0, -2.0, -3.5]), np.array([4.0, 1.0, 0.25])
+    compiled = _mixture_kernel(y, centres, log_norm, inv_scale, 3.5)
+    np.testing.assert_allclose(
+        _mixture_kernel.py_func(y, centres, log_norm, inv_scale, 3.5), compiled, rtol=1e-12
+    )
 
 
 def _mixture_cdf(x, u, particles, h, dof, prior_share) -> np.ndarray:
