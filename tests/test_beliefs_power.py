@@ -111,3 +111,6 @@ def test_the_refill_draws_whole_batches_and_stops_at_the_sample_budget_or_the_es
     model = CountingLightDark()
     _, info = prior_refill(model, (), 5, np.random.default_rng(0), 30, 100, target_ess=20.0)
     assert model.drawn == [30] and info["refill_samples"] == 30 and info["refill_ess"] == pytest.approx(30.0)
+    model = CountingLightDark()  # a target equal to the ESS, 30.0 exactly, is reached: one batch
+    _, info = prior_refill(model, (), 5, np.random.default_rng(0), 30, 100, target_ess=30.0)
+    assert info["refill_ess"] == 30.0 and model.drawn == [30]
