@@ -48,6 +48,7 @@ TARGETS: dict[str, tuple[str, ...]] = {
         "dual or lambda or budget or cost",
     ),
     "ccsbench_core/beliefs/importance.py": (
+        "tests/test_beliefs_importance_exact.py",
         "tests/test_beliefs_importance.py",
         "tests/test_beliefs_importance_ccs.py",
     ),
@@ -71,6 +72,7 @@ TARGETS: dict[str, tuple[str, ...]] = {
         "refill or recover or deplet or power",
     ),
     "ccsbench_core/beliefs/sir.py": (
+        "tests/test_beliefs_sir_exact.py",
         "tests/test_beliefs.py",
         "tests/test_beliefs_corrections.py",
         "-k",
@@ -86,12 +88,13 @@ TARGETS: dict[str, tuple[str, ...]] = {
         "or next_temperature or invalid or impossible",
     ),
     "ccsbench_core/beliefs/bootstrap.py": (
+        "tests/test_beliefs_bootstrap_exact.py",
         "tests/test_beliefs.py",
         "tests/test_beliefs_corrections.py",
         "-k",
         "bootstrap or filters",
     ),
-    "ccsbench_core/beliefs/kde.py": ("tests/test_beliefs.py", "-k", "kde"),
+    "ccsbench_core/beliefs/kde.py": ("tests/test_beliefs_kde_exact.py", "tests/test_beliefs.py", "-k", "kde"),
     "ccsbench_core/planning.py": ("tests/test_planning.py",),
 }
 #: Module -> the functions mutated in it (the module's accounting lines; None: the whole module).

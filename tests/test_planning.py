@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import time
 from collections.abc import Hashable
 from typing import Any
@@ -393,3 +394,97 @@ def test_uniform_stream_is_the_generators_block_draws():
     got = [draw() for _ in range(UNIFORM_BLOCK + 2)]
     reference = np.random.default_rng(3)
     assert got == reference.random(UNIFORM_BLOCK).tolist() + reference.random(UNIFORM_BLOCK).tolist()[:2]
+
+
+def test_root_sampler_with_equal_weights_is_floor_of_u_m_and_closes_at_u_one():
+    """Equal weights take the documented shortcut i = floor(u·m), the compiled cores' formula: at
+    u = 3/10 with ten weights of 0.1 it gives index 3, where the cumulative sums (0.30000000000000004 >
+    0.3·0.9999999999999999) would give 2. u = 1, the closed end, draws the last particle."""
+    from ccsbench_core.planning import root_sampler
+
+    items = list("abcdefghij")
+    for weights in (None, [0.1] * 10, [2.5] * 10):
+        draw = root_sampler(items, weights)
+        assert [draw(k / 10) for k in range(10)] == items
+        assert [draw(k / 10 - 1e-9) for k in range(1, 10)] == items[:-1]
+    assert root_sampler(["a", "b", "c"], [1.0, 0.0, 3.0])(1.0) == "c"
+    assert root_sampler(["a", "b", "c"], [1.0, 3.0, 0.0])(1.0) == "c"  # the last, whatever its weight
+    # weights (1, 1, 2) rise from the first: W = (1, 2, 4), u = 0.5 is at W = 2, so c (floor(u·m) gives b)
+    rising = root_sampler(["a", "b", "c"], [1.0, 1.0, 2.0])
+    assert [rising(u) for u in (0.24, 0.25, 0.49, 0.5)] == list("abbc")
+    assert root_sampler(["a"], [2.0])(0.7) == "a"
+    # weights (2, 1, 1) fall from the first: W = (2, 3, 4), u = 0.4 is below W = 2, so a (floor gives b)
+    assert root_sampler(["a", "b", "c"], [2.0, 1.0, 1.0])(0.4) == "a"
+    assert root_sampler(["a", "b"], [1.0, 3.0])(1.0) == "b"  # u = 1 with an even number of particles
+
+
+@pytest.mark.parametrize("bad", [[1.0, 1.0, 1.0], [1.0, -0.5], [-1.0, -2.0]])
+def test_root_sampler_refuses_too_many_or_negative_weights(bad):
+    from ccsbench_core.planning import root_sampler
+
+    with pytest.raises(ValueError, match="weights"):
+        root_sampler(["a", "b"], bad)
+
+
+def test_max_depth_from_eps_is_the_first_depth_whose_discount_is_below_eps():
+    """Against counting: the smallest d >= 1 with γ^d <= ε, found by multiplying (no case lies within
+    1e-9 of a power of γ, where the float logarithms could round either way)."""
+    from ccsbench_core.planning import max_depth_from_eps
+
+    checked = 0
+    for discount in (0.1, 0.3, 0.5, 0.9, 0.95, 0.99, 0.999):
+        for eps in (0.95, 0.9, 0.5, 0.2, 0.1, 0.01, 1e-3, 1e-6):
+            d, power = 1, discount
+            while power > eps:
+                d, power = d + 1, power * discount
+            if min(abs(power / eps - 1.0), abs(power / discount / eps - 1.0)) < 1e-9:  # ε ≈ a power of γ
+                continue
+            assert max_depth_from_eps(discount, eps) == d, (discount, eps)
+            checked += 1
+    assert checked >= 45
+    assert max_depth_from_eps(0.1, 0.9) == 1  # γ¹ already below ε: one step, never zero
+    assert max_depth_from_eps(1.0, 0.01) == 1000  # no discount: the cap
+
+
+@pytest.mark.parametrize(
+    ("discount", "eps", "name"),
+    [(0.9, 0.0, "eps"), (0.9, 1.0, "eps"), (0.9, -0.1, "eps"), (0.9, 1.5, "eps"), (0.0, 0.1, "discount"),
+     (-0.5, 0.1, "discount"), (1.0001, 0.1, "discount"), (2.0, 0.1, "discount")],
+)  # fmt: skip
+def test_max_depth_from_eps_refuses_values_outside_its_ranges(discount, eps, name):
+    from ccsbench_core.planning import max_depth_from_eps
+
+    with pytest.raises(ValueError, match=name):
+        max_depth_from_eps(discount, eps)
+
+
+def test_leaf_estimator_reads_a_kind_built_at_run_time():
+    """A kind that is equal to "zero" but not the interned literal (joined at run time) is still zero."""
+    zero = "".join(["ze", "ro"])
+    assert zero == "zero" and zero is not "zero"  # noqa: F632
+    assert leaf_estimator(zero, Reservoir()) is None  # type: ignore[arg-type]
+    auto = "".join(["au", "to"])
+    assert leaf_estimator(auto, Tiger()) is None
+
+
+def test_the_update_cpu_is_the_clocks_difference_on_a_fake_clock(monkeypatch):
+    """On a clock that reads 10 s when act() starts and 25 s after the update, the update took 15 s (not,
+    say, 25 mod 10): the decision's search gets 20 − 15 = 5 s of its 20 s."""
+    readings = itertools.chain([10.0], itertools.repeat(25.0))
+    agent = RecordingAgent(CountingUpdater(), Budget(cpu_seconds=20.0), np.random.default_rng(0))
+    agent.observe("a0", "o0")
+    monkeypatch.setattr(time, "process_time", lambda: next(readings))
+    agent.act()
+    monkeypatch.undo()
+    assert agent.update_seconds == 15.0 and agent.seen[-1]["search_cpu"] == 5.0
+
+
+def test_best_root_action_counts_a_child_visited_once_as_visited():
+    labels = ["stop", "drill"]
+    assert best_root_action([0, 1], [1, 0], [-1.0, 0.0], labels) == "stop"  # drill never visited
+
+
+def test_leaf_estimator_default_scale_is_the_papers_tenth():
+    """V̂(s) = 0.1 · λ_trapped · remaining capacity by default: 0.1 · 3 · (2 − 0.5) on the tank."""
+    assert leaf_estimator("capacity", Reservoir())(0.5) == pytest.approx(0.45)  # type: ignore[arg-type, misc]
+    assert leaf_estimator("auto", Reservoir())(0.5) == pytest.approx(0.45)  # type: ignore[arg-type, misc]
