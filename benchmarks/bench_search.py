@@ -36,14 +36,14 @@ import numpy as np
 import pytest
 from ccsbench_pomcpow import POMCPOW, POMCPOWConfig
 from ccsbench_pomcpow.estimators import rollout_estimator
+from search_scaffold import CORES, compare_cores, drilled_posterior
 
 from ccsbench_core.beliefs import SIRFilter
-from ccsbench_core.ccs import Drill, SpillpointPOMDP
+from ccsbench_core.ccs import SpillpointPOMDP
 from ccsbench_core.models import Tiger
 from ccsbench_core.models.tiger import STATES
 from ccsbench_core.planning import capacity_estimator
 
-TRUTH = (0.15, 0.3, 0.25, 1.0)
 TIGER_SIMS = 5000
 TIGER_DEPTH = 10
 TIGER_C = 50.0
@@ -53,12 +53,7 @@ TIGER_C = 50.0
 def ccs_belief():
     """The paper's POMDP and the 200-particle SIR posterior after drilling at 0.5."""
     pomdp = SpillpointPOMDP()
-    rng = np.random.default_rng(0)
-    truth = pomdp.state_from_realization(*TRUTH)
-    step = pomdp.gen(truth, Drill(0.5), rng)
-    sir = SIRFilter(pomdp, n_particles=200)
-    belief = sir.update(sir.initial_belief(rng), Drill(0.5), step.observation, rng)
-    return pomdp, belief
+    return pomdp, drilled_posterior(pomdp, np.random.default_rng(0))
 
 
 def _ccs_planner(pomdp, core: str) -> POMCPOW:
@@ -89,30 +84,15 @@ def test_ccs_search_core_ratio(benchmark, ccs_belief):
     pomdp, belief = ccs_belief
     prior = SIRFilter(pomdp, n_particles=200).initial_belief(np.random.default_rng(3))
     cases = {"drilled": belief, "prior": prior}
-    planners = {core: _ccs_planner(pomdp, core) for core in ("generic", "compiled")}
-    rates: dict[str, list[float]] = {f"{c}/{k}": [] for c in planners for k in cases}
-    seeds = iter(range(1000))
+    planners = {core: _ccs_planner(pomdp, core) for core in CORES}
 
-    def interleaved() -> None:
-        seed = next(seeds)
-        for case, b in cases.items():
-            roots = {}
-            for core, planner in planners.items():
-                start = time.process_time()
-                result = planner.search(b.particles, b.weights, np.random.default_rng(seed))
-                rates[f"{core}/{case}"].append(5000 / (time.process_time() - start))
-                roots[core] = result.stats["root"]
-            assert roots["generic"] == roots["compiled"]  # the same tree, so the same root statistics
+    def search(planner, b, rng):
+        stats = planner.search(b.particles, b.weights, rng).stats
+        return repr(stats["root"]), stats
 
-    benchmark.pedantic(interleaved, rounds=5, iterations=1, warmup_rounds=1)
-    median = {name: statistics.median(values[1:] or values) for name, values in rates.items()}
-    ratios = {f"compiled_over_generic/{k}": median[f"compiled/{k}"] / median[f"generic/{k}"] for k in cases}
+    title = "CCS POMCPOW, paper settings, 200 particles, 5000 queries, median tree queries/s (CPU)"
+    median, ratios, _ = compare_cores(benchmark, planners, cases, search, 5000, title)
     benchmark.extra_info.update({"median_tree_queries_per_second": median, **ratios})
-    print("\nCCS POMCPOW, paper settings, 200 particles, 5000 queries, median tree queries/s (CPU):")
-    for name, value in median.items():
-        print(f"  {name:20s} {value:9.0f}")
-    for name, value in ratios.items():
-        print(f"  {name:30s} {value:5.2f}x")
 
 
 def _pomcpow_tiger(pomcp_like: bool, core: str):

@@ -14,18 +14,14 @@ which it checks) and reports the ratios. A UCT simulation is the tree query of t
 
 from __future__ import annotations
 
-import statistics
-import time
-
 import numpy as np
 import pytest
 from ccsbench_mcts import UCT, UCTConfig
+from search_scaffold import CORES, compare_cores, drilled_posterior
 
-from ccsbench_core.beliefs import SIRFilter
-from ccsbench_core.ccs import Drill, Inject, SpillpointPOMDP
+from ccsbench_core.ccs import Inject, SpillpointPOMDP
 from ccsbench_core.planning import capacity_estimator
 
-TRUTH = (0.15, 0.3, 0.25, 1.0)
 ITERATIONS = 5000
 
 
@@ -34,10 +30,7 @@ def ccs_guesses():
     """The paper's POMDP and the guesses: a posterior draw after Drill(0.5), then six Inject(0.07) later."""
     pomdp = SpillpointPOMDP()
     rng = np.random.default_rng(0)
-    truth = pomdp.state_from_realization(*TRUTH)
-    step = pomdp.gen(truth, Drill(0.5), rng)
-    sir = SIRFilter(pomdp, n_particles=200)
-    belief = sir.update(sir.initial_belief(rng), Drill(0.5), step.observation, rng)
+    belief = drilled_posterior(pomdp, rng)
     guess = belief.sample(rng)
     injected = guess
     for _ in range(6):
@@ -69,30 +62,14 @@ def test_uct_search_core_ratio(benchmark, ccs_guesses):
     """Generic and compiled interleaved, 5 rounds of the same seeds: median simulations/s (CPU) per guess,
     and the ratios."""
     pomdp, guesses = ccs_guesses
-    planners = {core: _planner(pomdp, core) for core in ("generic", "compiled")}
-    rates: dict[str, list[float]] = {f"{c}/{k}": [] for c in planners for k in guesses}
-    nodes: dict[str, int] = {}
-    seeds = iter(range(1000))
+    planners = {core: _planner(pomdp, core) for core in CORES}
 
-    def interleaved() -> None:
-        seed = next(seeds)
-        for case, guess in guesses.items():
-            roots = {}
-            for core, planner in planners.items():
-                start = time.process_time()
-                result = planner.search(guess, np.random.default_rng(seed))
-                rates[f"{core}/{case}"].append(ITERATIONS / (time.process_time() - start))
-                roots[core] = (result.stats["root"], result.action)
-                nodes[case] = result.stats["state_nodes"]
-            assert roots["generic"] == roots["compiled"]  # the same tree, so the same root statistics
+    def search(planner, guess, rng):
+        result = planner.search(guess, rng)
+        return repr((result.stats["root"], result.action)), result.stats
 
-    benchmark.pedantic(interleaved, rounds=5, iterations=1, warmup_rounds=1)
-    median = {name: statistics.median(values[1:] or values) for name, values in rates.items()}
-    ratios = {f"compiled_over_generic/{k}": median[f"compiled/{k}"] / median[f"generic/{k}"] for k in guesses}
+    title = f"CCS UCT, best-guess-mdp defaults, {ITERATIONS} simulations, median simulations/s (CPU)"
+    median, ratios, stats = compare_cores(benchmark, planners, guesses, search, ITERATIONS, title)
+    nodes = {case: s["state_nodes"] for case, s in stats.items()}
     benchmark.extra_info.update({"median_simulations_per_second": median, "state_nodes": nodes, **ratios})
-    print(f"\nCCS UCT, best-guess-mdp defaults, {ITERATIONS} simulations, median simulations/s (CPU):")
-    for name, value in median.items():
-        print(f"  {name:20s} {value:9.0f}")
-    for name, value in ratios.items():
-        print(f"  {name:30s} {value:5.2f}x")
     print(f"  state nodes per search: {nodes}")
