@@ -223,25 +223,25 @@ def skip_outside(session: Path, module: str, functions: tuple[str, ...] | None) 
     return skipped
 
 
-def _survivor_keys(session: Path) -> set[tuple[str, int, int, str]]:
-    """(operator, line, column, occurrence) of the surviving mutants of a finished session."""
+def _survivor_keys(session: Path) -> set[tuple[str, str]]:
+    """(operator, occurrence) of the surviving mutants of a finished session: cosmic-ray's own address of
+    a mutant (the n-th place in the module where the operator applies), which a line added elsewhere (an
+    ``__all__``, a docstring) leaves as it is, where the line and column would shift."""
     rows = sqlite3.connect(session).execute(
-        "SELECT s.operator_name, s.start_pos_row, s.start_pos_col, s.occurrence FROM mutation_specs s "
+        "SELECT s.operator_name, s.occurrence FROM mutation_specs s "
         "JOIN work_results r ON r.job_id = s.job_id WHERE upper(r.test_outcome) = 'SURVIVED'"
     )
-    return {(op, line, col, str(occ)) for op, line, col, occ in rows}
+    return {(op, str(occ)) for op, occ in rows}
 
 
-def skip_all_but(session: Path, keys: set[tuple[str, int, int, str]]) -> None:
-    """Mark every pending mutant whose (operator, line, column, occurrence) is not in ``keys`` skipped."""
+def skip_all_but(session: Path, keys: set[tuple[str, str]]) -> None:
+    """Mark every pending mutant whose (operator, occurrence) is not in ``keys`` skipped."""
     from cosmic_ray.work_db import use_db
     from cosmic_ray.work_item import WorkerOutcome, WorkResult
 
     with use_db(str(session)) as db:
         for item in list(db.pending_work_items):
-            mine = {
-                (m.operator_name, m.start_pos[0], m.start_pos[1], str(m.occurrence)) for m in item.mutations
-            }
+            mine = {(m.operator_name, str(m.occurrence)) for m in item.mutations}
             if not mine & keys:
                 db.set_result(item.job_id, WorkResult(worker_outcome=WorkerOutcome.SKIPPED))
 

@@ -105,3 +105,43 @@ def test_kde_of_more_than_a_chunk_of_points_evaluates_one_query_at_a_time() -> N
 def test_kde_refuses_weights_or_a_floor_of_the_wrong_shape_or_sign(weights, floor, name) -> None:
     with pytest.raises(ValueError, match=name):
         WeightedGaussianKDE(np.zeros((3, 2)), weights, 0.5, floor)
+
+
+@pytest.mark.parametrize(
+    ("points", "name"),
+    [(np.zeros(3), "points"), (np.zeros((3, 2, 1)), "points"), (np.zeros((0, 2)), "points")],
+)
+def test_kde_refuses_points_that_are_not_a_non_empty_matrix(points, name) -> None:
+    with pytest.raises(ValueError, match=f"^{name}: expected a non-empty"):
+        WeightedGaussianKDE(points, None, 0.5, np.array([0.1, 0.1]))
+
+
+@pytest.mark.parametrize("scale", [0.0, -0.5, -1.0])
+def test_kde_refuses_a_bandwidth_scale_that_is_not_positive(scale) -> None:
+    with pytest.raises(ValueError, match=r"^bandwidth_scale: expected a value > 0"):
+        WeightedGaussianKDE(np.zeros((3, 2)), None, scale, np.array([0.1, 0.1]))
+
+
+def test_kde_refuses_a_zero_floor_and_takes_a_zero_weight() -> None:
+    with pytest.raises(ValueError, match=r"^floor_std: expected 2 values > 0"):
+        WeightedGaussianKDE(np.zeros((3, 2)), None, 0.5, np.array([0.1, 0.0]))
+    points = np.array([[0.0, 0.0], [1.0, 1.0], [5.0, 5.0]])
+    kde = WeightedGaussianKDE(points, np.array([1.0, 1.0, 0.0]), 0.5, np.array([0.1, 0.1]))
+    assert kde.points.shape == (2, 2)  # the zero-weight point carries no kernel
+
+
+@pytest.mark.parametrize("x", [np.zeros(2), np.zeros((3, 2, 1)), np.zeros((3, 3)), np.zeros((3, 1))])
+def test_kde_refuses_queries_of_another_shape(x) -> None:
+    kde = WeightedGaussianKDE(np.array([[0.0, 0.0], [1.0, 1.0]]), None, 0.5, np.array([0.1, 0.1]))
+    with pytest.raises(ValueError, match=r"^x: expected shape \(n, 2\)"):
+        kde.logpdf(x)
+
+
+def test_kde_drops_weights_below_a_fraction_of_the_largest_not_below_a_fixed_level() -> None:
+    """With two weights of 1/2, a third of 7e-13 is above 1e-12 of the largest (5e-13): it is kept, although
+    it lies below 1e-12 itself."""
+    points = np.array([[0.0, 0.0], [1.0, 1.0], [5.0, 5.0]])
+    kde = WeightedGaussianKDE(points, np.array([0.5, 0.5, 7e-13]), 0.5, np.array([0.1, 0.1]))
+    assert kde.points.shape == (3, 2)
+    kde = WeightedGaussianKDE(points, np.array([0.5, 0.5, 3e-13]), 0.5, np.array([0.1, 0.1]))
+    assert kde.points.shape == (2, 2)
