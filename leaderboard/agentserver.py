@@ -101,7 +101,8 @@ def main(control: socket.socket, init: dict[str, Any]) -> None:
     if plan is not None and plan.agent_id is not None and os.read(asked_r, 1):
         with contextlib.suppress(OSError):  # on failure Z finds itself unmapped and reports it
             sandbox.write_identity_maps(pid, plan.agent_id)
-        os.write(mapped_w, b"m")
+        with contextlib.suppress(BrokenPipeError):  # Z ended meanwhile: its end reports why
+            os.write(mapped_w, b"m")
     os.close(asked_r)
     os.close(mapped_w)
     _, status = os.waitpid(pid, 0)

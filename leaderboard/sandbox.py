@@ -308,7 +308,7 @@ def plan_sandbox(staging: str, hidden: Iterable[str] = (), extra_paths: Iterable
         (masked_dirs if os.path.isdir(path) else masked_files).append(path)
     inside = [*system, *binds]
     for path in map(os.path.abspath, hidden):
-        if any(path == b or path.startswith(b.rstrip("/") + "/") for b in inside):
+        if _within(path, inside):
             if os.path.isdir(path) and not os.path.islink(path):
                 masked_dirs.append(path)
             elif os.path.isfile(path):
@@ -338,14 +338,15 @@ def unowned_entries(binds: Iterable[str]) -> list[str]:
     entry beyond :data:`PREFIX_ENTRIES` that no distribution's files reach. A stray file next to the
     packages (a results table, a scenario set, a planted directory) is then out of view, as is anything
     outside the installed distributions' own files at the top of those directories. Symlinks are left."""
+    binds = list(binds)
     owned: dict[str, set[str]] = {}  # directory -> its owned top-level names
-    inside = [b.rstrip("/") for b in binds]
     for prefix in {os.path.abspath(p) for p in (sys.prefix, sys.exec_prefix)}:
-        if any(prefix == b or prefix.startswith(b + "/") for b in inside):  # not a system directory
+        if _within(prefix, binds):  # not a system directory
             owned[prefix] = set(PREFIX_ENTRIES)
-    for directory in _site_directories(binds):
+    for directory, entries in _site_directories(binds).items():
         names = owned.setdefault(directory, {"__pycache__"})
-        for file in _distribution_files(directory):
+        names.update(n for n in entries if n.endswith((".dist-info", ".egg-info")))
+        for file in _distribution_files(directory, entries):
             if not file.startswith(("..", "/")):
                 names.add(file.split("/", 1)[0])
                 continue
@@ -353,7 +354,6 @@ def unowned_entries(binds: Iterable[str]) -> list[str]:
             for root, names_of_root in owned.items():
                 if where.startswith(root + os.sep):
                     names_of_root.add(where[len(root) + 1 :].split(os.sep, 1)[0])
-        names.update(n for n in os.listdir(directory) if n.endswith((".dist-info", ".egg-info")))
     unowned = []
     for directory, names in owned.items():
         with contextlib.suppress(OSError):
@@ -364,12 +364,12 @@ def unowned_entries(binds: Iterable[str]) -> list[str]:
     return unowned
 
 
-def _distribution_files(directory: str) -> list[str]:
-    """The files (relative to ``directory``) of the distributions installed there: every ``RECORD`` of a
-    ``*.dist-info`` read directly (importlib.metadata takes about 1 s for 300 distributions), and the
-    files importlib.metadata lists for an ``*.egg-info``."""
+def _distribution_files(directory: str, entries: Iterable[str]) -> list[str]:
+    """The files (relative to ``directory``) of the distributions installed there (``entries``: its
+    listing): every ``RECORD`` of a ``*.dist-info`` read directly (importlib.metadata takes about 1 s for
+    300 distributions), and the files importlib.metadata lists for an ``*.egg-info``."""
     files: list[str] = []
-    for name in sorted(os.listdir(directory)):
+    for name in sorted(entries):
         if name.endswith(".dist-info"):
             with contextlib.suppress(OSError), open(os.path.join(directory, name, "RECORD"), newline="") as f:
                 files += [row[0] for row in csv.reader(f) if row]
@@ -379,17 +379,23 @@ def _distribution_files(directory: str) -> list[str]:
     return files
 
 
-def _site_directories(binds: Iterable[str]) -> list[str]:
-    """The directories of ``sys.path`` inside ``binds`` that hold installed distributions."""
-    inside = [b.rstrip("/") for b in binds]
-    found = []
+def _site_directories(binds: Sequence[str]) -> dict[str, list[str]]:
+    """The directories of ``sys.path`` inside ``binds`` that hold installed distributions, each with its
+    listing."""
+    found = {}
     for entry in dict.fromkeys(os.path.abspath(e) for e in sys.path if e and os.path.isdir(e)):
-        if not any(entry == b or entry.startswith(b + "/") for b in inside):
+        if not _within(entry, binds):
             continue
         with contextlib.suppress(OSError):
-            if any(n.endswith((".dist-info", ".egg-info")) for n in os.listdir(entry)):
-                found.append(entry)
+            entries = os.listdir(entry)
+            if any(n.endswith((".dist-info", ".egg-info")) for n in entries):
+                found[entry] = entries
     return found
+
+
+def _within(path: str, directories: Iterable[str]) -> bool:
+    """True if ``path`` is one of ``directories`` or lies below one."""
+    return any(path == d or path.startswith(d.rstrip("/") + "/") for d in directories)
 
 
 def _why_agents_keep_root(binds: Iterable[str]) -> str:

@@ -198,6 +198,9 @@ def check_site_hooks(solvers: Iterable[Any], site_hooks: dict[str, list[str]], a
         )
 
 
+_METADATA_SUFFIXES = (".dist-info", ".egg-info", ".pth")
+
+
 def foreign_packages(dist: metadata.Distribution, provided: Mapping[str, list[str]]) -> list[str]:
     """The top-level packages and modules into which ``dist`` installs files although another installed
     distribution provides them (``provided``: ``importlib.metadata.packages_distributions()``). Trusted
@@ -215,9 +218,6 @@ def foreign_packages(dist: metadata.Distribution, provided: Mapping[str, list[st
         if others := sorted({name for name in provided.get(top, []) if name != own}):
             found.append(f"{top} (a package of {', '.join(others)})")
     return found
-
-
-_METADATA_SUFFIXES = (".dist-info", ".egg-info", ".pth")
 
 
 def hooks_by_distribution(names: set[str]) -> dict[str, list[str]]:
