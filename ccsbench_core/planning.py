@@ -162,16 +162,21 @@ class BeliefTrackingAgent(Agent):
         self._info: dict[str, Any] = {}
 
     def act(self) -> Hashable:
-        """Absorb the pending (action, observation), timed; then the action of :meth:`decide`."""
+        """Absorb the pending (action, observation), timed (:meth:`update_belief`); then the action of
+        :meth:`decide`."""
+        self.update_belief()
+        self.decisions += 1
+        action, self._info = self.decide()
+        return action
+
+    def update_belief(self) -> None:
+        """Absorb the pair recorded by ``observe``, if one is pending, and time it in ``update_seconds``."""
         start = time.process_time()
         if self._pending is not None:
             action, observation = self._pending
             self._pending = None  # cleared first: a failing update is not retried by the next act()
             self.absorb(action, observation)
         self.update_seconds = time.process_time() - start
-        self.decisions += 1
-        action, self._info = self.decide()
-        return action
 
     def observe(self, action: Hashable, observation: Hashable) -> None:
         """Record (action, observation) for the next ``act()``; note a leak alarm."""

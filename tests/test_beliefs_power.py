@@ -40,6 +40,19 @@ def test_a_draw_at_the_top_of_the_cumulative_weights_is_a_particle_of_positive_w
     assert belief.sample_many(HighestUniform(exact_high=True), 3) == ["b", "b", "b"]
 
 
+def test_draws_reach_every_particle_of_positive_weight_in_proportion() -> None:
+    """The clip at the top is the last positive particle (index 3 here), not an earlier one; 40,000 draws
+    over weights (0.25, 0, 0.15, 0.6, 0) match them by a chi-square test (p > 1e-4)."""
+    from scipy.stats import chisquare
+
+    belief = ParticleBelief(("a", "b", "c", "d", "e"), np.array([0.25, 0.0, 0.15, 0.6, 0.0]))
+    assert belief.sample(HighestUniform(exact_high=True)) == "d"
+    draws = belief.sample_many(np.random.default_rng(3), 40_000)
+    counts = np.array([draws.count(name) for name in "abcde"])
+    assert counts[1] == counts[4] == 0
+    assert chisquare(counts[[0, 2, 3]], 40_000 * np.array([0.25, 0.15, 0.6])).pvalue > 1e-4
+
+
 def test_the_effective_sample_size_of_no_weight_is_zero() -> None:
     assert effective_sample_size(np.array([])) == 0.0
     assert effective_sample_size(np.zeros(2)) == 0.0

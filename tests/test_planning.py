@@ -209,6 +209,17 @@ def test_an_update_over_the_budget_leaves_the_minimal_search_budget():
     assert agent.seen[-1]["search_cpu"] == MIN_SEARCH_CPU_SECONDS
 
 
+def test_update_belief_absorbs_the_pending_pair_once_and_times_it():
+    updater = CountingUpdater(burn=0.02)
+    agent = RecordingAgent(updater, Budget(), np.random.default_rng(0))
+    agent.observe("a0", "o0")
+    agent.update_belief()
+    assert updater.calls == [("a0", "o0")] and agent.update_seconds >= 0.02
+    agent.update_belief()  # nothing pending any more: no update, about no time
+    assert len(updater.calls) == 1 and agent.update_seconds < 0.02
+    assert agent.act() == "a1" and len(updater.calls) == 1  # act() does not absorb the pair again
+
+
 def test_without_a_cpu_budget_the_search_has_none():
     agent = RecordingAgent(CountingUpdater(), Budget(tree_queries=10), np.random.default_rng(0))
     agent.act()
@@ -373,6 +384,20 @@ def test_the_search_agents_are_belief_tracking_agents(module: str, name: str):
     cls = getattr(pytest.importorskip(module), name)
     assert issubclass(cls, BeliefTrackingAgent)
     assert cls.act is BeliefTrackingAgent.act and cls.observe is BeliefTrackingAgent.observe
+
+
+@pytest.mark.parametrize(
+    ("module", "name"),
+    [
+        ("ccsbench_chance.agent", "ChanceConstrainedAgent"),
+        ("ccsbench_baselines.fixed_schedule", "FixedScheduleAgent"),
+    ],
+)
+def test_the_belief_planners_update_inside_act(module: str, name: str):
+    """The chance and fixed-schedule agents keep the base's act(): the update runs inside the decision."""
+    cls = getattr(pytest.importorskip(module), name)
+    assert issubclass(cls, BeliefTrackingAgent)
+    assert cls.act is BeliefTrackingAgent.act and cls.update_belief is BeliefTrackingAgent.update_belief
 
 
 def test_root_sampler_draws_by_the_cumulative_weights():

@@ -61,9 +61,9 @@ from collections.abc import Hashable, Mapping
 from typing import Any
 
 import numpy as np
-from ccsbench_core.agent import PLANNER_ERROR, Agent, Budget, Parameter, planner_error
+from ccsbench_core.agent import PLANNER_ERROR, Budget, Parameter, planner_error
 from ccsbench_core.beliefs import belief_parameter
-from ccsbench_core.planning import leak_alarm, update_cpu_cap
+from ccsbench_core.planning import BeliefTrackingAgent, update_cpu_cap
 from ccsbench_core.pomdp import POMDP
 
 from ccsbench_chance.program import FORMS, InjectionProgram, ProgramResult, cvar_safe_volume
@@ -178,8 +178,14 @@ def risk_level(pomdp: POMDP, eps: float, source: str) -> tuple[float, str]:
     return max(budget, MIN_RISK_LEVEL), f"expected-cost budget {budget:g}, as the risk level"
 
 
-class ChanceConstrainedAgent(Agent):
-    """The chance-constrained convex injection planner; see the module docstring."""
+class ChanceConstrainedAgent(BeliefTrackingAgent):
+    """The chance-constrained convex injection planner; see the module docstring.
+
+    A :class:`~ccsbench_core.planning.BeliefTrackingAgent`: ``observe`` keeps the episode's risk account
+    (the budget left after an Inject, whether a leak sensor fired or a drill happened) and records the pair;
+    ``act`` absorbs it into the belief (no update once a leak was seen or after ``Stop``; a failed update is
+    kept in :attr:`failure`, and the decision then stops) and plans with what is left of the decision's CPU.
+    """
 
     def __init__(self, pomdp: POMDP, params: Mapping[str, Any], budget: Budget, rng: np.random.Generator):
         from ccsbench_core.beliefs import posterior_updater
@@ -189,7 +195,7 @@ class ChanceConstrainedAgent(Agent):
             raise ValueError(
                 f"pomdp: chance-constrained needs the CCS POMDP (SpillpointPOMDP), got {type(pomdp).__name__}"
             )
-        self.pomdp, self.rng, self.budget = pomdp, rng, budget
+        self.pomdp = pomdp
         config = pomdp.config
         self._Drill, self._Inject, self._Observe, self._Stop = Drill, Inject, Observe, Stop
         self.rates = sorted(config.injection_rates)
@@ -211,9 +217,7 @@ class ChanceConstrainedAgent(Agent):
         self.observe_at_stop = str(params["observe_at_stop"])
         self._observed_at_stop = False  # an observe-at-stop since the latest Inject
         self.claimed_risk = 0.0  # 1 - Π(1 - δ_t) over the episode's Injects: the planner's own leak risk
-        # A decision's CPU budget: the SIR update may use belief_share of it, planning what the update left.
-        self.planning_cpu: float | None = None if budget.cpu_seconds is None else float(budget.cpu_seconds)
-        self.filter = posterior_updater(
+        updater = posterior_updater(
             str(params["belief"]),
             pomdp,
             n_particles=int(params["belief_particles"]),
@@ -233,25 +237,41 @@ class ChanceConstrainedAgent(Agent):
             segments=int(params["segments"]),
         )
         self.program.warm_up()
-        self.belief = self.filter.initial_belief(rng)
-        self.decisions = 0
+        super().__init__(updater, budget, rng)
         self.drilled = False
-        self.leak_seen = False
         self.failure: str | None = None
-        self.belief_cpu_seconds = 0.0  # of the latest observe()
-        self._info: dict[str, Any] = {}
 
-    # -- the Agent API ---------------------------------------------------------------------------------
+    # -- the BeliefTrackingAgent API ---------------------------------------------------------------------
 
-    def act(self) -> Hashable:
+    def observe(self, action: Hashable, observation: Hashable) -> None:
+        """Keep the risk account of (action, observation), then record the pair for the next ``act()``."""
+        super().observe(action, observation)
+        self.drilled = self.drilled or isinstance(action, self._Drill)
+        if isinstance(action, self._Inject) and not self.alarm and self.risk_allocation == "episode":
+            # P(leak ever) = δ + (1 - δ)·P(leak later | no leak now) <= ε  =>  ε' = (ε - δ) / (1 - δ)
+            delta = self._step_risk
+            self.risk_budget = (self.risk_budget - delta) / (1.0 - delta) if delta < 1.0 else 0.0
+        self._step_risk = 0.0
+        if isinstance(action, self._Inject):
+            self._observed_at_stop = False
+
+    def absorb(self, action: Hashable, observation: Hashable) -> None:
+        """b ← update(b, a, o), unless a leak was seen or ``a`` is Stop (the next action is Stop, or none);
+        a failed update is kept in :attr:`failure`, and the planner then stops: it never plans on a stale
+        belief."""
+        if self.alarm or isinstance(action, self._Stop):
+            return
+        try:
+            super().absorb(action, observation)
+        except Exception as exc:
+            self.failure = f"belief update failed: {type(exc).__name__}: {exc}"
+
+    def decide(self) -> tuple[Hashable, dict[str, Any]]:
+        """The planner's action (on a planner exception, the safe action with the error in ``info``)."""
         start = time.process_time()
-        # A cpu_seconds budget covers the whole decision: the belief update before this act() included.
-        deadline = None
-        if self.planning_cpu is not None:
-            deadline = start + max(0.0, self.planning_cpu - self.belief_cpu_seconds)
-        t = self.decisions
-        self.decisions += 1
-        self._info = {"decision": t}
+        left = self.search_cpu_seconds()
+        deadline = None if left is None else start + left
+        self._info = {"decision": self.decisions - 1}
         self._tail_sample = None
         drilled = self.drilled
         try:
@@ -266,32 +286,14 @@ class ChanceConstrainedAgent(Agent):
             )
         self._info["action"] = type(action).__name__
         self._info["planning_cpu_seconds"] = time.process_time() - start
-        self._info["belief_cpu_seconds"] = self.belief_cpu_seconds
+        self._info["belief_cpu_seconds"] = self.update_seconds
         self._info["belief_unique"] = self.belief.n_unique
-        return action
-
-    def observe(self, action: Hashable, observation: Hashable) -> None:
-        self.leak_seen = self.leak_seen or leak_alarm(observation)
-        self.drilled = self.drilled or isinstance(action, self._Drill)
-        if isinstance(action, self._Inject) and not self.leak_seen and self.risk_allocation == "episode":
-            # P(leak ever) = δ + (1 - δ)·P(leak later | no leak now) <= ε  =>  ε' = (ε - δ) / (1 - δ)
-            delta = self._step_risk
-            self.risk_budget = (self.risk_budget - delta) / (1.0 - delta) if delta < 1.0 else 0.0
-        self._step_risk = 0.0
-        if isinstance(action, self._Inject):
-            self._observed_at_stop = False
-        if self.leak_seen or isinstance(action, self._Stop):
-            return  # the next action is Stop (or there is none): no belief is needed any more
-        start = time.process_time()
-        try:
-            self.belief = self.filter.update(self.belief, action, observation, self.rng)
-        except Exception as exc:  # the planner then stops safely instead of planning on a stale belief
-            self.failure = f"belief update failed: {type(exc).__name__}: {exc}"
-        self.belief_cpu_seconds = time.process_time() - start
+        return action, self._info
 
     @property
-    def info(self) -> dict[str, Any]:
-        return dict(self._info)
+    def leak_seen(self) -> bool:
+        """Whether a leak sensor has fired in this episode."""
+        return self.alarm
 
     # -- decisions -------------------------------------------------------------------------------------
 
@@ -524,7 +526,7 @@ class ChanceConstrainedAgent(Agent):
         from ccsbench_core.beliefs import SMCPosterior
         from ccsbench_core.beliefs.importance import ImportanceDraws
 
-        if not isinstance(self.filter, SMCPosterior):
+        if not isinstance(self.updater, SMCPosterior):
             return PredictiveTail(r, w), {"source": "particles", "draws": len(r)}
         theta = np.stack([self.pomdp.state_params(s) for s in self.belief.particles]).astype(float)
         history = self.belief.history
@@ -532,7 +534,7 @@ class ChanceConstrainedAgent(Agent):
         parts: list[ImportanceDraws] = []
         capacities: list[np.ndarray] = []
         while True:
-            part = self.filter.posterior_importance(theta, history, self.rng, TAIL_BATCH)
+            part = self.updater.posterior_importance(theta, history, self.rng, TAIL_BATCH)
             remaining = np.zeros(TAIL_BATCH)
             alive = part.weights > 0
             if alive.any():

@@ -78,12 +78,12 @@ def test_a_leak_is_remembered_and_ends_the_risk_accounting_and_the_belief_update
     drilled(agent, 0.5)
     budget = agent.risk_budget
     calls = []
-    monkeypatch.setattr(agent.filter, "update", lambda *a: calls.append(a))
+    monkeypatch.setattr(agent.updater, "update", lambda *a: calls.append(a))
     agent._inject(0.01, 0.2, "test")
     agent.observe(Inject(0.01), LEAK)
     agent.observe(Inject(0.01), NO_LEAK)  # a later quiet reading does not forget the leak
-    assert agent.leak_seen and agent.risk_budget == budget and calls == []
     assert agent.act() == Stop()
+    assert agent.leak_seen and agent.risk_budget == budget and calls == []
 
 
 def test_only_an_inject_under_episode_allocation_spends_the_budget_and_only_its_own_risk():
@@ -105,23 +105,26 @@ def test_only_an_inject_under_episode_allocation_spends_the_budget_and_only_its_
 
 
 def test_a_failed_belief_update_is_a_planner_error_and_its_time_is_measured(monkeypatch):
-    from ccsbench_core.agent import PLANNER_ERROR
+    """The update runs at the start of the next act(), timed there, and its failure stops the episode."""
+    import itertools
 
-    from ccsbench_chance import agent as agent_module
+    from ccsbench_core import planning
+    from ccsbench_core.agent import PLANNER_ERROR
 
     agent = build()
     drilled(agent, 0.5)
-    clock = iter([3.0, 10.5])
-    monkeypatch.setattr(agent_module.time, "process_time", lambda: next(clock))
 
     def broken(*_):
         raise RuntimeError("no particle explains the reading")
 
-    monkeypatch.setattr(agent.filter, "update", broken)
+    monkeypatch.setattr(agent.updater, "update", broken)
     agent.observe(Inject(0.01), NO_LEAK)
-    assert agent.belief_cpu_seconds == pytest.approx(7.5)
-    monkeypatch.undo()
+    assert agent.failure is None  # observe() only records the pair
+    clock = itertools.chain([3.0, 10.5], itertools.count(11.0))
+    monkeypatch.setattr(planning.time, "process_time", lambda: next(clock))
     assert agent.act() == Stop()
+    monkeypatch.undo()
+    assert agent.info["belief_cpu_seconds"] == pytest.approx(7.5)
     assert agent.info[PLANNER_ERROR] == "belief update failed: RuntimeError: no particle explains the reading"
 
 

@@ -29,6 +29,7 @@ def drilled(agent, x=None, height=None):
     action = agent.act() if x is None else Drill(x)
     reading = 0.1 if height is None else height
     agent.observe(action, CCSObservation(False, False, reading))
+    agent.update_belief()  # the update act() would start with
     return action
 
 
@@ -167,7 +168,7 @@ def test_failed_belief_update_stops_safely(monkeypatch):
     def broken(*args, **kwargs):
         raise FloatingPointError("all weights NaN")
 
-    monkeypatch.setattr(agent.filter, "update", broken)
+    monkeypatch.setattr(agent.updater, "update", broken)
     agent.observe(Inject(0.07), NO_LEAK)
     assert agent.act() == Stop()
     assert agent.info["reason"] == "belief update failed: FloatingPointError: all weights NaN"
@@ -382,7 +383,7 @@ def _even_importance(agent, monkeypatch, below_every: int):
     def draws(theta, history, rng, size):
         return ImportanceDraws(np.tile(theta[:1], (size, 1)), np.zeros(size))
 
-    monkeypatch.setattr(agent.filter, "posterior_importance", draws)
+    monkeypatch.setattr(agent.updater, "posterior_importance", draws)
     monkeypatch.setattr(
         agent, "_remaining_of", lambda theta: np.where(np.arange(len(theta)) % below_every == 0, 0.0, HIGH)
     )
