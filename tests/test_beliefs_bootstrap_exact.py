@@ -155,3 +155,17 @@ def test_bootstrap_near_degeneracy_is_an_ess_strictly_below_min_ess(min_ess: flo
     bf = BootstrapFilter(LightDark1D(), n_particles=10, min_ess=min_ess)
     info = bf.update(ParticleBelief.uniform([s, t]), 1, 5.0, np.random.default_rng(0)).info
     assert info["degeneracy_ess"] == 2.0 and info["near_degenerate"] is near
+
+
+@pytest.mark.parametrize(("refill_ess", "taken"), [(2.0, False), (2.0000001, True), (1.9999999, False)])
+def test_bootstrap_takes_a_refill_only_when_its_ess_is_strictly_higher(refill_ess: float, taken: bool) -> None:
+    """Two equally likely hypotheses (ESS exactly 2.0) under min_ess = 3 call for a refill; a refill of
+    the same ESS is no better, so the update keeps its particles, and takes one of a higher ESS."""
+    s, t = LightDarkState(ACTIVE, 3.0, 3.0), LightDarkState(ACTIVE, 5.0, 5.0)
+    bf = BootstrapFilter(LightDark1D(), n_particles=10, min_ess=3.0, recover_near_degenerate=True)
+    refill = [LightDarkState(ACTIVE, 7.0, 7.0)] * 10
+    bf._refill = lambda history, rng: (refill, {"refill_ess": refill_ess})  # type: ignore[method-assign]
+    updated = bf.update(ParticleBelief.uniform([s, t]), 1, 5.0, np.random.default_rng(0))
+    assert updated.info["degeneracy_ess"] == 2.0 and updated.info["near_degenerate"] is True
+    assert updated.info.get("refill_rejected", False) is not taken
+    assert (set(updated.particles) == {refill[0]}) is taken

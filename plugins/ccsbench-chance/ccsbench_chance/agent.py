@@ -78,6 +78,7 @@ __all__ = [
     "TAIL_BATCH",
     "TAIL_MAX_DRAWS",
     "ChanceConstrainedAgent",
+    "break_even_risk",
     "build_chance_constrained",
     "risk_level",
 ]
@@ -132,8 +133,10 @@ PARAMETERS: dict[str, Parameter] = {
     "risk_source": Parameter(
         str,
         "constraint",
-        "where ε comes from: the POMDP's constraint when it has one, else eps (constraint); always eps (eps)",
-        choices=("constraint", "eps"),
+        "where the risk limit comes from: the POMDP's constraint when it has one, else eps (constraint); "
+        "always eps (eps); the constraint when there is one, else the reward: each Inject's leak probability "
+        "below its break-even δ* = λ_trapped·v / (λ_trapped·v - λ_leak - λ_exited·v) (reward)",
+        choices=("constraint", "eps", "reward"),
     ),
     "risk_allocation": Parameter(
         str,
@@ -157,6 +160,22 @@ TAIL_MAX_DRAWS = 32000
 TAIL_AMBIGUITY = 30.0
 
 
+def break_even_risk(config: Any, volume: float) -> float:
+    """δ*(v) = g / (g − c): the leak probability at which an Inject of volume v gains as much as it risks.
+
+    g = λ_trapped·v is what the step traps without a leak, c = λ_leak + λ_exited·v what it costs with one
+    (the penalty, and at worst the whole step exiting); its expected return (1 − δ)·g + δ·c is positive
+    exactly when δ < δ*(v). 1 when a leak costs nothing (c >= 0), 0 when trapping gains nothing (g <= 0).
+    """
+    gain = config.lambda_trapped * volume
+    cost = config.lambda_leak + config.lambda_exited * volume
+    if gain <= 0.0:
+        return 0.0
+    if cost >= 0.0:
+        return 1.0
+    return gain / (gain - cost)
+
+
 def risk_level(pomdp: POMDP, eps: float, source: str) -> tuple[float, str]:
     """The episode's risk level ε and where it came from.
 
@@ -165,11 +184,17 @@ def risk_level(pomdp: POMDP, eps: float, source: str) -> tuple[float, str]:
     a budget β on the expected discounted exited volume gives ε = max(β, MIN_RISK_LEVEL), since an episode
     without a leak costs nothing and one with a leak costs its exited volume, unbounded in advance: no ε > 0
     guarantees the budget, and the smallest level is the closest the planner comes (documented as a
-    heuristic mapping in the plugin's README). An unconstrained POMDP, or ``source="eps"``, uses ``eps``.
+    heuristic mapping in the plugin's README). An unconstrained POMDP, or ``source="eps"``, uses ``eps``;
+    with ``source="reward"`` an unconstrained POMDP states no ε: each Inject is held to its break-even risk
+    (:func:`break_even_risk`) and the level is that of the largest step.
     """
     from ccsbench_core.pomdp import constraint_of
 
     constraint = constraint_of(pomdp)
+    if source == "reward" and constraint is None:
+        config = pomdp.config
+        largest = max(config.injection_rates) * config.dt
+        return max(break_even_risk(config, largest), MIN_RISK_LEVEL), "reward"
     if source == "eps" or constraint is None:
         return eps, "eps"
     budget = min(constraint.budgets)
@@ -247,7 +272,8 @@ class ChanceConstrainedAgent(BeliefTrackingAgent):
         """Keep the risk account of (action, observation), then record the pair for the next ``act()``."""
         super().observe(action, observation)
         self.drilled = self.drilled or isinstance(action, self._Drill)
-        if isinstance(action, self._Inject) and not self.alarm and self.risk_allocation == "episode":
+        spends = self.risk_allocation == "episode" and self.risk_source != "reward"
+        if isinstance(action, self._Inject) and not self.alarm and spends:
             # P(leak ever) = δ + (1 - δ)·P(leak later | no leak now) <= ε  =>  ε' = (ε - δ) / (1 - δ)
             delta = self._step_risk
             self.risk_budget = (self.risk_budget - delta) / (1.0 - delta) if delta < 1.0 else 0.0
@@ -499,18 +525,23 @@ class ChanceConstrainedAgent(BeliefTrackingAgent):
         if candidates.size == 0:
             return self._stop("program's first volume below the smallest rate; no observation pays")
         allowed = self.program.eps if self.risk_allocation == "decision" else self.risk_budget
-        tail, draws = self._step_tail(r, w, allowed, self.step_volumes[candidates])
+        limits = {int(k): allowed for k in candidates}
+        if self.risk_source == "reward":  # each step at most its break-even risk, no episode budget
+            limits = {int(k): break_even_risk(self.pomdp.config, self.step_volumes[k]) for k in candidates}
+        tail, draws = self._step_tail(r, w, min(limits.values()), self.step_volumes[candidates])
         self.step_tail = tail
         checks = []
         for k in candidates:
             risk = tail.probability_below(self.step_volumes[k])
             worth = (1.0 - risk) * now.value + risk * leak_penalty
-            checks.append({"rate": self.rates[k], "risk": risk, "expected_return": worth})
-            if risk <= allowed and (worth > 0.0 or not self.value_check):
+            checks.append(
+                {"rate": self.rates[k], "risk": risk, "limit": limits[int(k)], "expected_return": worth}
+            )
+            if risk <= limits[int(k)] and (worth > 0.0 or not self.value_check):
                 self._note(step_checks=checks, tail=draws)
                 return self._inject(self.rates[k], risk, "program's first volume, risk checked")
         self._note(step_checks=checks, tail=draws)
-        if all(c["risk"] > allowed for c in checks):
+        if all(c["risk"] > c["limit"] for c in checks):
             return self._stop("no rate within the risk budget")
         return self._stop("no rate within the risk budget whose expected return beats stopping")
 

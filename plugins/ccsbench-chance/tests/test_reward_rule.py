@@ -1,0 +1,113 @@
+"""The reward rule (``risk_source="reward"``): each Inject is held to the leak probability at which its
+expected return is zero, computed here from the reward itself; no episode budget is spent."""
+
+import numpy as np
+import pytest
+from ccsbench_core import Budget
+from ccsbench_core.ccs import CCSConfig, CCSObservation, Inject, SpillpointPOMDP, Stop
+
+from ccsbench_chance.agent import MIN_RISK_LEVEL, break_even_risk
+from ccsbench_chance.plugin import CHANCE_CONSTRAINED
+
+from .test_agent import NO_LEAK, SMALL, _plan_worth, build, drilled
+
+
+def step_return(config: CCSConfig, volume: float, delta: float) -> float:
+    """The expected reward of one Inject of ``volume`` that leaks with probability ``delta``: without a
+    leak the volume is trapped; with one, the penalty and, at worst, the whole volume exits."""
+    safe = config.lambda_trapped * volume
+    leak = config.lambda_leak + config.lambda_exited * volume
+    return (1.0 - delta) * safe + delta * leak
+
+
+@pytest.mark.parametrize(
+    "config", [CCSConfig(), CCSConfig(lambda_leak=-10.0, lambda_exited=-10000.0)], ids=["paper", "exit-heavy"]
+)
+@pytest.mark.parametrize("volume", [0.001, 0.007, 0.05])
+def test_the_break_even_risk_zeroes_the_step_return(config: CCSConfig, volume: float) -> None:
+    delta = break_even_risk(config, volume)
+    assert 0.0 < delta < 1.0
+    assert step_return(config, volume, delta) == pytest.approx(0.0, abs=1e-9)
+    assert step_return(config, volume, delta * 0.99) > 0.0 > step_return(config, volume, delta * 1.01)
+
+
+def test_the_paper_rewards_allow_about_seven_leaks_in_ten_thousand_full_steps() -> None:
+    """λ_trapped 100, λ_leak −1000, λ_exited −1000: a full step (0.007) breaks even at
+    0.7 / (0.7 + 1000 + 7) = 6.95e-4, a small one (0.001) at 0.1 / 1001.1 = 9.99e-5."""
+    config = CCSConfig()
+    assert break_even_risk(config, 0.007) == pytest.approx(0.7 / 1007.7)
+    assert break_even_risk(config, 0.001) == pytest.approx(0.1 / 1001.1)
+
+
+def test_the_break_even_risk_at_its_edges() -> None:
+    free = CCSConfig(lambda_leak=0.0, lambda_exited=0.0)
+    assert break_even_risk(free, 0.007) == 1.0  # a leak costs nothing: any risk pays
+    assert break_even_risk(CCSConfig(), 0.0) == 0.0  # nothing to gain: no risk pays
+    assert break_even_risk(CCSConfig(lambda_trapped=-1.0), 0.007) == 0.0
+
+
+def _tail_agent(monkeypatch, risks: dict[float, float]):
+    """A reward-rule agent after drilling whose step check sees the given leak probability per volume."""
+    agent = build({"voi_samples": 0, "risk_source": "reward"})
+    drilled(agent, 0.5)
+    _plan_worth(agent, 100.0, monkeypatch)  # a program whose first volume is a full step
+
+    class Tail:
+        def probability_below(self, volume: float) -> float:
+            return risks[round(float(volume), 6)]
+
+    seen = []
+
+    def tail(r, w, allowed, volumes):
+        seen.append(allowed)
+        return Tail(), {"draws": 0}
+
+    monkeypatch.setattr(agent, "_step_tail", tail)
+    return agent, seen
+
+
+def test_each_rate_is_held_to_its_own_break_even_risk(monkeypatch) -> None:
+    """A full step at 8e-4 (above its 6.95e-4) is refused, the small one at 9e-5 (below its 9.99e-5) taken;
+    the tail is asked for the smaller limit."""
+    agent, seen = _tail_agent(monkeypatch, {0.007: 8e-4, 0.001: 9e-5})
+    assert agent.risk_source == "reward"
+    assert agent.act() == Inject(0.01)
+    assert seen == [pytest.approx(break_even_risk(agent.pomdp.config, 0.001))]
+    checks = {c["rate"]: c for c in agent.info["step_checks"]}
+    assert checks[0.07]["limit"] == pytest.approx(0.7 / 1007.7)
+    agent, _ = _tail_agent(monkeypatch, {0.007: 6e-4, 0.001: 0.0})
+    assert agent.act() == Inject(0.07)
+    agent, _ = _tail_agent(monkeypatch, {0.007: 8e-4, 0.001: 1.1e-4})
+    assert agent.act() == Stop()
+    assert agent.info["reason"] == "no rate within the risk budget"
+
+
+def test_the_reward_rule_spends_no_episode_budget(monkeypatch) -> None:
+    agent, _ = _tail_agent(monkeypatch, {0.007: 6e-4, 0.001: 0.0})
+    level = agent.risk_budget
+    assert level == pytest.approx(0.7 / 1007.7)  # the program's level: a full step's break-even risk
+    for _ in range(3):
+        assert agent.act() == Inject(0.07)
+        agent.observe(Inject(0.07), NO_LEAK)
+        agent.update_belief()
+    assert agent.risk_budget == level
+    assert agent.claimed_risk == pytest.approx(1 - (1 - 6e-4) ** 3)
+
+
+def test_a_constrained_variant_keeps_its_constraint_under_the_reward_rule() -> None:
+    """On a variant with a constraint, ``reward`` is ``constraint``: the stated level rules."""
+    pomdp = SpillpointPOMDP(CCSConfig.preset("ccpomdp-ijcai24"))
+    agent, reference = (
+        CHANCE_CONSTRAINED.build(pomdp, SMALL | {"risk_source": source}, Budget(), np.random.default_rng(0))
+        for source in ("reward", "constraint")
+    )
+    assert agent.risk_source == reference.risk_source != "reward"
+    assert agent.risk_budget == reference.risk_budget
+    assert agent.risk_budget >= MIN_RISK_LEVEL
+
+
+def test_a_leak_under_the_reward_rule_still_ends_the_episode() -> None:
+    agent = build({"voi_samples": 0, "risk_source": "reward"})
+    drilled(agent, 0.5)
+    agent.observe(Inject(0.07), CCSObservation(True, False))
+    assert agent.act() == Stop()
