@@ -158,7 +158,7 @@ def test_bootstrap_near_degeneracy_is_an_ess_strictly_below_min_ess(min_ess: flo
 
 
 @pytest.mark.parametrize(("refill_ess", "taken"), [(2.0, False), (2.0000001, True), (1.9999999, False)])
-def test_bootstrap_takes_a_refill_only_when_its_ess_is_strictly_higher(refill_ess: float, taken: bool) -> None:
+def test_bootstrap_takes_a_refill_only_when_its_ess_is_higher(refill_ess: float, taken: bool) -> None:
     """Two equally likely hypotheses (ESS exactly 2.0) under min_ess = 3 call for a refill; a refill of
     the same ESS is no better, so the update keeps its particles, and takes one of a higher ESS."""
     s, t = LightDarkState(ACTIVE, 3.0, 3.0), LightDarkState(ACTIVE, 5.0, 5.0)
