@@ -53,6 +53,23 @@ def test_draws_reach_every_particle_of_positive_weight_in_proportion() -> None:
     assert chisquare(counts[[0, 2, 3]], 40_000 * np.array([0.25, 0.15, 0.6])).pvalue > 1e-4
 
 
+def test_the_resampler_refuses_a_scalar_weight() -> None:
+    """A 0-d array has one element but is not a vector of weights."""
+    with pytest.raises(ValueError, match="weights: expected a non-empty 1-d array, got shape"):
+        low_variance_resample(np.array(1.0), 2, np.random.default_rng(0))
+
+
+def test_normalised_log_weights_survive_log_weights_far_from_zero() -> None:
+    """exp(l - max l): log weights of ±1000 neither overflow nor underflow; the result is the softmax
+    computed in closed form, (1, e⁻¹, 0) / (1 + e⁻¹) for (1000, 999, −inf)."""
+    from ccsbench_core.beliefs.particles import normalised_log_weights
+
+    expected = np.array([1.0, np.exp(-1.0), 0.0]) / (1.0 + np.exp(-1.0))
+    for shift in (1000.0, -1000.0):
+        w = normalised_log_weights(np.array([shift, shift - 1.0, -np.inf]))
+        assert np.allclose(w, expected, rtol=1e-12, atol=0.0)
+
+
 def test_the_effective_sample_size_of_no_weight_is_zero() -> None:
     assert effective_sample_size(np.array([])) == 0.0
     assert effective_sample_size(np.zeros(2)) == 0.0

@@ -145,6 +145,17 @@ def test_the_incremental_start_weighs_the_survivors_and_falls_back_below_min_ali
             assert np.all(out[:, 0] >= 0.0)
 
 
+def test_the_incremental_start_takes_a_particle_that_holds_all_the_weight() -> None:
+    """Weights (0, 0, 1, 0), the third particle alive: its previous weight, 1, survives whole."""
+    model = LightDark1D()
+    base = ((1, 2.0),)
+    smc = SMCPosterior(model, n_particles=4, mode="incremental", min_alive=0.5)
+    run = _IncrementalRun(smc, base, (*base, (1, 2.5)), 0.5)
+    theta = np.array([[-1.0], [-0.5], [0.5], [1.0]])
+    out = run.run_from(theta, np.array([0.0, 0.0, 1.0, 0.0]), np.random.default_rng(0))
+    assert run.alive_fraction == 1.0 and out is not None
+
+
 # ------------------------------------------------------------------------------------------ posterior
 
 
@@ -221,3 +232,16 @@ def test_the_last_allowed_stage_jumps_to_one_and_says_so(lightdark) -> None:
     assert len(info["betas"]) == 2 and info["betas"][-1] == 1.0 and info["forced_final"] is True
     _, free = SMCPosterior(model, n_particles=50).posterior_params(tuple(history), np.random.default_rng(0))
     assert len(free["betas"]) >= 2 and free["forced_final"] is False
+
+
+def test_each_intermediate_stage_resamples_by_its_own_tempering_step(lightdark) -> None:
+    """Every stage but the last resamples with the weights exp((β_k − β_{k−1})·ℓ), whose ESS the bisection
+    puts at the target (0.9 · 50 = 45), and the last at least that; weights from the temperature itself
+    instead of the step give other ESS values (a one-stage posterior, from β = 0 to 1, cannot tell them
+    apart)."""
+    model, history, *_ = lightdark
+    smc = SMCPosterior(model, n_particles=50, ess_target=0.9)
+    _, info = smc.posterior_params(tuple(history), np.random.default_rng(0))
+    assert info["stages"] >= 3
+    assert info["ess"][:-1] == pytest.approx([45.0] * (info["stages"] - 1), rel=1e-6)
+    assert info["ess"][-1] >= 45.0 * (1 - 1e-9)
