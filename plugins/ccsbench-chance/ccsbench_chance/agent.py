@@ -27,13 +27,20 @@ whose weights correct the particles' own errors (docs/calibration.md measures it
 ["claimed_episode_risk"]`` is 1 - Π(1 - δ_t) over the episode's Injects: the planner's own probability of a
 leak, to be compared with the observed leak fraction.
 
+Risk limit (``risk_source="reward"``, the default): on an unconstrained POMDP each Inject of volume v must
+pay for its own risk: its leak probability δ is held to the break-even δ*(v) = λ_trapped·v /
+(λ_trapped·v - λ_leak - λ_exited·v) (:func:`break_even_risk`), where the step's expected return
+(1 - δ)·λ_trapped·v + δ·(λ_leak + λ_exited·v) is zero; no ε is stated, no episode budget is kept, and the
+program and the VOI are solved at δ* of a full step. On a constrained variant the variant's constraint
+rules (as with ``"constraint"``). ``risk_source="eps"`` states a risk level ε instead, as follows.
+
 Risk allocation (``risk_allocation="episode"``, the default): ε is a budget for the whole episode, since
 re-planning every step with the same ε would let the risk add up (each small last injection looks safe to a
 belief just conditioned on no leak so far). An Inject of volume v has the belief probability
 δ_t = P_b(v > r) of leaking; after it, the budget becomes ε_{t+1} = (ε_t - δ_t)/(1 - δ_t), since
 P(leak ever) = δ_t + (1 - δ_t)·P(leak later | no leak now). Under the belief model the episode's leak
 probability is then at most ε. The program is solved at level max(ε_t, 1e-4). ``"decision"`` uses ε at
-every decision. On a constrained variant (``risk_source="constraint"``, the default) ε is the variant's
+every decision. On a constrained variant (``risk_source="constraint"`` or ``"reward"``) ε is the variant's
 constraint level (:func:`risk_level`); ``risk_source="eps"`` keeps the ``eps`` parameter there too.
 
 Capacity margin μ (``capacity_margin``, default 0): every particle's capacity is planned as
@@ -87,7 +94,13 @@ __all__ = [
 OBSERVE_AT_STOP = ("never", "posterior", "always")
 
 PARAMETERS: dict[str, Parameter] = {
-    "eps": Parameter(float, 0.05, "risk level ε of the chance constraint P(leak) <= ε", low=1e-4, high=0.5),
+    "eps": Parameter(
+        float,
+        0.05,
+        "risk level ε of the chance constraint P(leak) <= ε (risk_source=eps)",
+        low=1e-4,
+        high=0.5,
+    ),
     "horizon": Parameter(int, 20, "planning horizon T of the injection program (steps)", low=1, high=200),
     "form": Parameter(
         str, "cvar", "chance constraint: cvar (Rockafellar-Uryasev) or scenario", choices=FORMS
@@ -132,7 +145,7 @@ PARAMETERS: dict[str, Parameter] = {
     ),
     "risk_source": Parameter(
         str,
-        "constraint",
+        "reward",
         "where the risk limit comes from: the POMDP's constraint when it has one, else eps (constraint); "
         "always eps (eps); the constraint when there is one, else the reward: each Inject's leak probability "
         "below its break-even δ* = λ_trapped·v / (λ_trapped·v - λ_leak - λ_exited·v) (reward)",

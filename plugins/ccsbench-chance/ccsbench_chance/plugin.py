@@ -14,8 +14,9 @@ CHANCE_CONSTRAINED = SolverSpec(
     name="chance-constrained",
     version=__version__,
     description=(
-        "Chance-constrained LP over SIR particles: inject the CVaR-safe optimum (P(leak) <= eps), "
-        "drill at the best program value, observe when the value of information is positive."
+        "Chance-constrained LP over the SMC posterior: inject the CVaR-safe optimum while each step's leak "
+        "probability pays for itself (or P(leak) <= eps), drill at the best program value, observe when "
+        "the value of information is positive."
     ),
     factory=build_chance_constrained,
     parameters=PARAMETERS,

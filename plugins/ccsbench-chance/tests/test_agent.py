@@ -14,7 +14,14 @@ from ccsbench_chance.plugin import CHANCE_CONSTRAINED
 from ccsbench_chance.program import ProgramResult
 from ccsbench_chance.voi import group_particles, posterior_weights, value_of_information
 
-SMALL = {"belief_particles": 40, "samples_per_iteration": 60, "voi_samples": 3, "horizon": 10}
+# the tests of the ε machinery state a risk level (risk_source=eps); test_reward_rule.py tests the default
+SMALL = {
+    "belief_particles": 40,
+    "samples_per_iteration": 60,
+    "voi_samples": 3,
+    "horizon": 10,
+    "risk_source": "eps",
+}
 NO_LEAK = CCSObservation(False, False)
 
 

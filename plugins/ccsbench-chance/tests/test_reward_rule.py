@@ -46,6 +46,12 @@ def test_the_break_even_risk_at_its_edges() -> None:
     assert break_even_risk(CCSConfig(lambda_trapped=-1.0), 0.007) == 0.0
 
 
+def test_the_reward_rule_is_the_default() -> None:
+    assert CHANCE_CONSTRAINED.resolve({})["risk_source"] == "reward"
+    agent = CHANCE_CONSTRAINED.build(SpillpointPOMDP(), {}, Budget(), np.random.default_rng(0))
+    assert agent.risk_source == "reward" and agent.risk_budget == pytest.approx(0.7 / 1007.7)
+
+
 def _tail_agent(monkeypatch, risks: dict[float, float]):
     """A reward-rule agent after drilling whose step check sees the given leak probability per volume."""
     agent = build({"voi_samples": 0, "risk_source": "reward"})
