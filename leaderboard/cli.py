@@ -240,6 +240,12 @@ BUILTIN_SUBCOMMANDS: tuple[Subcommand, ...] = (
         configure="leaderboard.commands:configure_leaderboard",
     ),
     Subcommand(
+        "tune",
+        "select a solver configuration on a development set, then play it once on a held-out secret draw",
+        run="leaderboard.tune:run_tune",
+        configure="leaderboard.tune:configure_tune",
+    ),
+    Subcommand(
         "profile",
         "play one solver at several planning budgets: return, leak and trap efficiency against budget",
         run="leaderboard.profile_command:main",

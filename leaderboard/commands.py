@@ -80,6 +80,11 @@ def _add_run_options(parser: argparse.ArgumentParser, default_scenarios: str | N
         help="registered scenario set id (paper-v1, dev-v1), a path to a private scenario-set .json file, or "
         "prior:N[@preset] (N realizations drawn from the preset's prior with the store's secret seed)",
     )
+    _add_execution_options(parser)
+
+
+def _add_execution_options(parser: argparse.ArgumentParser) -> None:
+    """Repetitions, store, workers, agent limits and budget: the options of every command that plays."""
     parser.add_argument("--repetitions", type=int, default=1, help="episodes per solver and scenario")
     parser.add_argument(
         "--db",
@@ -304,6 +309,7 @@ def run_run(args: argparse.Namespace) -> int:
 def run_leaderboard(args: argparse.Namespace) -> int:
     """``ccsbench leaderboard``."""
     from leaderboard import ranking, report
+    from leaderboard.ranking.in_sample import selection_notes
 
     options = _options(args)
     checked = _checked_scenarios(args.scenarios)
@@ -328,6 +334,7 @@ def run_leaderboard(args: argparse.Namespace) -> int:
             evaluate(scenario_set, solvers, options, store, args.quiet)
         rows = [r for r in store.rows(scenario_set.id) if r.key.solver in {s.text for s in solvers}]
         secret_status = store.secret_status
+        selections = store.selections()
     if not rows:
         raise ValueError(f"--db: no stored episodes of {scenario_set.id} for the selected solvers")
     pomdp = SpillpointPOMDP(scenario_set.config)
@@ -339,6 +346,7 @@ def run_leaderboard(args: argparse.Namespace) -> int:
         fault_penalty=args.fault_penalty,
         public_set=scenario_set.public,
         secret_status=secret_status,
+        notes=selection_notes(selections, scenario_set.hash),
     )
     if args.check is not None:
         differences = published.table_differences(report.render(result, rows, "md"), args.check.read_text())

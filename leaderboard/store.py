@@ -416,6 +416,21 @@ class Store:
 
     # -- writing ---------------------------------------------------------------------------------------
 
+    def selections(self) -> list[dict[str, Any]]:
+        """The selection trails recorded by ``ccsbench tune``, oldest first (:mod:`leaderboard.tune`)."""
+        return list(json.loads(self._meta("selections") or "[]"))
+
+    def record_selection(self, trail: dict[str, Any]) -> None:
+        """Append one selection trail (JSON-serialisable) to the store's record, in one transaction."""
+        self._db.execute("BEGIN IMMEDIATE")
+        try:
+            trails = [*self.selections(), trail]
+            self._db.execute("INSERT OR REPLACE INTO meta VALUES (?, ?)", ("selections", json.dumps(trails)))
+        except BaseException:
+            self._db.execute("ROLLBACK")
+            raise
+        self._db.execute("COMMIT")
+
     def add(self, row: EpisodeRow) -> bool:
         """Store one episode in its own transaction; False if that episode was already stored.
 

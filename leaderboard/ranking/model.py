@@ -321,6 +321,8 @@ class Ranking:
     constraint_description: str = ""  # the ranked POMDP's constraint, "" for an unconstrained one
     #: (isolation level of the agents, episodes played under it) over the ranked rows (``isolation_levels``)
     isolation: tuple[tuple[str, int], ...] = ()
+    #: what the results store says about the ranked set: which numbers are in-sample (``ccsbench tune``)
+    notes: tuple[str, ...] = ()
 
     @property
     def constrained(self) -> bool:
@@ -368,6 +370,7 @@ class Ranking:
             "secret_status": self.secret_status,
             "omniscient_bound": _json_safe(self.omniscient_bound),
             "isolation": [{"level": level, "episodes": n} for level, n in self.isolation],
+            "notes": list(self.notes),
         } | ({"constraint": self.constraint_description} if self.constrained else {})
 
 

@@ -320,6 +320,7 @@ def rank(
     public_set: bool | None = None,
     secret_status: str = "",
     bounds: Sequence[float] | None = None,
+    notes: Sequence[str] = (),
 ) -> Ranking:
     """Rank the solvers of one compatible group of ``rows`` (see the module docstring).
 
@@ -331,7 +332,8 @@ def rank(
     episode a solver fault ended (finite, >= 0); ``public_set`` and ``secret_status`` are carried into
     the report (what kind of set was ranked, and whether the store's seed secret is still private);
     ``bounds``: the omniscient reference return of each scenario index of the set (optional), the ceiling
-    that every solver's return is also reported against (over the scenarios where it has data).
+    that every solver's return is also reported against (over the scenarios where it has data);
+    ``notes``: sentences the report adds to its provenance (which numbers are in-sample).
     """
     if not (isinstance(fault_penalty, int | float) and math.isfinite(fault_penalty) and fault_penalty >= 0):
         raise ValueError(f"fault_penalty: expected a finite number >= 0, got {fault_penalty!r}")
@@ -391,6 +393,7 @@ def rank(
         omniscient_bound=float(np.mean(bound)) if bound is not None else math.nan,
         constraint_description=spec.description if spec is not None else "",
         isolation=isolation_levels(group),
+        notes=tuple(notes),
     )
 
 

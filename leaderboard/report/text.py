@@ -132,6 +132,7 @@ def summary_lines(ranking: Ranking) -> list[str]:
         )
     elif ranking.public_set is False:
         lines.append("A private scenario set: no agent could read its realizations.")
+    lines.extend(ranking.notes)
     if ranking.secret_status:
         lines.append(f"Seed secret of the results store: {ranking.secret_status}.")
     for isolation, episodes in getattr(ranking, "isolation", ()):
