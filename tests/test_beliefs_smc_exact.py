@@ -60,6 +60,16 @@ def test_next_temperature_solves_the_two_particle_ess_in_closed_form() -> None:
     assert next_temperature(np.array([0.0, -1.0]), 0.95, 1.5) == 1.0
 
 
+def test_next_temperature_puts_the_ess_of_a_partial_step_at_the_target() -> None:
+    """ℓ = (−1/16, −1, −1, −1/2): the whole step's weights have ESS 3.42, below a target of 3.6, so the step
+    stops short of 1 where the ESS is 3.6 (and each ℓ_i divides 1, so a remainder in place of the product
+    would see equal weights, ESS 4, and take the whole step)."""
+    loglik = np.array([-0.0625, -1.0, -1.0, -0.5])
+    assert ess_of_log_weights(loglik) == pytest.approx(3.4228, abs=1e-4)
+    beta = next_temperature(loglik, 0.0, 3.6)
+    assert 0.0 < beta < 1.0 and ess_of_log_weights(beta * loglik) == pytest.approx(3.6, rel=1e-9)
+
+
 def test_next_temperature_steps_forward_even_on_an_extremely_peaked_likelihood() -> None:
     """ℓ = (0, -1e300): any representable step leaves one particle (ESS 1 < 1.5), so the step is the
     smallest positive one, 1e-300."""
@@ -118,18 +128,19 @@ def test_the_tempered_targets_by_hand() -> None:
     assert incremental._score(lp, stats).tolist() == [-7.0, -6.0]
 
 
+class Contradicted(LightDark1D):
+    """LightDark1D whose newest observation (the second) is impossible for y0 < 0."""
+
+    def history_loglik(self, params, history):
+        loglik = np.asarray(super().history_loglik(params, history), dtype=float)
+        if len(history) == 2:
+            loglik = np.where(np.asarray(params)[:, 0] < 0.0, -np.inf, loglik)
+        return loglik
+
+
 def test_the_incremental_start_weighs_the_survivors_and_falls_back_below_min_alive() -> None:
     """Particles whose new factor is 0 are dropped; alive_fraction is the previous weight of the others,
     and below ``min_alive`` the run returns None."""
-
-    class Contradicted(LightDark1D):
-        """LightDark1D whose newest observation is impossible for y0 < 0."""
-
-        def history_loglik(self, params, history):
-            loglik = np.asarray(super().history_loglik(params, history), dtype=float)
-            if len(history) == 2:
-                loglik = np.where(np.asarray(params)[:, 0] < 0.0, -np.inf, loglik)
-            return loglik
 
     model = Contradicted()
     base = ((1, 2.0),)
@@ -245,3 +256,48 @@ def test_each_intermediate_stage_resamples_by_its_own_tempering_step(lightdark) 
     assert info["stages"] >= 3
     assert info["ess"][:-1] == pytest.approx([45.0] * (info["stages"] - 1), rel=1e-6)
     assert info["ess"][-1] >= 45.0 * (1 - 1e-9)
+
+
+def test_a_forced_last_stage_is_reported_past_the_small_integers(lightdark, monkeypatch) -> None:
+    """A tempering that never reaches β = 1 by itself (each step 1e-6) is forced there at stage 300 and says
+    so: the stage count is compared by value, not by identity (CPython shares small integers up to 256)."""
+    from ccsbench_core.beliefs import smc as smc_module
+
+    model, history, *_ = lightdark
+    monkeypatch.setattr(smc_module, "next_temperature", lambda loglik, beta, target: beta + 1e-6)
+    smc = SMCPosterior(model, n_particles=10, max_stages=300, moves_per_stage=1, final_moves=0)
+    _, info = smc.posterior_params(tuple(history), np.random.default_rng(0))
+    assert info["stages"] == 300 and info["betas"][-1] == 1.0 and info["forced_final"] is True
+
+
+def test_the_moves_alternate_full_and_ridge_from_a_full_one(monkeypatch) -> None:
+    """With four moves per stage and three final moves: full, ridge, full, ridge in every stage, and the
+    last stage's seven moves alternate the same way."""
+    run = _run()
+    kinds: list[str] = []
+    move = run._move
+
+    def recorded(theta, lp, stats, kind, rng):
+        kinds.append(kind)
+        return move(theta, lp, stats, kind, rng)
+
+    monkeypatch.setattr(run, "_move", recorded)
+    run.smc.moves_per_stage, run.smc.final_moves = 4, 3
+    theta = np.linspace(-1.0, 1.0, 10)[:, None]
+    stats = np.linspace(-3.0, 0.0, 10)[:, None]
+    run._temper(theta, np.zeros(10), stats, np.random.default_rng(0))
+    stages = len(run.betas)
+    assert len(kinds) == 4 * stages + 3
+    per_stage = [kinds[4 * k : 4 * k + 4] for k in range(stages - 1)]
+    assert all(s == ["full", "ridge", "full", "ridge"] for s in per_stage)
+    assert kinds[4 * (stages - 1) :] == ["full", "ridge"] * 3 + ["full"]
+
+
+def test_the_incremental_start_normalises_the_weights_it_is_given() -> None:
+    """The previous weights (0.8, 0.6, 0.4, 0.2), summing to 2, survive as 0.3 where the first two die."""
+    base = ((1, 2.0),)
+    smc = SMCPosterior(Contradicted(), n_particles=4, mode="incremental", min_alive=0.25)
+    run = _IncrementalRun(smc, base, (*base, (1, 2.5)), 0.25)
+    theta = np.array([[-1.0], [-0.5], [0.5], [1.0]])
+    out = run.run_from(theta, np.array([0.8, 0.6, 0.4, 0.2]), np.random.default_rng(0))
+    assert run.alive_fraction == pytest.approx(0.3) and out is not None
