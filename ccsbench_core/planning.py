@@ -10,6 +10,9 @@
 * tree searches: :func:`uniform_stream` (block-drawn uniforms), :func:`root_sampler` (a root state by
   weight), :func:`max_depth_from_eps`, :class:`AllSamplesTerminalError`, :func:`best_root_action` (the
   decision) and :func:`root_statistics` (its diagnostics);
+* search trees for inspection: :func:`bounded_tree` (a decision's tree as size-capped JSON, in
+  ``info[TREE_INFO]``), :data:`RECORD_TREE_PARAMETER` (the solvers' ``record_tree``) and
+  :class:`LazySequence` (tree nodes built when read);
 * leaf values V̂(s): :data:`LEAF_KINDS`, :func:`offers_capacity_bound`, :func:`capacity_estimator` (the
   paper's optimistic 0.1·λ_trapped·(capacity − trapped)) and :func:`leaf_estimator`.
 
@@ -24,13 +27,13 @@ import math
 import time
 from abc import abstractmethod
 from bisect import bisect_right
-from collections.abc import Callable, Hashable, Iterator, Sequence
+from collections.abc import Callable, Hashable, Iterator, Mapping, Sequence
 from itertools import accumulate
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ccsbench_core.agent import Agent, Budget
+from ccsbench_core.agent import Agent, Budget, Parameter
 from ccsbench_core.codec import to_jsonable
 from ccsbench_core.pomdp import POMDP, CapacityConfig, CapacityModel
 
@@ -41,10 +44,13 @@ __all__ = [
     "LEAF_KINDS",
     "MAX_TREE_NODES",
     "MIN_SEARCH_CPU_SECONDS",
+    "NODE_KINDS",
+    "RECORD_TREE_PARAMETER",
     "TREE_INFO",
     "UNIFORM_BLOCK",
     "AllSamplesTerminalError",
     "BeliefTrackingAgent",
+    "LazySequence",
     "LeafEstimator",
     "RootListedTree",
     "best_root_action",
@@ -367,6 +373,46 @@ def leaf_estimator(kind: str, pomdp: POMDP, scale: float = 0.1) -> LeafEstimator
 TREE_INFO = "tree"
 #: The most nodes a recorded tree may hold.
 MAX_TREE_NODES = 2000
+#: What the nodes between action nodes stand for: a belief (a history's particles) or a fully observed state
+#: (the MDP search of ``best-guess-mdp``).
+NODE_KINDS = ("belief", "state")
+#: The ``record_tree`` parameter of the shipped tree-search solvers: how many nodes of each decision's tree
+#: to keep in its info (0, the default, keeps none).
+RECORD_TREE_PARAMETER = Parameter(
+    int,
+    0,
+    "nodes of the search tree kept in each decision's info, for ccsbench inspect (0: none)",
+    low=0,
+    high=MAX_TREE_NODES,
+)
+
+#: The keys :func:`bounded_tree` writes itself, which extra values may not take.
+_ACTION_KEYS = frozenset({"kind", "label", "n", "q", "children"})
+_ROOT_KEYS = frozenset({"kind", "n", "children", "nodes", "truncated"})
+
+
+class LazySequence(Sequence[Any]):
+    """A sequence of ``length`` items whose item i is ``item(i)``, computed when indexed: a bounded tree
+    reads few of a large tree's nodes, so a tree kept in arrays builds only those."""
+
+    def __init__(self, item: Callable[[int], Any], length: int) -> None:
+        self._item, self._length = item, length
+
+    def __len__(self) -> int:
+        return self._length
+
+    def __getitem__(self, index: Any) -> Any:
+        if isinstance(index, slice):
+            return [self._item(i) for i in range(*index.indices(self._length))]
+        if not -self._length <= index < self._length:
+            raise IndexError(index)
+        return self._item(index % self._length)
+
+
+def _check_extra_names(argument: str, names: Mapping[str, Any], own_keys: frozenset[str]) -> None:
+    """ValueError naming ``argument`` when one of ``names`` is a key the tree's shape writes itself."""
+    if clash := sorted(own_keys.intersection(names)):
+        raise ValueError(f"{argument}: {clash} are keys of the tree's own shape; choose other names")
 
 
 def bounded_tree(
@@ -378,34 +424,60 @@ def bounded_tree(
     generated: Sequence[Sequence[int]],
     max_nodes: int = 200,
     max_depth: int = 3,
+    *,
+    kind: str = "belief",
+    action_values: Mapping[str, Sequence[Any]] | None = None,
+    root_values: Mapping[str, Any] | None = None,
 ) -> dict[str, Any]:
     """A tree search's tree as JSON, bounded: at most ``max_nodes`` nodes (``<= MAX_TREE_NODES``) and
-    ``max_depth`` action levels, the most visited children first. Belief node h has ``tried[h]`` (its
-    action nodes) and ``total_n[h]`` visits; action node a has visits ``n[a]``, value ``v[a]``, label
-    ``a_labels[a]`` and belief children ``generated[a]``. The shape (documented in docs/solver-api.md)::
+    ``max_depth`` action levels, the most visited children first; action nodes never visited (n = 0,
+    no estimate yet) are left out. Node h (a belief or a state, ``kind``
+    of :data:`NODE_KINDS`) has ``tried[h]`` (its action nodes) and ``total_n[h]`` visits; action node a
+    has visits ``n[a]``, value ``v[a]``, label ``a_labels[a]`` and child nodes ``generated[a]``. The
+    shape (documented in docs/solver-api.md)::
 
         {"kind": "belief", "n": N, "children": [
             {"kind": "action", "label": "Inject(rate=0.07)", "n": N, "q": Q, "children": [
                 {"kind": "belief", "n": N, "children": [...]}, ...]}, ...],
          "nodes": kept, "truncated": left_out}
+
+    ``action_values`` adds, per name, the value ``values[a]`` to each action node a as JSON (the
+    constrained planners' cost estimates ``"qc"``, one per cost; the root policy's probabilities ``"p"``);
+    a value None is left out of that node. ``root_values`` adds its items to the root (the multipliers
+    ``"lambda"``). A search whose nodes are shared between paths (keyed by state) is unfolded: a node
+    reached along two paths appears under both, and counts once in ``truncated``, the number of the
+    search's nodes not shown. ValueError for a ``max_nodes`` or ``max_depth`` out of
+    range, an unknown ``kind``, or an extra name that is one of the shape's own keys.
     """
     if not 1 <= max_nodes <= MAX_TREE_NODES:
         raise ValueError(f"max_nodes: expected an integer in [1, {MAX_TREE_NODES}], got {max_nodes!r}")
     if max_depth < 1:
         raise ValueError(f"max_depth: expected an integer >= 1, got {max_depth!r}")
+    if kind not in NODE_KINDS:
+        raise ValueError(f"kind: expected one of {list(NODE_KINDS)}, got {kind!r}")
+    extras = dict(action_values or {})
+    _check_extra_names("action_values", extras, _ACTION_KEYS)
+    _check_extra_names("root_values", root_values or {}, _ROOT_KEYS)
     kept = 1
-    root: dict[str, Any] = {"kind": "belief", "n": int(total_n[0]), "children": []}
+    shown_nodes: set[int] = {0}  # the distinct nodes kept: a shared node may appear more than once
+    shown_actions: set[int] = set()
+    root: dict[str, Any] = {"kind": kind, "n": int(total_n[0]), "children": []}
     level = [(root, 0)]  # breadth first: every node of one depth before any node below it
     for depth in range(max_depth):
         actions: list[tuple[dict[str, Any], int]] = []
         for node, h in level:
-            for a in sorted(tried[h], key=lambda a: -n[a])[: max(0, max_nodes - kept)]:
+            visited = sorted((a for a in tried[h] if n[a] > 0), key=lambda a: -n[a])
+            for a in visited[: max(0, max_nodes - kept)]:
                 action: dict[str, Any] = {
                     "kind": "action", "label": repr(a_labels[a]), "n": int(n[a]), "q": float(v[a]),
-                    "children": [],
                 }  # fmt: skip
+                for name, values in extras.items():
+                    if (value := values[a]) is not None:
+                        action[name] = to_jsonable(value)
+                action["children"] = []
                 node["children"].append(action)
                 actions.append((action, a))
+                shown_actions.add(a)
                 kept += 1
         level = []
         if depth + 1 >= max_depth:
@@ -413,9 +485,10 @@ def bounded_tree(
         for action, a in actions:
             children = sorted(dict.fromkeys(generated[a]), key=lambda b: -total_n[b])  # each node once
             for b in children[: max(0, max_nodes - kept)]:
-                child: dict[str, Any] = {"kind": "belief", "n": int(total_n[b]), "children": []}
+                child: dict[str, Any] = {"kind": kind, "n": int(total_n[b]), "children": []}
                 action["children"].append(child)
                 level.append((child, b))
+                shown_nodes.add(b)
                 kept += 1
-    total = len(total_n) + len(n)
-    return root | {"nodes": kept, "truncated": total - kept}
+    left_out = len(total_n) + len(n) - len(shown_nodes) - len(shown_actions)
+    return root | to_jsonable(dict(root_values or {})) | {"nodes": kept, "truncated": left_out}

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
 
 import pytest
 
@@ -41,6 +42,50 @@ def test_the_tree_is_bounded_in_nodes_and_depth():
     assert shallow["nodes"] == 3 and all(c["children"] == [] for c in shallow["children"])
     with pytest.raises(ValueError, match=f"max_nodes: expected an integer in \\[1, {MAX_TREE_NODES}\\]"):
         bounded_tree(**TREE, max_nodes=MAX_TREE_NODES + 1)
+
+
+# state 0 --s0 (n 6)--> state 0 (a loop: Observe) and state 1; --s1 (n 0, never visited); state 1 --s2--> 0
+SHARED = {
+    "total_n": [9, 4],
+    "tried": [[0, 1], [2]],
+    "n": [6, 0, 3],
+    "v": [0.5, 0.0, -1.0],
+    "a_labels": ["s0", "s1", "s2"],
+    "generated": [[0, 1], [], [0]],
+}
+
+
+def test_extra_values_and_the_node_kind_are_written_as_given():
+    qc = [(0.25,), (0.0,), (1.5,)]
+    tree = bounded_tree(
+        **TREE, kind="state", action_values={"qc": qc, "p": [0.5, 0.5, None]},
+        root_values={"lambda": (1000.0,)},
+    )  # fmt: skip
+    assert tree["kind"] == "state" and tree["lambda"] == [1000.0]
+    a1, a0 = tree["children"]
+    assert (a1["label"], a1["qc"], a1["p"]) == ("'a1'", [0.0], 0.5) and a0["qc"] == [0.25]
+    a2 = a0["children"][0]["children"][0]
+    assert a2["qc"] == [1.5] and "p" not in a2  # None: left out of that node
+    assert a0["children"][0]["kind"] == "state"
+    json.dumps(tree, allow_nan=False)
+
+
+def test_a_shared_node_is_unfolded_and_unvisited_actions_are_left_out():
+    tree = bounded_tree(**SHARED, max_nodes=100, max_depth=3, kind="state")
+    (s0,) = tree["children"]  # s1 was never visited
+    assert [b["n"] for b in s0["children"]] == [9, 4]  # the loop back to the root, then state 1
+    assert s0["children"][0]["children"][0]["label"] == "'s0'"  # the root again, one level down
+    # 12 nodes shown (3 action levels of the unfolded loops): every node of the search but the unvisited s1
+    assert tree["nodes"] == 12 and tree["truncated"] == 1
+
+
+def test_extra_names_and_kinds_outside_the_shape_are_refused():
+    with pytest.raises(ValueError, match=r"kind: expected one of \['belief', 'state'\], got 'history'"):
+        bounded_tree(**TREE, kind="history")
+    with pytest.raises(ValueError, match=r"action_values: \['q'\] are keys of the tree's own shape"):
+        bounded_tree(**TREE, action_values={"q": [0.0, 0.0, 0.0]})
+    with pytest.raises(ValueError, match=r"root_values: \['nodes'\] are keys"):
+        bounded_tree(**TREE, root_values={"nodes": 3})
 
 
 def _args(*argv):

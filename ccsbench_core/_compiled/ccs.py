@@ -49,7 +49,7 @@ from ccsbench_core import kernels
 from ccsbench_core.ccs.config import Drill, Inject, Observe
 from ccsbench_core.ccs.model import CCSState, SpillpointPOMDP
 from ccsbench_core.ccs.replay import LOG_SQRT_2PI
-from ccsbench_core.planning import RootListedTree, capacity_estimator
+from ccsbench_core.planning import LazySequence, RootListedTree, capacity_estimator
 from ccsbench_core.spillpoint import FillCurve, paper_surfaces
 from ccsbench_core.spillpoint import kernels as sk
 
@@ -953,11 +953,11 @@ class CompiledTree(RootListedTree):
 
         return {
             "total_n": bi[:nb, TOTAL_N].tolist(),
-            "tried": _Lazy(tried, nb) if lazy else [tried(h) for h in range(nb)],
+            "tried": LazySequence(tried, nb) if lazy else [tried(h) for h in range(nb)],
             "n": ai[:na, AN_N].tolist(),
             "v": av[:na].tolist(),
             "a_labels": [self.labels[a] for a in ai[:na, AN_ACT].tolist()],
-            "generated": _Lazy(generated, na) if lazy else [generated(ha) for ha in range(na)],
+            "generated": LazySequence(generated, na) if lazy else [generated(ha) for ha in range(na)],
         }
 
     def as_lists(self) -> dict[str, list[Any]]:
@@ -971,23 +971,6 @@ class CompiledTree(RootListedTree):
             rewards.append([float(pbf[b, PB_REWARD, s]) for b, s in slots])
             cumw.append([float(pbf[b, PB_CUMW, s]) for b, s in slots])
         return self.structure() | {"b_rewards": rewards, "b_cumw": cumw}
-
-
-class _Lazy(Sequence[list[int]]):
-    """A sequence whose item i is ``item(i)``, computed when indexed."""
-
-    def __init__(self, item: Any, length: int) -> None:
-        self._item, self._length = item, length
-
-    def __len__(self) -> int:
-        return self._length
-
-    def __getitem__(self, index: Any) -> Any:
-        if isinstance(index, slice):
-            return [self._item(i) for i in range(*index.indices(self._length))]
-        if not -self._length <= index < self._length:
-            raise IndexError(index)
-        return self._item(index % self._length)
 
 
 def search_scalars(

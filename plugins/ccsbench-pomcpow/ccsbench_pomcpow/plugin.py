@@ -16,7 +16,7 @@ import numpy as np
 
 from ccsbench_core.agent import Agent, Budget, Parameter, SolverSpec
 from ccsbench_core.beliefs import belief_parameter
-from ccsbench_core.planning import MAX_TREE_NODES
+from ccsbench_core.planning import RECORD_TREE_PARAMETER
 from ccsbench_core.plugins import hookimpl
 from ccsbench_core.pomdp import POMDP
 from ccsbench_pomcpow import __version__
@@ -49,13 +49,7 @@ SEARCH_PARAMETERS: dict[str, Parameter] = {
     ),
     "leaf_scale": Parameter(float, 0.1, "factor of the capacity leaf estimate", low=0.0),
     "rollout_depth": Parameter(int, 10, "steps of a random rollout leaf estimate", low=1),
-    "record_tree": Parameter(
-        int,
-        0,
-        "nodes of the search tree kept in each decision's info, for ccsbench inspect (0: none)",
-        low=0,
-        high=MAX_TREE_NODES,
-    ),
+    "record_tree": RECORD_TREE_PARAMETER,
 }
 
 SIR_SETTINGS: dict[str, Parameter] = {
