@@ -62,7 +62,7 @@ from ccsbench_core._compiled.ccs import (
 )
 from ccsbench_core.ccs.config import Drill
 from ccsbench_core.ccs.model import SpillpointPOMDP
-from ccsbench_core.planning import RootListedTree
+from ccsbench_core.planning import LazySequence, RootListedTree
 
 # state-node int columns: key (j, stopped, steps to go or -1), N(s), first action node, number of actions
 SN_J, SN_STOP, SN_DKEY, SN_TOTAL, SN_FIRST, SN_COUNT = range(6)
@@ -298,6 +298,34 @@ def grow_uct(mdp, pre, post, scalars, tree, counters, path_s, path_a, path_r, rn
     return DONE_OK
 
 
+@njit(cache=True)
+def action_successors(mdp, tree, n_states, by_state, rng):
+    """The state node each visited action node of a grown tree leads to (-1 for an unvisited one).
+
+    A step's next state is deterministic given θ (only Observe's and Drill's noise is drawn, from
+    ``rng``, and the next state ignores it), so the step of an action node from its state node's key
+    gives the key of the node its first visit created or found: the tree needs no edge arrays during the
+    search. With nodes keyed by state and steps to go (``by_state`` false) the successor's steps are its
+    parent's minus one.
+    """
+    act_kind, act_drill, act_rate, act_sensors, capacity, mp = mdp
+    s_int, s_float, a_int, table = tree[0], tree[1], tree[2], tree[4]
+    successor = np.full(a_int.shape[0], -1, np.int64)
+    bits = _scratch()
+    for sid in range(n_states):
+        dkey = -1 if by_state else s_int[sid, SN_DKEY] - 1
+        first = s_int[sid, SN_FIRST]
+        for ai in range(first, first + s_int[sid, SN_COUNT]):
+            if a_int[ai, AN_N] == 0:
+                continue
+            j2, inj2, trap2, ex2, stop2, _reward = _mdp_step(
+                act_kind, act_drill, act_rate, act_sensors, capacity, mp, rng, s_int[sid, SN_J],
+                s_float[sid, SF_INJ], s_float[sid, SF_TRAP], s_float[sid, SF_EXIT], a_int[ai, AN_ACT],
+            )  # fmt: skip
+            successor[ai] = _find(table, s_int, s_float, bits, j2, stop2, dkey, inj2, trap2, ex2)
+    return successor
+
+
 # ---------------------------------------------------------------------------------------------------------
 # the Python side: when it applies, packing a state, driving the kernel
 
@@ -309,14 +337,23 @@ def uct_scalars(c: float, factor: float | None, depth: int, share_across_depths:
 
 
 class CompiledUCTTree(RootListedTree):
-    """The tree of a compiled UCT search: its arrays, counters and the action labels."""
+    """The tree of a compiled UCT search: its arrays, counters and the action labels, and what
+    :meth:`structure` needs to step its nodes again: the ``mdp`` of :class:`PackedState` and whether
+    nodes are keyed by state alone (``by_state``)."""
 
     def __init__(
-        self, arrays: Sequence[np.ndarray], counters: np.ndarray, labels: Sequence[Hashable]
+        self,
+        arrays: Sequence[np.ndarray],
+        counters: np.ndarray,
+        labels: Sequence[Hashable],
+        mdp: tuple[np.ndarray, ...],
+        by_state: bool,
     ) -> None:
         self.s_int, self.s_float, self.a_int, self.a_q, self.table = arrays
         self.counters = counters
         self.labels = labels
+        self.mdp = mdp
+        self.by_state = by_state
 
     @property
     def n_state_nodes(self) -> int:
@@ -331,6 +368,32 @@ class CompiledUCTTree(RootListedTree):
         first, count = int(self.s_int[0, SN_FIRST]), int(self.s_int[0, SN_COUNT])
         labels = [self.labels[a] for a in self.a_int[:n, AN_ACT].tolist()]
         return list(range(first, first + count)), self.a_int[:n, AN_N].tolist(), self.a_q[:n].tolist(), labels
+
+    def structure(self) -> dict[str, Any]:
+        """The tree as the arguments of :func:`ccsbench_core.planning.bounded_tree` (``kind`` "state"),
+        read lazily: a node's action nodes and labels are built when indexed; each visited action node's
+        successor comes from :func:`action_successors` (one kernel call, no random draw of the search's
+        stream)."""
+        ns, na = self.n_state_nodes, self.n_action_nodes
+        s_int, a_int, labels = self.s_int, self.a_int, self.labels
+        arrays = (self.s_int, self.s_float, self.a_int, self.a_q, self.table)
+        successor = action_successors(self.mdp, arrays, ns, self.by_state, np.random.default_rng(0))[:na]
+        if (successor[a_int[:na, AN_N] > 0] < 0).any():
+            raise RuntimeError("action_successors: a visited action node's successor is not in the tree")
+
+        def tried(sid: int) -> list[int]:
+            first = int(s_int[sid, SN_FIRST])
+            return list(range(first, first + int(s_int[sid, SN_COUNT])))
+
+        return {
+            "total_n": s_int[:ns, SN_TOTAL],
+            "tried": LazySequence(tried, ns),
+            "n": a_int[:na, AN_N],
+            "v": self.a_q[:na],
+            "a_labels": LazySequence(lambda a: labels[a_int[a, AN_ACT]], na),
+            "generated": LazySequence(lambda a: [int(successor[a])] if successor[a] >= 0 else [], na),
+            "kind": "state",
+        }
 
     def as_lists(self) -> dict[str, list[Any]]:
         """The tree in the generic ``UCTTree``'s layout: ``total_n``, ``children``, ``n``, ``q``,
@@ -442,14 +505,15 @@ def grow_tree(
             continue
         if counters[C_DONE] >= limit or time.process_time() >= deadline:
             break
-    return CompiledUCTTree(arrays, counters, model.labels), int(counters[C_DONE]), int(counters[C_DEEPEST])
+    tree = CompiledUCTTree(arrays, counters, model.labels, packed.mdp, bool(scalars[U_BY_STATE] != 0.0))
+    return tree, int(counters[C_DONE]), int(counters[C_DEEPEST])
 
 
 @kernels.warm_up
 def warm_up() -> None:
     """Compile (or load from numba's cache) every kernel of this module: tiny searches before and after
     drilling, with the capacity leaf value and without, nodes shared across depths and not, with a
-    growing table."""
+    growing table, and the successors of their action nodes (:meth:`CompiledUCTTree.structure`)."""
     pomdp = SpillpointPOMDP()
     model = compiled.CCSModel(pomdp)
     rng = np.random.default_rng(0)
@@ -457,4 +521,5 @@ def warm_up() -> None:
     drilled = pomdp.gen(undrilled, Drill(0.5), rng)[0]
     for state, factor, share in ((undrilled, 10.0, True), (drilled, None, False)):
         scalars = uct_scalars(20.0, factor, 5, share)
-        grow_tree(model, pack_state(model, state), scalars, rng, 40, None, 0.0, initial_nodes=4)
+        tree, _, _ = grow_tree(model, pack_state(model, state), scalars, rng, 40, None, 0.0, initial_nodes=4)
+        tree.structure()

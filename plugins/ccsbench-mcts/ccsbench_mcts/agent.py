@@ -24,7 +24,7 @@ import numpy as np
 
 from ccsbench_core.agent import Budget
 from ccsbench_core.beliefs import BeliefUpdater
-from ccsbench_core.planning import BeliefTrackingAgent
+from ccsbench_core.planning import TREE_INFO, BeliefTrackingAgent, bounded_tree
 from ccsbench_core.pomdp import POMDP
 from ccsbench_mcts.uct import UCT
 
@@ -36,6 +36,9 @@ class BestGuessMDPAgent(BeliefTrackingAgent):
 
     ``first_action`` is played before any guess is drawn (``Drill(0.5)`` on CCS; ``None`` to draw the
     guess from the initial belief); ``stop_action`` is played after a leak alarm (``None``: never).
+    ``record_tree`` > 0 keeps that many nodes of each UCT decision's tree in its info (``info["tree"]``,
+    :func:`ccsbench_core.planning.bounded_tree` with state nodes), after the search: it changes no
+    decision, and 0 costs nothing.
     """
 
     def __init__(
@@ -47,6 +50,7 @@ class BestGuessMDPAgent(BeliefTrackingAgent):
         rng: np.random.Generator,
         first_action: Hashable | None = None,
         stop_action: Hashable | None = None,
+        record_tree: int = 0,
     ) -> None:
         super().__init__(updater, budget, rng)
         self.pomdp = pomdp
@@ -54,6 +58,7 @@ class BestGuessMDPAgent(BeliefTrackingAgent):
         self.first_action = first_action
         self.stop_action = stop_action
         self.guess: Hashable | None = None
+        self.record_tree = int(record_tree)
 
     def decide(self) -> tuple[Hashable, dict[str, Any]]:
         """The first action, Stop after an alarm, or UCT's choice on the guess."""
@@ -69,9 +74,13 @@ class BestGuessMDPAgent(BeliefTrackingAgent):
                 raise RuntimeError(f"the guessed state {self.guess!r} is terminal: nothing to plan")
             return self.stop_action, {"phase": "stop-guess-terminal", "action": repr(self.stop_action)}
         result = self.planner.search(
-            self.guess, self.rng, iterations=self.budget.tree_queries, cpu_seconds=self.search_cpu_seconds()
+            self.guess,
+            self.rng,
+            iterations=self.budget.tree_queries,
+            cpu_seconds=self.search_cpu_seconds(),
+            keep_successors=self.record_tree > 0,
         )
-        return result.action, {
+        info = {
             "phase": "uct",
             "action": repr(result.action),
             "belief_update_seconds": self.update_seconds,
@@ -79,6 +88,9 @@ class BestGuessMDPAgent(BeliefTrackingAgent):
             "guess": repr(self.guess),
             "search": result.stats,
         }
+        if self.record_tree:
+            info[TREE_INFO] = bounded_tree(**result.tree.structure(), max_nodes=self.record_tree)
+        return result.action, info
 
     def absorb(self, action: Hashable, observation: Hashable) -> None:
         """Belief update before the guess is drawn; afterwards the guess follows the model."""

@@ -16,7 +16,7 @@ import numpy as np
 
 from ccsbench_core.agent import Agent, Budget, Parameter, SolverSpec
 from ccsbench_core.beliefs import belief_parameter
-from ccsbench_core.planning import LEAF_KINDS, leaf_estimator
+from ccsbench_core.planning import LEAF_KINDS, RECORD_TREE_PARAMETER, leaf_estimator
 from ccsbench_core.plugins import hookimpl
 from ccsbench_core.pomdp import POMDP
 from ccsbench_mcts import __version__
@@ -39,6 +39,7 @@ PARAMETERS: dict[str, Parameter] = {
     "samples_per_iteration": Parameter(int, 100, "SIR samples per iteration", low=1),
     "max_cpu_seconds": Parameter(float, 60.0, "SIR CPU cap per update", low=1e-3),
     "belief": belief_parameter("paper-sir"),
+    "record_tree": RECORD_TREE_PARAMETER,
 }
 
 
@@ -79,7 +80,7 @@ def build_best_guess(
         share_across_depths=params["share_across_depths"],
     )
     planner = UCT(pomdp, config, leaf_estimator(params["leaf_estimate"], pomdp, params["leaf_scale"]))
-    return BestGuessMDPAgent(pomdp, planner, updater, budget, rng, first, stop)
+    return BestGuessMDPAgent(pomdp, planner, updater, budget, rng, first, stop, params["record_tree"])
 
 
 SPEC = SolverSpec(

@@ -43,7 +43,13 @@ from typing import Any
 
 import numpy as np
 
-from ccsbench_core.planning import LeafEstimator, best_root_action, root_statistics, search_budget
+from ccsbench_core.planning import (
+    LazySequence,
+    LeafEstimator,
+    best_root_action,
+    root_statistics,
+    search_budget,
+)
 from ccsbench_core.pomdp import POMDP
 
 __all__ = ["SEARCH_CORES", "UCT", "UCTConfig", "UCTResult", "UCTTree"]
@@ -86,9 +92,11 @@ class UCTConfig:
 
 class UCTTree:
     """State nodes (``state_map`` from key to id, ``children``, ``total_n``, ``s_labels``) and action
-    nodes (``n``, ``q``, ``a_labels``) as parallel lists indexed by node id."""
+    nodes (``n``, ``q``, ``a_labels``) as parallel lists indexed by node id; ``successors[a]``, kept
+    only when a search is asked to (its keys in the order first reached), are the state nodes action
+    node a led to."""
 
-    __slots__ = ("a_labels", "children", "n", "q", "s_labels", "state_map", "total_n")
+    __slots__ = ("a_labels", "children", "n", "q", "s_labels", "state_map", "successors", "total_n")
 
     def __init__(self) -> None:
         self.state_map: dict[Hashable, int] = {}
@@ -98,6 +106,7 @@ class UCTTree:
         self.n: list[int] = []
         self.q: list[float] = []
         self.a_labels: list[Hashable] = []
+        self.successors: dict[int, dict[int, None]] | None = None
 
     def add_state(self, key: Hashable, state: Hashable, actions: Any) -> int:
         """Insert a node for ``state`` under ``key`` with one action node per action; return its id."""
@@ -120,6 +129,18 @@ class UCTTree:
     def best_action(self) -> Hashable:
         """argmax_a Q(root, a) among visited root actions (first on ties, as MCTS.jl)."""
         return best_root_action(self.children[0], self.n, self.q, self.a_labels)
+
+    def structure(self) -> dict[str, Any]:
+        """The tree as the arguments of :func:`ccsbench_core.planning.bounded_tree` (``kind`` "state");
+        ValueError when the search kept no successors (``UCT.search(..., keep_successors=True)``)."""
+        if self.successors is None:
+            raise ValueError("keep_successors: the search did not keep the successors of its action nodes")
+        successors = self.successors
+        return {
+            "total_n": self.total_n, "tried": self.children, "n": self.n, "v": self.q,
+            "a_labels": self.a_labels, "kind": "state",
+            "generated": LazySequence(lambda a: list(successors.get(a, ())), len(self.n)),
+        }  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -169,8 +190,13 @@ class UCT:
         rng: np.random.Generator,
         iterations: int | None = None,
         cpu_seconds: float | None = None,
+        keep_successors: bool = False,
     ) -> UCTResult:
-        """Plan from the fully observed ``state``; ``iterations``/``cpu_seconds`` override the config."""
+        """Plan from the fully observed ``state``; ``iterations``/``cpu_seconds`` override the config.
+
+        ``keep_successors`` has the generic path note which state nodes each action node led to, for
+        the tree's ``structure()`` (the compiled tree derives them after the search, from its steps,
+        which are deterministic given θ); it changes no decision and no random draw."""
         if self.pomdp.is_terminal(state):
             raise ValueError(f"state: cannot plan from a terminal state {state!r}")
         legal = self.pomdp.actions(state)
@@ -191,6 +217,8 @@ class UCT:
             if self.config.search_core == "compiled":
                 raise ValueError(f"search_core: 'compiled' cannot represent the state {state!r}")
             tree = UCTTree()
+            if keep_successors:
+                tree.successors = {}
             depth = self.config.depth
             tree.add_state(state if self.config.share_across_depths else (state, depth), state, legal)
             start = time.process_time()
@@ -223,7 +251,8 @@ class UCT:
     ) -> tuple[int, int]:
         """Run simulations from node 0 until the budget is spent; return (count, deepest path).
 
-        One flat loop with local aliases (CPython calls and attribute look-ups dominate the cost).
+        One flat loop with local aliases (CPython calls and attribute look-ups dominate the cost). Where
+        the tree keeps ``successors``, every step notes the state node it led to.
         """
         pomdp = self.pomdp
         gen, actions, is_terminal = pomdp.gen, pomdp.actions, pomdp.is_terminal
@@ -234,7 +263,7 @@ class UCT:
             tree.total_n,
             tree.s_labels,
         )
-        n, q, add_state = tree.n, tree.q, tree.add_state
+        n, q, add_state, successors = tree.n, tree.q, tree.add_state, tree.successors
         by_state = self.config.share_across_depths
         log, sqrt, inf, clock = math.log, math.sqrt, math.inf, time.process_time
         limit = iterations if iterations is not None else inf
@@ -270,10 +299,14 @@ class UCT:
                 key = sp if by_state else (sp, d - 1)
                 spid = state_map.get(key)
                 if spid is None:
-                    add_state(key, sp, actions(sp))
+                    created = add_state(key, sp, actions(sp))
+                    if successors is not None:
+                        successors.setdefault(ai, {})[created] = None
                     if estimate is not None and not is_terminal(sp):
                         leaf = estimate(sp)
                     break
+                if successors is not None:
+                    successors.setdefault(ai, {})[spid] = None
                 sid, d = spid, d - 1
             if len(path) > deepest:
                 deepest = len(path)

@@ -20,7 +20,7 @@ from ccsbench_core._compiled import ccs_uct as compiled_uct
 from ccsbench_core.agent import Budget
 from ccsbench_core.ccs import CCSConfig, CCSState, Drill, Inject, Observe, SpillpointPOMDP, Stop
 from ccsbench_core.models import Tiger
-from ccsbench_core.planning import capacity_estimator
+from ccsbench_core.planning import MAX_TREE_NODES, bounded_tree, capacity_estimator
 from ccsbench_core.simulate import simulate
 
 PAPER = {"iterations": 5000, "depth": 20, "c": 20.0}
@@ -48,11 +48,11 @@ def states(pomdp):
     return {"undrilled": undrilled, "drilled": drilled, "full": full, "leaking": leaking, "shallow": shallow}
 
 
-def _search(pomdp, core, state, seed, leaf="capacity", **overrides):
+def _search(pomdp, core, state, seed, leaf="capacity", keep_successors=False, **overrides):
     config = UCTConfig(search_core=core, **(PAPER | {"iterations": 400} | overrides))
     estimate = capacity_estimator(pomdp, 0.1) if leaf == "capacity" else None
     rng = np.random.default_rng(seed)
-    result = UCT(pomdp, config, estimate).search(state, rng)
+    result = UCT(pomdp, config, estimate).search(state, rng, keep_successors=keep_successors)
     return result, rng.random()
 
 
@@ -101,6 +101,24 @@ def test_the_compiled_tree_is_the_generic_tree(pomdp, states, state, options, se
     for key in ("iterations", "state_nodes", "action_nodes", "max_depth_reached", "depth", "root"):
         assert fast.stats[key] == generic.stats[key]
     assert fast_next == generic_next  # the generator advanced by the same draws
+
+
+@pytest.mark.parametrize(("state", "options"), CASES)
+def test_the_compiled_trees_successors_are_the_generic_ones(pomdp, states, state, options):
+    """The successor of every action node, which the compiled tree derives after the search, is the state
+    node the generic search's steps reached (none for an unvisited node); the bounded trees agree at any
+    size, and keeping the successors changes neither the generic tree nor the random stream."""
+    generic, generic_next = _search(pomdp, "generic", states[state], 3, keep_successors=True, **options)
+    fast, fast_next = _search(pomdp, "compiled", states[state], 3, **options)
+    assert fast.tree.as_lists() == _generic_lists(pomdp, generic.tree) and fast_next == generic_next
+    expected, got = generic.tree.structure(), fast.tree.structure()
+    assert expected["kind"] == got["kind"] == "state"
+    actions = range(len(generic.tree.n))
+    assert [got["generated"][a] for a in actions] == [expected["generated"][a] for a in actions]
+    assert [len(expected["generated"][a]) for a in actions] == [min(1, n) for n in generic.tree.n]
+    for nodes in (5, 60, MAX_TREE_NODES):
+        want = bounded_tree(**expected, max_nodes=nodes, max_depth=25)
+        assert bounded_tree(**got, max_nodes=nodes, max_depth=25) == want
 
 
 def test_the_trees_agree_at_the_papers_settings(pomdp, states):

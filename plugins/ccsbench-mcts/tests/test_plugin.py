@@ -11,7 +11,7 @@ from ccsbench_mcts.plugin import SPEC
 from ccsbench_core.agent import Budget
 from ccsbench_core.ccs import CCSObservation, Drill, SpillpointPOMDP, Stop
 from ccsbench_core.models import Tiger
-from ccsbench_core.planning import leaf_estimator, leak_alarm
+from ccsbench_core.planning import TREE_INFO, leaf_estimator, leak_alarm
 from ccsbench_core.plugins import discover
 from ccsbench_core.simulate import simulate
 from ccsbench_core.testing import CCS_LEAKY_REALIZATIONS, conformance_tests
@@ -84,6 +84,35 @@ def test_runs_on_tiger_with_a_guess_from_the_prior():
     agent = SPEC.build(Tiger(), SMALL, Budget(tree_queries=10), np.random.default_rng(7))
     assert agent.act() in Tiger().actions("tiger-left")
     assert agent.info["search"]["iterations"] == 10
+
+
+def test_recording_the_tree_changes_no_decision_and_bounds_the_record():
+    """record_tree=N keeps at most N nodes of each UCT decision's tree, state nodes, as the search ended
+    (its root actions are the search's root statistics); the actions are those of record_tree=0, which
+    records nothing."""
+    pomdp = SpillpointPOMDP()
+    truth = pomdp.state_from_realization(0.2, 0.25, 0.2, 0.8)
+    episodes = {}
+    for record in (0, 200):
+        agent = SPEC.build(pomdp, SMALL | {"iterations": 300, "record_tree": record}, Budget(), _rng(9))
+        episodes[record] = simulate(pomdp, agent, truth, _rng(10), max_steps=6)
+    assert episodes[0].actions == episodes[200].actions
+    assert all(TREE_INFO not in info for info in episodes[0].agent_info)
+    planned = [info for info in episodes[200].agent_info if info["phase"] == "uct"]
+    assert len(planned) >= 3
+    for info in planned:
+        tree = info[TREE_INFO]
+        assert tree["kind"] == "state" and 10 < tree["nodes"] <= 200
+        visited = [(r["action"], r["n"], r["q"]) for r in info["search"]["root"] if r["n"]]
+        assert [(a["label"], a["n"], a["q"]) for a in tree["children"]] == sorted(
+            visited, key=lambda r: -r[1]
+        )
+        assert all(b["kind"] == "state" for a in tree["children"] for b in a["children"])
+        json.dumps(tree, allow_nan=False)
+
+
+def _rng(seed: int) -> np.random.Generator:
+    return np.random.default_rng(seed)
 
 
 def test_bad_parameters_are_rejected():

@@ -160,6 +160,24 @@ def test_leaf_estimate_is_used_at_new_nodes_and_depth_zero():
     assert q_walk == pytest.approx(-1.0 + 0.95 * 100.0)
 
 
+def test_the_structure_lists_every_successor_the_search_reached():
+    """With keep_successors each action node lists the state nodes its steps reached, once each, in the
+    order first reached: both cells a walk can end in (it slips back onto its own node w.p. 0.3), the
+    terminal state for a grab, none for a node never visited. Without it structure() is refused."""
+    walk = SlipperyWalk()
+    planner = UCT(walk, UCTConfig(iterations=300, depth=6, c=30.0))
+    tree = planner.search(0, np.random.default_rng(8), keep_successors=True).tree
+    structure = tree.structure()
+    node_of = tree.state_map  # keyed by the state alone: cell -> node id
+    root = {tree.a_labels[a]: a for a in tree.children[0]}
+    assert sorted(structure["generated"][root["walk"]]) == sorted([node_of[0], node_of[1]])
+    assert structure["generated"][root["grab"]] == [node_of[-1]]
+    assert all(bool(structure["generated"][a]) == (n > 0) for a, n in enumerate(tree.n))
+    assert structure["kind"] == "state" and structure["tried"] is tree.children and structure["v"] is tree.q
+    with pytest.raises(ValueError, match="keep_successors: the search did not keep"):
+        planner.search(0, np.random.default_rng(8)).tree.structure()
+
+
 def test_bad_input_is_rejected():
     with pytest.raises(ValueError, match="iterations"):
         UCTConfig(iterations=0)
