@@ -9,6 +9,7 @@ E[c] the expected immediate cost of the policy the last search drew its action f
 
 from __future__ import annotations
 
+from collections import Counter
 from collections.abc import Hashable
 from typing import Any, Protocol
 
@@ -17,15 +18,16 @@ import numpy as np
 from ccsbench_constrained.cpomcpow import updated_budget
 from ccsbench_core.agent import Budget
 from ccsbench_core.beliefs import BeliefUpdater
-from ccsbench_core.planning import BeliefTrackingAgent
+from ccsbench_core.planning import TREE_INFO, BeliefTrackingAgent, bounded_tree
 
-__all__ = ["ConstrainedPlanner", "ConstrainedSearchAgent"]
+__all__ = ["ConstrainedPlanner", "ConstrainedSearchAgent", "recorded_tree"]
 
 
 class ConstrainedPlanner(Protocol):
     """What the agent needs of a planner: the constraint's initial budgets and cost discount, and a search
     from a weighted particle belief under a remaining budget whose result has ``action``, ``cost_memory``
-    (the expected immediate cost of the decision) and ``stats``."""
+    (the expected immediate cost of the decision), ``policy`` (the root action nodes the action was drawn
+    from, uniformly), the final multipliers ``lam``, the ``tree`` (its ``structure()``) and ``stats``."""
 
     initial_budget: tuple[float, ...]
     cost_discount: float
@@ -43,7 +45,9 @@ class ConstrainedPlanner(Protocol):
 
 class ConstrainedSearchAgent(BeliefTrackingAgent):
     """Acts by a dual-ascent planner from a particle belief maintained by ``updater`` and a remaining cost
-    budget."""
+    budget. ``record_tree`` > 0 keeps that many nodes of each decision's search tree in its info
+    (``info["tree"]``, :func:`recorded_tree`: the cost estimates, the root policy and λ included), after
+    the search: it changes no decision, and 0 costs nothing."""
 
     def __init__(
         self,
@@ -52,12 +56,14 @@ class ConstrainedSearchAgent(BeliefTrackingAgent):
         budget: Budget,
         rng: np.random.Generator,
         budget_update: bool = True,
+        record_tree: int = 0,
     ) -> None:
         super().__init__(updater, budget, rng)
         self.planner = planner
         self.budget_update = budget_update
         self.remaining: tuple[float, ...] = planner.initial_budget
         self._cost_memory: tuple[float, ...] | None = None
+        self.record_tree = int(record_tree)
 
     def absorb(self, action: Hashable, observation: Hashable) -> None:
         """Update the remaining budget (when enabled, after a search), then the belief."""
@@ -76,7 +82,7 @@ class ConstrainedSearchAgent(BeliefTrackingAgent):
             cpu_seconds=self.search_cpu_seconds(),
         )
         self._cost_memory = result.cost_memory
-        return result.action, {
+        info = {
             "action": repr(result.action),
             "belief_update_seconds": self.update_seconds,
             "belief": self.belief_info(),
@@ -84,3 +90,20 @@ class ConstrainedSearchAgent(BeliefTrackingAgent):
             "remaining_budget": list(self.remaining),
             "search": result.stats,
         }
+        if self.record_tree:
+            info[TREE_INFO] = recorded_tree(result, self.record_tree)
+        return result.action, info
+
+
+def recorded_tree(result: Any, max_nodes: int) -> dict[str, Any]:
+    """The bounded tree (:func:`ccsbench_core.planning.bounded_tree`) of a constrained search's
+    ``result``: each action node with its cost estimates ``"qc"``, each root action node with its
+    probability ``"p"`` under the policy the decision was drawn from (uniform over ``result.policy``),
+    and the root with the final multipliers ``"lambda"``."""
+    structure = result.tree.structure()
+    draws = Counter(result.policy)
+    probability: list[float | None] = [None] * len(structure["n"])
+    for node in structure["tried"][0]:
+        probability[node] = draws[node] / len(result.policy)
+    structure["action_values"] = structure["action_values"] | {"p": probability}
+    return bounded_tree(**structure, max_nodes=max_nodes, root_values={"lambda": list(result.lam)})

@@ -47,10 +47,10 @@ from ccsbench_constrained.dual_ascent import (
     lambda_clip,
     policy_cost,
 )
-from ccsbench_core.planning import LeafEstimator, root_sampler, search_budget, uniform_stream
+from ccsbench_core.planning import LazySequence, LeafEstimator, root_sampler, search_budget, uniform_stream
 from ccsbench_core.pomdp import POMDP, BatchTransitionModel, step_cost
 
-__all__ = ["CPFTDPW", "CPFTConfig", "CPFTResult", "action_policy_ucb"]
+__all__ = ["CPFTDPW", "CPFTConfig", "CPFTResult", "action_policy_ucb", "tree_structure"]
 
 
 @dataclass(frozen=True)
@@ -84,12 +84,14 @@ class CPFTConfig(DualAscentConfig):
 
 @dataclass(frozen=True)
 class CPFTResult:
-    """The decision of one search (as :class:`~ccsbench_constrained.cpomcpow.CPOMCPOWResult`)."""
+    """The decision of one search (as :class:`~ccsbench_constrained.cpomcpow.CPOMCPOWResult`); ``tree``
+    is the search's tree (a ``structure()`` for :func:`ccsbench_core.planning.bounded_tree`)."""
 
     action: Hashable
     policy: tuple[int, ...]
     cost_memory: tuple[float, ...]
     lam: tuple[float, ...]
+    tree: Any
     stats: dict[str, Any]
 
 
@@ -110,6 +112,14 @@ class _Tree:
         self.transitions: list[list[tuple[int, float, tuple[float, ...]]]] = []
         self.top_level_costs: dict[int, tuple[float, ...]] = {}
 
+    def structure(self) -> dict[str, Any]:
+        """The tree as the arguments of :func:`ccsbench_core.planning.bounded_tree` (:func:`tree_structure`;
+        a transition's child read when indexed)."""
+        transitions = self.transitions
+        return tree_structure(
+            self, LazySequence(lambda a: [child for child, _, _ in transitions[a]], len(transitions))
+        )
+
     def add_belief(self, particles: list[Any], weights: list[float] | None) -> int:
         self.particles.append(particles)
         self.weights.append(weights)
@@ -125,6 +135,16 @@ class _Tree:
         self.transitions.append([])
         self.children[b].append(len(self.n) - 1)
         return len(self.n) - 1
+
+
+def tree_structure(tree: Any, generated: Sequence[Sequence[int]]) -> dict[str, Any]:
+    """The arguments of :func:`ccsbench_core.planning.bounded_tree` for a tree with the fields
+    :func:`action_policy_ucb` reads (CPFT-DPW's, CPOMCP-DPW's) and the child nodes ``generated[a]`` of
+    each action node, with the cost estimates qc as the action nodes' ``"qc"``."""
+    return {
+        "total_n": tree.total_n, "tried": tree.children, "n": tree.n, "v": tree.q, "a_labels": tree.a_labels,
+        "generated": generated, "action_values": {"qc": tree.qc},
+    }  # fmt: skip
 
 
 def action_policy_ucb(tree: _Tree, b: int, lam: Sequence[float], c: float, nu: float) -> list[int]:
@@ -223,7 +243,7 @@ class CPFTDPW:
                 for i in tree.children[root]
             ],
         }
-        return CPFTResult(tree.a_labels[chosen], tuple(policy), cost_memory, tuple(lam), stats)
+        return CPFTResult(tree.a_labels[chosen], tuple(policy), cost_memory, tuple(lam), tree, stats)
 
     def _simulate(
         self,

@@ -39,7 +39,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from ccsbench_constrained.cpft import CPFTResult, action_policy_ucb
+from ccsbench_constrained.cpft import CPFTResult, action_policy_ucb, tree_structure
 from ccsbench_constrained.dual_ascent import (
     DualAscentConfig,
     check_search_inputs,
@@ -120,6 +120,11 @@ class CPOMCPDPWTree:
         self.transitions.append([])
         self.children[h].append(len(self.n) - 1)
         return len(self.n) - 1
+
+    def structure(self) -> dict[str, Any]:
+        """The tree as the arguments of :func:`ccsbench_core.planning.bounded_tree` (observation nodes as
+        its belief nodes), with the cost estimates qc as the action nodes' ``"qc"``."""
+        return tree_structure(self, self.transitions)
 
     def add_observation(self, ha: int, state: Any, reward: float, cost: tuple[float, ...]) -> int:
         """A new observation node under ``ha`` holding ``state``, and the (r, c) of the edge that made it."""
@@ -204,7 +209,7 @@ class CPOMCPDPW:
                 for i in tree.children[0]
             ],
         }
-        return CPFTResult(tree.a_labels[chosen], tuple(policy), cost_memory, tuple(lam), stats)
+        return CPFTResult(tree.a_labels[chosen], tuple(policy), cost_memory, tuple(lam), tree, stats)
 
     def _simulate(
         self,

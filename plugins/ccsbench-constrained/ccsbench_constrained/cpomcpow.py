@@ -199,6 +199,14 @@ class CPOMCPOWTree:
         self.b_cumw.append([weight])
         return h
 
+    def structure(self) -> dict[str, Any]:
+        """The tree as the arguments of :func:`ccsbench_core.planning.bounded_tree`, with the cost
+        estimates cv(ha) as the action nodes' ``"qc"``."""
+        return {
+            "total_n": self.total_n, "tried": self.tried, "n": self.n, "v": self.v, "a_labels": self.a_labels,
+            "generated": self.generated, "action_values": {"qc": self.cv},
+        }  # fmt: skip
+
     def root_stats(self) -> list[dict[str, Any]]:
         """Per root action node: label (repr), visits n, value v and cost estimate cv."""
         return [

@@ -27,7 +27,7 @@ import numpy as np
 from ccsbench_constrained import __version__
 from ccsbench_core.agent import Agent, Budget, Parameter, SolverSpec
 from ccsbench_core.beliefs import belief_parameter
-from ccsbench_core.planning import LEAF_KINDS
+from ccsbench_core.planning import LEAF_KINDS, RECORD_TREE_PARAMETER
 from ccsbench_core.plugins import hookimpl
 from ccsbench_core.pomdp import POMDP
 
@@ -63,6 +63,7 @@ DUAL_PARAMETERS: dict[str, Parameter] = {
         str, "auto", "leaf value: auto (capacity on CCS, else zero)", choices=LEAF_KINDS
     ),
     "leaf_scale": Parameter(float, 0.1, "factor of the capacity leaf estimate", low=0.0),
+    "record_tree": RECORD_TREE_PARAMETER,
 }
 
 CPFT_PARAMETERS: dict[str, Parameter] = {
@@ -189,7 +190,9 @@ def _agent(
         params["belief"], pomdp, params["n_particles"], params["samples_per_iteration"],
         params["max_cpu_seconds"], budget.cpu_seconds,
     )  # fmt: skip
-    return ConstrainedSearchAgent(planner, updater, budget, rng, params["budget_update"])
+    return ConstrainedSearchAgent(
+        planner, updater, budget, rng, params["budget_update"], params["record_tree"]
+    )
 
 
 def build(pomdp: POMDP, params: Mapping[str, Any], budget: Budget, rng: np.random.Generator) -> Agent:
