@@ -5,12 +5,14 @@
 
 prints the decision t = ``--step`` (0: the first action) of one stored episode: the action, what followed
 (observation, reward), the agent's search tree when the solver recorded one (``info["tree"]``,
-:func:`ccsbench_core.planning.bounded_tree`: the pomcpow solvers with ``record_tree=N``), else the root
-statistics it reports (``info["search"]["root"]``), and its belief's health. ``--out FILE.png`` draws the
-reservoir before that decision (the true surface, the CO2 so far, the injector and sensors) with the belief
-particles of an SIR observer fed the episode's observations up to it (a stand-in for the agent's own
-belief, which is not stored), beside the root actions' visit counts and values. The truth is shown: this
-is an analysis of a finished episode, never something an agent sees.
+:func:`ccsbench_core.planning.bounded_tree`: the pomcpow, best-guess-mdp and constrained solvers with
+``record_tree=N``; belief nodes, or the state nodes of best-guess-mdp's MDP search; the constrained
+planners' cost estimates Qc, root policy π and multipliers λ), else the root statistics it reports
+(``info["search"]["root"]``), and its belief's health. ``--out FILE.png`` draws the reservoir before that
+decision (the true surface, the CO2 so far, the injector and sensors) with the belief particles of an SIR
+observer fed the episode's observations up to it (a stand-in for the agent's own belief, which is not
+stored), beside the root actions' visit counts and estimates. The truth is shown: this is an analysis of a
+finished episode, never something an agent sees.
 """
 
 from __future__ import annotations
@@ -29,7 +31,15 @@ from ccsbench_core.planning import TREE_INFO
 from leaderboard.records import EpisodeRow
 from leaderboard.store import DEFAULT_DB, Store
 
-__all__ = ["add_arguments", "decision", "main", "tree_lines"]
+__all__ = [
+    "add_arguments",
+    "decision",
+    "draw_root_actions",
+    "estimates",
+    "main",
+    "root_summary",
+    "tree_lines",
+]
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -80,35 +90,65 @@ def decision(row: EpisodeRow, step: int) -> dict[str, Any]:
     }
 
 
+#: How a node other than an action node is marked in the printed tree, by its kind.
+_NODE_MARKS = {"belief": "o", "state": "s"}
+
+
+def estimates(node: Mapping[str, Any], digits: int = 3) -> str:
+    """An action node's value estimate Q, with its cost estimates Qc and root policy probability π where
+    the node has them (``qc``, ``p``: the constrained planners)."""
+    text = f"Q={float(node['q']):.{digits}f}"
+    if node.get("qc") is not None:
+        text += "  Qc=[" + ", ".join(f"{float(c):.{digits}f}" for c in node["qc"]) + "]"
+    if node.get("p") is not None:
+        text += f"  π={float(node['p']):.2f}"
+    return text
+
+
+def root_summary(tree: Mapping[str, Any]) -> str:
+    """The root's kind and visits N, with the multipliers λ where the tree has them."""
+    text = f"root {tree.get('kind', 'belief')}  N={tree['n']}"
+    if tree.get("lambda") is not None:
+        text += "  λ=[" + ", ".join(f"{float(x):.4g}" for x in tree["lambda"]) + "]"
+    return text
+
+
 def tree_lines(tree: Mapping[str, Any], depth: int = 3, width: int = 5) -> Iterator[str]:
-    """The recorded tree as indented lines: action nodes with N and Q, belief nodes with N."""
+    """The recorded tree as indented lines: action nodes with N and their :func:`estimates`, belief (o) and
+    state (s) nodes with N."""
 
     def walk(node: Mapping[str, Any], level: int, indent: str) -> Iterator[str]:
         children = list(node.get("children", []))
         for child in children[:width]:
             if child["kind"] == "action":
-                yield f"{indent}{child['label']}  N={child['n']}  Q={child['q']:.3f}"
+                yield f"{indent}{child['label']}  N={child['n']}  {estimates(child)}"
                 if level + 1 < depth:
                     yield from walk(child, level + 1, indent + "    ")
             else:
-                yield f"{indent}o  N={child['n']}"
+                yield f"{indent}{_NODE_MARKS.get(child['kind'], '?')}  N={child['n']}"
                 yield from walk(child, level, indent + "    ")
         if len(children) > width:
             yield f"{indent}... {len(children) - width} more"
 
-    yield f"root  N={tree['n']}  ({tree.get('nodes')} nodes kept, {tree.get('truncated')} left out)"
+    yield f"{root_summary(tree)}  ({tree.get('nodes')} nodes kept, {tree.get('truncated')} left out)"
     yield from walk(tree, 0, "    ")
 
 
-def _root_rows(info: Mapping[str, Any]) -> list[tuple[str, int, float]]:
-    """(action, N, Q) of the root's actions, from the recorded tree or the reported root statistics."""
+def _root_rows(info: Mapping[str, Any]) -> list[dict[str, Any]]:
+    """The root's action nodes (label, n, q, and qc and p where known), from the recorded tree or the
+    reported root statistics."""
     tree = info.get(TREE_INFO)
     if isinstance(tree, Mapping):
-        return [(c["label"], int(c["n"]), float(c["q"])) for c in tree.get("children", [])]
+        return [dict(c) for c in tree.get("children", [])]
     search = info.get("search")
     root = (search.get("root") or []) if isinstance(search, Mapping) else []
-    # the shape of ccsbench_core.planning.root_statistics, which every shipped tree search reports
-    return [(str(item.get("action")), int(item.get("n", 0)), float(item.get("q", np.nan))) for item in root]
+    # the shape of ccsbench_core.planning.root_statistics, which every shipped tree search reports (the
+    # constrained planners add their cost estimates qc)
+    return [
+        {"label": str(item.get("action")), "n": int(item.get("n", 0)), "q": item.get("q", np.nan),
+         "qc": item.get("qc")}
+        for item in root
+    ]  # fmt: skip
 
 
 def report(row: EpisodeRow, step: int, depth: int, width: int) -> str:
@@ -124,11 +164,16 @@ def report(row: EpisodeRow, step: int, depth: int, width: int) -> str:
     tree = info.get(TREE_INFO)
     if isinstance(tree, Mapping):
         lines += ["search tree:", *tree_lines(tree, depth, width)]
+        if policy := [c for c in tree.get("children", []) if c.get("p")]:
+            lines.append("root policy: " + ", ".join(f"{c['label']} π={float(c['p']):.2f}" for c in policy))
     elif rows := _root_rows(info):
         lines.append("root actions (no tree recorded; solvers with record_tree=N keep one):")
-        lines += [f"    {a}  N={n}  Q={q:.3f}" for a, n, q in sorted(rows, key=lambda r: -r[1])[: width * 4]]
+        by_visits = sorted(rows, key=lambda r: -r["n"])[: width * 4]
+        lines += [f"    {r['label']}  N={r['n']}  {estimates(r)}" for r in by_visits]
     else:
         lines.append("the solver reported no search statistics for this decision")
+    if "remaining_budget" in info:
+        lines.append(f"remaining cost budget: {json.dumps(info['remaining_budget'])}")
     if "belief" in info:
         lines.append(f"belief: {json.dumps(info['belief'])}")
     return "\n".join(lines) + "\n"
@@ -152,21 +197,38 @@ def draw(row: EpisodeRow, step: int, out: Path) -> Path:
         frame, belief=_observer_belief(SpillpointPOMDP(CCSConfig(grid_nodes=nodes)), row, step),
         belief_label="SIR observer",
     )  # fmt: skip
-    fig, (left, right) = plt.subplots(1, 2, figsize=(11, 3.8), gridspec_kw={"width_ratios": [3, 2]})
+    fig, (left, right) = plt.subplots(1, 2, figsize=(12.5, 4.0), gridspec_kw={"width_ratios": [3, 2]})
     draw_frame(left, frame)
-    rows = sorted(_root_rows(decision(row, step)["info"]), key=lambda r: -r[1])[:12]
-    if rows:
-        labels = [r[0] for r in rows][::-1]
-        right.barh(labels, [r[1] for r in rows][::-1], color="#4c72b0")
-        for y, (_, n, q) in enumerate(rows[::-1]):
-            right.text(n, y, f" Q={q:.2f}", va="center", fontsize=7)
-        right.set_xlabel("visits N", fontsize=8)
-        right.tick_params(labelsize=7)
-    right.set_title(f"decision {step}: root actions", fontsize=9, loc="left")
+    draw_root_actions(right, decision(row, step)["info"], step)
     fig.tight_layout()
     fig.savefig(out, dpi=110)
     plt.close(fig)
     return out
+
+
+def draw_root_actions(axes: Any, info: Mapping[str, Any], step: int) -> None:
+    """The root actions of a decision's ``info`` on matplotlib ``axes``: visits N as bars, the 12 most
+    visited on top (of equal visits, those the decision's policy may draw first), each with its
+    :func:`estimates` as a label on the right; a root action node of that policy (π > 0) in orange;
+    repeated actions (the constrained planners widen with repeats) get a bar each. The title has the
+    recorded tree's :func:`root_summary`."""
+    rows = sorted(_root_rows(info), key=lambda r: (-r["n"], -(r.get("p") or 0.0)))[:12][::-1]
+    if rows:
+        positions = range(len(rows))
+        colours = ["#dd8452" if r.get("p") else "#4c72b0" for r in rows]
+        axes.barh(positions, [r["n"] for r in rows], color=colours)
+        axes.set_yticks(positions, [r["label"] for r in rows])
+        notes = axes.twinx()  # tick labels on the right, which the figure's layout makes room for
+        notes.set_ylim(axes.get_ylim())
+        notes.set_yticks(positions, [estimates(r, digits=2) for r in rows])
+        notes.tick_params(labelsize=7, length=0)
+        axes.set_xlabel("visits N", fontsize=8)
+        axes.tick_params(labelsize=7)
+    tree = info.get(TREE_INFO)
+    title = f"decision {step}: root actions"
+    if isinstance(tree, Mapping):
+        title += f"\n{root_summary(tree)}"
+    axes.set_title(title, fontsize=9, loc="left")
 
 
 def _observer_belief(pomdp: Any, row: EpisodeRow, step: int) -> np.ndarray:

@@ -5,11 +5,12 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import re
 
 import pytest
 
 from ccsbench_core.planning import MAX_TREE_NODES, TREE_INFO, bounded_tree
-from leaderboard.inspector import add_arguments, decision, main, tree_lines
+from leaderboard.inspector import add_arguments, decision, find_row, main, tree_lines
 from leaderboard.store import Store
 from tests.leaderboard.test_ranking import make_row
 
@@ -111,7 +112,7 @@ def test_inspect_prints_the_recorded_tree_or_the_root_statistics(tmp_path, capsy
         store.add(_row_with_tree())
     assert main(_args("--db", str(tmp_path / "s.sqlite"), "--solver", "s", "--scenario", "0")) == 0
     out = capsys.readouterr().out
-    assert "search tree:" in out and "'a1'  N=9  Q=1.500" in out and "root  N=14" in out
+    assert "search tree:" in out and "'a1'  N=9  Q=1.500" in out and "root belief  N=14" in out
     assert (
         main(_args("--db", str(tmp_path / "s.sqlite"), "--solver", "s", "--scenario", "0", "--step", "1"))
         == 0
@@ -126,3 +127,105 @@ def test_inspect_prints_the_recorded_tree_or_the_root_statistics(tmp_path, capsy
 def test_tree_lines_show_width_children_and_say_how_many_more():
     lines = list(tree_lines(bounded_tree(**TREE), depth=3, width=1))
     assert lines[1].strip() == "'a1'  N=9  Q=1.500" and lines[-1].strip() == "... 1 more"
+
+
+# A real stored run: each solver records its trees through the sandboxed runner, on a constrained variant
+BEST_GUESS = "best-guess-mdp[iterations=100,n_particles=20,record_tree=100,samples_per_iteration=20]"
+CPOMCPOW = "cpomcpow[n_particles=20,record_tree=100,samples_per_iteration=20,tree_queries=40]"
+STORED_SET = "cpomdp-icaps23-dev-v1"
+
+
+@pytest.fixture(scope="module")
+def stored_trees(tmp_path_factory):
+    """A store holding scenario 0 of cpomdp-icaps23-dev-v1 played by best-guess-mdp and cpomcpow, both
+    with record_tree=100 and tiny budgets."""
+    from ccsbench_core.scenarios import resolve
+    from leaderboard import runner
+    from leaderboard.catalog import sandboxed_registry
+
+    db = tmp_path_factory.mktemp("trees") / "trees.sqlite"
+    solvers = runner.resolve_solvers([BEST_GUESS, CPOMCPOW], sandboxed_registry())
+    with Store(db) as store:
+        tasks = runner.plan(resolve(STORED_SET), solvers, runner.RunOptions(), store)
+        for task in tasks:
+            if task.key.scenario_index == 0:
+                row = runner.run_episode(task)
+                assert row.fault is None, row.fault_detail
+                store.add(row)
+    return db
+
+
+def _stored_row(db, solver):
+    with Store(db, readonly=True) as store:
+        return find_row(store, solver, 0, 0, STORED_SET)
+
+
+def test_inspect_prints_the_state_tree_of_best_guess_mdp(stored_trees, capsys):
+    row = _stored_row(stored_trees, BEST_GUESS)
+    info = decision(row, 1)["info"]  # decision 0 drills; decision 1 is the first UCT search
+    tree = info[TREE_INFO]
+    assert tree["kind"] == "state" and 1 < tree["nodes"] <= 100
+    assert (
+        main(_args("--db", str(stored_trees), "--solver", BEST_GUESS, "--scenario", "0", "--step", "1")) == 0
+    )
+    out = capsys.readouterr().out
+    assert f"root state  N={tree['n']}" in out
+    best = tree["children"][0]
+    assert f"{best['label']}  N={best['n']}  Q={best['q']:.3f}" in out
+    assert "\n        s  N=" in out  # a state node below a root action
+    assert "Qc=" not in out and "λ=" not in out
+
+
+def test_inspect_prints_the_cost_estimates_policy_and_multipliers_of_cpomcpow(stored_trees, capsys):
+    row = _stored_row(stored_trees, CPOMCPOW)
+    info = decision(row, 1)["info"]
+    tree = info[TREE_INFO]
+    assert tree["kind"] == "belief" and tree["lambda"] == info["search"]["lambda"]
+    assert main(_args("--db", str(stored_trees), "--solver", CPOMCPOW, "--scenario", "0", "--step", "1")) == 0
+    out = capsys.readouterr().out
+    lam = ", ".join(f"{x:.4g}" for x in tree["lambda"])
+    assert f"root belief  N={tree['n']}  λ=[{lam}]" in out
+    best = tree["children"][0]
+    qc = ", ".join(f"{c:.3f}" for c in best["qc"])
+    assert f"{best['label']}  N={best['n']}  Q={best['q']:.3f}  Qc=[{qc}]  π={best['p']:.2f}" in out
+    assert f"remaining cost budget: {json.dumps(info['remaining_budget'])}" in out
+    (line,) = [line for line in out.splitlines() if line.startswith("root policy: ")]
+    shares = re.findall(r"(.+?) π=([0-9.]+)(?:, |$)", line.removeprefix("root policy: "))
+    policy = info["search"]["policy"]  # the root action nodes the decision was drawn from, uniformly
+    assert sorted(shares) == sorted((label, f"{1 / len(policy):.2f}") for label in policy)
+
+
+@pytest.mark.parametrize(
+    ("solver", "summary", "annotation"), [(BEST_GUESS, "root state", "Q="), (CPOMCPOW, "λ=", "Qc=")]
+)
+def test_the_picture_shows_the_root_actions_with_their_estimates(
+    stored_trees, tmp_path, solver, summary, annotation
+):
+    """The bars' notes carry each root action's estimates (Q, and Qc and π of a constrained planner), the
+    policy's nodes are orange, and the title names the root."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.colors import to_rgb
+
+    from leaderboard.inspector import draw_root_actions
+
+    row = _stored_row(stored_trees, solver)
+    info = decision(row, 1)["info"]
+    figure, axes = plt.subplots()
+    draw_root_actions(axes, info, 1)
+    bars, notes = figure.axes  # the notes are the tick labels of a twin axis on the right
+    texts = [t.get_text() for t in notes.get_yticklabels()]
+    assert summary in axes.get_title(loc="left")
+    assert len(texts) == min(12, len(info[TREE_INFO]["children"])) and all(annotation in t for t in texts)
+    in_policy = [t for t in texts if "π=" in t and "π=0.00" not in t]
+    orange = [bar for bar in bars.patches if bar.get_facecolor()[:3] == to_rgb("#dd8452")]
+    assert (
+        len(orange) == len(in_policy) == (len(info["search"]["policy"]) if "policy" in info["search"] else 0)
+    )
+    plt.close(figure)
+    out = tmp_path / "d.png"
+    assert main(_args("--db", str(stored_trees), "--solver", solver, "--scenario", "0", "--step", "1",
+                      "--out", str(out))) == 0  # fmt: skip
+    assert out.read_bytes().startswith(b"\x89PNG")
