@@ -386,10 +386,10 @@ class CompiledUCTTree(RootListedTree):
             return list(range(first, first + int(s_int[sid, SN_COUNT])))
 
         return {
-            "total_n": s_int[:ns, SN_TOTAL],
+            "total_n": s_int[:ns, SN_TOTAL].tolist(),
             "tried": LazySequence(tried, ns),
-            "n": a_int[:na, AN_N],
-            "v": self.a_q[:na],
+            "n": a_int[:na, AN_N].tolist(),
+            "v": self.a_q[:na].tolist(),
             "a_labels": LazySequence(lambda a: labels[a_int[a, AN_ACT]], na),
             "generated": LazySequence(lambda a: [int(successor[a])] if successor[a] >= 0 else [], na),
             "kind": "state",

@@ -91,8 +91,13 @@ class ConstrainedSearchAgent(BeliefTrackingAgent):
             "search": result.stats,
         }
         if self.record_tree:
-            info[TREE_INFO] = recorded_tree(result, self.record_tree)
+            info[TREE_INFO] = self.tree_record(result)
         return result.action, info
+
+    def tree_record(self, result: Any) -> dict[str, Any]:
+        """The bounded copy of a search ``result``'s tree that a decision keeps when ``record_tree`` > 0
+        (:func:`recorded_tree`)."""
+        return recorded_tree(result, self.record_tree)
 
 
 def recorded_tree(result: Any, max_nodes: int) -> dict[str, Any]:

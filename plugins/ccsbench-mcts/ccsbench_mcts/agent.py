@@ -89,8 +89,13 @@ class BestGuessMDPAgent(BeliefTrackingAgent):
             "search": result.stats,
         }
         if self.record_tree:
-            info[TREE_INFO] = bounded_tree(**result.tree.structure(), max_nodes=self.record_tree)
+            info[TREE_INFO] = self.tree_record(result)
         return result.action, info
+
+    def tree_record(self, result: Any) -> dict[str, Any]:
+        """The bounded copy of a UCT search ``result``'s tree that a decision keeps when ``record_tree`` >
+        0: :func:`~ccsbench_core.planning.bounded_tree` of its state and action nodes."""
+        return bounded_tree(**result.tree.structure(), max_nodes=self.record_tree)
 
     def absorb(self, action: Hashable, observation: Hashable) -> None:
         """Belief update before the guess is drawn; afterwards the guess follows the model."""

@@ -60,5 +60,10 @@ class POMCPOWAgent(BeliefTrackingAgent):
             "search": result.stats,
         }
         if self.record_tree:
-            info[TREE_INFO] = bounded_tree(**result.tree.structure(lazy=True), max_nodes=self.record_tree)
+            info[TREE_INFO] = self.tree_record(result)
         return result.action, info
+
+    def tree_record(self, result: Any) -> dict[str, Any]:
+        """The bounded copy of a search ``result``'s tree that a decision keeps when ``record_tree`` > 0:
+        :func:`~ccsbench_core.planning.bounded_tree` of its nodes, read lazily."""
+        return bounded_tree(**result.tree.structure(lazy=True), max_nodes=self.record_tree)
