@@ -31,8 +31,8 @@ def _action_nodes(node):
 def test_recording_the_tree_changes_no_decision_and_keeps_the_cost_estimates(spec):
     """On the ICAPS 2023 variant: the actions of record_tree=200 are those of record_tree=0 (which records
     nothing); each tree holds at most 200 nodes, one cost estimate per cost at every action node, the
-    search's final λ at the root, and at the root's action nodes the search's statistics and the
-    probabilities of the policy the decision was drawn from."""
+    search's final λ at the root, at the root's action nodes the search's statistics, the probabilities
+    of the policy the decision was drawn from and the belief nodes below them."""
     pomdp = SpillpointPOMDP(CCSConfig.preset("cpomdp-icaps23"))
     truth = pomdp.state_from_realization(0.3, 0.5, 0.2, 1.0)
     episodes = {}
@@ -51,6 +51,8 @@ def test_recording_the_tree_changes_no_decision_and_keeps_the_cost_estimates(spe
         drawn = sorted((a["label"], a["p"]) for a in tree["children"] if a["p"] > 0)
         assert drawn == sorted((label, 1 / len(search["policy"])) for label in search["policy"])
         assert all("p" not in a for root in tree["children"] for a in _action_nodes(root))
+        if tree["nodes"] < 200:  # room for the level below: each visited root action made a belief node
+            assert all(a["children"] and a["children"][0]["kind"] == "belief" for a in tree["children"])
         json.dumps(tree, allow_nan=False)
 
 
