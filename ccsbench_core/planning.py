@@ -381,7 +381,8 @@ NODE_KINDS = ("belief", "state")
 RECORD_TREE_PARAMETER = Parameter(
     int,
     0,
-    "nodes of the search tree kept in each decision's info, for ccsbench inspect (0: none)",
+    "nodes of the search tree kept in each decision's info, for ccsbench inspect (0: none; the leaderboard "
+    "keeps 64 KB of info per decision, a few hundred nodes)",
     low=0,
     high=MAX_TREE_NODES,
 )
