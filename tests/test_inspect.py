@@ -142,6 +142,7 @@ def stored_trees(tmp_path_factory):
     from ccsbench_core.scenarios import resolve
     from leaderboard import runner
     from leaderboard.catalog import sandboxed_registry
+    from leaderboard.isolation import COMPILED_IN_SANDBOX
 
     db = tmp_path_factory.mktemp("trees") / "trees.sqlite"
     solvers = runner.resolve_solvers([BEST_GUESS, CPOMCPOW], sandboxed_registry())
@@ -151,6 +152,8 @@ def stored_trees(tmp_path_factory):
             if task.key.scenario_index == 0:
                 row = runner.run_episode(task)
                 assert row.fault is None, row.fault_detail
+                # the recording's kernel (best-guess-mdp's successors) was warmed before the sandbox
+                assert not any(COMPILED_IN_SANDBOX in info for info in row.trajectory["agent_info"])
                 store.add(row)
     return db
 
