@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
+import re
 
 import pytest
 
 from ccsbench_core.planning import MAX_TREE_NODES, TREE_INFO, bounded_tree
-from leaderboard.inspector import add_arguments, decision, main, tree_lines
+from leaderboard.inspector import add_arguments, decision, find_row, main, tree_lines
 from leaderboard.store import Store
 from tests.leaderboard.test_ranking import make_row
 
@@ -43,6 +45,50 @@ def test_the_tree_is_bounded_in_nodes_and_depth():
         bounded_tree(**TREE, max_nodes=MAX_TREE_NODES + 1)
 
 
+# state 0 --s0 (n 6)--> state 0 (a loop: Observe) and state 1; --s1 (n 0, never visited); state 1 --s2--> 0
+SHARED = {
+    "total_n": [9, 4],
+    "tried": [[0, 1], [2]],
+    "n": [6, 0, 3],
+    "v": [0.5, 0.0, -1.0],
+    "a_labels": ["s0", "s1", "s2"],
+    "generated": [[0, 1], [], [0]],
+}
+
+
+def test_extra_values_and_the_node_kind_are_written_as_given():
+    qc = [(0.25,), (0.0,), (1.5,)]
+    tree = bounded_tree(
+        **TREE, kind="state", action_values={"qc": qc, "p": [0.5, 0.5, None]},
+        root_values={"lambda": (1000.0,)},
+    )  # fmt: skip
+    assert tree["kind"] == "state" and tree["lambda"] == [1000.0]
+    a1, a0 = tree["children"]
+    assert (a1["label"], a1["qc"], a1["p"]) == ("'a1'", [0.0], 0.5) and a0["qc"] == [0.25]
+    a2 = a0["children"][0]["children"][0]
+    assert a2["qc"] == [1.5] and "p" not in a2  # None: left out of that node
+    assert a0["children"][0]["kind"] == "state"
+    json.dumps(tree, allow_nan=False)
+
+
+def test_a_shared_node_is_unfolded_and_unvisited_actions_are_left_out():
+    tree = bounded_tree(**SHARED, max_nodes=100, max_depth=3, kind="state")
+    (s0,) = tree["children"]  # s1 was never visited
+    assert [b["n"] for b in s0["children"]] == [9, 4]  # the loop back to the root, then state 1
+    assert s0["children"][0]["children"][0]["label"] == "'s0'"  # the root again, one level down
+    # 12 nodes shown (3 action levels of the unfolded loops): every node of the search but the unvisited s1
+    assert tree["nodes"] == 12 and tree["truncated"] == 1
+
+
+def test_extra_names_and_kinds_outside_the_shape_are_refused():
+    with pytest.raises(ValueError, match=r"kind: expected one of \['belief', 'state'\], got 'history'"):
+        bounded_tree(**TREE, kind="history")
+    with pytest.raises(ValueError, match=r"action_values: \['q'\] are keys of the tree's own shape"):
+        bounded_tree(**TREE, action_values={"q": [0.0, 0.0, 0.0]})
+    with pytest.raises(ValueError, match=r"root_values: \['nodes'\] are keys"):
+        bounded_tree(**TREE, root_values={"nodes": 3})
+
+
 def _args(*argv):
     parser = argparse.ArgumentParser()
     add_arguments(parser)
@@ -66,7 +112,7 @@ def test_inspect_prints_the_recorded_tree_or_the_root_statistics(tmp_path, capsy
         store.add(_row_with_tree())
     assert main(_args("--db", str(tmp_path / "s.sqlite"), "--solver", "s", "--scenario", "0")) == 0
     out = capsys.readouterr().out
-    assert "search tree:" in out and "'a1'  N=9  Q=1.500" in out and "root  N=14" in out
+    assert "search tree:" in out and "'a1'  N=9  Q=1.500" in out and "root belief  N=14" in out
     assert (
         main(_args("--db", str(tmp_path / "s.sqlite"), "--solver", "s", "--scenario", "0", "--step", "1"))
         == 0
@@ -81,3 +127,108 @@ def test_inspect_prints_the_recorded_tree_or_the_root_statistics(tmp_path, capsy
 def test_tree_lines_show_width_children_and_say_how_many_more():
     lines = list(tree_lines(bounded_tree(**TREE), depth=3, width=1))
     assert lines[1].strip() == "'a1'  N=9  Q=1.500" and lines[-1].strip() == "... 1 more"
+
+
+# A real stored run: each solver records its trees through the sandboxed runner, on a constrained variant
+BEST_GUESS = "best-guess-mdp[iterations=100,n_particles=20,record_tree=100,samples_per_iteration=20]"
+CPOMCPOW = "cpomcpow[n_particles=20,record_tree=100,samples_per_iteration=20,tree_queries=40]"
+STORED_SET = "cpomdp-icaps23-dev-v1"
+
+
+@pytest.fixture(scope="module")
+def stored_trees(tmp_path_factory):
+    """A store holding scenario 0 of cpomdp-icaps23-dev-v1 played by best-guess-mdp and cpomcpow, both
+    with record_tree=100 and tiny budgets."""
+    from ccsbench_core.scenarios import resolve
+    from leaderboard import runner
+    from leaderboard.catalog import sandboxed_registry
+    from leaderboard.isolation import COMPILED_IN_SANDBOX
+
+    db = tmp_path_factory.mktemp("trees") / "trees.sqlite"
+    solvers = runner.resolve_solvers([BEST_GUESS, CPOMCPOW], sandboxed_registry())
+    with Store(db) as store:
+        tasks = runner.plan(resolve(STORED_SET), solvers, runner.RunOptions(), store)
+        for task in tasks:
+            if task.key.scenario_index == 0:
+                row = runner.run_episode(task)
+                assert row.fault is None, row.fault_detail
+                # the recording's kernel (best-guess-mdp's successors) was warmed before the sandbox
+                assert not any(COMPILED_IN_SANDBOX in info for info in row.trajectory["agent_info"])
+                store.add(row)
+    return db
+
+
+def _stored_row(db, solver):
+    with Store(db, readonly=True) as store:
+        return find_row(store, solver, 0, 0, STORED_SET)
+
+
+def test_inspect_prints_the_state_tree_of_best_guess_mdp(stored_trees, capsys):
+    row = _stored_row(stored_trees, BEST_GUESS)
+    info = decision(row, 1)["info"]  # decision 0 drills; decision 1 is the first UCT search
+    tree = info[TREE_INFO]
+    assert tree["kind"] == "state" and 1 < tree["nodes"] <= 100
+    assert (
+        main(_args("--db", str(stored_trees), "--solver", BEST_GUESS, "--scenario", "0", "--step", "1")) == 0
+    )
+    out = capsys.readouterr().out
+    assert f"root state  N={tree['n']}" in out
+    best = tree["children"][0]
+    assert f"{best['label']}  N={best['n']}  Q={best['q']:.3f}" in out
+    assert "\n        s  N=" in out  # a state node below a root action
+    assert "Qc=" not in out and "λ=" not in out
+
+
+def test_inspect_prints_the_cost_estimates_policy_and_multipliers_of_cpomcpow(stored_trees, capsys):
+    row = _stored_row(stored_trees, CPOMCPOW)
+    info = decision(row, 1)["info"]
+    tree = info[TREE_INFO]
+    assert tree["kind"] == "belief" and tree["lambda"] == info["search"]["lambda"]
+    assert main(_args("--db", str(stored_trees), "--solver", CPOMCPOW, "--scenario", "0", "--step", "1")) == 0
+    out = capsys.readouterr().out
+    lam = ", ".join(f"{x:.4g}" for x in tree["lambda"])
+    assert f"root belief  N={tree['n']}  λ=[{lam}]" in out
+    best = tree["children"][0]
+    qc = ", ".join(f"{c:.3f}" for c in best["qc"])
+    assert f"{best['label']}  N={best['n']}  Q={best['q']:.3f}  Qc=[{qc}]  π={best['p']:.2f}" in out
+    assert f"remaining cost budget: {json.dumps(info['remaining_budget'])}" in out
+    (line,) = [line for line in out.splitlines() if line.startswith("root policy: ")]
+    shares = re.findall(r"(.+?) π=([0-9.]+)(?:, |$)", line.removeprefix("root policy: "))
+    policy = info["search"]["policy"]  # the root action nodes the decision was drawn from, uniformly
+    assert sorted(shares) == sorted((label, f"{1 / len(policy):.2f}") for label in policy)
+
+
+@pytest.mark.parametrize(
+    ("solver", "summary", "annotation"), [(BEST_GUESS, "root state", "Q="), (CPOMCPOW, "λ=", "Qc=")]
+)
+def test_the_picture_shows_the_root_actions_with_their_estimates(
+    stored_trees, tmp_path, solver, summary, annotation
+):
+    """The bars' notes carry each root action's estimates (Q, and Qc and π of a constrained planner), the
+    policy's nodes are orange, and the title names the root."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.colors import to_rgb
+
+    from leaderboard.inspector import draw_root_actions
+
+    row = _stored_row(stored_trees, solver)
+    info = decision(row, 1)["info"]
+    figure, axes = plt.subplots()
+    draw_root_actions(axes, info, 1)
+    bars, notes = figure.axes  # the notes are the tick labels of a twin axis on the right
+    texts = [t.get_text() for t in notes.get_yticklabels()]
+    assert summary in axes.get_title(loc="left")
+    assert len(texts) == min(12, len(info[TREE_INFO]["children"])) and all(annotation in t for t in texts)
+    in_policy = [t for t in texts if "π=" in t and "π=0.00" not in t]
+    orange = [bar for bar in bars.patches if bar.get_facecolor()[:3] == to_rgb("#dd8452")]
+    assert (
+        len(orange) == len(in_policy) == (len(info["search"]["policy"]) if "policy" in info["search"] else 0)
+    )
+    plt.close(figure)
+    out = tmp_path / "d.png"
+    assert main(_args("--db", str(stored_trees), "--solver", solver, "--scenario", "0", "--step", "1",
+                      "--out", str(out))) == 0  # fmt: skip
+    assert out.read_bytes().startswith(b"\x89PNG")
