@@ -13,6 +13,7 @@ import argparse
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 from ccsbench_core.ccs import SpillpointPOMDP
 from ccsbench_core.ccs.policies import omniscient_returns
@@ -25,6 +26,9 @@ from leaderboard.records import EpisodeRow
 from leaderboard.sitehooks import check_site_hooks
 from leaderboard.store import DEFAULT_DB, Store, store_files
 
+if TYPE_CHECKING:
+    from leaderboard.ranking import Ranking
+
 __all__ = [
     "FORMATS",
     "add_agent_limits",
@@ -33,6 +37,7 @@ __all__ = [
     "configure_run",
     "configure_secret",
     "evaluate",
+    "rank_scenario_set",
     "run_draw",
     "run_leaderboard",
     "run_run",
@@ -308,8 +313,7 @@ def run_run(args: argparse.Namespace) -> int:
 
 def run_leaderboard(args: argparse.Namespace) -> int:
     """``ccsbench leaderboard``."""
-    from leaderboard import ranking, report
-    from leaderboard.ranking.in_sample import selection_notes
+    from leaderboard import report
 
     options = _options(args)
     checked = _checked_scenarios(args.scenarios)
@@ -337,17 +341,7 @@ def run_leaderboard(args: argparse.Namespace) -> int:
         selections = store.selections()
     if not rows:
         raise ValueError(f"--db: no stored episodes of {scenario_set.id} for the selected solvers")
-    pomdp = SpillpointPOMDP(scenario_set.config)
-    result = ranking.rank(
-        rows,
-        bounds=omniscient_returns(pomdp, scenario_set.realizations),
-        scenario_set=scenario_set.id,
-        scenario_set_hash=scenario_set.hash,
-        fault_penalty=args.fault_penalty,
-        public_set=scenario_set.public,
-        secret_status=secret_status,
-        notes=selection_notes(selections, scenario_set.hash),
-    )
+    result = rank_scenario_set(scenario_set, rows, secret_status, args.fault_penalty, selections)
     if args.check is not None:
         differences = published.table_differences(report.render(result, rows, "md"), args.check.read_text())
         if differences:
@@ -368,6 +362,32 @@ def run_leaderboard(args: argparse.Namespace) -> int:
     else:
         print(report.render(result, rows, fmt))
     return 0
+
+
+def rank_scenario_set(
+    scenario_set: ScenarioSet,
+    rows: Sequence[EpisodeRow],
+    secret_status: str,
+    fault_penalty: float = 0.0,
+    selections: Sequence[dict[str, Any]] = (),
+) -> Ranking:
+    """The leaderboard's ranking of the ``rows`` of ``scenario_set`` (its hash), with the omniscient
+    return of each scenario as the ceiling and the notes of the store's selection trails
+    (``selections``, :meth:`Store.selections`), as ``ccsbench leaderboard`` reports it."""
+    from leaderboard import ranking
+    from leaderboard.ranking.in_sample import selection_notes
+
+    pomdp = SpillpointPOMDP(scenario_set.config)
+    return ranking.rank(
+        rows,
+        bounds=omniscient_returns(pomdp, scenario_set.realizations),
+        scenario_set=scenario_set.id,
+        scenario_set_hash=scenario_set.hash,
+        fault_penalty=fault_penalty,
+        public_set=scenario_set.public,
+        secret_status=secret_status,
+        notes=selection_notes(selections, scenario_set.hash),
+    )
 
 
 def _single_report(out: Path | None, fmt: str | None) -> str | None:

@@ -81,10 +81,12 @@ __all__ = [
     "DEFAULT_MEMORY_MB",
     "SANDBOX_ENV",
     "EpisodeTask",
+    "Provenance",
     "RunOptions",
     "SolverRun",
     "check_provenance",
     "dask_worker_entry",
+    "describe_provenance",
     "execute",
     "format_budget_label",
     "hidden_package_data",
@@ -92,6 +94,8 @@ __all__ = [
     "machine_info",
     "plan",
     "playable",
+    "provenance",
+    "provenance_conflict",
     "resolve_solvers",
     "run_dask",
     "run_episode",
@@ -396,6 +400,28 @@ def plan(
     return tasks
 
 
+#: What the episodes of one solver string were played with: (solver version, parameters, budget), the
+#: parameters and the budget as canonical JSON (as :meth:`Store.provenance` gives them).
+Provenance = tuple[str, str, str]
+
+
+def provenance(version: str, parameters: Mapping[str, Any], budget: Mapping[str, Any]) -> Provenance:
+    """The :data:`Provenance` of episodes played by solver ``version`` with ``parameters`` and ``budget``."""
+    return (version, json.dumps(dict(parameters), sort_keys=True), json.dumps(dict(budget), sort_keys=True))
+
+
+def describe_provenance(played: Provenance) -> str:
+    """``version V with parameters {...} and budget {...}``."""
+    return f"version {played[0]} with parameters {played[1]} and budget {played[2]}"
+
+
+def provenance_conflict(stored: Iterable[Provenance], current: Provenance) -> Provenance | None:
+    """The first of the ``stored`` provenances of a solver string that is not ``current`` (None: one
+    configuration). One solver string must name one configuration: episodes of another version, other
+    resolved parameters (a changed default) or another budget are never ranked together under it."""
+    return next((played for played in sorted(stored) if played != current), None)
+
+
 def check_provenance(
     store: Store,
     scenario_set: ScenarioSet,
@@ -404,21 +430,18 @@ def check_provenance(
     budget: Mapping[str, Any],
 ) -> None:
     """ValueError when the store holds episodes of a solver string played by another solver version, other
-    resolved parameters (a changed default) or another budget: a rerun would skip those episodes and rank
-    the two configurations together under one name. ``budget`` is the run's; a solver string with a budget
-    label is checked against its own (:func:`solver_budget`)."""
+    resolved parameters (a changed default) or another budget (:func:`provenance_conflict`): a rerun would
+    skip those episodes and rank the two configurations together under one name. ``budget`` is the run's;
+    a solver string with a budget label is checked against its own (:func:`solver_budget`)."""
     stored = store.provenance(scenario_set.hash, chash)
     for solver in solvers:
-        budget_json = json.dumps(solver_budget(solver, budget), sort_keys=True)
-        current = (solver.version, json.dumps(solver.parameters, sort_keys=True), budget_json)
-        for version, parameters, stored_budget in sorted(stored.get(solver.text, ())):
-            if (version, parameters, stored_budget) == current:
-                continue
+        current = provenance(solver.version, solver.parameters, solver_budget(solver, budget))
+        conflict = provenance_conflict(stored.get(solver.text, ()), current)
+        if conflict is not None:
             raise ValueError(
-                f"--db: {store.path} holds {scenario_set.id} episodes of {solver.text!r} played by version "
-                f"{version} with parameters {parameters} and budget {stored_budget}; this run has version "
-                f"{current[0]} with parameters {current[1]} and budget {current[2]}. One name must mean one "
-                "configuration: use another --db, or a solver string that names the difference"
+                f"--db: {store.path} holds {scenario_set.id} episodes of {solver.text!r} played by "
+                f"{describe_provenance(conflict)}; this run has {describe_provenance(current)}. One name "
+                "must mean one configuration: use another --db, or a solver string that names the difference"
             )
 
 

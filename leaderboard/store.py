@@ -354,11 +354,26 @@ class Store:
         return bytes.fromhex(self._meta("secret") or "")
 
     @property
+    def secret_origin(self) -> str:
+        """How the secret came about: ``"generated"`` with the store, ``"imported"`` or ``"published"``."""
+        return self._meta("secret_origin") or "generated"
+
+    @property
+    def secret_revealed_at(self) -> str | None:
+        """When the secret was revealed (ISO time), None while it is private."""
+        return self._meta("secret_revealed_at")
+
+    @property
     def secret_status(self) -> str:
         """How the secret came about and whether it was revealed (for reports)."""
-        origin = self._meta("secret_origin") or "generated"
-        revealed = self._meta("secret_revealed_at")
-        return f"{origin}, revealed {revealed}" if revealed else f"{origin}, private"
+        revealed = self.secret_revealed_at
+        return f"{self.secret_origin}, revealed {revealed}" if revealed else f"{self.secret_origin}, private"
+
+    def record_revealed(self, revealed_at: str) -> None:
+        """Record that the secret was revealed at ``revealed_at`` (another store with this secret revealed
+        it: ``ccsbench merge``); an earlier record is kept."""
+        if not self.secret_revealed_at:
+            self._set_meta({"secret_revealed_at": revealed_at})
 
     def reveal_secret(self) -> str:
         """The secret in hex; records when it was revealed (reports say so from then on)."""
@@ -438,28 +453,17 @@ class Store:
         and the new row keeps its trace (fault, detail, when) in ``machine["replaced"]``; every other
         stored episode is kept as it is.
         """
-        placeholders = ", ".join("?" for _ in _COLUMNS)
+        return self.add_all([row]) == 1
+
+    def add_all(self, rows: Iterable[EpisodeRow]) -> int:
+        """Store ``rows`` in one transaction, each as :meth:`add` stores it; returns how many were new.
+
+        Either every row is stored or, on an error, none is (the store is left as it was)."""
+        added = 0
         try:
             self._db.execute("BEGIN IMMEDIATE")
-            replaced = self._db.execute(
-                f"SELECT fault, fault_detail, finished_at, machine FROM episodes WHERE {_KEY_MATCH} "
-                f"AND fault IN ({_REPLACEABLE_SQL})",
-                _key_values(row.key, row.config_hash),
-            ).fetchall()
-            if replaced:  # the placeholder leaves its trace in the row that replaces it
-                trace = [*row.machine.get("replaced", [])]
-                for fault, detail, finished, machine in replaced:
-                    earlier = json.loads(machine).get("replaced", [])
-                    trace += [*earlier, {"fault": fault, "finished_at": finished, "detail": detail[-2000:]}]
-                row = dataclasses.replace(row, machine=row.machine | {"replaced": trace})
-            values = _row_values(row)
-            self._db.execute(
-                f"DELETE FROM episodes WHERE {_KEY_MATCH} AND fault IN ({_REPLACEABLE_SQL})",
-                _key_values(row.key, row.config_hash),
-            )
-            cursor = self._db.execute(
-                f"INSERT OR IGNORE INTO episodes ({', '.join(_COLUMNS)}) VALUES ({placeholders})", values
-            )
+            for row in rows:
+                added += self._insert(row)
             self._db.execute("COMMIT")
         except sqlite3.DatabaseError as error:
             if self._db.in_transaction:
@@ -468,6 +472,28 @@ class Store:
                 f"--db: cannot write {self.path} ({error}); the episodes stored so far are kept: "
                 "fix the cause and rerun to resume"
             ) from None
+        return added
+
+    def _insert(self, row: EpisodeRow) -> bool:
+        """Insert one row inside the caller's transaction (replacing a placeholder of its episode)."""
+        placeholders = ", ".join("?" for _ in _COLUMNS)
+        replaced = self._db.execute(
+            f"SELECT fault, fault_detail, finished_at, machine FROM episodes WHERE {_KEY_MATCH} "
+            f"AND fault IN ({_REPLACEABLE_SQL})",
+            _key_values(row.key, row.config_hash),
+        ).fetchall()
+        if replaced:  # the placeholder leaves its trace in the row that replaces it
+            trace = [*row.machine.get("replaced", [])]
+            for fault, detail, finished, machine in replaced:
+                earlier = json.loads(machine).get("replaced", [])
+                trace += [*earlier, {"fault": fault, "finished_at": finished, "detail": detail[-2000:]}]
+            row = dataclasses.replace(row, machine=row.machine | {"replaced": trace})
+        self._db.execute(
+            f"DELETE FROM episodes WHERE {_KEY_MATCH} AND fault IN ({_REPLACEABLE_SQL})",
+            _key_values(row.key, row.config_hash),
+        )
+        insert = f"INSERT OR IGNORE INTO episodes ({', '.join(_COLUMNS)}) VALUES ({placeholders})"
+        cursor = self._db.execute(insert, _row_values(row))
         return cursor.rowcount == 1
 
     # -- reading ---------------------------------------------------------------------------------------

@@ -3,7 +3,11 @@
 Structure (stable, for tools and browser tests): ``table#leaderboard`` has one ``<tr>`` per solver in its
 ``<tbody>``; ``table#improvement`` is the probability-of-improvement matrix; every plot is an ``<img>``
 with alt text inside a ``<figure>``. The page has a viewport meta tag and puts each table in a
-horizontally scrolling box, so it reads on a laptop and on a phone-width screen.
+horizontally scrolling box, so it reads on a laptop and on a phone-width screen. The leaderboard table
+sorts by any column at a click on its header (or Enter on the focused header; a second click reverses):
+numbers by their first figure (a cell "12.3 ± 4.5" by 12.3, an interval by its lower end), empty cells
+last, the solver column by its text; the header's ``aria-sort`` tells the order (a small inline script,
+the page stays one file without anything to load).
 """
 
 from __future__ import annotations
@@ -38,7 +42,50 @@ tr.nodata td { color: #b00020; }
 figure { margin: 1rem 0; }
 figure img { display: block; max-width: 100%; height: auto; border: 1px solid var(--line); }
 figcaption { color: var(--muted); font-size: 0.85rem; margin-top: 0.3rem; }
+th[aria-sort] { cursor: pointer; }
+th[aria-sort="ascending"]::after { content: " \\25B2"; }
+th[aria-sort="descending"]::after { content: " \\25BC"; }
 @media (max-width: 600px) { body { font-size: 14px; } main { padding: 0.6rem; } th, td { padding: 0.3rem; } }
+"""
+
+
+#: Sorts every ``table.sortable`` by the column whose header is clicked (see the module docstring).
+_SORT_SCRIPT = """
+(() => {
+  const number = (cell) => {
+    const found = cell.textContent.replace(/\\u2212/g, '-').match(/-?\\d+(?:\\.\\d+)?(?:e[-+]?\\d+)?/i);
+    return found ? parseFloat(found[0]) : null;
+  };
+  for (const table of document.querySelectorAll('table.sortable')) {
+    const headers = Array.from(table.tHead.rows[0].cells);
+    headers.forEach((header, column) => {
+      header.tabIndex = 0;
+      header.title = 'sort by this column';
+      header.setAttribute('aria-sort', 'none');
+      const sort = () => {
+        const direction = header.getAttribute('aria-sort') === 'ascending' ? -1 : 1;
+        headers.forEach((h) => h.setAttribute('aria-sort', 'none'));
+        header.setAttribute('aria-sort', direction === 1 ? 'ascending' : 'descending');
+        const body = table.tBodies[0];
+        const rows = Array.from(body.rows);
+        const numeric = !header.classList.contains('solver')
+          && rows.some((r) => number(r.cells[column]) !== null);
+        rows.sort((a, b) => {
+          const [p, q] = [a.cells[column], b.cells[column]];
+          if (!numeric) return direction * p.textContent.localeCompare(q.textContent);
+          const x = number(p), y = number(q);
+          if (x === null || y === null) return (x === null) - (y === null);
+          return direction * (x - y);
+        });
+        rows.forEach((r) => body.appendChild(r));
+      };
+      header.addEventListener('click', sort);
+      header.addEventListener('keydown', (event) => {
+        if (event.key === 'Enter' || event.key === ' ') { event.preventDefault(); sort(); }
+      });
+    });
+  }
+})();
 """
 
 
@@ -102,7 +149,8 @@ def _leaderboard_table(ranking: Ranking) -> str:
     )
     caption = f"Solvers ranked by mean return on {ranking.scenario_set}; = marks a tie with the solver above"
     return (
-        f'<div class="scroll"><table id="leaderboard"><caption hidden>{html.escape(caption)}</caption>'
+        '<div class="scroll"><table id="leaderboard" class="sortable">'
+        f"<caption hidden>{html.escape(caption)}</caption>"
         f"{_header(names)}<tbody>{body}</tbody></table></div>"
     )
 
@@ -188,5 +236,5 @@ def to_html(ranking: Ranking, rows: Iterable[EpisodeRow] = ()) -> str:
     parts += ["<h2>Excluded rows</h2>", _excluded(ranking)]
     if rows:
         parts.append(_plots(ranking, rows))
-    parts.append("</main></body></html>")
+    parts.append(f"</main><script>{_SORT_SCRIPT}</script></body></html>")
     return "\n".join(parts) + "\n"

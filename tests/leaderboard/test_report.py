@@ -165,6 +165,7 @@ class _Page(HTMLParser):
         self.images: list[dict[str, str]] = []
         self.metas: list[dict[str, str]] = []
         self.external: list[str] = []
+        self.scripts = 0
 
     def handle_starttag(self, tag, attrs):
         attrs = {k: v or "" for k, v in attrs}
@@ -181,8 +182,10 @@ class _Page(HTMLParser):
         for key in ("src", "href"):
             if key in attrs and not attrs[key].startswith("data:"):
                 self.external.append(attrs[key])
-        if tag in ("script", "link"):
+        if tag == "link":
             self.external.append(tag)
+        if tag == "script":
+            self.scripts += 1
 
     def handle_endtag(self, tag):
         if tag == "table":
@@ -197,7 +200,8 @@ def test_html_has_one_leaderboard_row_per_solver_and_a_viewport(html_text, ranki
     assert html_text.startswith("<!DOCTYPE html>")
     assert page.leaderboard_rows == len(ranking.entries) == 4
     assert {"name": "viewport", "content": "width=device-width, initial-scale=1"} in page.metas
-    assert page.external == []  # self-contained: no script, stylesheet link or remote image
+    assert page.external == []  # self-contained: no script file, stylesheet link or remote image
+    assert page.scripts == 1 and 'table id="leaderboard" class="sortable"' in html_text  # sorts inline
     assert "overflow-x: auto" in html_text
 
 
