@@ -264,6 +264,24 @@ BUILTIN_SUBCOMMANDS: tuple[Subcommand, ...] = (
         configure="leaderboard.compare:add_arguments",
     ),
     Subcommand(
+        "publish",
+        "write a store as a bundle to check: its rows, a manifest of digests and code, the leaderboard pages",
+        run="leaderboard.publish:main",
+        configure="leaderboard.publish:add_arguments",
+    ),
+    Subcommand(
+        "verify",
+        "check a published bundle: digests, installed code, tables, seeds, and replays of sampled episodes",
+        run="leaderboard.verify:main",
+        configure="leaderboard.verify:add_arguments",
+    ),
+    Subcommand(
+        "merge",
+        "copy the episodes of results stores with one secret into a target store (checked, one transaction)",
+        run="leaderboard.merge:main",
+        configure="leaderboard.merge:add_arguments",
+    ),
+    Subcommand(
         "inspect",
         "look inside one decision of a stored episode: its search tree, root actions, belief and reservoir",
         run="leaderboard.inspector:main",
