@@ -49,6 +49,7 @@ __all__ = [
     "parse_secret",
     "prior_draw_seed",
     "public_seeds",
+    "seed_solver",
     "true_state",
 ]
 
@@ -120,6 +121,15 @@ def episode_seeds(
         environment=int.from_bytes(_digest(secret, "environment", *key), "big"),
         agent=int.from_bytes(_digest(secret, "agent", *agent_key)[:16], "big"),
     )
+
+
+def seed_solver(seed_scheme: str, solver: str) -> str | None:
+    """The ``solver`` argument of :func:`episode_seeds` for the solver string ``solver`` in a store of
+    ``seed_scheme`` (:data:`SEED_SCHEMES`): the string itself under ``"per-solver"``, None under
+    ``"common"``."""
+    if seed_scheme not in SEED_SCHEMES:
+        raise ValueError(f"seed_scheme: expected one of {list(SEED_SCHEMES)}, got {seed_scheme!r}")
+    return solver if seed_scheme == "per-solver" else None
 
 
 def public_seeds(scenario_set_hash: str, config_hash: str, index: int, repetition: int) -> EpisodeSeeds:

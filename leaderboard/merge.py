@@ -199,6 +199,7 @@ def _isolation_levels(rows: Sequence[EpisodeRow]) -> dict[str, int]:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """The arguments of ``ccsbench merge``."""
     parser.add_argument(
         "--into", type=Path, required=True, metavar="TARGET",
         help="the store that receives the episodes (created with the sources' secret if it does not exist)",

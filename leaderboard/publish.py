@@ -403,7 +403,8 @@ def publish(db: str | Path, out: str | Path, scenarios: Sequence[str] = ()) -> d
         for scenario_set in sets:
             if content_hash(scenario_set.to_dict()) != scenario_set.hash:
                 raise ValueError(f"--scenarios: {scenario_set.id} does not reproduce its content hash")
-        revealed = store.secret_revealed_at is not None
+        # a published secret (a public set's default store) is public already
+        revealed = store.secret_revealed_at is not None or store.secret_origin == "published"
         out.mkdir(exist_ok=True)
         _copy_rows(store, out / ROWS_FILE, chosen, keep_secret=revealed)
         with Store(out / ROWS_FILE, readonly=True) as copy:
@@ -418,6 +419,7 @@ def publish(db: str | Path, out: str | Path, scenarios: Sequence[str] = ()) -> d
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """The arguments of ``ccsbench publish``."""
     parser.add_argument(
         "--db", type=Path, default=DEFAULT_DB, help=f"the results store (default {DEFAULT_DB})"
     )

@@ -38,7 +38,7 @@ import numpy as np
 
 from ccsbench_core.agent import Agent, Budget
 from ccsbench_core.ccs import CCSConfig, SpillpointPOMDP, config_hash
-from ccsbench_core.episode import EpisodeSeeds, episode_seeds, true_state
+from ccsbench_core.episode import EpisodeSeeds, episode_seeds, seed_solver, true_state
 from ccsbench_core.plugins import Registry, discover, entry_point_sources, parse_solver
 from ccsbench_core.simulate import Episode, IllegalActionError, simulate
 from leaderboard.records import EpisodeRow
@@ -73,6 +73,7 @@ class Difference:
     detail: str
 
     def describe(self) -> str:
+        """One line: the step, the parts and the detail."""
         return f"differs at step {self.step} ({', '.join(self.parts)}): {self.detail}"
 
 
@@ -90,6 +91,7 @@ class Replay:
     steps: int = 0
 
     def describe(self) -> str:
+        """One line: ``identical (N steps)``, the difference, or the status and why."""
         if self.status == "identical":
             return f"identical ({self.steps} steps)"
         if self.difference is not None:
@@ -113,9 +115,9 @@ def _normalized(name: str) -> str:
 def expected_seeds(row: EpisodeRow, secret: bytes, seed_scheme: str) -> EpisodeSeeds:
     """The seeds the runner gives the episode of ``row`` in a store with ``secret`` and ``seed_scheme``
     (:meth:`leaderboard.store.Store.seed_solver`, :func:`leaderboard.runner.plan`)."""
-    solver = row.key.solver if seed_scheme == "per-solver" else None
+    key, solver = row.key, seed_solver(seed_scheme, row.key.solver)
     return episode_seeds(
-        secret, row.key.scenario_set_hash, row.config_hash, row.key.scenario_index, row.key.repetition, solver
+        secret, key.scenario_set_hash, row.config_hash, key.scenario_index, key.repetition, solver
     )
 
 
@@ -186,10 +188,9 @@ def _unreplayable(row: EpisodeRow) -> Replay | None:
     return None
 
 
-def _agent(
-    row: EpisodeRow, registry: Registry, pomdp: SpillpointPOMDP, seeds: EpisodeSeeds
-) -> Agent | Replay:
-    """The row's agent, built as the sandboxed agent process builds it, or why it cannot be."""
+def _agent(row: EpisodeRow, registry: Registry, config: CCSConfig, seeds: EpisodeSeeds) -> Agent | Replay:
+    """The row's agent, built as the sandboxed agent process builds it (on a POMDP of its own), or why it
+    cannot be."""
     text, _ = split_budget_label(row.key.solver)
     name, overrides = parse_solver(text)
     try:
@@ -207,7 +208,10 @@ def _agent(
             f"{name}'s parameters resolve to {_jsonable(spec.resolve(overrides))} here, the episode's were "
             f"{row.parameters}",
         )
-    return spec.build(pomdp, overrides, Budget.from_dict(row.budget), np.random.default_rng(seeds.agent))
+    agent_pomdp = SpillpointPOMDP(config)
+    return spec.build(
+        agent_pomdp, overrides, Budget.from_dict(row.budget), np.random.default_rng(seeds.agent)
+    )
 
 
 def _played(episode: Episode | None) -> dict[str, Any]:
@@ -234,7 +238,7 @@ def replay(
     pomdp = SpillpointPOMDP(config)
     built: Agent | Replay
     try:
-        built = _agent(row, registry or installed_registry(row.distribution), pomdp, seeds)
+        built = _agent(row, registry or installed_registry(row.distribution), config, seeds)
     except Exception as error:  # the factory raised: the sandbox records a factory-error
         return _compare(row, None, "factory-error", error)
     if isinstance(built, Replay):

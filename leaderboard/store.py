@@ -408,7 +408,7 @@ class Store:
 
     def seed_solver(self, solver: str) -> str | None:
         """The solver argument of :func:`ccsbench_core.episode.episode_seeds` for ``solver`` here."""
-        return solver if self.seed_scheme == "per-solver" else None
+        return episode.seed_solver(self.seed_scheme, solver)
 
     @property
     def isolation(self) -> dict[str, int]:

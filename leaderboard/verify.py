@@ -93,12 +93,15 @@ class Verification:
 
     @property
     def passed(self) -> bool:
+        """Every check passed and no replay differed or was unavailable."""
         return all(c.ok for c in self.checks) and not any(r.status in FAILING_REPLAYS for r in self.replays)
 
     def to_dict(self) -> dict[str, Any]:
+        """The checks, the replays and the verdict, as JSON values."""
         return asdict(self) | {"passed": self.passed}
 
     def lines(self) -> list[str]:
+        """The report as text: one line per check and per replay, and the verdict."""
         out = [f"{'ok' if c.ok else 'FAILED':<7} {c.name}: {c.detail}" for c in self.checks]
         if self.replays:
             out.append(f"replays of {len(self.replays)} episode(s) drawn with --seed {self.sample_seed}:")
@@ -395,6 +398,7 @@ def verify(
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """The arguments of ``ccsbench verify``."""
     parser.add_argument("bundle", type=Path, metavar="DIR", help="the directory ccsbench publish wrote")
     parser.add_argument(
         "--sample", type=int, default=DEFAULT_SAMPLE, metavar="N",

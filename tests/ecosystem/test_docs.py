@@ -70,7 +70,18 @@ def test_doc_figures_exist_and_are_images():
     assert (DOCS / "img" / "episode.gif").read_bytes().startswith(b"GIF89a")
 
 
-@pytest.mark.parametrize("module", ["leaderboard.render", "leaderboard.newsolver", "leaderboard.gym"])
+@pytest.mark.parametrize(
+    "module",
+    [
+        "leaderboard.render",
+        "leaderboard.newsolver",
+        "leaderboard.gym",
+        "leaderboard.publish",
+        "leaderboard.verify",
+        "leaderboard.merge",
+        "leaderboard.replay",
+    ],
+)
 def test_public_functions_have_docstrings(module):
     if module.endswith(".gym"):
         pytest.importorskip("gymnasium")

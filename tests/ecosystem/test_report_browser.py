@@ -217,3 +217,67 @@ def test_report_renders_in_chromium(browser, report, viewport):
     )
     assert facts["fontSize"] >= 12
     assert (out / f"leaderboard-{viewport}.png").read_bytes().startswith(b"\x89PNG")
+
+
+#: Clicks a header of the leaderboard table; returns the solver column and the header's aria-sort.
+SORT_BY = """((name) => {
+  const header = Array.from(document.querySelectorAll('table#leaderboard thead th'))
+    .find((h) => h.textContent.trim() === name);
+  header.click();
+  const solvers = Array.from(document.querySelectorAll('table#leaderboard tbody tr'))
+    .map((r) => r.querySelector('td.solver').textContent);
+  return {solvers, order: header.getAttribute('aria-sort')};
+})"""
+
+
+@pytest.fixture(scope="module")
+def sortable_report(tmp_path_factory) -> tuple[Path, list[str]]:
+    """An HTML report of three solvers whose names sort otherwise than their returns (synthetic rows)."""
+    from leaderboard.ranking import rank
+    from leaderboard.records import EpisodeKey, EpisodeRow
+    from leaderboard.report import to_html
+
+    returns = {"alpha": 3.0, "beta": 9.0, "gamma": -4.0}
+    rows = [
+        EpisodeRow(
+            key=EpisodeKey(solver, "sort-v1", "sethash", scenario, 0),
+            solver_name=solver,
+            solver_version="1",
+            distribution="d",
+            parameters={},
+            budget={},
+            ccsbench_version="0",
+            pomdp_config={},
+            config_hash="config",
+            seed={},
+            fault=None,
+            fault_detail="",
+            machine={},
+            metrics={"return": value + scenario, "discounted_return": value, "leaked": 0.0, "steps": 3.0},
+            trajectory={},
+            started_at="",
+            finished_at="2024-01-01T00:00:00+00:00",
+            wall_seconds=0.0,
+        )
+        for solver, value in returns.items()
+        for scenario in range(3)
+    ]
+    page = tmp_path_factory.mktemp("sortable") / "report.html"
+    page.write_text(to_html(rank(rows, "sort-v1", n_bootstrap=50)), encoding="utf-8")  # no plots
+    return page, sorted(returns, key=returns.__getitem__)
+
+
+def test_the_leaderboard_table_sorts_by_a_clicked_column(browser, sortable_report):
+    page, by_return = sortable_report
+    browser.open(page.as_uri(), *VIEWPORTS["laptop"])
+
+    def sort_by(name: str) -> dict[str, Any]:
+        expression = f"{SORT_BY}({json.dumps(name)})"
+        return browser.call("Runtime.evaluate", {"expression": expression, "returnByValue": True},
+                            session=True)["result"]["value"]  # fmt: skip
+
+    assert sort_by("Return") == {"solvers": by_return, "order": "ascending"}
+    assert sort_by("Return") == {"solvers": by_return[::-1], "order": "descending"}
+    assert sort_by("Solver") == {"solvers": ["alpha", "beta", "gamma"], "order": "ascending"}
+    assert sort_by("Rank") == {"solvers": by_return[::-1], "order": "ascending"}
+    browser.screenshot(artifacts_dir() / "leaderboard-sorted.png")
