@@ -89,17 +89,6 @@ _DATA_EXTRA = "pip install 'ccsbench[data]'"
 # records
 
 
-def _key(row: EpisodeRow) -> dict[str, Any]:
-    return {
-        "solver": row.key.solver,
-        "scenario_set": row.key.scenario_set,
-        "scenario_set_hash": row.key.scenario_set_hash,
-        "config_hash": row.config_hash,
-        "scenario_index": row.key.scenario_index,
-        "repetition": row.key.repetition,
-    }
-
-
 def _prefixed(prefix: str, values: dict[str, Any]) -> dict[str, Any]:
     return {f"{prefix}_{name}": _scalar(value) for name, value in sorted(values.items())}
 
@@ -123,7 +112,7 @@ def episode_records(rows: Iterable[EpisodeRow]) -> list[dict[str, Any]]:
     metrics = _metric_names(rows)
     records = []
     for row in rows:
-        record = _key(row) | {
+        record = row.identity() | {
             "solver_name": row.solver_name,
             "solver_version": row.solver_version,
             "distribution": row.distribution,
@@ -165,7 +154,7 @@ def step_records(rows: Iterable[EpisodeRow]) -> list[dict[str, Any]]:
         actions = trajectory.get("actions", [])
         states = trajectory.get("state_records", [])
         for t, action in enumerate(actions):
-            record = _key(row) | {"step": t}
+            record = row.identity() | {"step": t}
             record |= _flat("action", action) | _flat(
                 "observation", _at(trajectory.get("observations", []), t)
             )

@@ -63,7 +63,6 @@ __all__ = [
     "main",
     "publish",
     "row_digest",
-    "row_identity",
     "rows_digest",
     "scenario_set_of",
     "secret_commitment",
@@ -94,18 +93,6 @@ def canonical_json(value: Any) -> str:
 
 def _sha256(text: str | bytes) -> str:
     return hashlib.sha256(text.encode() if isinstance(text, str) else text).hexdigest()
-
-
-def row_identity(row: EpisodeRow) -> dict[str, Any]:
-    """The stored key of an episode (the store's UNIQUE columns)."""
-    return {
-        "solver": row.key.solver,
-        "scenario_set": row.key.scenario_set,
-        "scenario_set_hash": row.key.scenario_set_hash,
-        "config_hash": row.config_hash,
-        "scenario_index": row.key.scenario_index,
-        "repetition": row.key.repetition,
-    }
 
 
 def row_digest(row: EpisodeRow) -> str:
@@ -271,7 +258,7 @@ def build_manifest(
     """The manifest of a bundle of ``rows`` (module docstring); ``reports`` gives the report files of each
     scenario set by its hash."""
     distributions = sorted({row.distribution for row in rows} - {"unknown", CORE_DISTRIBUTION})
-    entries = [row_identity(row) | {"sha256": row_digest(row)} for row in rows]
+    entries = [row.identity() | {"sha256": row_digest(row)} for row in rows]
     sets = []
     for scenario_set in scenario_sets:
         of_set = [row for row in rows if row.key.scenario_set_hash == scenario_set.hash]

@@ -85,6 +85,18 @@ class EpisodeRow:
     wall_seconds: float
     scenario: dict[str, Any] = field(default_factory=dict)  # the realization (lobe, center, elev, porosity)
 
+    def identity(self) -> dict[str, Any]:
+        """The columns that identify the episode (the store's unique key, and the set's id): solver,
+        scenario_set, scenario_set_hash, config_hash, scenario_index, repetition."""
+        return {
+            "solver": self.key.solver,
+            "scenario_set": self.key.scenario_set,
+            "scenario_set_hash": self.key.scenario_set_hash,
+            "config_hash": self.config_hash,
+            "scenario_index": self.key.scenario_index,
+            "repetition": self.key.repetition,
+        }
+
     @property
     def planner_errors(self) -> int:
         """Decisions the agent reported as fallbacks on an internal error (``info["planner_error"]``,

@@ -45,7 +45,6 @@ from leaderboard.publish import (
     canonical_json,
     distribution_record,
     row_digest,
-    row_identity,
     rows_digest,
     secret_commitment,
 )
@@ -119,7 +118,7 @@ class Verification:
 
 
 def _describe(row: EpisodeRow) -> str:
-    return _describe_identity(row_identity(row))
+    return _describe_identity(row.identity())
 
 
 def _describe_identity(identity: Mapping[str, Any]) -> str:
@@ -157,7 +156,7 @@ def _load_manifest(bundle: Path) -> tuple[dict[str, Any], bytes]:
 def _check_rows(rows: Sequence[EpisodeRow], manifest: Mapping[str, Any]) -> Check:
     listed = {canonical_json({k: v for k, v in e.items() if k != "sha256"}): e["sha256"]
               for e in manifest["rows"]["episodes"]}  # fmt: skip
-    present = {canonical_json(row_identity(row)): row for row in rows}
+    present = {canonical_json(row.identity()): row for row in rows}
     changed = [
         _describe(present[k])
         for k, digest in listed.items()

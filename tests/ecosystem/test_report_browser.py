@@ -234,33 +234,15 @@ SORT_BY = """((name) => {
 def sortable_report(tmp_path_factory) -> tuple[Path, list[str]]:
     """An HTML report of three solvers whose names sort otherwise than their returns (synthetic rows)."""
     from leaderboard.ranking import rank
-    from leaderboard.records import EpisodeKey, EpisodeRow
     from leaderboard.report import to_html
+
+    from ..leaderboard.test_ranking import make_row
 
     returns = {"alpha": 3.0, "beta": 9.0, "gamma": -4.0}
     rows = [
-        EpisodeRow(
-            key=EpisodeKey(solver, "sort-v1", "sethash", scenario, 0),
-            solver_name=solver,
-            solver_version="1",
-            distribution="d",
-            parameters={},
-            budget={},
-            ccsbench_version="0",
-            pomdp_config={},
-            config_hash="config",
-            seed={},
-            fault=None,
-            fault_detail="",
-            machine={},
-            metrics={"return": value + scenario, "discounted_return": value, "leaked": 0.0, "steps": 3.0},
-            trajectory={},
-            started_at="",
-            finished_at="2024-01-01T00:00:00+00:00",
-            wall_seconds=0.0,
-        )
+        make_row(solver, s, value + s, set_id="sort-v1")
         for solver, value in returns.items()
-        for scenario in range(3)
+        for s in range(3)
     ]
     page = tmp_path_factory.mktemp("sortable") / "report.html"
     page.write_text(to_html(rank(rows, "sort-v1", n_bootstrap=50)), encoding="utf-8")  # no plots
