@@ -6,6 +6,7 @@ refused with the target left as it was."""
 from __future__ import annotations
 
 import dataclasses
+import importlib
 import json
 import shutil
 import sqlite3
@@ -13,8 +14,10 @@ from pathlib import Path
 
 import pytest
 
-from ccsbench_core.scenarios import resolve
-from leaderboard import publish, replay
+from ccsbench_core.plugins import discover
+from ccsbench_core.scenarios import generate, parse, resolve
+from leaderboard import publish, replay, runner
+from leaderboard.catalog import sandboxed_registry
 from leaderboard.cli import main
 from leaderboard.store import Store
 
@@ -22,6 +25,8 @@ from leaderboard.store import Store
 SECRET = bytes(range(32))
 SOLVERS = ("random", "fixed-schedule[belief_particles=30,samples_per_iteration=30]")
 DEV = resolve("dev-v1")
+FAKES = Path(__file__).parent / "fakes"
+FAKE_MODULE = "ccsbench_fake_solvers"
 
 
 def _scenario_file(root: Path, set_id: str, indices: range) -> Path:
@@ -260,6 +265,39 @@ def test_rows_that_cannot_be_bit_identical_say_why(played):
     assert replay.replay(older, SECRET, "per-solver", "paper").status == "unavailable"
     assert replay.replay(row, bytes(32), "per-solver", "paper").difference.parts == ("seed",)
     assert replay.replay(row, SECRET, "common", "paper").difference.parts == ("seed",)
+
+
+def test_faults_of_the_solvers_own_code_replay_and_those_the_sandbox_decides_do_not(tmp_path, monkeypatch):
+    """Real rows of deliberately faulty solvers (tests/leaderboard/fakes): an act() that raises and an
+    illegal action recur at the same step in the replay; a malformed action is the sandbox's verdict."""
+    monkeypatch.syspath_prepend(str(FAKES))
+    monkeypatch.setenv("PYTHONPATH", str(FAKES))
+    solvers = ["fake-good", "fake-raise", "fake-illegal", "fake-malformed"]
+    registry = sandboxed_registry(extra_plugins=(FAKE_MODULE,), entry_points=False)
+    scenario_set = parse(generate("faults-v1", "fault replays", 1, seed=3))
+    options = runner.RunOptions(workers=1, deadline_seconds=30.0)
+    with Store(tmp_path / "faults.sqlite") as store:
+        store.import_secret(SECRET, seed_scheme="per-solver")
+        runner.execute(
+            runner.plan(scenario_set, runner.resolve_solvers(solvers, registry), options, store),
+            options,
+            store,
+        )
+        rows = store.rows()
+    local = discover({"fakes": importlib.import_module(FAKE_MODULE)}, entry_points=False)
+    outcomes = {
+        r.key.solver: (
+            r.fault,
+            replay.replay(r, SECRET, "per-solver", scenario_set.config_name, local).status,
+        )
+        for r in rows
+    }
+    assert outcomes == {
+        "fake-good": (None, "identical"),
+        "fake-raise": ("act-error", "identical"),
+        "fake-illegal": ("illegal-action", "identical"),
+        "fake-malformed": ("malformed-action", "not-replayable"),
+    }
 
 
 def test_first_difference_names_the_step_and_the_parts():
