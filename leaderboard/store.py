@@ -472,6 +472,10 @@ class Store:
                 f"--db: cannot write {self.path} ({error}); the episodes stored so far are kept: "
                 "fix the cause and rerun to resume"
             ) from None
+        except BaseException:  # a row that cannot be written (or an interrupt): none of them is stored
+            if self._db.in_transaction:
+                self._db.execute("ROLLBACK")
+            raise
         return added
 
     def _insert(self, row: EpisodeRow) -> bool:

@@ -19,7 +19,7 @@ from ccsbench_core.scenarios import generate, parse, resolve
 from leaderboard import publish, replay, runner
 from leaderboard.catalog import sandboxed_registry
 from leaderboard.cli import main
-from leaderboard.store import Store
+from leaderboard.store import Store, StoreError
 
 #: The secret of every store of these tests: runs on different stores play the same episodes.
 SECRET = bytes(range(32))
@@ -345,6 +345,22 @@ def test_merging_runs_on_disjoint_sets_equals_one_run_and_is_idempotent(played, 
         and "6 episode(s): 0 added, 6 already stored" in captured.out
     )
     assert _episodes(target) == _episodes(played.both) and len(target.read_bytes()) == len(before)
+
+
+def test_add_all_stores_every_row_or_none(played, tmp_path):
+    target = tmp_path / "target.sqlite"
+    shutil.copy(played.b, target)
+    with Store(played.a, readonly=True) as source:
+        rows = source.rows()
+    unbindable = dataclasses.replace(rows[-1], fault_detail={"not": "text"})  # SQLite refuses to bind it
+    unencodable = dataclasses.replace(rows[-1], parameters={"x": object()})  # not JSON
+    with Store(target) as store:
+        with pytest.raises(StoreError, match="cannot write"):
+            store.add_all([*rows[:-1], unbindable])
+        with pytest.raises(TypeError):
+            store.add_all([*rows[:-1], unencodable])
+        assert store.count() == 2  # the rows before the failing one were rolled back
+        assert store.add_all(rows) == 4 and store.add_all(rows) == 0
 
 
 def test_merge_refuses_another_secret_other_episodes_and_another_version(played, tmp_path, capsys):
