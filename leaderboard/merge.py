@@ -15,7 +15,8 @@ is written:
 Every row goes in through :meth:`leaderboard.store.Store.add_all`, in one transaction: a merge that fails
 leaves the target as it was, and a merge done twice adds nothing the second time. A placeholder
 (``plugin-broken``, an infrastructure fault) never replaces a played episode, and a played episode
-replaces the target's placeholder, as in a run.
+replaces the target's placeholder, as in a run. The sources' selection trails (``ccsbench tune``: which
+numbers are in-sample) and a revealed secret's record carry over to the target.
 """
 
 from __future__ import annotations
@@ -182,6 +183,10 @@ def merge(into: str | Path, sources: Sequence[str | Path]) -> tuple[list[MergeCo
                 target.record_isolation(_isolation_levels(adding))
             if revealed:
                 target.record_revealed(revealed[0])
+            for store in opened:  # the sources' selection trails (ccsbench tune) say what is in-sample
+                for trail in store.selections():
+                    if trail not in target.selections():
+                        target.record_selection(trail)
             total = target.count()
     finally:
         for store in opened:

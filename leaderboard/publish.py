@@ -306,7 +306,11 @@ def _write(path: Path, text: str) -> None:
 
 
 def _write_reports(
-    out: Path, scenario_sets: Sequence[ScenarioSet], rows: Sequence[EpisodeRow], secret_status: str
+    out: Path,
+    scenario_sets: Sequence[ScenarioSet],
+    rows: Sequence[EpisodeRow],
+    secret_status: str,
+    selections: Sequence[dict[str, Any]],
 ) -> dict[str, dict[str, str]]:
     """The HTML report and Markdown table of each scenario set; returns their paths by the set's hash."""
     from leaderboard import report
@@ -316,7 +320,7 @@ def _write_reports(
     written: dict[str, dict[str, str]] = {}
     for scenario_set in scenario_sets:
         of_set = [row for row in rows if row.key.scenario_set_hash == scenario_set.hash]
-        ranking = rank_scenario_set(scenario_set, of_set, secret_status)
+        ranking = rank_scenario_set(scenario_set, of_set, secret_status, selections=selections)
         folder = "" if single else f"{scenario_set.id}-{scenario_set.hash[:12]}/"
         paths = {"report": f"{folder}index.html", "table": f"{folder}leaderboard.md"}
         _write(out / paths["report"], report.render(ranking, of_set, "html"))
@@ -398,7 +402,7 @@ def publish(db: str | Path, out: str | Path, scenarios: Sequence[str] = ()) -> d
             rows = copy.rows()
         for scenario_set in sets:
             _write(out / _scenario_file(scenario_set), json.dumps(scenario_set.to_dict(), indent=1) + "\n")
-        reports = _write_reports(out, sets, rows, store.secret_status)
+        reports = _write_reports(out, sets, rows, store.secret_status, store.selections())
         manifest = build_manifest(rows, sets, store, revealed, reports)
     _write(out / MANIFEST_FILE, json.dumps(manifest, indent=1) + "\n")
     _write(out / "README.md", _readme(manifest))

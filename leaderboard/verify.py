@@ -234,6 +234,7 @@ def _check_tables(
     sets: Mapping[str, ScenarioSet],
     rows: Sequence[EpisodeRow],
     secret_status: str,
+    selections: Sequence[dict[str, Any]],
 ) -> Check:
     from leaderboard import report
     from leaderboard.commands import rank_scenario_set
@@ -246,7 +247,8 @@ def _check_tables(
         if scenario_set is None or not of_set:
             problems.append(f"{listed['id']}: no scenario set or no rows to rank")
             continue
-        ranked = report.render(rank_scenario_set(scenario_set, of_set, secret_status), of_set, "md")
+        ranking = rank_scenario_set(scenario_set, of_set, secret_status, selections=selections)
+        ranked = report.render(ranking, of_set, "md")
         try:
             published = (bundle / listed["table"]).read_text(encoding="utf-8")
         except OSError:
@@ -376,12 +378,12 @@ def verify(
     with Store(rows_path, readonly=True) as store:
         rows = store.rows()
         key, key_check = _secret(store, manifest, secret, sample)
-        scheme, secret_status = store.seed_scheme, store.secret_status
+        scheme, secret_status, selections = store.seed_scheme, store.secret_status, store.selections()
     result.checks.append(_check_rows(rows, manifest))
     sets_check, sets = _scenario_sets(bundle, manifest, rows)
     result.checks += [
         sets_check,
-        _check_tables(bundle, manifest, sets, rows, secret_status),
+        _check_tables(bundle, manifest, sets, rows, secret_status, selections),
         _check_distributions(manifest),
     ]
     if key is None:

@@ -330,21 +330,27 @@ def _episodes(db: Path) -> dict[tuple, tuple]:
 
 
 def test_merging_runs_on_disjoint_sets_equals_one_run_and_is_idempotent(played, tmp_path, capsys):
-    target = tmp_path / "merged.sqlite"
-    assert main(["merge", "--into", str(target), str(played.a), str(played.b)]) == 0
+    target, tuned = tmp_path / "merged.sqlite", tmp_path / "tuned.sqlite"
+    shutil.copy(played.b, tuned)
+    with Store(tuned) as store:
+        store.record_selection({"selected": "random"})  # a trail of ccsbench tune
+    assert main(["merge", "--into", str(target), str(played.a), str(tuned)]) == 0
     assert "merged 6 new episode(s)" in capsys.readouterr().err
     assert _episodes(target) == _episodes(played.both)
     with Store(target, readonly=True) as merged, Store(played.a, readonly=True) as source:
         assert (merged.secret, merged.seed_scheme) == (source.secret, source.seed_scheme)
         assert sum(merged.isolation.values()) == 6
+        assert merged.selections() == [{"selected": "random"}]
     before = target.read_bytes()
-    assert main(["merge", "--into", str(target), str(played.a), str(played.both)]) == 0
+    assert main(["merge", "--into", str(target), str(tuned), str(played.both)]) == 0
     captured = capsys.readouterr()
     assert (
         "merged 0 new episode(s)" in captured.err
         and "6 episode(s): 0 added, 6 already stored" in captured.out
     )
     assert _episodes(target) == _episodes(played.both) and len(target.read_bytes()) == len(before)
+    with Store(target, readonly=True) as merged:
+        assert merged.selections() == [{"selected": "random"}]  # once
 
 
 def test_add_all_stores_every_row_or_none(played, tmp_path):
