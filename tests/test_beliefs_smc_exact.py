@@ -301,3 +301,27 @@ def test_the_incremental_start_normalises_the_weights_it_is_given() -> None:
     theta = np.array([[-1.0], [-0.5], [0.5], [1.0]])
     out = run.run_from(theta, np.array([0.8, 0.6, 0.4, 0.2]), np.random.default_rng(0))
     assert run.alive_fraction == pytest.approx(0.3) and out is not None
+
+
+def test_the_incremental_start_resamples_the_survivors_only_and_keeps_an_alive_fraction_at_min_alive(
+    monkeypatch,
+) -> None:
+    """Four particles of weight 1/4, the first two contradicted: the restart resamples with weights
+    (0, 0, 1/4, 1/4), and an alive fraction of exactly 0.5 is not below a min_alive of 0.5."""
+    from ccsbench_core.beliefs import smc as smc_module
+
+    seen: list[np.ndarray] = []
+    resample = smc_module.low_variance_resample
+
+    def recorded(weights, n, rng):
+        seen.append(np.asarray(weights, dtype=float).copy())
+        return resample(weights, n, rng)
+
+    monkeypatch.setattr(smc_module, "low_variance_resample", recorded)
+    base = ((1, 2.0),)
+    smc = SMCPosterior(Contradicted(), n_particles=4, mode="incremental", min_alive=0.5)
+    run = _IncrementalRun(smc, base, (*base, (1, 2.5)), 0.5)
+    theta = np.array([[-1.0], [-0.5], [0.5], [1.0]])
+    out = run.run_from(theta, np.full(4, 0.25), np.random.default_rng(0))
+    assert run.alive_fraction == 0.5 and out is not None
+    assert seen[0].tolist() == [0.0, 0.0, 0.25, 0.25]
