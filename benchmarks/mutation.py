@@ -36,10 +36,11 @@ ROOT = Path(__file__).resolve().parents[1]
 TARGETS: dict[str, tuple[str, ...]] = {
     "plugins/ccsbench-chance/ccsbench_chance/risk.py": ("plugins/ccsbench-chance/tests/test_risk.py",),
     "plugins/ccsbench-chance/ccsbench_chance/agent.py": (
+        "plugins/ccsbench-chance/tests/test_reward_rule.py",
         "plugins/ccsbench-chance/tests/test_accounting.py",
         "plugins/ccsbench-chance/tests/test_agent.py",
         "-k",
-        "accounting or worth or quantile or budget or observe_at_stop or risk",
+        "accounting or worth or quantile or budget or observe_at_stop or risk or reward or step_check or value_check",
     ),
     "plugins/ccsbench-constrained/ccsbench_constrained/cpomcpow.py": (
         "plugins/ccsbench-constrained/tests/test_dual_step.py",
@@ -100,7 +101,8 @@ TARGETS: dict[str, tuple[str, ...]] = {
 #: Module -> the functions mutated in it (the module's accounting lines; None: the whole module).
 FUNCTIONS: dict[str, tuple[str, ...] | None] = {
     "plugins/ccsbench-chance/ccsbench_chance/agent.py": (
-        "observe", "_observation_worth", "_inject", "_budget_quantile",
+        "observe", "absorb", "_observation_worth", "_inject", "_budget_quantile", "_checked_inject",
+        "break_even_risk", "risk_level",
     ),
     "plugins/ccsbench-constrained/ccsbench_constrained/cpomcpow.py": (
         "lambda_clip", "dual_step", "policy_cost", "updated_budget",
