@@ -40,7 +40,8 @@ TARGETS: dict[str, tuple[str, ...]] = {
         "plugins/ccsbench-chance/tests/test_accounting.py",
         "plugins/ccsbench-chance/tests/test_agent.py",
         "-k",
-        "accounting or worth or quantile or budget or observe_at_stop or risk or reward or step_check or value_check",
+        "accounting or worth or quantile or budget or observe_at_stop or risk or reward or step_check "
+        "or value_check",
     ),
     "plugins/ccsbench-constrained/ccsbench_constrained/cpomcpow.py": (
         "plugins/ccsbench-constrained/tests/test_dual_step.py",
