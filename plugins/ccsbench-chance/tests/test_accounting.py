@@ -234,3 +234,60 @@ def test_the_risk_allocation_is_compared_by_value():
     agent._inject(0.01, 0.02, "test")
     agent.observe(Inject(0.01), NO_LEAK)
     assert agent.risk_budget == pytest.approx((0.05 - 0.02) / 0.98)
+
+
+# ---------------------------------------------------------------------------------------------------------
+# what the mutation run of the step check, the break-even risk and the risk level left alive
+
+
+def test_a_risk_source_named_at_run_time_is_compared_by_value():
+    """A solver string's value is a string built at run time, not the interned literal."""
+    from ccsbench_core import Budget
+    from ccsbench_core.ccs import CCSConfig, SpillpointPOMDP
+
+    from ccsbench_chance.plugin import CHANCE_CONSTRAINED
+
+    from .test_agent import SMALL
+
+    def built(pomdp, source):
+        params = SMALL | {"risk_source": "".join(source), "eps": 0.03}
+        return CHANCE_CONSTRAINED.build(pomdp, params, Budget(), np.random.default_rng(0))
+
+    assert built(SpillpointPOMDP(), ["re", "ward"]).risk_source == "reward"
+    variant = SpillpointPOMDP(CCSConfig.preset("ccpomdp-ijcai24"))
+    on_variant = built(variant, ["e", "ps"])
+    assert on_variant.risk_source == "eps" and on_variant.risk_budget == pytest.approx(0.03)
+    assert built(variant, ["con", "straint"]).risk_source.startswith("chance constraint P(failure) <= ")
+
+
+def test_a_program_volume_below_every_rate_stops_with_its_reason(monkeypatch):
+    from ccsbench_core.agent import PLANNER_ERROR
+
+    from ccsbench_chance.program import ProgramResult
+
+    agent = build({"voi_samples": 0})
+    drilled(agent, 0.5)
+    result = ProgramResult(True, "optimal", 1.0, np.full(agent.program.horizon, 0.0005))
+    monkeypatch.setattr(agent.program, "solve", lambda *a, **k: result)
+    assert agent.act() == Stop()
+    assert agent.info["reason"] == "program's first volume below the smallest rate; no observation pays"
+    assert PLANNER_ERROR not in agent.info
+
+
+def test_the_value_check_takes_a_step_of_small_positive_expected_return(monkeypatch):
+    """A plan worth 0.5 whose full step cannot leak: expected return 0.5 > 0, so the step is taken."""
+    from .test_agent import _plan_worth
+
+    agent = build({"voi_samples": 0, "value_check": True})
+    drilled(agent, 0.5)
+    n = len(agent.belief)
+    monkeypatch.setattr(agent, "remaining_capacities", lambda: np.linspace(1.0, 2.0, n))
+    monkeypatch.setattr(agent, "_step_tail", lambda r, w, allowed, volumes: (_NoRisk(), {"draws": 0}))
+    _plan_worth(agent, 0.5, monkeypatch)
+    assert agent.act() == Inject(0.07)
+    assert agent.info["step_checks"][0]["expected_return"] == pytest.approx(0.5)
+
+
+class _NoRisk:
+    def probability_below(self, volume: float) -> float:
+        return 0.0
