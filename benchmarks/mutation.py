@@ -43,7 +43,7 @@ TARGETS: dict[str, tuple[str, ...]] = {
         "accounting or worth or quantile or budget or observe_at_stop or risk or reward or step_check "
         "or value_check",
     ),
-    "plugins/ccsbench-constrained/ccsbench_constrained/cpomcpow.py": (
+    "plugins/ccsbench-constrained/ccsbench_constrained/dual_ascent.py": (
         "plugins/ccsbench-constrained/tests/test_dual_step.py",
         "plugins/ccsbench-constrained/tests/test_cpomcpow.py",
         "-k",
@@ -105,7 +105,7 @@ FUNCTIONS: dict[str, tuple[str, ...] | None] = {
         "observe", "absorb", "_observation_worth", "_inject", "_budget_quantile", "_checked_inject",
         "break_even_risk", "risk_level",
     ),
-    "plugins/ccsbench-constrained/ccsbench_constrained/cpomcpow.py": (
+    "plugins/ccsbench-constrained/ccsbench_constrained/dual_ascent.py": (
         "lambda_clip", "dual_step", "policy_cost", "updated_budget",
     ),
     "ccsbench_core/beliefs/particles.py": (
