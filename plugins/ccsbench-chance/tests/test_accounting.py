@@ -291,3 +291,44 @@ def test_the_value_check_takes_a_step_of_small_positive_expected_return(monkeypa
 class _NoRisk:
     def probability_below(self, volume: float) -> float:
         return 0.0
+
+
+def _fixed_step(agent, monkeypatch, first_volume: float, value: float, risk: float):
+    """The program plans ``first_volume`` now, worth ``value``, and every candidate rate risks ``risk``."""
+    from ccsbench_chance.program import ProgramResult
+
+    class Tail:
+        def probability_below(self, volume: float) -> float:
+            return risk
+
+    result = ProgramResult(True, "optimal", value, np.full(agent.program.horizon, first_volume))
+    monkeypatch.setattr(agent.program, "solve", lambda *a, **k: result)
+    monkeypatch.setattr(agent, "_step_tail", lambda r, w, allowed, volumes: (Tail(), {"draws": 0}))
+
+
+def test_a_single_fitting_rate_is_checked_and_taken(monkeypatch):
+    """A first volume of 0.003 fits only the small rate (0.001 per step): it is the one candidate."""
+    agent = build({"voi_samples": 0})
+    drilled(agent, 0.5)
+    _fixed_step(agent, monkeypatch, 0.003, 1.0, 0.0)
+    assert agent.act() == Inject(0.01)
+    assert [c["rate"] for c in agent.info["step_checks"]] == [0.01]
+
+
+def test_the_value_check_stops_at_an_expected_return_of_exactly_zero(monkeypatch):
+    """A plan worth 0 with no risk returns 0 in expectation, no more than stopping: Stop."""
+    agent = build({"voi_samples": 0, "value_check": True})
+    drilled(agent, 0.5)
+    _fixed_step(agent, monkeypatch, 0.007, 0.0, 0.0)
+    assert agent.act() == Stop()
+    assert agent.info["reason"] == "no rate within the risk budget whose expected return beats stopping"
+
+
+def test_a_risk_equal_to_its_limit_is_within_it(monkeypatch):
+    """Every rate risking exactly the budget ε = 0.05 is within it; with a plan worth 0.01 the value check
+    stops it, and says that the return, not the risk, stopped it."""
+    agent = build({"voi_samples": 0, "value_check": True, "eps": 0.05})
+    drilled(agent, 0.5)
+    _fixed_step(agent, monkeypatch, 0.007, 0.01, agent.risk_budget)
+    assert agent.act() == Stop()
+    assert agent.info["reason"] == "no rate within the risk budget whose expected return beats stopping"

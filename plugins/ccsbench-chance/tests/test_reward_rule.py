@@ -1,6 +1,8 @@
 """The reward rule (``risk_source="reward"``): each Inject is held to the leak probability at which its
 expected return is zero, computed here from the reward itself; no episode budget is spent."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 from ccsbench_core import Budget
@@ -117,3 +119,29 @@ def test_a_leak_under_the_reward_rule_still_ends_the_episode() -> None:
     drilled(agent, 0.5)
     agent.observe(Inject(0.07), CCSObservation(True, False))
     assert agent.act() == Stop()
+
+
+@pytest.mark.parametrize(
+    ("config", "expected"),
+    [
+        (CCSConfig(lambda_trapped=0.0, lambda_leak=0.0, lambda_exited=0.0), 0.0),  # nothing to gain
+        (CCSConfig(lambda_leak=5.0, lambda_exited=0.0), 1.0),  # a leak that pays: any risk is fine
+        (CCSConfig(lambda_leak=-0.5, lambda_exited=0.0), 0.7 / 1.2),  # a cost of −0.5 against a gain of 0.7
+    ],
+)
+def test_the_break_even_risk_where_the_gain_or_the_cost_is_small(config: CCSConfig, expected: float) -> None:
+    assert break_even_risk(config, 0.007) == pytest.approx(expected)
+
+
+@pytest.mark.parametrize(
+    ("preset", "description"),
+    [("ccpomdp-ijcai24", "chance constraint P(failure) <= "), ("cpomdp-icaps23", "expected-cost budget ")],
+)
+def test_the_risk_level_names_the_kind_of_the_variants_constraint(preset: str, description: str) -> None:
+    from ccsbench_chance.agent import risk_level
+
+    pomdp = SpillpointPOMDP(CCSConfig.preset(preset))
+    assert risk_level(pomdp, 0.03, "reward")[1].startswith(description)
+    # a kind read at run time (from a file, say) is compared by value
+    pomdp.constraint = dataclasses.replace(pomdp.constraint, kind="".join(list(pomdp.constraint.kind)))
+    assert risk_level(pomdp, 0.03, "constraint")[1].startswith(description)
