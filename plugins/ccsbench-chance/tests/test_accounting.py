@@ -332,3 +332,11 @@ def test_a_risk_equal_to_its_limit_is_within_it(monkeypatch):
     _fixed_step(agent, monkeypatch, 0.007, 0.01, agent.risk_budget)
     assert agent.act() == Stop()
     assert agent.info["reason"] == "no rate within the risk budget whose expected return beats stopping"
+
+
+def test_without_the_value_check_a_risk_equal_to_the_budget_is_taken(monkeypatch):
+    agent = build({"voi_samples": 0, "eps": 0.05})
+    drilled(agent, 0.5)
+    _fixed_step(agent, monkeypatch, 0.007, 1.0, agent.risk_budget)
+    assert agent.act() == Inject(0.07)
+    assert agent.info["step_risk"] == agent.risk_budget

@@ -126,6 +126,7 @@ def test_a_leak_under_the_reward_rule_still_ends_the_episode() -> None:
     [
         (CCSConfig(lambda_trapped=0.0, lambda_leak=0.0, lambda_exited=0.0), 0.0),  # nothing to gain
         (CCSConfig(lambda_leak=5.0, lambda_exited=0.0), 1.0),  # a leak that pays: any risk is fine
+        (CCSConfig(lambda_leak=0.5, lambda_exited=0.0), 1.0),  # even a leak that pays less than a unit
         (CCSConfig(lambda_leak=-0.5, lambda_exited=0.0), 0.7 / 1.2),  # a cost of −0.5 against a gain of 0.7
     ],
 )
