@@ -26,11 +26,19 @@ from pathlib import Path
 from typing import Any
 
 from ccsbench_core.ccs import SpillpointPOMDP
-from ccsbench_core.ccs.policies import omniscient_returns
 from ccsbench_core.scenarios import ScenarioSet, resolve
 from leaderboard import runner
 from leaderboard.catalog import sandboxed_registry
-from leaderboard.commands import _add_execution_options, _hidden, _options, _report_broken, _store, evaluate
+from leaderboard.commands import (
+    _add_execution_options,
+    _checked_scenarios,
+    _hidden,
+    _options,
+    _report_broken,
+    _store,
+    evaluate,
+    rank_scenario_set,
+)
 from leaderboard.ranking.in_sample import selection_notes
 from leaderboard.ranking.model import Ranking
 from leaderboard.records import EpisodeRow
@@ -85,25 +93,12 @@ def _trail(ranking: Ranking, chosen: str, dev: ScenarioSet, final: ScenarioSet) 
     }
 
 
-def _rank(rows: list[EpisodeRow], scenario_set: ScenarioSet, store: Store) -> Ranking:
-    from leaderboard import ranking
-
-    return ranking.rank(
-        rows,
-        bounds=omniscient_returns(SpillpointPOMDP(scenario_set.config), scenario_set.realizations),
-        scenario_set=scenario_set.id,
-        scenario_set_hash=scenario_set.hash,
-        public_set=scenario_set.public,
-        secret_status=store.secret_status,
-        notes=selection_notes(store.selections(), scenario_set.hash),
-    )
-
-
-def _rows(store: Store, scenario_set: ScenarioSet, solvers: set[str]) -> list[EpisodeRow]:
+def _rows(store: Store, scenario_set: ScenarioSet, solvers: set[str] | None = None) -> list[EpisodeRow]:
+    """The stored rows of ``scenario_set`` (its content hash), of ``solvers`` only when given."""
     return [
         r
         for r in store.rows(scenario_set.id)
-        if r.key.scenario_set_hash == scenario_set.hash and r.key.solver in solvers
+        if r.key.scenario_set_hash == scenario_set.hash and (solvers is None or r.key.solver in solvers)
     ]
 
 
@@ -115,7 +110,7 @@ def _check_final(final: ScenarioSet, dev: ScenarioSet, store: Store) -> None:
         )
     if final.hash == dev.hash:
         raise ValueError(f"--final: the same set as --dev ({dev.id}): a held-out set is another one")
-    seen = [r for r in store.rows(final.id) if r.key.scenario_set_hash == final.hash]
+    seen = _rows(store, final)
     if seen:
         raise ValueError(
             f"--final: the store already holds {len(seen)} episode(s) of {final.id}: its results have been "
@@ -131,12 +126,8 @@ def run_tune(args: argparse.Namespace) -> int:
     candidates = list(dict.fromkeys(text for given in args.solver for text in expand_sweep(given)))
     if len(candidates) < 2:
         raise ValueError(f"--solver: expected at least two candidates to select from, got {candidates}")
-    for flag in ("dev", "final"):
-        text = getattr(args, flag)
-        if text.startswith("prior:"):
-            resolve(text, secret=bytes(32))  # refused before any store is made
-        elif not text.endswith(".json"):
-            resolve(text)
+    for text in (args.dev, args.final):
+        _checked_scenarios(text)  # refused before any store is made
     located = argparse.Namespace(db=args.db, scenarios=args.dev)
     hidden = _hidden(located) + [str(Path(args.final).resolve())] * args.final.endswith(".json")
     options = dataclasses.replace(
@@ -152,12 +143,15 @@ def run_tune(args: argparse.Namespace) -> int:
         _check_final(final, dev, store)
         solvers, _ = runner.playable(solvers, SpillpointPOMDP(dev.config), leave_out=False)
         evaluate(dev, solvers, options, store, args.quiet)
-        development = _rank(_rows(store, dev, set(candidates)), dev, store)
+        development = rank_scenario_set(dev, _rows(store, dev, set(candidates)), store.secret_status)
         chosen = select(development, candidates)
         store.record_selection(_trail(development, chosen, dev, final))
+        selections = store.selections()
+        development = dataclasses.replace(development, notes=selection_notes(selections, dev.hash))
         evaluate(final, [s for s in solvers if s.text == chosen], options, store, args.quiet)
-        development = _rank(_rows(store, dev, set(candidates)), dev, store)
-        held_out = _rank(_rows(store, final, {chosen}), final, store)
+        held_out = rank_scenario_set(
+            final, _rows(store, final, {chosen}), store.secret_status, selections=selections
+        )
     print(f"development set {dev.id}: {len(candidates)} candidates, in-sample")
     report.print_table(development)
     print(f"selected {chosen}; held out on {final.id}, played once:")
