@@ -29,15 +29,16 @@ from ccsbench_core.ccs import Drill, Inject, Observe, SpillpointPOMDP
 TRUTH = (0.15, 0.3, 0.25, 1.0)
 
 
-def _agent(seed: int = 0):
+def _agent(seed: int = 0, **overrides):
     pomdp = SpillpointPOMDP()
-    return CHANCE_CONSTRAINED.build(pomdp, {}, Budget(), np.random.default_rng(seed))
+    return CHANCE_CONSTRAINED.build(pomdp, overrides, Budget(), np.random.default_rng(seed))
 
 
-@pytest.fixture(scope="module")
-def mid_episode():
-    """An agent after Drill(0.5), Inject x3, Observe(7), Inject x2 on the truth (belief updated, untimed)."""
-    agent = _agent()
+@pytest.fixture(scope="module", params=["reward", "eps"])
+def mid_episode(request):
+    """An agent (the reward's risk limit, the default, or ε = 0.05) after Drill(0.5), Inject x3, Observe(7),
+    Inject x2 on the truth (belief updated after each step, untimed)."""
+    agent = _agent(risk_source=request.param)
     env = SpillpointPOMDP()
     seven = next(c for c in env.config.observation_configurations if len(c) == 7)
     hi = Inject(0.07)
@@ -47,6 +48,7 @@ def mid_episode():
         agent.decisions += 1
         step = env.gen(state, action, rng)
         agent.observe(action, step.observation)
+        agent.update_belief()  # what act() would start with
         state = step.next_state
     assert state.exited == 0.0
     return agent
