@@ -203,7 +203,12 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--episodes", type=int, default=40)
     parser.add_argument("--seed", type=int, default=7)
-    parser.add_argument("--eps", type=float, default=0.01)
+    parser.add_argument(
+        "--eps",
+        type=float,
+        default=0.01,
+        help="the risk level (risk_source=eps; --params may set another source)",
+    )
     parser.add_argument("--params", default="{}", help="further planner parameters as JSON")
     parser.add_argument("--workers", type=int, default=1)
     parser.add_argument("--json", help="write the per-episode records and the summary here")
@@ -212,7 +217,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         parser.error(f"--episodes: expected an integer >= 1, got {args.episodes}")
     if args.workers < 1:
         parser.error(f"--workers: expected an integer >= 1, got {args.workers}")
-    overrides = {"eps": args.eps} | json.loads(args.params)
+    overrides = {"eps": args.eps, "risk_source": "eps"} | json.loads(args.params)
     jobs = [(args.seed, i, overrides) for i in range(args.episodes)]
     start = time.time()
     with ProcessPoolExecutor(args.workers) as pool:

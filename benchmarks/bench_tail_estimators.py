@@ -79,7 +79,7 @@ def record(args: tuple[int, int, float]) -> list[dict[str, Any]]:
     truth_seq, agent_seq, env_seq = np.random.SeedSequence([seed, index]).spawn(3)
     pomdp = SpillpointPOMDP(CCSConfig.paper())
     theta = pomdp.sample_prior_params(np.random.default_rng(truth_seq), 1)[0]
-    params = {k: p.default for k, p in PARAMETERS.items()} | {"eps": 0.01}
+    params = {k: p.default for k, p in PARAMETERS.items()} | {"eps": 0.01, "risk_source": "eps"}
     agent = _Recording(build_chance_constrained(pomdp, params, Budget(), np.random.default_rng(agent_seq)))
     simulate(pomdp, agent, pomdp.state_from_realization(*theta), np.random.default_rng(env_seq))
     return [s | {"episode": index} for s in agent.states if s["delta"] >= min_delta]

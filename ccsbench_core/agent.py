@@ -180,6 +180,10 @@ class SolverSpec:
     ``problems`` (one of :data:`PROBLEMS`) says which POMDPs the solver is built for: a solver that needs a
     constraint declares ``"constrained"``, and the leaderboard then leaves it out of a run on a POMDP
     without one (saying so) instead of ranking it there.
+
+    ``implies`` maps a parameter to the values that giving it sets for other parameters not given
+    themselves: ``{"eps": {"risk_source": "eps"}}`` makes ``solver[eps=0.01]`` mean the stated risk level
+    whatever the default ``risk_source``.
     """
 
     name: str
@@ -188,10 +192,15 @@ class SolverSpec:
     factory: AgentFactory
     parameters: Mapping[str, Parameter] = field(default_factory=dict)
     problems: str = "any"
+    implies: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if self.problems not in PROBLEMS:
             raise ValueError(f"problems: expected one of {list(PROBLEMS)}, got {self.problems!r}")
+        for given, implied in self.implies.items():
+            unknown = sorted({given, *implied} - set(self.parameters))
+            if unknown:
+                raise ValueError(f"implies: names parameters {self.name} does not declare: {unknown}")
 
     def unsupported_reason(self, pomdp: POMDP) -> str | None:
         """Why this solver does not play ``pomdp`` (None when it does)."""
@@ -202,13 +211,19 @@ class SolverSpec:
         return {name: p.default for name, p in self.parameters.items()}
 
     def resolve(self, overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
-        """Defaults updated with validated ``overrides``; unknown names are a ValueError."""
+        """Defaults updated with validated ``overrides`` and what they imply (``implies``) for parameters
+        not given; unknown names are a ValueError."""
         params = self.defaults()
-        for name, value in (overrides or {}).items():
+        overrides = dict(overrides or {})
+        for name, value in overrides.items():
             if name not in self.parameters:
                 known = ", ".join(sorted(self.parameters)) or "none"
                 raise ValueError(f"{self.name}: unknown parameter {name!r} (known: {known})")
             params[name] = self.parameters[name].validate(name, value)
+        for given in overrides.keys() & self.implies.keys():
+            for name, value in self.implies[given].items():
+                if name not in overrides:
+                    params[name] = self.parameters[name].validate(name, value)
         return params
 
     def build(

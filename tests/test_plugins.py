@@ -331,3 +331,18 @@ def test_the_runner_resolves_each_combination_of_a_sweep_with_its_budget_label()
     assert all(r.budget == {"tree_queries": 30} for r in runs)
     with pytest.raises(ValueError, match="depth"):
         resolve_solvers(["s[depth=1|0]"], registry)  # every value is validated
+
+
+def test_a_given_parameter_sets_what_it_implies_for_parameters_not_given():
+    from ccsbench_core.agent import Parameter
+
+    params = {
+        "level": Parameter(float, 0.5, "a level", low=0.0, high=1.0),
+        "source": Parameter(str, "auto", "where the level comes from", choices=("auto", "level")),
+    }
+    spec = SolverSpec("s", "1.0", "d", lambda *a: None, params, implies={"level": {"source": "level"}})
+    assert spec.resolve({})["source"] == "auto"
+    assert spec.resolve({"level": 0.2}) == {"level": 0.2, "source": "level"}
+    assert spec.resolve({"level": 0.2, "source": "auto"})["source"] == "auto"  # named: kept
+    with pytest.raises(ValueError, match=r"implies: names parameters s does not declare: \['missing'\]"):
+        SolverSpec("s", "1.0", "d", lambda *a: None, params, implies={"level": {"missing": 1}})

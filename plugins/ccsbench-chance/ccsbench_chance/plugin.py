@@ -20,6 +20,7 @@ CHANCE_CONSTRAINED = SolverSpec(
     ),
     factory=build_chance_constrained,
     parameters=PARAMETERS,
+    implies={"eps": {"risk_source": "eps"}},  # a stated ε is the risk limit, not the reward's
 )
 
 

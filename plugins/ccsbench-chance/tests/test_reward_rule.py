@@ -146,3 +146,11 @@ def test_the_risk_level_names_the_kind_of_the_variants_constraint(preset: str, d
     # a kind read at run time (from a file, say) is compared by value
     pomdp.constraint = dataclasses.replace(pomdp.constraint, kind="".join(list(pomdp.constraint.kind)))
     assert risk_level(pomdp, 0.03, "constraint")[1].startswith(description)
+
+
+def test_a_stated_eps_is_the_risk_limit_unless_a_source_is_named_too() -> None:
+    """`chance-constrained[eps=0.01]` means what it says: ε = 0.01 over the episode, not the reward rule."""
+    assert CHANCE_CONSTRAINED.resolve({"eps": 0.01})["risk_source"] == "eps"
+    assert CHANCE_CONSTRAINED.resolve({"eps": 0.01, "risk_source": "reward"})["risk_source"] == "reward"
+    agent = CHANCE_CONSTRAINED.build(SpillpointPOMDP(), {"eps": 0.01}, Budget(), np.random.default_rng(0))
+    assert agent.risk_source == "eps" and agent.risk_budget == 0.01
