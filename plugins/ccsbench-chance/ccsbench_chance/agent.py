@@ -31,7 +31,11 @@ Risk limit (``risk_source="reward"``, the default): on an unconstrained POMDP ea
 pay for its own risk: its leak probability δ is held to the break-even δ*(v) = λ_trapped·v /
 (λ_trapped·v - λ_leak - λ_exited·v) (:func:`break_even_risk`), where the step's expected return
 (1 - δ)·λ_trapped·v + δ·(λ_leak + λ_exited·v) is zero; no ε is stated, no episode budget is kept, and the
-program and the VOI are solved at δ* of a full step. On a constrained variant the variant's constraint
+program and the VOI are solved at δ* of a full step. With ``continuation="sequential"`` the step's gain also
+counts the value of injecting on afterwards (:mod:`ccsbench_chance.sequential`): the Bellman recursion
+over the episode's remaining steps on the step check's predictive distribution of the remaining capacity,
+undiscounted as the ranked return is; an Inject is taken when its Q value beats stopping, the rate of the
+largest Q among those that fit u_0. On a constrained variant the variant's constraint
 rules (as with ``"constraint"``). ``risk_source="eps"`` states a risk level ε instead, as follows.
 
 Risk allocation (``risk_allocation="episode"``, the default): ε is a budget for the whole episode, since
@@ -75,9 +79,11 @@ from ccsbench_core.pomdp import POMDP
 
 from ccsbench_chance.program import FORMS, InjectionProgram, ProgramResult, cvar_safe_volume
 from ccsbench_chance.risk import PredictiveTail
+from ccsbench_chance.sequential import sequential_values
 from ccsbench_chance.voi import VOIResult, value_of_information
 
 __all__ = [
+    "CONTINUATIONS",
     "MIN_RISK_LEVEL",
     "OBSERVE_AT_STOP",
     "PARAMETERS",
@@ -92,6 +98,8 @@ __all__ = [
 
 #: Choices of ``observe_at_stop`` (see :meth:`ChanceConstrainedAgent._observe_before_stopping`).
 OBSERVE_AT_STOP = ("never", "posterior", "always")
+#: Choices of ``continuation`` (see :mod:`ccsbench_chance.sequential`).
+CONTINUATIONS = ("stop", "sequential")
 
 PARAMETERS: dict[str, Parameter] = {
     "eps": Parameter(
@@ -150,6 +158,14 @@ PARAMETERS: dict[str, Parameter] = {
         "always eps (eps); the constraint when there is one, else the reward: each Inject's leak probability "
         "below its break-even δ* = λ_trapped·v / (λ_trapped·v - λ_leak - λ_exited·v) (reward)",
         choices=("constraint", "eps", "reward"),
+    ),
+    "continuation": Parameter(
+        str,
+        "stop",
+        "what an Inject's gain counts under the reward rule: its trapped volume, as if the planner stopped "
+        "after it (stop), or that plus the value of injecting on afterwards, by the Bellman recursion over "
+        "the episode's remaining steps on the predictive capacity distribution (sequential)",
+        choices=CONTINUATIONS,
     ),
     "risk_allocation": Parameter(
         str,
@@ -253,6 +269,7 @@ class ChanceConstrainedAgent(BeliefTrackingAgent):
         self.tail_resolution = int(params["tail_resolution"])
         self.value_check = bool(params["value_check"])
         self.observe_at_stop = str(params["observe_at_stop"])
+        self.continuation = str(params["continuation"])
         self._observed_at_stop = False  # an observe-at-stop since the latest Inject
         self.claimed_risk = 0.0  # 1 - Π(1 - δ_t) over the episode's Injects: the planner's own leak risk
         updater = posterior_updater(
@@ -543,6 +560,8 @@ class ChanceConstrainedAgent(BeliefTrackingAgent):
             limits = {int(k): break_even_risk(self.pomdp.config, self.step_volumes[k]) for k in candidates}
         tail, draws = self._step_tail(r, w, min(limits.values()), self.step_volumes[candidates])
         self.step_tail = tail
+        if self.risk_source == "reward" and self.continuation == "sequential":
+            limits, candidates = self._sequential_limits(tail, candidates)
         checks = []
         for k in candidates:
             risk = tail.probability_below(self.step_volumes[k])
@@ -557,6 +576,30 @@ class ChanceConstrainedAgent(BeliefTrackingAgent):
         if all(c["risk"] > c["limit"] for c in checks):
             return self._stop("no rate within the risk budget")
         return self._stop("no rate within the risk budget whose expected return beats stopping")
+
+    def _sequential_limits(
+        self, tail: PredictiveTail, candidates: np.ndarray
+    ) -> tuple[dict[int, float], np.ndarray]:
+        """δ*(v_k, C_k) per candidate rate k, C_k the value of injecting on after it
+        (:func:`ccsbench_chance.sequential.sequential_values` over the episode's steps left, every rate
+        available later), and the candidates ordered by their Q value, largest first."""
+        config = self.pomdp.config
+        steps = max(config.max_steps - (self.decisions - 1), 1)
+        plan = sequential_values(
+            tail.probability_below, self.step_volumes, steps,
+            config.lambda_trapped, config.lambda_leak, config.lambda_exited,
+        )  # fmt: skip
+        gains = config.lambda_trapped * self.step_volumes
+        limits = plan.limits(gains, config.lambda_leak + config.lambda_exited * self.step_volumes)
+        order = sorted((int(k) for k in candidates), key=lambda k: (-round(float(plan.values[k]), 12), -k))
+        self._note(
+            sequential={
+                "values": {str(self.rates[k]): float(plan.values[k]) for k in order},
+                "continuation": {str(self.rates[k]): float(plan.continuation[k]) for k in order},
+                "states": plan.states,
+            }
+        )
+        return {k: float(limits[k]) for k in order}, np.array(order, dtype=int)
 
     def _step_tail(
         self, r: np.ndarray, w: np.ndarray, allowed: float, volumes: np.ndarray

@@ -10,6 +10,7 @@ from ccsbench_core.ccs import CCSConfig, CCSObservation, Inject, SpillpointPOMDP
 
 from ccsbench_chance.agent import MIN_RISK_LEVEL, break_even_risk
 from ccsbench_chance.plugin import CHANCE_CONSTRAINED
+from ccsbench_chance.program import ProgramResult
 
 from .test_agent import NO_LEAK, SMALL, _plan_worth, build, drilled
 
@@ -154,3 +155,69 @@ def test_a_stated_eps_is_the_risk_limit_unless_a_source_is_named_too() -> None:
     assert CHANCE_CONSTRAINED.resolve({"eps": 0.01, "risk_source": "reward"})["risk_source"] == "reward"
     agent = CHANCE_CONSTRAINED.build(SpillpointPOMDP(), {"eps": 0.01}, Budget(), np.random.default_rng(0))
     assert agent.risk_source == "eps" and agent.risk_budget == 0.01
+
+
+def _cdf_agent(monkeypatch, continuation: str, cdf, decision_steps: int = 0):
+    """A reward-rule agent after drilling whose step check reads the predictive CDF ``cdf``."""
+    agent = build({"voi_samples": 0, "risk_source": "reward", "continuation": continuation})
+    drilled(agent, 0.5)
+    _plan_worth(agent, 100.0, monkeypatch)
+
+    class Tail:
+        def probability_below(self, volume: float) -> float:
+            return cdf(float(volume))
+
+    monkeypatch.setattr(agent, "_step_tail", lambda r, w, allowed, volumes: (Tail(), {"draws": 0}))
+    return agent
+
+
+def _tail_and_bulk(v: float) -> float:
+    """1.2e-4 of the mass below 0.001 (above a small step's break-even 9.99e-5), the rest uniform on
+    [0.02, 0.2]: the full step's risk is the same 1.2e-4 (below its 6.95e-4)."""
+    return 1.2e-4 * min(v / 0.001, 1.0) + (1 - 1.2e-4) * min(max((v - 0.02) / 0.18, 0.0), 1.0)
+
+
+def test_the_sequential_rule_counts_the_value_of_going_on(monkeypatch) -> None:
+    """Where the break-even rule refuses a small step at a risk of 1.2e-4 (the program's first volume
+    below a full step), the sequential rule takes it: after it the planner fills to 0.02 safely, worth
+    λ_trapped·0.019 = 1.9 more. With a full step fitting too, the break-even rule takes the largest rate
+    within its limit; the sequential rule takes the small one: both reach 0.02 for the same gain, and a
+    leak in the small step lets less CO2 exit (Q larger by 1.2e-4·λ_exited·0.006 = 7.2e-4)."""
+    assert _cdf_agent(monkeypatch, "stop", _tail_and_bulk).act() == Inject(0.07)
+    both = _cdf_agent(monkeypatch, "sequential", _tail_and_bulk)
+    assert both.act() == Inject(0.01)
+    values = both.info["sequential"]["values"]
+    assert values["0.01"] - values["0.07"] == pytest.approx(1.2e-4 * 1000 * 0.006, rel=1e-6)
+
+    def small_first(agent):
+        horizon = agent.program.horizon
+        plan = ProgramResult(True, "optimal", 2.0, np.full(horizon, 0.001))
+        monkeypatch.setattr(agent.program, "solve", lambda *a, **k: plan)
+
+    stop = _cdf_agent(monkeypatch, "stop", _tail_and_bulk)
+    small_first(stop)
+    assert stop.act() == Stop()
+    sequential = _cdf_agent(monkeypatch, "sequential", _tail_and_bulk)
+    small_first(sequential)
+    assert sequential.act() == Inject(0.01)
+    check = sequential.info["step_checks"][0]
+    assert check["risk"] == pytest.approx(1.2e-4)
+    assert check["limit"] == pytest.approx((0.1 + 1.9) / (0.1 + 1.9 + 1001.0))
+    assert sequential.info["sequential"]["continuation"]["0.01"] == pytest.approx(1.9, abs=1e-9)
+    assert sequential.claimed_risk == pytest.approx(1.2e-4)
+
+
+def test_the_sequential_rule_breaks_a_tie_towards_the_larger_rate(monkeypatch) -> None:
+    """Capacity uniform on [0.0075, 0.2] with 49 steps left: one full step or seven small ones fill the
+    0.007 that is certain for the same 0.7 (the next step's risk, 0.0005/0.1925, costs 2.6 and is never
+    worth it); the tie goes to the larger rate, which leaves more steps."""
+    cdf = lambda v: min(max((v - 0.0075) / 0.1925, 0.0), 1.0)  # noqa: E731
+    agent = _cdf_agent(monkeypatch, "sequential", cdf)
+    assert agent.act() == Inject(0.07)
+    values = agent.info["sequential"]["values"]
+    assert values["0.07"] == pytest.approx(0.7) and values["0.01"] == pytest.approx(0.7)
+    assert agent.info["sequential"]["continuation"]["0.01"] == pytest.approx(0.6)
+
+
+def test_the_sequential_rule_is_off_by_default() -> None:
+    assert CHANCE_CONSTRAINED.resolve({})["continuation"] == "stop"
