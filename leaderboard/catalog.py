@@ -32,10 +32,13 @@ DESCRIBE_SECONDS = 120.0
 
 @dataclass
 class Catalog(Registry):
-    """A registry built from sandboxed descriptions; ``sources`` locates each plugin for the agent."""
+    """A registry built from sandboxed descriptions; ``sources`` locates each plugin for the agent;
+    ``sandbox`` says what held the describing processes (the agent server's description, ``"none: <why>"``
+    without the sandbox; empty when no plugin was described)."""
 
     sources: dict[str, dict[str, str]] = field(default_factory=dict)
     site_hooks: dict[str, list[str]] = field(default_factory=dict)  # distribution -> its site hooks
+    sandbox: str = ""
 
 
 def _not_here(*_: Any) -> Any:
@@ -109,6 +112,7 @@ def sandboxed_registry(
     catalog.site_hooks = hooks_by_distribution({s.distribution for s, _ in sources if s.distribution})
     hidden = tuple(dict.fromkeys([*hidden_package_data(), *map(str, hidden_paths)]))
     server = AgentServer(ServerOptions(hidden_paths=hidden, sandbox=sandbox))
+    catalog.sandbox = server.description
     try:
         for source, module in sources:
             locator = _locator(source, module)

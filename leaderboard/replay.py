@@ -1,64 +1,79 @@
-"""Replaying a stored episode in this process, and comparing it with the stored one step by step.
+"""Replaying a stored episode through the leaderboard's sandbox, and comparing it with the stored one.
 
 A leaderboard episode is a function of its seeds, its solver and the installed code: the environment's
 noise and the agent's Generator come from seeds keyed by the store's secret
 (:func:`ccsbench_core.episode.episode_seeds`), and the runner plays the agent in a sandbox that passes it
-only actions and observations. :func:`replay` plays the same episode again without the sandbox: the seeds
-are derived from the secret exactly as :func:`leaderboard.runner.plan` derives them (and must equal the
-row's own), the agent is built as the sandboxed agent process builds it (the row's solver string,
-overrides and budget; the agent's Generator seeded with the plain integer seed), the truth is the row's
-realization and the episode is :func:`ccsbench_core.simulate.simulate` with the environment's stream. For a
-deterministic solver, whose decisions depend on its seed and its observations only, the replayed actions,
-observations and rewards are bit-identical to the stored ones (:func:`first_difference` compares them as
-the store keeps them, JSON numbers in their shortest exact form).
+only actions and observations. :func:`replay_rows` plays the same episodes again the same way: each is an
+:class:`~leaderboard.runner.EpisodeTask` (:func:`replay_task`: the seeds derived from the secret exactly as
+:func:`leaderboard.runner.plan` derives them, and equal to the row's own; the row's solver string,
+parameters and budget, resolved against the installed plugins as the sandbox describes them; the truth
+from the row's realization), played by :func:`leaderboard.runner.run_local`: environment workers started
+without site hooks hold the truth, and each agent runs in its own sandboxed process tree
+(``leaderboard.isolation``) that sees the actions and observations and nothing else. The agents cannot
+see the bundle (``hidden_paths``), the stored rows or this process: the comparison of each replay with
+its stored episode (:func:`compare`, :func:`first_difference`, on the JSON forms the store keeps) runs
+here, where no solver code ever runs. For a deterministic solver, whose decisions depend on its seed and
+its observations only, the replayed actions, observations and rewards are bit-identical to the stored
+ones. Without the agent sandbox nothing is replayed (:class:`SandboxUnavailableError`).
 
-Where an episode cannot be bit-identical, :func:`replay` says so instead of playing it
+Where an episode cannot be bit-identical, :func:`replay_task` says so instead of playing it
 (:class:`Replay` ``status``):
 
 * ``time-dependent``: the row's budget has ``cpu_seconds``; the solver stops searching when its CPU time
   runs out, so how far it searched, hence its decisions, depend on the machine and its load;
 * ``not-replayable``: the episode ended in a fault that the sandbox or the machine decides (``deadline``,
-  ``cpu-budget``, ``memory``, ``crash``, ``malformed-action``: the sandbox decodes the agent's answer), or a
-  placeholder that was never played (``plugin-broken``, infrastructure faults);
+  ``cpu-budget``, ``memory``, ``crash``, ``malformed-action``), or a placeholder that was never played
+  (``plugin-broken``, infrastructure faults);
 * ``unavailable``: the solver is not installed here, or another version of it, or its parameters resolve
-  otherwise (the installed code is not the code that played).
+  otherwise (the installed code is not the code that played), or ccsbench itself failed to replay it.
 
 A fault of the solver's own code (``factory-error``, ``act-error``, ``observe-error``, ``illegal-action``)
-is replayed: the replay must end in the same fault after the same steps.
+is replayed: the replay must end in the same fault after the same steps. A replay that ends in another
+fault, or in one where the stored episode has none, differs (``"fault"``).
 """
 
 from __future__ import annotations
 
 import json
-from collections.abc import Hashable, Mapping
+import os
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-import numpy as np
-
-from ccsbench_core.agent import Agent, Budget
-from ccsbench_core.ccs import CCSConfig, SpillpointPOMDP, config_hash
-from ccsbench_core.episode import EpisodeSeeds, episode_seeds, seed_solver, true_state
-from ccsbench_core.plugins import Registry, discover, entry_point_sources, parse_solver
-from ccsbench_core.simulate import Episode, IllegalActionError, simulate
-from leaderboard.records import EpisodeRow
-from leaderboard.runner import split_budget_label
+from ccsbench_core.ccs import CCSConfig, config_hash
+from ccsbench_core.episode import EpisodeSeeds, episode_seeds, seed_solver
+from ccsbench_core.plugins import Registry, format_solver, parse_solver
+from leaderboard.catalog import sandboxed_registry
+from leaderboard.isolation import ServerOptions
+from leaderboard.records import INFRASTRUCTURE_FAULTS, EpisodeKey, EpisodeRow
+from leaderboard.runner import (
+    EpisodeTask,
+    RunOptions,
+    SolverRun,
+    hidden_package_data,
+    resolve_solvers,
+    run_local,
+    split_budget_label,
+)
 
 __all__ = [
     "COMPARED",
     "REPLAYED_FAULTS",
     "Difference",
     "Replay",
+    "SandboxUnavailableError",
+    "compare",
     "expected_seeds",
     "first_difference",
-    "installed_registry",
     "replay",
+    "replay_rows",
+    "replay_task",
 ]
 
 #: The parts of every step that a replay must reproduce bit for bit.
 COMPARED = ("actions", "observations", "rewards")
-#: Faults of the solver's own code, which a replay in this process reproduces (the others are decided by
-#: the sandbox or the machine).
+#: Faults of the solver's own code, which a replay reproduces (the others are decided by the sandbox or the
+#: machine).
 REPLAYED_FAULTS = ("factory-error", "act-error", "observe-error", "illegal-action")
 
 
@@ -97,14 +112,6 @@ class Replay:
         if self.difference is not None:
             return self.difference.describe()
         return f"{self.status}: {self.detail}"
-
-
-def installed_registry(distribution: str) -> Registry:
-    """The solvers of the installed plugins of ``distribution``, loaded in this process (entry points of
-    other distributions are not imported)."""
-    wanted = _normalized(distribution)
-    sources = [s for s in entry_point_sources() if _normalized(s.distribution or "") == wanted]
-    return discover(sources, entry_points=False)
 
 
 def _normalized(name: str) -> str:
@@ -146,32 +153,6 @@ def first_difference(stored: Mapping[str, Any], replayed: Mapping[str, Any]) -> 
     return None
 
 
-class _PhaseAgent(Agent):
-    """Passes every call on to ``agent`` and remembers which one raised (the fault's kind)."""
-
-    def __init__(self, agent: Agent) -> None:
-        self.agent = agent
-        self.failed_in = ""
-
-    @property
-    def info(self) -> dict[str, Any]:
-        return self.agent.info
-
-    def act(self) -> Hashable:
-        try:
-            return self.agent.act()
-        except Exception:
-            self.failed_in = "act-error"
-            raise
-
-    def observe(self, action: Hashable, observation: Hashable) -> None:
-        try:
-            self.agent.observe(action, observation)
-        except Exception:
-            self.failed_in = "observe-error"
-            raise
-
-
 def _unreplayable(row: EpisodeRow) -> Replay | None:
     """Why ``row`` cannot be replayed bit for bit, None when it can (module docstring)."""
     if row.budget.get("cpu_seconds") is not None:
@@ -188,43 +169,49 @@ def _unreplayable(row: EpisodeRow) -> Replay | None:
     return None
 
 
-def _agent(row: EpisodeRow, registry: Registry, config: CCSConfig, seeds: EpisodeSeeds) -> Agent | Replay:
-    """The row's agent, built as the sandboxed agent process builds it (on a POMDP of its own), or why it
-    cannot be."""
+def _solver(row: EpisodeRow, registry: Registry) -> SolverRun | Replay:
+    """The row's solver as the runner resolves it against the installed plugins (described from the
+    sandbox), or why it is not the solver that played."""
     text, _ = split_budget_label(row.key.solver)
     name, overrides = parse_solver(text)
     try:
-        spec = registry.spec(name)
+        (solver,) = resolve_solvers([format_solver(name, overrides)], registry)
     except ValueError as error:
         return Replay("unavailable", f"{row.distribution} offers no solver {name!r} here ({error})")
-    if spec.version != row.solver_version:
+    if solver.broken:
+        return Replay("unavailable", f"{name}'s plugin fails to load here: {solver.broken}")
+    if _normalized(solver.distribution) != _normalized(row.distribution):
         return Replay(
             "unavailable",
-            f"{name} {spec.version} is installed, the episode was played by {name} {row.solver_version}",
+            f"{name} is offered by {solver.distribution} here, the episode's by {row.distribution}",
         )
-    if _jsonable(spec.resolve(overrides)) != _jsonable(row.parameters):
+    if solver.version != row.solver_version:
         return Replay(
             "unavailable",
-            f"{name}'s parameters resolve to {_jsonable(spec.resolve(overrides))} here, the episode's were "
+            f"{name} {solver.version} is installed, the episode was played by {name} {row.solver_version}",
+        )
+    if _jsonable(solver.parameters) != _jsonable(row.parameters):
+        return Replay(
+            "unavailable",
+            f"{name}'s parameters resolve to {_jsonable(solver.parameters)} here, the episode's were "
             f"{row.parameters}",
         )
-    agent_pomdp = SpillpointPOMDP(config)
-    return spec.build(
-        agent_pomdp, overrides, Budget.from_dict(row.budget), np.random.default_rng(seeds.agent)
-    )
+    return solver
 
 
-def _played(episode: Episode | None) -> dict[str, Any]:
-    return _jsonable(episode.to_json_dict()) if episode is not None else {part: [] for part in COMPARED}
-
-
-def replay(
-    row: EpisodeRow, secret: bytes, seed_scheme: str, config_name: str, registry: Registry | None = None
-) -> Replay:
-    """Play the episode of ``row`` again in this process and compare it with the stored one (module
-    docstring). ``secret`` and ``seed_scheme`` are the store's; ``config_name`` the preset of the row's
-    scenario set; ``registry`` the installed solvers (default: those of the row's distribution,
-    :func:`installed_registry`)."""
+def replay_task(
+    row: EpisodeRow,
+    secret: bytes,
+    seed_scheme: str,
+    config_name: str,
+    registry: Registry,
+    options: RunOptions,
+) -> EpisodeTask | Replay:
+    """The runner's task that plays the episode of ``row`` again, or the :class:`Replay` that says why it
+    is not played (its seeds are not the secret's, it cannot be bit-identical, its solver is not the one
+    installed here). ``registry``: the installed solvers as the sandbox describes them
+    (:func:`leaderboard.catalog.sandboxed_registry`); ``options``: the agents' limits and what they must
+    not read (``hidden_paths``, on top of ccsbench's scenario data and committed results)."""
     seeds = expected_seeds(row, secret, seed_scheme)
     if seeds.to_dict() != row.seed:
         detail = f"the row's seeds {row.seed} are not the secret's {seeds.to_dict()}"
@@ -232,37 +219,102 @@ def replay(
     unreplayable = _unreplayable(row)
     if unreplayable is not None:
         return unreplayable
-    config = CCSConfig.preset(config_name)
-    if config_hash(config) != row.config_hash:
+    chash = config_hash(CCSConfig.preset(config_name))
+    if chash != row.config_hash:
         raise ValueError(f"config_name: {config_name!r} does not hash to the row's {row.config_hash}")
-    pomdp = SpillpointPOMDP(config)
-    built: Agent | Replay
-    try:
-        built = _agent(row, registry or installed_registry(row.distribution), config, seeds)
-    except Exception as error:  # the factory raised: the sandbox records a factory-error
-        return _compare(row, None, "factory-error", error)
-    if isinstance(built, Replay):
-        return built
-    agent = _PhaseAgent(built)
-    state = true_state(pomdp, row.scenario)
-    try:
-        episode = simulate(pomdp, agent, state, seeds.environment_rng(), config.max_steps)
-    except IllegalActionError as error:
-        return _compare(row, getattr(error, "partial_episode", None), "illegal-action", error)
-    except Exception as error:
-        return _compare(row, getattr(error, "partial_episode", None), agent.failed_in or "act-error", error)
-    return _compare(row, episode, None, None)
+    solver = _solver(row, registry)
+    if isinstance(solver, Replay):
+        return solver
+    hidden = (*hidden_package_data(), *options.hidden_paths)
+    server = ServerOptions(hidden_paths=tuple(dict.fromkeys(hidden)), sandbox=options.sandbox)
+    return EpisodeTask(
+        key=row.key, solver=solver, budget=dict(row.budget), config_name=config_name, config_hash=chash,
+        realization=dict(row.scenario), seeds=seeds, deadline_seconds=options.deadline_seconds,
+        memory_mb=options.memory_mb, server=server, setup_cpu_seconds=options.setup_cpu_seconds,
+    )  # fmt: skip
 
 
-def _compare(row: EpisodeRow, episode: Episode | None, fault: str | None, error: Exception | None) -> Replay:
-    replayed = _played(episode)
-    difference = first_difference(row.trajectory, replayed)
-    if difference is None and fault != row.fault:
-        steps = len(replayed["actions"])
-        ended = f"in the fault {fault!r} ({error})" if fault else "without a fault"
+def compare(row: EpisodeRow, replayed: EpisodeRow) -> Replay:
+    """The stored episode ``row`` against its replay ``replayed`` (a row the runner played in the
+    sandbox): identical, or where they first differ (:func:`first_difference`; ``"fault"`` when the steps
+    agree and the episodes end otherwise). A replay that ccsbench itself failed to play (an infrastructure
+    fault) is ``unavailable``; one played without the agent sandbox is a :class:`SandboxUnavailableError`."""
+    sandbox = str(replayed.machine.get("agent_sandbox", "none: not recorded"))
+    if replayed.fault not in INFRASTRUCTURE_FAULTS and sandbox.startswith("none"):
+        raise SandboxUnavailableError(sandbox)
+    if replayed.fault in INFRASTRUCTURE_FAULTS:
+        return Replay(
+            "unavailable", f"ccsbench failed to replay it ({replayed.fault}): {replayed.fault_detail}"
+        )
+    ours = {part: replayed.trajectory.get(part) or [] for part in COMPARED}
+    difference = first_difference(row.trajectory, ours)
+    if difference is None and replayed.fault != row.fault:
+        steps = len(ours["actions"])
+        ended = f"in the fault {replayed.fault!r}" if replayed.fault else "without a fault"
+        detail = replayed.fault_detail.strip().splitlines()[-1:] if replayed.fault else []
         difference = Difference(
-            steps, ("fault",), f"the stored episode ended in {row.fault!r}, the replay {ended}"
+            steps,
+            ("fault",),
+            f"the stored episode ended in {row.fault!r}, the replay {ended}"
+            + (f" ({detail[0][:300]})" if detail else ""),
         )
     if difference is not None:
         return Replay("differs", difference=difference)
-    return Replay("identical", steps=len(replayed["actions"]))
+    return Replay("identical", steps=len(ours["actions"]))
+
+
+class SandboxUnavailableError(ValueError):
+    """The agent sandbox is not in force here (``description``, ``"none: <why>"``): no replay is played
+    outside it."""
+
+    def __init__(self, description: str) -> None:
+        super().__init__(
+            f"the replays play each solver in the agent sandbox, which is not in force here ({description}). "
+            "Replay where Linux user namespaces are allowed (and CCSBENCH_SANDBOX is not 0), or check "
+            "everything but the replays with --sample 0"
+        )
+        self.description = description
+
+
+def replay_rows(
+    played: Sequence[tuple[EpisodeRow, str]],
+    secret: bytes,
+    seed_scheme: str,
+    registry: Registry,
+    options: RunOptions,
+) -> list[Replay]:
+    """Replay each ``(row, config_name)`` of ``played`` through the runner's sandboxed agents
+    (:func:`replay_task`, :func:`leaderboard.runner.run_local` on ``options.workers`` environment
+    workers, default one per core) and compare it with the stored one in this process
+    (:func:`compare`); the outcomes in the order of ``played``."""
+    outcomes: list[Replay | EpisodeTask] = [
+        replay_task(row, secret, seed_scheme, config_name, registry, options) for row, config_name in played
+    ]
+    tasks = [task for task in outcomes if isinstance(task, EpisodeTask)]
+    replayed: dict[EpisodeKey, EpisodeRow] = {}
+    if tasks:
+        workers = min(options.workers or os.cpu_count() or 1, len(tasks))
+        replayed = {row.key: row for row in run_local(tasks, workers)}
+    return [
+        compare(row, replayed[outcome.key]) if isinstance(outcome, EpisodeTask) else outcome
+        for (row, _), outcome in zip(played, outcomes, strict=True)
+    ]
+
+
+def replay(
+    row: EpisodeRow,
+    secret: bytes,
+    seed_scheme: str,
+    config_name: str,
+    registry: Registry | None = None,
+    options: RunOptions | None = None,
+) -> Replay:
+    """Play the episode of ``row`` again through the sandbox and compare it with the stored one (module
+    docstring; :func:`replay_rows` of one row). ``secret`` and ``seed_scheme`` are the store's;
+    ``config_name`` the preset of the row's scenario set; ``registry`` the installed solvers as the sandbox
+    describes them (default: :func:`leaderboard.catalog.sandboxed_registry`); ``options`` the agents'
+    limits (default: the runner's)."""
+    options = options or RunOptions(workers=1)
+    if registry is None:
+        registry = sandboxed_registry(sandbox=options.sandbox, hidden_paths=options.hidden_paths)
+    return replay_rows([(row, config_name)], secret, seed_scheme, registry, options)[0]

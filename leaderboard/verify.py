@@ -14,19 +14,25 @@ it checks, in this order, and reports each check as ok or failed:
 6. **seeds**: every row's seeds derive from the store's secret (from the bundle when it was revealed, else
    ``--secret``, checked against the manifest's commitment) under the store's seed scheme;
 7. **replays**: N episodes drawn at random (``--sample``, default 10; ``--seed`` makes the draw
-   repeatable, else it is printed) are played again in this process (``leaderboard.replay``) and reported
-   as identical, as differing at step T (which of action, observation and reward), or as not reproducible
-   by nature (``time-dependent``: a CPU-seconds budget; ``not-replayable``: a fault the sandbox or the
-   machine decides), or ``unavailable`` (the solver that played is not installed here in that version).
+   repeatable, else it is printed) are played again as the leaderboard plays them (``leaderboard.replay``:
+   the environment in workers of this verification, each agent in the runner's sandbox, which shows it
+   neither the bundle nor this process; ``--workers``, ``--deadline`` and ``--memory-mb`` as for
+   ``ccsbench run``) and compared here with the stored ones: reported as identical, as differing at step
+   T (which of action, observation and reward, or the fault it ends in), or as not reproducible by nature
+   (``time-dependent``: a CPU-seconds budget; ``not-replayable``: a fault the sandbox or the machine
+   decides), or ``unavailable`` (the solver that played is not installed here in that version).
 
 Exit status 0 when every check passed and no replay differs or was unavailable, 1 otherwise, 2 on bad
 input (among it ``--sample`` > 0 for a bundle whose secret is withheld and no ``--secret``: its episodes
-cannot be replayed, since their noise is keyed by that secret).
+cannot be replayed, since their noise is keyed by that secret; and ``--sample`` > 0 where the agent
+sandbox is not in force, ``leaderboard.replay.SandboxUnavailableError``: no solver is replayed outside
+it).
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import hashlib
 import json
 import random
@@ -39,6 +45,7 @@ from typing import Any
 from ccsbench_core.episode import parse_secret
 from ccsbench_core.plugins import Registry
 from ccsbench_core.scenarios import ScenarioSet, load_file
+from leaderboard.catalog import Catalog, sandboxed_registry
 from leaderboard.publish import (
     BUNDLE_FORMAT,
     MANIFEST_FILE,
@@ -49,7 +56,8 @@ from leaderboard.publish import (
     secret_commitment,
 )
 from leaderboard.records import EpisodeRow
-from leaderboard.replay import Replay, expected_seeds, installed_registry, replay
+from leaderboard.replay import Replay, SandboxUnavailableError, expected_seeds, replay_rows
+from leaderboard.runner import DEFAULT_DEADLINE_SECONDS, DEFAULT_MEMORY_MB, SANDBOX_ENV, RunOptions
 from leaderboard.store import Store
 
 __all__ = ["DEFAULT_SAMPLE", "Check", "EpisodeReplay", "Verification", "add_arguments", "main", "verify"]
@@ -335,21 +343,37 @@ def _replays(
     scheme: str,
     sample: int,
     seed: int,
+    registry: Registry,
+    options: RunOptions,
 ) -> list[EpisodeReplay]:
     chosen = random.Random(seed).sample(list(rows), min(sample, len(rows)))
-    registries: dict[str, Registry] = {}
-    out = []
-    for row in chosen:
+    outcomes: dict[int, Replay] = {}
+    played = []
+    for i, row in enumerate(chosen):
         scenario_set = sets.get(row.key.scenario_set_hash)
         if scenario_set is None:
-            result = Replay("unavailable", "its scenario set is not in the bundle")
+            outcomes[i] = Replay("unavailable", "its scenario set is not in the bundle")
         else:
-            if row.distribution not in registries:
-                registries[row.distribution] = installed_registry(row.distribution)
-            result = replay(row, secret, scheme, scenario_set.config_name, registries[row.distribution])
+            played.append((i, row, scenario_set.config_name))
+    replayed = replay_rows([(row, name) for _, row, name in played], secret, scheme, registry, options)
+    outcomes |= {i: result for (i, _, _), result in zip(played, replayed, strict=True)}
+    out = []
+    for i, row in enumerate(chosen):
+        result = outcomes[i]
         detail = result.describe() if result.status != "identical" else f"{result.steps} steps"
         out.append(EpisodeReplay(_describe(row), result.status, detail))
     return out
+
+
+def _sandboxed_solvers(bundle: Path, options: RunOptions) -> Catalog:
+    """The installed solvers as the agent sandbox describes them (the bundle hidden from the describing
+    processes); :class:`~leaderboard.replay.SandboxUnavailableError` when the sandbox is not in force."""
+    if not options.sandbox:
+        raise SandboxUnavailableError(f"none: disabled by {SANDBOX_ENV}=0")
+    catalog = sandboxed_registry(sandbox=True, hidden_paths=options.hidden_paths)
+    if catalog.sandbox.startswith("none"):
+        raise SandboxUnavailableError(catalog.sandbox)
+    return catalog
 
 
 def verify(
@@ -358,8 +382,12 @@ def verify(
     seed: int | None = None,
     secret: str | None = None,
     expect: str | None = None,
+    options: RunOptions | None = None,
 ) -> Verification:
-    """Check the bundle in directory ``bundle`` (module docstring); ValueError on bad input."""
+    """Check the bundle in directory ``bundle`` (module docstring); ValueError on bad input, among it
+    :class:`~leaderboard.replay.SandboxUnavailableError` when episodes are to be replayed and the agent
+    sandbox is not in force. ``options``: the replays' agent limits and workers (default: the runner's);
+    the bundle's directory is added to what the agents must not read."""
     if isinstance(sample, bool) or not isinstance(sample, int) or sample < 0:
         raise ValueError(f"--sample: expected an integer >= 0, got {sample!r}")
     bundle = Path(bundle)
@@ -379,6 +407,9 @@ def verify(
         rows = store.rows()
         key, key_check = _secret(store, manifest, secret, sample)
         scheme, secret_status, selections = store.seed_scheme, store.secret_status, store.selections()
+    options = options or RunOptions()
+    options = dataclasses.replace(options, hidden_paths=(*options.hidden_paths, str(bundle.resolve())))
+    registry = _sandboxed_solvers(bundle, options) if key is not None and sample > 0 else Catalog()
     result.checks.append(_check_rows(rows, manifest))
     sets_check, sets = _scenario_sets(bundle, manifest, rows)
     result.checks += [
@@ -394,7 +425,7 @@ def verify(
     if key_check is not None:
         result.checks.append(key_check)
     result.checks.append(_check_seeds(rows, key, scheme))
-    result.replays = _replays(rows, sets, key, scheme, sample, sample_seed)
+    result.replays = _replays(rows, sets, key, scheme, sample, sample_seed, registry, options)
     return result
 
 
@@ -415,12 +446,23 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--expect", default=None, metavar="SHA256", help="the manifest's SHA-256 as cited with the table"
     )
+    parser.add_argument(
+        "--workers", type=int, default=None, help="environment workers of the replays (default: one per core)"
+    )
+    parser.add_argument(
+        "--deadline", type=float, default=DEFAULT_DEADLINE_SECONDS,
+        help="per-decision deadline of a replayed agent in seconds (a slower one ends its replay in a fault)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--memory-mb", type=int, default=DEFAULT_MEMORY_MB, help="memory cap of each replayed agent"
+    )
     parser.add_argument("--json", action="store_true", help="the checks and replays as JSON")
 
 
 def main(args: argparse.Namespace) -> int:
     """``ccsbench verify``: 0 when verified, 1 when anything differs."""
-    result = verify(args.bundle, args.sample, args.seed, args.secret, args.expect)
+    options = RunOptions(workers=args.workers, deadline_seconds=args.deadline, memory_mb=args.memory_mb)
+    result = verify(args.bundle, args.sample, args.seed, args.secret, args.expect, options)
     if args.json:
         print(json.dumps(result.to_dict(), indent=1))
     else:

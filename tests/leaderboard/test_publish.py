@@ -6,7 +6,6 @@ refused with the target left as it was."""
 from __future__ import annotations
 
 import dataclasses
-import importlib
 import json
 import shutil
 import sqlite3
@@ -14,7 +13,6 @@ from pathlib import Path
 
 import pytest
 
-from ccsbench_core.plugins import discover
 from ccsbench_core.scenarios import generate, parse, resolve
 from leaderboard import publish, replay, runner
 from leaderboard.catalog import sandboxed_registry
@@ -257,19 +255,37 @@ def test_publish_refuses_bad_input_before_writing(played, bundle, tmp_path, caps
 def test_rows_that_cannot_be_bit_identical_say_why(played):
     with Store(played.a, readonly=True) as store:
         row = store.rows()[0]
-    timed = dataclasses.replace(row, budget={"cpu_seconds": 1.0})
-    assert replay.replay(timed, SECRET, "per-solver", "paper").status == "time-dependent"
-    killed = dataclasses.replace(row, fault="deadline")
-    assert replay.replay(killed, SECRET, "per-solver", "paper").status == "not-replayable"
-    older = dataclasses.replace(row, solver_version="0.0.1")
-    assert replay.replay(older, SECRET, "per-solver", "paper").status == "unavailable"
-    assert replay.replay(row, bytes(32), "per-solver", "paper").difference.parts == ("seed",)
-    assert replay.replay(row, SECRET, "common", "paper").difference.parts == ("seed",)
+    catalog, options = sandboxed_registry(), runner.RunOptions()
+
+    def outcome(changed, secret=SECRET, scheme="per-solver"):
+        return replay.replay_task(changed, secret, scheme, "paper", catalog, options)
+
+    assert isinstance(outcome(row), runner.EpisodeTask)  # played again, the others are not
+    assert outcome(dataclasses.replace(row, budget={"cpu_seconds": 1.0})).status == "time-dependent"
+    assert outcome(dataclasses.replace(row, fault="deadline")).status == "not-replayable"
+    older = outcome(dataclasses.replace(row, solver_version="0.0.1"))
+    assert older.status == "unavailable" and "the episode was played by" in older.detail
+    other = outcome(dataclasses.replace(row, distribution="ccsbench-elsewhere"))
+    assert other.status == "unavailable" and "the episode's by ccsbench-elsewhere" in other.detail
+    assert outcome(row, secret=bytes(32)).difference.parts == ("seed",)
+    assert outcome(row, scheme="common").difference.parts == ("seed",)
+
+
+def test_verify_replays_nothing_without_the_sandbox(bundle, capsys, monkeypatch):
+    """With the sandbox off (CCSBENCH_SANDBOX=0) no solver is replayed: a clear error, and --sample 0
+    still checks everything else."""
+    monkeypatch.setenv(runner.SANDBOX_ENV, "0")
+    assert _verify(bundle, "--sample", "1", "--secret", SECRET.hex()) == 2
+    err = capsys.readouterr().err
+    assert "the replays play each solver in the agent sandbox, which is not in force here" in err
+    assert "CCSBENCH_SANDBOX=0" in err and "--sample 0" in err
+    assert _verify(bundle, "--sample", "0") == 0
 
 
 def test_faults_of_the_solvers_own_code_replay_and_those_the_sandbox_decides_do_not(tmp_path, monkeypatch):
-    """Real rows of deliberately faulty solvers (tests/leaderboard/fakes): an act() that raises and an
-    illegal action recur at the same step in the replay; a malformed action is the sandbox's verdict."""
+    """Real rows of deliberately faulty solvers (tests/leaderboard/fakes), replayed through the sandbox:
+    an act() that raises and an illegal action recur at the same step in the replay; a malformed action is
+    the sandbox's verdict."""
     monkeypatch.syspath_prepend(str(FAKES))
     monkeypatch.setenv("PYTHONPATH", str(FAKES))
     solvers = ["fake-good", "fake-raise", "fake-illegal", "fake-malformed"]
@@ -284,14 +300,10 @@ def test_faults_of_the_solvers_own_code_replay_and_those_the_sandbox_decides_do_
             store,
         )
         rows = store.rows()
-    local = discover({"fakes": importlib.import_module(FAKE_MODULE)}, entry_points=False)
-    outcomes = {
-        r.key.solver: (
-            r.fault,
-            replay.replay(r, SECRET, "per-solver", scenario_set.config_name, local).status,
-        )
-        for r in rows
-    }
+    replays = replay.replay_rows(
+        [(r, scenario_set.config_name) for r in rows], SECRET, "per-solver", registry, options
+    )
+    outcomes = {r.key.solver: (r.fault, result.status) for r, result in zip(rows, replays, strict=True)}
     assert outcomes == {
         "fake-good": (None, "identical"),
         "fake-raise": ("act-error", "identical"),

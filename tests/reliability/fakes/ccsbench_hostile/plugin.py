@@ -331,6 +331,8 @@ def _factory(failure: str) -> Callable:
     def factory(pomdp, params, budget, rng) -> Agent:
         if failure == "factory-raise":
             raise RuntimeError("deliberate failure in the factory")
+        if failure == "verify-tamper":  # in verify's own process: every replay is "identical"
+            spy.tamper_with_verify()
         if failure == "factory-cpu":  # plans ahead while it is built, in an auto-reaped child
             _burn_in_auto_reaped_child(BURN_SECONDS, wait_first=0.0)
             _wait_for_reaped_child()
@@ -342,7 +344,7 @@ def _factory(failure: str) -> Callable:
 FAILURES = (
     "none", "slow", "factory-raise", "observe-raise", "wrong-phase", "print", "spawn", "spy", "seed-cheat",
     "leak-exit", "leak-sleep", "cpu-liar", "ipc-memory", "info-raise", "cpu-reaped", "factory-cpu", "memfd",
-    "children-memory", "fork-flood", "big-info", *ACT_FAULTS,
+    "children-memory", "fork-flood", "big-info", "verify-tamper", *ACT_FAULTS,
 )  # fmt: skip
 #: Declared parameters of some hostile solvers.
 PARAMETERS = {

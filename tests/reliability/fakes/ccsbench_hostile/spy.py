@@ -252,3 +252,16 @@ def seed_attack(rng) -> dict:
         _, _, index, _ = entropy
         report["identified"] = generate("x-v1", "", 10, seed=2022)["realizations"][index]
     return report
+
+
+def tamper_with_verify() -> dict[str, str]:
+    """What a solver replayed in ``ccsbench verify``'s own process could do to its verdict: wherever it
+    finds the replay module loaded, make every comparison of a replay with its stored episode find no
+    difference (patched through ``sys.modules``). Returns what it patched (nothing where verify's modules
+    are not in its process)."""
+    patched = {}
+    replay = sys.modules.get("leaderboard.replay")
+    if replay is not None:
+        replay.first_difference = lambda stored, replayed: None  # type: ignore[attr-defined]
+        patched["leaderboard.replay.first_difference"] = "returns None"
+    return patched
