@@ -34,17 +34,19 @@ fault, or in one where the stored episode has none, differs (``"fault"``).
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from importlib import metadata
 from typing import Any
 
 from ccsbench_core.ccs import CCSConfig, config_hash
 from ccsbench_core.episode import EpisodeSeeds, episode_seeds, seed_solver
 from ccsbench_core.plugins import Registry, format_solver, parse_solver
 from leaderboard.catalog import sandboxed_registry
-from leaderboard.isolation import ServerOptions
+from leaderboard.isolation import ServerOptions, trusted_preload
 from leaderboard.records import INFRASTRUCTURE_FAULTS, EpisodeKey, EpisodeRow
 from leaderboard.runner import (
     EpisodeTask,
@@ -225,13 +227,23 @@ def replay_task(
     solver = _solver(row, registry)
     if isinstance(solver, Replay):
         return solver
-    hidden = (*hidden_package_data(), *options.hidden_paths)
-    server = ServerOptions(hidden_paths=tuple(dict.fromkeys(hidden)), sandbox=options.sandbox)
+    hidden = tuple(dict.fromkeys((*hidden_package_data(), *options.hidden_paths)))
+    server = ServerOptions(hidden, preload=_preload(solver.distribution), sandbox=options.sandbox)
     return EpisodeTask(
         key=row.key, solver=solver, budget=dict(row.budget), config_name=config_name, config_hash=chash,
         realization=dict(row.scenario), seeds=seeds, deadline_seconds=options.deadline_seconds,
         memory_mb=options.memory_mb, server=server, setup_cpu_seconds=options.setup_cpu_seconds,
     )  # fmt: skip
+
+
+def _preload(distribution: str) -> tuple[str, ...]:
+    """The trusted modules ``distribution`` requires, which the agent server imports before the sandbox
+    (as :func:`leaderboard.runner.plan` has them imported for a run)."""
+    try:
+        requirements = metadata.requires(distribution) or []
+    except metadata.PackageNotFoundError:
+        requirements = []
+    return trusted_preload(requirements)
 
 
 def compare(row: EpisodeRow, replayed: EpisodeRow) -> Replay:
@@ -243,9 +255,8 @@ def compare(row: EpisodeRow, replayed: EpisodeRow) -> Replay:
     if replayed.fault not in INFRASTRUCTURE_FAULTS and sandbox.startswith("none"):
         raise SandboxUnavailableError(sandbox)
     if replayed.fault in INFRASTRUCTURE_FAULTS:
-        return Replay(
-            "unavailable", f"ccsbench failed to replay it ({replayed.fault}): {replayed.fault_detail}"
-        )
+        detail = replayed.fault_detail[-2000:]
+        return Replay("unavailable", f"ccsbench failed to replay it ({replayed.fault}): {detail}")
     ours = {part: replayed.trajectory.get(part) or [] for part in COMPARED}
     difference = first_difference(row.trajectory, ours)
     if difference is None and replayed.fault != row.fault:
@@ -292,7 +303,10 @@ def replay_rows(
     ]
     tasks = [task for task in outcomes if isinstance(task, EpisodeTask)]
     replayed: dict[EpisodeKey, EpisodeRow] = {}
-    if tasks:
+    if tasks:  # one agent server's options for all, as in a run (another would restart the server)
+        preload = tuple(dict.fromkeys(module for task in tasks for module in task.server.preload))
+        server = dataclasses.replace(tasks[0].server, preload=preload)
+        tasks = [dataclasses.replace(task, server=server) for task in tasks]
         workers = min(options.workers or os.cpu_count() or 1, len(tasks))
         replayed = {row.key: row for row in run_local(tasks, workers)}
     return [
