@@ -23,6 +23,7 @@ from ccsbench_core.pomdp import POMDP
 __all__ = [
     "CPU_GRACE_SECONDS",
     "CPU_TOLERANCE",
+    "MAX_INFO_BYTES",
     "PLANNER_ERROR",
     "PROBLEMS",
     "Agent",
@@ -44,6 +45,11 @@ PLANNER_ERROR = "planner_error"
 def planner_error(error: BaseException) -> str:
     """The one-line :data:`PLANNER_ERROR` description of ``error``: ``"TypeName: message"``."""
     return f"{type(error).__name__}: {error}"
+
+
+#: The most bytes of JSON (``json.dumps`` of its JSON types) one decision's :attr:`Agent.info` may take in
+#: the leaderboard; a larger info is the fault ``malformed-action`` (``leaderboard.isolation``).
+MAX_INFO_BYTES = 64 * 1024
 
 
 #: A decision that uses more CPU than ``decision_cpu_limit(cpu_seconds)`` is stopped by the leaderboard

@@ -11,7 +11,8 @@
   weight), :func:`max_depth_from_eps`, :class:`AllSamplesTerminalError`, :func:`best_root_action` (the
   decision) and :func:`root_statistics` (its diagnostics);
 * search trees for inspection: :func:`bounded_tree` (a decision's tree as size-capped JSON, in
-  ``info[TREE_INFO]``), :data:`RECORD_TREE_PARAMETER` (the solvers' ``record_tree``) and
+  ``info[TREE_INFO]``, within the bytes :func:`tree_bytes` leaves it), :data:`RECORD_TREE_PARAMETER` (the
+  solvers' ``record_tree``) and
   :class:`LazySequence` (tree nodes built when read);
 * leaf values V̂(s): :data:`LEAF_KINDS`, :func:`offers_capacity_bound`, :func:`capacity_estimator` (the
   paper's optimistic 0.1·λ_trapped·(capacity − trapped)) and :func:`leaf_estimator`.
@@ -23,17 +24,19 @@ only (no leaderboard, no plugin).
 
 from __future__ import annotations
 
+import json
 import math
 import time
 from abc import abstractmethod
 from bisect import bisect_right
 from collections.abc import Callable, Hashable, Iterator, Mapping, Sequence
+from dataclasses import dataclass
 from itertools import accumulate
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ccsbench_core.agent import Agent, Budget, Parameter
+from ccsbench_core.agent import MAX_INFO_BYTES, Agent, Budget, Parameter
 from ccsbench_core.codec import to_jsonable
 from ccsbench_core.pomdp import POMDP, CapacityConfig, CapacityModel
 
@@ -64,6 +67,7 @@ __all__ = [
     "root_statistics",
     "search_budget",
     "search_cpu_seconds",
+    "tree_bytes",
     "uniform_stream",
     "update_cpu_cap",
 ]
@@ -381,15 +385,15 @@ NODE_KINDS = ("belief", "state")
 RECORD_TREE_PARAMETER = Parameter(
     int,
     0,
-    "nodes of the search tree kept in each decision's info, for ccsbench inspect (0: none; the leaderboard "
-    "keeps 64 KB of info per decision, a few hundred nodes)",
+    "nodes of the search tree kept in each decision's info, for ccsbench inspect (0: none; fewer where the "
+    "leaderboard's 64 KB of info per decision would not hold them)",
     low=0,
     high=MAX_TREE_NODES,
 )
 
 #: The keys :func:`bounded_tree` writes itself, which extra values may not take.
 _ACTION_KEYS = frozenset({"kind", "label", "n", "q", "children"})
-_ROOT_KEYS = frozenset({"kind", "n", "children", "nodes", "truncated"})
+_ROOT_KEYS = frozenset({"kind", "n", "children", "nodes", "truncated", "size_capped"})
 
 
 class LazySequence(Sequence[Any]):
@@ -416,6 +420,21 @@ def _check_extra_names(argument: str, names: Mapping[str, Any], own_keys: frozen
         raise ValueError(f"{argument}: {clash} are keys of the tree's own shape; choose other names")
 
 
+def tree_bytes(info: Mapping[str, Any], limit: int = MAX_INFO_BYTES) -> int:
+    """The most bytes of JSON a tree recorded as ``info[TREE_INFO]`` may take so that the whole ``info``
+    (the rest of it as it is; a tree already in it is not counted) stays within ``limit`` bytes, measured
+    as the leaderboard measures an info (:data:`~ccsbench_core.agent.MAX_INFO_BYTES`): the
+    ``max_bytes`` of :func:`bounded_tree` for a decision's info."""
+    rest = {key: value for key, value in info.items() if key != TREE_INFO}
+    key = len(json.dumps({TREE_INFO: 0})) - len("{0}")  # '"tree": '
+    return limit - _json_bytes(rest) - key - (2 if rest else 0)  # ", " after the rest
+
+
+def _json_bytes(value: Any) -> int:
+    """Bytes of ``value``'s JSON as the leaderboard measures an info: ``json.dumps`` of its JSON types."""
+    return len(json.dumps(to_jsonable(value)))
+
+
 def bounded_tree(
     total_n: Sequence[int],
     tried: Sequence[Sequence[int]],
@@ -429,10 +448,13 @@ def bounded_tree(
     kind: str = "belief",
     action_values: Mapping[str, Sequence[Any]] | None = None,
     root_values: Mapping[str, Any] | None = None,
+    max_bytes: int | None = None,
 ) -> dict[str, Any]:
     """A tree search's tree as JSON, bounded: at most ``max_nodes`` nodes (``<= MAX_TREE_NODES``) and
     ``max_depth`` action levels, the most visited children first; action nodes never visited (n = 0,
-    no estimate yet) are left out. Node h (a belief or a state, ``kind``
+    no estimate yet) are left out; with ``max_bytes``, also at most that many bytes of JSON (as
+    ``json.dumps`` writes it; :func:`tree_bytes` gives the bytes that keep a decision's whole info within
+    the leaderboard's limit). Node h (a belief or a state, ``kind``
     of :data:`NODE_KINDS`) has ``tried[h]`` (its action nodes) and ``total_n[h]`` visits; action node a
     has visits ``n[a]``, value ``v[a]``, label ``a_labels[a]`` and child nodes ``generated[a]``. The
     shape (documented in docs/solver-api.md)::
@@ -447,8 +469,14 @@ def bounded_tree(
     a value None is left out of that node. ``root_values`` adds its items to the root (the multipliers
     ``"lambda"``). A search whose nodes are shared between paths (keyed by state) is unfolded: a node
     reached along two paths appears under both, and counts once in ``truncated``, the number of the
-    search's nodes not shown. ValueError for a ``max_nodes`` or ``max_depth`` out of
-    range, an unknown ``kind``, or an extra name that is one of the shape's own keys.
+    search's nodes not shown.
+
+    Both caps trim breadth first: the nodes kept are the first ones of the breadth-first order, so a tree
+    cut by ``max_bytes`` is the tree of a smaller ``max_nodes``. When ``max_bytes`` cuts it, the root says
+    so with ``"size_capped": {"max_bytes": B, "left_out": m}``, ``m`` the nodes ``max_nodes`` would have
+    kept that the bytes left out (counted in ``truncated`` too). The root is always kept: a ``max_bytes``
+    below the root's own JSON yields the root alone, over it. ValueError for a ``max_nodes`` or
+    ``max_depth`` out of range, an unknown ``kind``, or an extra name that is one of the shape's own keys.
     """
     if not 1 <= max_nodes <= MAX_TREE_NODES:
         raise ValueError(f"max_nodes: expected an integer in [1, {MAX_TREE_NODES}], got {max_nodes!r}")
@@ -459,16 +487,18 @@ def bounded_tree(
     extras = dict(action_values or {})
     _check_extra_names("action_values", extras, _ACTION_KEYS)
     _check_extra_names("root_values", root_values or {}, _ROOT_KEYS)
-    kept = 1
-    shown_nodes: set[int] = {0}  # the distinct nodes kept: a shared node may appear more than once
-    shown_actions: set[int] = set()
     root: dict[str, Any] = {"kind": kind, "n": int(total_n[0]), "children": []}
+    root |= to_jsonable(dict(root_values or {}))
+    searched = len(total_n) + len(n)
+    left = None if max_bytes is None else max_bytes - _root_bytes(root, searched, max_nodes, max_bytes)
+    growth = _Growth(max_nodes, left)
     level = [(root, 0)]  # breadth first: every node of one depth before any node below it
     for depth in range(max_depth):
         actions: list[tuple[dict[str, Any], int]] = []
         for node, h in level:
-            visited = sorted((a for a in tried[h] if n[a] > 0), key=lambda a: -n[a])
-            for a in visited[: max(0, max_nodes - kept)]:
+            if not growth.room():  # full: nothing more is kept, nothing more to sort
+                break
+            for a in sorted((a for a in tried[h] if n[a] > 0), key=lambda a: -n[a]):
                 action: dict[str, Any] = {
                     "kind": "action", "label": repr(a_labels[a]), "n": int(n[a]), "q": float(v[a]),
                 }  # fmt: skip
@@ -476,20 +506,106 @@ def bounded_tree(
                     if (value := values[a]) is not None:
                         action[name] = to_jsonable(value)
                 action["children"] = []
-                node["children"].append(action)
+                if not growth.add(node, action, a, True):
+                    break
                 actions.append((action, a))
-                shown_actions.add(a)
-                kept += 1
         level = []
         if depth + 1 >= max_depth:
             break
         for action, a in actions:
-            children = sorted(dict.fromkeys(generated[a]), key=lambda b: -total_n[b])  # each node once
-            for b in children[: max(0, max_nodes - kept)]:
+            if not growth.room():
+                break
+            for b in sorted(dict.fromkeys(generated[a]), key=lambda b: -total_n[b]):  # each node once
                 child: dict[str, Any] = {"kind": kind, "n": int(total_n[b]), "children": []}
-                action["children"].append(child)
+                if not growth.add(action, child, b, False):
+                    break
                 level.append((child, b))
-                shown_nodes.add(b)
-                kept += 1
-    left_out = len(total_n) + len(n) - len(shown_nodes) - len(shown_actions)
-    return root | to_jsonable(dict(root_values or {})) | {"nodes": kept, "truncated": left_out}
+    if not growth.cut:
+        return _counted(root, growth.order, searched)
+    wanted = _reachable(tried, n, generated, max_depth, max_nodes)
+    return _capped(root, growth.order, searched, wanted, int(max_bytes or 0))
+
+
+@dataclass(frozen=True)
+class _Kept:
+    """A node of a bounded tree other than its root: its parent's JSON, its own, its index in the search
+    (a belief or state node's, or an action node's) and which of the two it is."""
+
+    parent: dict[str, Any]
+    node: dict[str, Any]
+    index: int
+    is_action: bool
+
+
+class _Growth:
+    """The nodes of a bounded tree as it grows breadth first, below its root: at most ``max_nodes`` with
+    the root, and, with a byte budget ``left``, at most ``left`` bytes of JSON for them. The first node
+    that does not fit the bytes ends the growth (``cut``), so the nodes kept are a breadth-first prefix."""
+
+    def __init__(self, max_nodes: int, left: int | None) -> None:
+        self.order: list[_Kept] = []
+        self.max_nodes, self.left, self.cut = max_nodes, left, False
+
+    def room(self) -> bool:
+        """Whether another node may still be kept."""
+        return not self.cut and len(self.order) + 1 < self.max_nodes
+
+    def add(self, parent: dict[str, Any], node: dict[str, Any], index: int, is_action: bool) -> bool:
+        """Append ``node`` (its children still empty) to ``parent``'s children if it fits; False if not."""
+        if not self.room():
+            return False
+        if self.left is not None:
+            cost = len(json.dumps(node)) + (2 if parent["children"] else 0)  # ", " after a sibling
+            if cost > self.left:
+                self.cut = True
+                return False
+            self.left -= cost
+        parent["children"].append(node)
+        self.order.append(_Kept(parent, node, index, is_action))
+        return True
+
+
+def _root_bytes(root: dict[str, Any], searched: int, max_nodes: int, max_bytes: int) -> int:
+    """The most bytes of JSON the root takes without its children: with the widest counts it can carry
+    (every node is JSON already, so its bytes are ``json.dumps``'s)."""
+    marker = {"max_bytes": int(max_bytes), "left_out": max_nodes}
+    return len(json.dumps(root | {"nodes": max_nodes, "truncated": searched, "size_capped": marker}))
+
+
+def _reachable(
+    tried: Sequence[Sequence[int]], n: Sequence[int], generated: Sequence[Sequence[int]], max_depth: int,
+    max_nodes: int,
+) -> int:  # fmt: skip
+    """The nodes a tree bounded by ``max_nodes`` and ``max_depth`` alone keeps: every node it reaches
+    breadth first (visited actions, each action's distinct children), at most ``max_nodes``."""
+    count, level = 1, [0]
+    for depth in range(max_depth):
+        actions = [a for h in level for a in tried[h] if n[a] > 0]
+        count += len(actions)
+        if count >= max_nodes or depth + 1 >= max_depth:
+            break
+        level = [b for a in actions for b in dict.fromkeys(generated[a])]
+        count += len(level)
+        if count >= max_nodes:
+            break
+    return min(count, max_nodes)
+
+
+def _counted(root: dict[str, Any], order: Sequence[_Kept], searched: int) -> dict[str, Any]:
+    """``root`` with ``nodes``, the nodes kept, and ``truncated``, the search's ``searched`` nodes not shown
+    (a node shown twice counts once)."""
+    shown = {(kept.is_action, kept.index) for kept in order} | {(False, 0)}
+    return root | {"nodes": len(order) + 1, "truncated": searched - len(shown)}
+
+
+def _capped(
+    root: dict[str, Any], order: list[_Kept], searched: int, wanted: int, max_bytes: int
+) -> dict[str, Any]:
+    """The tree of ``root`` and ``order``, cut by ``max_bytes``, marked ``size_capped`` with the nodes of
+    the ``wanted`` it left out."""
+    while True:
+        tree = _counted(root, order, searched)
+        tree["size_capped"] = {"max_bytes": max_bytes, "left_out": wanted - len(order) - 1}
+        if not order or len(json.dumps(tree)) <= max_bytes:  # the widest root bytes were planned for
+            return tree
+        order.pop().parent["children"].pop()

@@ -130,7 +130,12 @@ def tree_lines(tree: Mapping[str, Any], depth: int = 3, width: int = 5) -> Itera
         if len(children) > width:
             yield f"{indent}... {len(children) - width} more"
 
-    yield f"{root_summary(tree)}  ({tree.get('nodes')} nodes kept, {tree.get('truncated')} left out)"
+    capped = (
+        f", {c['left_out']} of them to stay within {c['max_bytes']} bytes"
+        if (c := tree.get("size_capped"))
+        else ""
+    )
+    yield f"{root_summary(tree)}  ({tree.get('nodes')} nodes kept, {tree.get('truncated')} left out{capped})"
     yield from walk(tree, 0, "    ")
 
 

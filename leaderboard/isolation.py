@@ -38,7 +38,7 @@ from dataclasses import dataclass
 from multiprocessing.connection import Connection, wait
 from typing import Any
 
-from ccsbench_core.agent import Agent, decision_cpu_limit
+from ccsbench_core.agent import MAX_INFO_BYTES, Agent, decision_cpu_limit
 from ccsbench_core.codec import decode_dataclass
 from leaderboard import sandbox, sitehooks
 from leaderboard.agentserver import AGENT_FAULT_KINDS, CONTROL_BYTES
@@ -72,8 +72,8 @@ __all__ = [
 #: The key of a decision's info listing the numba kernels the agent process compiled so far after the
 #: warm-up (present only when it compiled any).
 COMPILED_IN_SANDBOX = "compiled_in_sandbox"
-#: Largest ``info`` of one decision (bytes of its JSON); a larger one is the fault ``malformed-action``.
-MAX_INFO_BYTES = 64 * 1024
+# MAX_INFO_BYTES (imported from the core, where solvers read it to stay within it): the largest ``info`` of
+# one decision (bytes of its JSON); a larger one is the fault ``malformed-action``.
 #: Largest answer accepted from an agent (bytes of JSON: the action, its info and the envelope); a longer
 #: one is a malformed action.
 MAX_MESSAGE_BYTES = 4 * MAX_INFO_BYTES

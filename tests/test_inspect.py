@@ -9,7 +9,8 @@ import re
 
 import pytest
 
-from ccsbench_core.planning import MAX_TREE_NODES, TREE_INFO, bounded_tree
+from ccsbench_core.agent import MAX_INFO_BYTES
+from ccsbench_core.planning import MAX_TREE_NODES, TREE_INFO, bounded_tree, tree_bytes
 from leaderboard.inspector import add_arguments, decision, find_row, main, tree_lines
 from leaderboard.store import Store
 from tests.leaderboard.test_ranking import make_row
@@ -89,6 +90,119 @@ def test_extra_names_and_kinds_outside_the_shape_are_refused():
         bounded_tree(**TREE, root_values={"nodes": 3})
 
 
+def _wide_tree(branching: int = 12, depth: int = 3) -> dict:
+    """A search tree of ``branching`` visited actions per belief node and ``branching // 3`` beliefs per
+    action, ``depth`` action levels: thousands of nodes, far over the leaderboard's bytes per info."""
+    tree: dict = {"total_n": [], "tried": [], "n": [], "v": [], "a_labels": [], "generated": []}
+
+    def belief(visits: int, level: int) -> int:
+        h = len(tree["total_n"])
+        tree["total_n"].append(visits)
+        tree["tried"].append([])
+        for i in range(branching if level < depth else 0):
+            a = len(tree["n"])
+            tree["tried"][h].append(a)
+            tree["n"].append(visits - i)
+            tree["v"].append(0.123456789 * i)
+            tree["a_labels"].append(f"Inject(rate={0.01 * (i + 1):.6f})")
+            tree["generated"].append([])
+            for j in range(branching // 3):
+                tree["generated"][a].append(belief(visits - i - j - 1, level + 1))
+        return h
+
+    belief(10**6, 0)
+    return tree
+
+
+WIDE = _wide_tree()
+
+
+def test_a_byte_budget_cuts_the_tree_breadth_first_and_says_how_many_nodes_it_left_out():
+    full = bounded_tree(**WIDE, max_nodes=MAX_TREE_NODES)
+    assert full["nodes"] == MAX_TREE_NODES and "size_capped" not in full
+    assert len(json.dumps(full)) > MAX_INFO_BYTES
+    for budget in (20_000, MAX_INFO_BYTES, 300):
+        cut = bounded_tree(**WIDE, max_nodes=MAX_TREE_NODES, max_bytes=budget)
+        assert len(json.dumps(cut)) <= budget
+        marker = cut.pop("size_capped")
+        assert marker == {"max_bytes": budget, "left_out": MAX_TREE_NODES - cut["nodes"]}
+        # the tree of a smaller node count: the same breadth-first prefix, the same count of what is left out
+        assert cut == bounded_tree(**WIDE, max_nodes=cut["nodes"])
+        # and the largest one within the bytes: one more node would not fit
+        one_more = bounded_tree(**WIDE, max_nodes=cut["nodes"] + 1) | {"size_capped": marker}
+        assert len(json.dumps(one_more)) > budget
+
+
+def test_a_tree_within_its_byte_budget_is_not_marked_and_the_root_is_always_kept():
+    assert bounded_tree(**TREE, max_bytes=10**6) == bounded_tree(**TREE)
+    root = bounded_tree(**WIDE, max_nodes=500, max_bytes=10)
+    assert root["nodes"] == 1 and root["children"] == []
+    assert root["size_capped"] == {"max_bytes": 10, "left_out": 499}
+    assert root["truncated"] == len(WIDE["total_n"]) + len(WIDE["n"]) - 1
+
+
+def test_the_tree_bytes_keep_the_whole_info_within_the_leaderboards_limit():
+    """An info whose root statistics already take 29 KB (a default cpomcpow decision's): the recorded
+    tree fills the rest of the 64 KB and no more, whatever the record_tree."""
+    info = {
+        "action": "Inject(rate=0.07)",
+        "search": {"root": [{"action": "x" * 270, "n": i} for i in range(100)]},
+    }
+    assert 28_000 < len(json.dumps(info)) < 31_000
+    info[TREE_INFO] = bounded_tree(**WIDE, max_nodes=MAX_TREE_NODES, max_bytes=tree_bytes(info))
+    size = len(json.dumps(info))
+    assert MAX_INFO_BYTES - 200 < size <= MAX_INFO_BYTES  # within one node of the limit
+    assert tree_bytes(info) == tree_bytes({k: v for k, v in info.items() if k != TREE_INFO})
+    assert tree_bytes({}) == MAX_INFO_BYTES - len('{"tree": }')
+    assert tree_bytes({"a": 1}, limit=100) == 100 - len('{"a": 1, "tree": }')
+
+
+def test_inspect_reads_a_size_capped_tree_and_names_the_cap(tmp_path, capsys):
+    tree = bounded_tree(**WIDE, max_nodes=MAX_TREE_NODES, max_bytes=20_000)
+    lines = list(tree_lines(tree, depth=3, width=2))
+    left_out = tree["size_capped"]["left_out"]
+    assert (
+        f"({tree['nodes']} nodes kept, {tree['truncated']} left out, {left_out} of them to stay" in lines[0]
+    )
+    row = _row_with_tree()
+    row.trajectory["agent_info"][0] = {TREE_INFO: tree}
+    with Store(tmp_path / "s.sqlite") as store:
+        store.add(row)
+    assert main(_args("--db", str(tmp_path / "s.sqlite"), "--solver", "s", "--scenario", "0")) == 0
+    out = capsys.readouterr().out
+    assert "search tree:" in out and "Inject(rate=0.010000)" in out
+
+
+@pytest.mark.parametrize("name", ["pomcpow-sir", "cpomcpow", "best-guess-mdp"])
+def test_record_tree_never_takes_a_decisions_info_over_the_limit(name):
+    """At the defaults, the largest record_tree: every decision's info within the leaderboard's 64 KB
+    (pomcpow-sir's and cpomcpow's cut by the byte budget), and the decisions those of record_tree=0."""
+    import numpy as np
+
+    from ccsbench_core.agent import Budget
+    from ccsbench_core.ccs import CCSConfig, SpillpointPOMDP
+    from ccsbench_core.plugins import discover
+    from ccsbench_core.simulate import simulate, to_jsonable
+
+    pomdp = SpillpointPOMDP(CCSConfig.preset("cpomdp-icaps23" if name == "cpomcpow" else "paper"))
+    truth = pomdp.state_from_realization(0.3, 0.5, 0.2, 1.0)
+    spec = discover().spec(name)
+    episodes = {
+        record: simulate(
+            pomdp, spec.build(pomdp, {"record_tree": record}, Budget(), np.random.default_rng(0)), truth,
+            np.random.default_rng(1), max_steps=3,
+        )
+        for record in (0, MAX_TREE_NODES)
+    }  # fmt: skip
+    assert episodes[0].actions == episodes[MAX_TREE_NODES].actions
+    trees = [info[TREE_INFO] for info in episodes[MAX_TREE_NODES].agent_info if TREE_INFO in info]
+    assert trees
+    for info in episodes[MAX_TREE_NODES].agent_info:
+        assert len(json.dumps(to_jsonable(info))) <= MAX_INFO_BYTES
+    if name != "best-guess-mdp":  # its state trees are small: 2000 nodes fit
+        assert any("size_capped" in tree for tree in trees)
+
+
 def _args(*argv):
     parser = argparse.ArgumentParser()
     add_arguments(parser)
@@ -132,20 +246,23 @@ def test_tree_lines_show_width_children_and_say_how_many_more():
 # A real stored run: each solver records its trees through the sandboxed runner, on a constrained variant
 BEST_GUESS = "best-guess-mdp[iterations=100,n_particles=20,record_tree=100,samples_per_iteration=20]"
 CPOMCPOW = "cpomcpow[n_particles=20,record_tree=100,samples_per_iteration=20,tree_queries=40]"
+#: At its default 1000 tree queries and the largest record_tree: over 64 KB of info but for the byte cap
+CAPPED = "cpomcpow[n_particles=20,record_tree=2000,samples_per_iteration=20]"
 STORED_SET = "cpomdp-icaps23-dev-v1"
 
 
 @pytest.fixture(scope="module")
 def stored_trees(tmp_path_factory):
     """A store holding scenario 0 of cpomdp-icaps23-dev-v1 played by best-guess-mdp and cpomcpow, both
-    with record_tree=100 and tiny budgets."""
+    with record_tree=100 and tiny budgets, and by cpomcpow at its default tree queries with
+    record_tree=2000."""
     from ccsbench_core.scenarios import resolve
     from leaderboard import runner
     from leaderboard.catalog import sandboxed_registry
     from leaderboard.isolation import COMPILED_IN_SANDBOX
 
     db = tmp_path_factory.mktemp("trees") / "trees.sqlite"
-    solvers = runner.resolve_solvers([BEST_GUESS, CPOMCPOW], sandboxed_registry())
+    solvers = runner.resolve_solvers([BEST_GUESS, CPOMCPOW, CAPPED], sandboxed_registry())
     with Store(db) as store:
         tasks = runner.plan(resolve(STORED_SET), solvers, runner.RunOptions(), store)
         for task in tasks:
@@ -161,6 +278,28 @@ def stored_trees(tmp_path_factory):
 def _stored_row(db, solver):
     with Store(db, readonly=True) as store:
         return find_row(store, solver, 0, 0, STORED_SET)
+
+
+def test_a_tree_over_the_leaderboards_bytes_is_cut_to_them_in_the_sandboxed_run(stored_trees, capsys):
+    """The episode played in the sandbox has no fault (a tree the cap cuts would have taken its info over
+    64 KB: the fault malformed-action); each search's info is within 64 KB, a cut tree marked so."""
+    from ccsbench_core.simulate import to_jsonable
+
+    row = _stored_row(stored_trees, CAPPED)
+    assert row.fault is None
+    searches = [info for info in row.trajectory["agent_info"] if TREE_INFO in info]
+    assert searches and any("size_capped" in info[TREE_INFO] for info in searches)
+    for info in searches:
+        agent_sent = {
+            k: v for k, v in info.items() if k not in ("measured_cpu_seconds", "compiled_in_sandbox")
+        }
+        assert len(json.dumps(to_jsonable(agent_sent))) <= MAX_INFO_BYTES
+    step = row.trajectory["agent_info"].index(searches[0])
+    assert (
+        main(_args("--db", str(stored_trees), "--solver", CAPPED, "--scenario", "0", "--step", str(step)))
+        == 0
+    )
+    assert "of them to stay within" in capsys.readouterr().out
 
 
 def test_inspect_prints_the_state_tree_of_best_guess_mdp(stored_trees, capsys):

@@ -18,7 +18,7 @@ import numpy as np
 from ccsbench_constrained.cpomcpow import updated_budget
 from ccsbench_core.agent import Budget
 from ccsbench_core.beliefs import BeliefUpdater
-from ccsbench_core.planning import TREE_INFO, BeliefTrackingAgent, bounded_tree
+from ccsbench_core.planning import TREE_INFO, BeliefTrackingAgent, bounded_tree, tree_bytes
 
 __all__ = ["ConstrainedPlanner", "ConstrainedSearchAgent", "recorded_tree"]
 
@@ -91,24 +91,28 @@ class ConstrainedSearchAgent(BeliefTrackingAgent):
             "search": result.stats,
         }
         if self.record_tree:
-            info[TREE_INFO] = self.tree_record(result)
+            info[TREE_INFO] = self.tree_record(result, tree_bytes(info))
         return result.action, info
 
-    def tree_record(self, result: Any) -> dict[str, Any]:
+    def tree_record(self, result: Any, max_bytes: int | None = None) -> dict[str, Any]:
         """The bounded copy of a search ``result``'s tree that a decision keeps when ``record_tree`` > 0
-        (:func:`recorded_tree`)."""
-        return recorded_tree(result, self.record_tree)
+        (:func:`recorded_tree`), within ``max_bytes`` of JSON (the decision passes
+        :func:`~ccsbench_core.planning.tree_bytes` of the rest of its info)."""
+        return recorded_tree(result, self.record_tree, max_bytes)
 
 
-def recorded_tree(result: Any, max_nodes: int) -> dict[str, Any]:
+def recorded_tree(result: Any, max_nodes: int, max_bytes: int | None = None) -> dict[str, Any]:
     """The bounded tree (:func:`ccsbench_core.planning.bounded_tree`) of a constrained search's
     ``result``: each action node with its cost estimates ``"qc"``, each root action node with its
     probability ``"p"`` under the policy the decision was drawn from (uniform over ``result.policy``),
-    and the root with the final multipliers ``"lambda"``."""
+    and the root with the final multipliers ``"lambda"``; at most ``max_nodes`` nodes and ``max_bytes``
+    bytes of JSON."""
     structure = result.tree.structure()
     draws = Counter(result.policy)
     probability: list[float | None] = [None] * len(structure["n"])
     for node in structure["tried"][0]:
         probability[node] = draws[node] / len(result.policy)
     structure["action_values"] = structure["action_values"] | {"p": probability}
-    return bounded_tree(**structure, max_nodes=max_nodes, root_values={"lambda": list(result.lam)})
+    return bounded_tree(
+        **structure, max_nodes=max_nodes, root_values={"lambda": list(result.lam)}, max_bytes=max_bytes
+    )

@@ -24,7 +24,7 @@ import numpy as np
 
 from ccsbench_core.agent import Budget
 from ccsbench_core.beliefs import BeliefUpdater
-from ccsbench_core.planning import TREE_INFO, BeliefTrackingAgent, bounded_tree
+from ccsbench_core.planning import TREE_INFO, BeliefTrackingAgent, bounded_tree, tree_bytes
 from ccsbench_core.pomdp import POMDP
 from ccsbench_mcts.uct import UCT
 
@@ -89,13 +89,14 @@ class BestGuessMDPAgent(BeliefTrackingAgent):
             "search": result.stats,
         }
         if self.record_tree:
-            info[TREE_INFO] = self.tree_record(result)
+            info[TREE_INFO] = self.tree_record(result, tree_bytes(info))
         return result.action, info
 
-    def tree_record(self, result: Any) -> dict[str, Any]:
+    def tree_record(self, result: Any, max_bytes: int | None = None) -> dict[str, Any]:
         """The bounded copy of a UCT search ``result``'s tree that a decision keeps when ``record_tree`` >
-        0: :func:`~ccsbench_core.planning.bounded_tree` of its state and action nodes."""
-        return bounded_tree(**result.tree.structure(), max_nodes=self.record_tree)
+        0: :func:`~ccsbench_core.planning.bounded_tree` of its state and action nodes, within ``max_bytes``
+        of JSON (the decision passes :func:`~ccsbench_core.planning.tree_bytes` of the rest of its info)."""
+        return bounded_tree(**result.tree.structure(), max_nodes=self.record_tree, max_bytes=max_bytes)
 
     def absorb(self, action: Hashable, observation: Hashable) -> None:
         """Belief update before the guess is drawn; afterwards the guess follows the model."""

@@ -15,7 +15,7 @@ import numpy as np
 
 from ccsbench_core.agent import Budget
 from ccsbench_core.beliefs import BeliefUpdater
-from ccsbench_core.planning import TREE_INFO, BeliefTrackingAgent, bounded_tree
+from ccsbench_core.planning import TREE_INFO, BeliefTrackingAgent, bounded_tree, tree_bytes
 from ccsbench_pomcpow.search import POMCPOW
 
 __all__ = ["POMCPOWAgent"]
@@ -60,10 +60,13 @@ class POMCPOWAgent(BeliefTrackingAgent):
             "search": result.stats,
         }
         if self.record_tree:
-            info[TREE_INFO] = self.tree_record(result)
+            info[TREE_INFO] = self.tree_record(result, tree_bytes(info))
         return result.action, info
 
-    def tree_record(self, result: Any) -> dict[str, Any]:
+    def tree_record(self, result: Any, max_bytes: int | None = None) -> dict[str, Any]:
         """The bounded copy of a search ``result``'s tree that a decision keeps when ``record_tree`` > 0:
-        :func:`~ccsbench_core.planning.bounded_tree` of its nodes, read lazily."""
-        return bounded_tree(**result.tree.structure(lazy=True), max_nodes=self.record_tree)
+        :func:`~ccsbench_core.planning.bounded_tree` of its nodes, read lazily, within ``max_bytes`` of JSON
+        (the decision passes :func:`~ccsbench_core.planning.tree_bytes` of the rest of its info)."""
+        return bounded_tree(
+            **result.tree.structure(lazy=True), max_nodes=self.record_tree, max_bytes=max_bytes
+        )
