@@ -18,6 +18,7 @@ from leaderboard import publish, replay, runner
 from leaderboard.catalog import sandboxed_registry
 from leaderboard.cli import main
 from leaderboard.store import Store, StoreError
+from tests.reliability.tools import require_sandbox
 
 #: The secret of every store of these tests: runs on different stores play the same episodes.
 SECRET = bytes(range(32))
@@ -61,6 +62,14 @@ def played(tmp_path_factory) -> Played:
     shutil.copy(a, both)
     _run(both, set_b)
     return Played(root, set_a, set_b, a, b, both)
+
+
+@pytest.fixture(scope="module")
+def sandboxed(played) -> None:
+    """Replays run only in the agent sandbox: skip a test that replays where the runs had none (fail in
+    CI, where security tests must not skip)."""
+    with Store(played.both, readonly=True) as store:
+        require_sandbox(store.rows()[0])
 
 
 @pytest.fixture(scope="module")
@@ -120,7 +129,7 @@ def test_the_bundle_holds_rows_manifest_sets_and_sorted_reports(bundle, played):
     assert "ccsbench verify . --secret HEX" in (bundle / "README.md").read_text()
 
 
-def test_every_replay_is_bit_identical_to_the_sandboxed_run(bundle, capsys):
+def test_every_replay_is_bit_identical_to_the_sandboxed_run(bundle, capsys, sandboxed):
     assert _verify(bundle, "--sample", "6", "--secret", SECRET.hex()) == 0
     out = capsys.readouterr().out
     assert out.count("  identical ") == 6, out
@@ -142,7 +151,7 @@ def test_without_the_secret_replays_are_impossible_and_digests_still_checked(bun
     assert "does not match the manifest's commitment" in capsys.readouterr().err
 
 
-def test_a_revealed_secret_is_published_with_the_rows(played, tmp_path, capsys):
+def test_a_revealed_secret_is_published_with_the_rows(played, tmp_path, capsys, sandboxed):
     db = tmp_path / "revealed.sqlite"
     shutil.copy(played.b, db)
     assert main(["secret", "--db", str(db)]) == 0
@@ -173,7 +182,7 @@ def test_a_changed_reward_and_a_deleted_row_are_named(bundle, tmp_path, capsys):
     assert "missing from the rows: " in out and "NOT verified" in out
 
 
-def test_a_forged_trajectory_with_a_consistent_manifest_fails_its_replay(bundle, tmp_path, capsys):
+def test_a_forged_trajectory_with_a_consistent_manifest_fails_its_replay(bundle, tmp_path, capsys, sandboxed):
     """A forger who rewrites a reward and the manifest's digests alike is caught by the replay."""
     copy = _copy(bundle, tmp_path)
     rows = copy / publish.ROWS_FILE
@@ -300,6 +309,7 @@ def test_faults_of_the_solvers_own_code_replay_and_those_the_sandbox_decides_do_
             store,
         )
         rows = store.rows()
+    require_sandbox(rows[0])
     replays = replay.replay_rows(
         [(r, scenario_set.config_name) for r in rows], SECRET, "per-solver", registry, options
     )
