@@ -28,6 +28,7 @@ from leaderboard.store import DEFAULT_DB, Store, store_files
 
 if TYPE_CHECKING:
     from leaderboard.ranking import Ranking
+    from leaderboard.report.rerun import StoreFacts
 
 __all__ = [
     "FORMATS",
@@ -151,6 +152,14 @@ def configure_leaderboard(parser: argparse.ArgumentParser) -> None:
         choices=FORMATS,
         default=None,
         help="report format (default: table, or the one --out's suffix names)",
+    )
+    parser.add_argument(
+        "--figures",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="write every figure of the HTML report as NAME.svg and NAME.pdf into DIR, linked from the page "
+        "(with --out DIR: DIR/figures, always); needs an HTML report",
     )
     parser.add_argument("--no-run", action="store_true", help="rank what is stored, run nothing")
     parser.add_argument(
@@ -314,12 +323,14 @@ def run_run(args: argparse.Namespace) -> int:
 def run_leaderboard(args: argparse.Namespace) -> int:
     """``ccsbench leaderboard``."""
     from leaderboard import report
+    from leaderboard.report.rerun import store_facts
 
     options = _options(args)
     checked = _checked_scenarios(args.scenarios)
     if args.check is not None and not args.check.is_file():
         raise ValueError(f"--check: expected a Markdown report file, got {args.check} (no such file)")
     single = _single_report(args.out, args.format)  # bad --out is refused before anything runs
+    _check_figures(args.figures, single, args.out, args.format)
     registry = sandboxed_registry(sandbox=options.sandbox, hidden_paths=_hidden(args))
     _report_broken(registry)
     every = args.solvers == "all"
@@ -339,6 +350,7 @@ def run_leaderboard(args: argparse.Namespace) -> int:
         rows = [r for r in store.rows(scenario_set.id) if r.key.solver in {s.text for s in solvers}]
         secret_status = store.secret_status
         selections = store.selections()
+        facts = store_facts(args.db if args.db is not None else published.default_db(args.scenarios), store)
     if not rows:
         raise ValueError(f"--db: no stored episodes of {scenario_set.id} for the selected solvers")
     result = rank_scenario_set(scenario_set, rows, secret_status, args.fault_penalty, selections)
@@ -350,18 +362,62 @@ def run_leaderboard(args: argparse.Namespace) -> int:
             return 1
         print(f"the ranked table equals {args.check} (timings aside)", file=sys.stderr)
     if single is not None:
-        path = report.write_one(result, rows, args.out, single)
-        print(f"wrote {path}", file=sys.stderr)
+        if single == "html":
+            written = report.write_html(result, rows, args.out, args.figures, store=facts)
+        else:
+            written = [report.write_one(result, rows, args.out, single)]
+        print(f"wrote {_listing(written)}", file=sys.stderr)
         return 0
     if args.out is not None:
-        written = report.write_all(result, rows, args.out)
-        print(f"wrote {', '.join(str(p) for p in written)}", file=sys.stderr)
+        written = report.write_all(result, rows, args.out, store=facts)
+        print(f"wrote {_listing(written)}", file=sys.stderr)
     fmt = args.format or "table"
     if fmt == "table":
         report.print_table(result)
+    elif fmt == "html" and args.out is None and args.figures is not None:
+        print(_html_with_figures(result, rows, args.figures, facts), end="")
     else:
-        print(report.render(result, rows, fmt))
+        print(report.render(result, rows, fmt, store=facts))
     return 0
+
+
+def _listing(paths: Sequence[Path]) -> str:
+    """The written paths, the figures counted by directory (a report writes a dozen of them)."""
+    figures = [p for p in paths if p.suffix in (".svg", ".pdf")]
+    listed = [str(p) for p in paths if p not in figures]
+    if figures:
+        listed.append(f"{len(figures)} figure files in {figures[0].parent}")
+    return ", ".join(listed)
+
+
+def _check_figures(figures: Path | None, single: str | None, out: Path | None, fmt: str | None) -> None:
+    """``--figures`` needs an HTML report to belong to, and a directory to write into."""
+    if figures is None:
+        return
+    html = single == "html" if single is not None else out is not None or fmt == "html"
+    if not html:
+        raise ValueError(
+            f"--figures: the figures belong to the HTML report: give --format html, --out FILE.html or "
+            f"--out DIR (got {'--out ' + str(out) if out is not None else '--format ' + str(fmt or 'table')})"
+        )
+    if figures.exists() and not figures.is_dir():
+        raise ValueError(f"--figures: expected a directory, got the file {figures}")
+    if out is not None and single is None:
+        raise ValueError(f"--figures: --out {out} is a directory: its figures go to {out}/figures")
+
+
+def _html_with_figures(result: Ranking, rows: Sequence[EpisodeRow], figures: Path, facts: StoreFacts) -> str:
+    """The HTML report for stdout, its figures written into ``figures`` (linked relative to the current
+    directory)."""
+    from leaderboard.report import charts
+    from leaderboard.report.figures import report_figures, write_figures
+    from leaderboard.report.html import to_html
+
+    sections = report_figures(result, rows, charts.available())
+    page = to_html(result, rows, sections=sections, figures_href=str(figures), store=facts)
+    written = write_figures(sections, figures)
+    print(f"wrote {_listing(written) or 'no figures'}", file=sys.stderr)
+    return page
 
 
 def rank_scenario_set(

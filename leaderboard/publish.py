@@ -41,7 +41,7 @@ import sys
 from collections.abc import Iterable, Mapping, Sequence
 from importlib import metadata
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -50,6 +50,9 @@ from ccsbench_core.ccs import config_hash
 from ccsbench_core.scenarios import PRIOR_DRAW, ScenarioSet, content_hash, registered, resolve
 from leaderboard.records import EpisodeRow
 from leaderboard.store import DEFAULT_DB, Store
+
+if TYPE_CHECKING:
+    from leaderboard.report.rerun import StoreFacts
 
 __all__ = [
     "BUNDLE_FORMAT",
@@ -311,8 +314,10 @@ def _write_reports(
     rows: Sequence[EpisodeRow],
     secret_status: str,
     selections: Sequence[dict[str, Any]],
+    facts: StoreFacts | None = None,
 ) -> dict[str, dict[str, str]]:
-    """The HTML report and Markdown table of each scenario set; returns their paths by the set's hash."""
+    """The HTML report and Markdown table of each scenario set; returns their paths by the set's hash.
+    ``facts``: what the store records beyond its rows, for the reports' rerun commands."""
     from leaderboard import report
     from leaderboard.commands import rank_scenario_set
 
@@ -323,7 +328,7 @@ def _write_reports(
         ranking = rank_scenario_set(scenario_set, of_set, secret_status, selections=selections)
         folder = "" if single else f"{scenario_set.id}-{scenario_set.hash[:12]}/"
         paths = {"report": f"{folder}index.html", "table": f"{folder}leaderboard.md"}
-        _write(out / paths["report"], report.render(ranking, of_set, "html"))
+        _write(out / paths["report"], report.render(ranking, of_set, "html", store=facts))
         _write(out / paths["table"], report.render(ranking, of_set, "md"))
         written[scenario_set.hash] = paths
     if not single:
@@ -402,7 +407,10 @@ def publish(db: str | Path, out: str | Path, scenarios: Sequence[str] = ()) -> d
             rows = copy.rows()
         for scenario_set in sets:
             _write(out / _scenario_file(scenario_set), json.dumps(scenario_set.to_dict(), indent=1) + "\n")
-        reports = _write_reports(out, sets, rows, store.secret_status, store.selections())
+        from leaderboard.report.rerun import store_facts
+
+        facts = store_facts(db, store)
+        reports = _write_reports(out, sets, rows, store.secret_status, store.selections(), facts)
         manifest = build_manifest(rows, sets, store, revealed, reports)
     _write(out / MANIFEST_FILE, json.dumps(manifest, indent=1) + "\n")
     _write(out / "README.md", _readme(manifest))

@@ -18,7 +18,8 @@ from __future__ import annotations
 import io
 import math
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -37,7 +38,13 @@ __all__ = [
     "episode_pictures",
     "episode_rows",
     "leak_vs_trap",
+    "pareto_front",
     "return_distribution",
+    "return_vs_violation",
+    "safety_frontier",
+    "solver_colors",
+    "solver_family",
+    "wide_range",
 ]
 
 PANELS_PER_IMAGE = 12  # small multiples per image: readable on a laptop, still legible zoomed on a phone
@@ -49,11 +56,25 @@ _JITTER_SEED = 0  # fixed so the strip plot is the same picture for the same row
 
 @dataclass(frozen=True)
 class Image:
-    """One rendered PNG with its alt text and a caption."""
+    """One rendered PNG with its alt text and a caption; ``name``: the file name stem of the figure when
+    it is written as a file, ``figure``: the matplotlib figure it was drawn from (to save it as SVG or
+    PDF, :meth:`save`), None when only the PNG is known."""
 
     png: bytes
     alt: str
     caption: str = ""
+    name: str = "figure"
+    figure: Figure | None = field(default=None, repr=False, compare=False)
+
+    def save(self, path: str | Path, fmt: str) -> Path:
+        """Write the figure to ``path`` in ``fmt`` ("svg" or "pdf", vector formats of matplotlib)."""
+        if fmt not in ("svg", "pdf"):
+            raise ValueError(f"fmt: expected 'svg' or 'pdf', got {fmt!r}")
+        if self.figure is None:
+            raise ValueError(f"{self.name}: only the PNG of this figure is known")
+        metadata = {"Creator": None} if fmt == "svg" else {"Creator": None, "Producer": None}
+        self.figure.savefig(path, format=fmt, dpi=_DPI, metadata=metadata)
+        return Path(path)
 
 
 def _png(fig: Figure) -> bytes:
@@ -62,7 +83,7 @@ def _png(fig: Figure) -> bytes:
     return buffer.getvalue()
 
 
-def _colors(ranking: Ranking) -> dict[str, Any]:
+def solver_colors(ranking: Ranking) -> dict[str, Any]:
     from matplotlib import colormaps
 
     # tab10 while it lasts; beyond 10 solvers tab20, so that no two share a color up to 20
@@ -135,7 +156,7 @@ def _returns(ranking: Ranking, rows: Iterable[EpisodeRow]) -> dict[str, list[flo
 # return distribution
 
 
-def _wide_range(values: Sequence[float]) -> bool:
+def wide_range(values: Sequence[float]) -> bool:
     """True when the returns span more than two orders of magnitude beyond their typical size."""
     a = np.abs(np.asarray(values, dtype=float))
     return a.size > 0 and a.max() > 100 * (np.median(a) + 1.0)
@@ -145,7 +166,7 @@ def return_distribution(ranking: Ranking, rows: Iterable[EpisodeRow]) -> Image:
     """Box plot of the per-episode returns of each solver, with points, the mean and its CI."""
     returns = _returns(ranking, rows)
     solvers = [e.solver for e in ranking.entries]
-    colors = _colors(ranking)
+    colors = solver_colors(ranking)
     fig = Figure(figsize=(8, 1.2 + 0.55 * len(solvers)), layout="constrained")
     ax = fig.subplots()
     positions = np.arange(len(solvers))[::-1]  # rank 1 at the top
@@ -174,7 +195,7 @@ def return_distribution(ranking: Ranking, rows: Iterable[EpisodeRow]) -> Image:
             ax.errorbar(entry.return_mean, pos + 0.36, xerr=err, fmt="D", color="black", ms=4, capsize=3)
     ax.set_yticks(positions, [f"{ranking.entry(s).rank_label}  {s}" for s in solvers])
     all_values = [v for s in solvers for v in returns[s]]
-    if _wide_range(all_values):
+    if wide_range(all_values):
         ax.set_xscale("symlog", linthresh=max(1.0, float(np.median(np.abs(all_values)))))
     ax.set_xlabel("return (undiscounted sum of rewards)")
     ax.set_title(f"Return per episode · {ranking.scenario_set} (◆ mean with {ranking.confidence:.0%} CI)")
@@ -184,7 +205,7 @@ def return_distribution(ranking: Ranking, rows: Iterable[EpisodeRow]) -> Image:
         "with every episode as a point and the mean with its bootstrap confidence interval; "
         + "; ".join(f"{s}: mean {ranking.entry(s).return_mean:.2f}" for s in solvers)
     )
-    return Image(_png(fig), alt, "Return distribution per solver")
+    return Image(_png(fig), alt, "Return distribution per solver", "return-distribution", fig)
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -193,7 +214,7 @@ def return_distribution(ranking: Ranking, rows: Iterable[EpisodeRow]) -> Image:
 
 def leak_vs_trap(ranking: Ranking) -> Image:
     """Leak fraction (Wilson interval as error bars) against mean trap efficiency, one point per solver."""
-    colors = _colors(ranking)
+    colors = solver_colors(ranking)
     fig = Figure(figsize=(7, 5), layout="constrained")
     ax = fig.subplots()
     shown = [e for e in ranking.entries if math.isfinite(e.leak_fraction)]
@@ -221,7 +242,7 @@ def leak_vs_trap(ranking: Ranking) -> Image:
         f"{e.solver}: leak fraction {e.leak_fraction:.2f}, trap efficiency {e.trap_efficiency_mean:.2f}"
         for e in shown
     )
-    return Image(_png(fig), alt, "Leak fraction vs trap efficiency")
+    return Image(_png(fig), alt, "Leak fraction vs trap efficiency", "leak-vs-trap", fig)
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -243,7 +264,7 @@ def return_vs_violation(ranking: Ranking) -> Image:
     """Mean return (bootstrap CI) against the fraction of episodes over budget (Wilson interval), one point
     per solver, with the Pareto front of (low violation, high return) and the budget of a chance
     constraint."""
-    colors = _colors(ranking)
+    colors = solver_colors(ranking)
     fig = Figure(figsize=(7, 5), layout="constrained")
     ax = fig.subplots()
     shown = [e for e in ranking.entries if e.constraint is not None and math.isfinite(e.return_mean)]
@@ -283,10 +304,11 @@ def return_vs_violation(ranking: Ranking) -> Image:
         for e in shown
         if e.constraint is not None
     )
-    return Image(_png(fig), alt, "Return vs constraint violation (Pareto front dashed)")
+    caption = "Return vs constraint violation (Pareto front dashed)"
+    return Image(_png(fig), alt, caption, "return-vs-violation", fig)
 
 
-def _family(solver: str) -> str:
+def solver_family(solver: str) -> str:
     """The solver name of a solver string: ``chance-constrained[eps=0.01]`` -> ``chance-constrained``, and
     ``pomcpow-sir@tree_queries=300`` (a budget of ``ccsbench profile``) -> ``pomcpow-sir``."""
     return solver.split("[", 1)[0].split("@", 1)[0]
@@ -298,13 +320,13 @@ def safety_frontier(ranking: Ranking) -> Image:
     in order of leak fraction, the Pareto front of (low leak fraction, high return) dashed, and the
     omniscient bound as the ceiling. The return axis is symmetric-log so that a few leaks (each costs
     about 1000) do not flatten the rest."""
-    colors = _colors(ranking)
+    colors = solver_colors(ranking)
     fig = Figure(figsize=(8, 5.5), layout="constrained")
     ax = fig.subplots()
     shown = [e for e in ranking.entries if math.isfinite(e.leak_fraction) and math.isfinite(e.return_mean)]
     families: dict[str, list[Any]] = {}
     for e in shown:
-        families.setdefault(_family(e.solver), []).append(e)
+        families.setdefault(solver_family(e.solver), []).append(e)
         low, high = e.leak_ci
         r_low, r_high = e.return_ci
         yerr = [[e.return_mean - r_low], [r_high - e.return_mean]] if math.isfinite(r_low) else None
@@ -337,7 +359,8 @@ def safety_frontier(ranking: Ranking) -> Image:
     alt = "Scatter plot of mean return against leak fraction per solver: " + "; ".join(
         f"{e.solver}: leak fraction {e.leak_fraction:.3f}, return {e.return_mean:.2f}" for e in shown
     )
-    return Image(_png(fig), alt, "Safety frontier: return vs leak fraction (Pareto front dashed)")
+    caption = "Safety frontier: return vs leak fraction (Pareto front dashed)"
+    return Image(_png(fig), alt, caption, "safety-frontier", fig)
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -377,7 +400,7 @@ def co2_over_steps(
         raise ValueError(f"panels_per_image: expected an integer >= 1, got {panels_per_image}")
     chosen = episode_rows(ranking, rows)
     scenarios = sorted({s for per in chosen.values() for s in per})
-    colors = _colors(ranking)
+    colors = solver_colors(ranking)
     legend = [
         Line2D([], [], color=colors[e.solver], label=e.solver) for e in ranking.entries if chosen[e.solver]
     ]
@@ -386,7 +409,7 @@ def co2_over_steps(
         Line2D([], [], color="gray", ls="--", label="exited"),
     ]
     images = []
-    for part in _chunks(scenarios, panels_per_image):
+    for number, part in enumerate(_chunks(scenarios, panels_per_image), start=1):
         fig, axes = _grid(len(part), (3.0, 2.2))
         for ax, scenario in zip(axes, part, strict=True):
             episodes = {s: per[scenario] for s, per in chosen.items() if scenario in per}
@@ -399,7 +422,8 @@ def co2_over_steps(
             f"Small multiples of trapped (solid) and exited (dashed) CO2 volume over the steps of scenarios "
             f"{names}, one colour per solver"
         )
-        images.append(Image(_png(fig), alt, f"Trapped and exited CO2 over the steps: scenarios {names}"))
+        caption = f"Trapped and exited CO2 over the steps: scenarios {names}"
+        images.append(Image(_png(fig), alt, caption, f"co2-over-steps-{number}", fig))
     return images
 
 
@@ -434,7 +458,7 @@ def episode_pictures(
     pictures = [(s, final_frame(episodes[s])) for s in sorted(episodes)]
     legend = render.legend_handles(with_belief=False)
     images = []
-    for part in _chunks(pictures, panels_per_image):
+    for number, part in enumerate(_chunks(pictures, panels_per_image), start=1):
         fig, axes = _grid(len(part), (3.0, 2.2))
         for ax, (scenario, frame) in zip(axes, part, strict=True):
             _picture_panel(ax, scenario, frame)
@@ -447,5 +471,6 @@ def episode_pictures(
             f"Episode pictures of {top} for scenarios {names}: top surface, CO2 lakes at the end of the "
             "episode, injector position and sensor locations"
         )
-        images.append(Image(_png(fig), alt, f"Episodes of the top solver {top}: scenarios {names}"))
+        caption = f"Episodes of the top solver {top}: scenarios {names}"
+        images.append(Image(_png(fig), alt, caption, f"episodes-{number}", fig))
     return images

@@ -81,9 +81,11 @@ def _solver_run(text: str, budget: dict | None) -> runner.SolverRun:
 
 
 def test_the_safety_frontier_joins_the_budgets_of_one_solver():
-    from leaderboard.report.plots import _family
+    from leaderboard.report.plots import solver_family
 
-    assert _family("pomcpow-sir[c=10]@tree_queries=300") == _family("pomcpow-sir") == "pomcpow-sir"
+    assert (
+        solver_family("pomcpow-sir[c=10]@tree_queries=300") == solver_family("pomcpow-sir") == "pomcpow-sir"
+    )
 
 
 def test_a_labelled_entry_plays_its_own_budget_and_refuses_a_second_one():

@@ -127,4 +127,4 @@ def test_safety_frontier_plot_of_an_unconstrained_ranking():
     assert image.png.startswith(b"\x89PNG")
     assert "greedy[eps=0.1]: leak fraction 0.250, return 5.00" in image.alt
     assert "greedy[eps=0.01]: leak fraction 0.000, return 3.00" in image.alt
-    assert plots._family("greedy[eps=0.1]") == plots._family("greedy") == "greedy"
+    assert plots.solver_family("greedy[eps=0.1]") == plots.solver_family("greedy") == "greedy"

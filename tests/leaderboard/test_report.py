@@ -78,7 +78,15 @@ def ranking(rows):
 
 @pytest.fixture(scope="module")
 def html_text(ranking, rows):
-    return report.to_html(ranking, rows)
+    """The report as it is without vl-convert: matplotlib PNGs."""
+    return report.to_html(ranking, rows, interactive=False)
+
+
+@pytest.fixture(scope="module")
+def interactive_html(ranking, rows):
+    """The report with vl-convert: Vega-Lite charts."""
+    pytest.importorskip("vl_convert")
+    return report.to_html(ranking, rows, interactive=True)
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -166,6 +174,10 @@ class _Page(HTMLParser):
         self.metas: list[dict[str, str]] = []
         self.external: list[str] = []
         self.scripts = 0
+        self.json_scripts: dict[str, str] = {}
+        self.charts: list[dict[str, str]] = []
+        self.cells: list[dict[str, str]] = []
+        self._json: str | None = None
 
     def handle_starttag(self, tag, attrs):
         attrs = {k: v or "" for k, v in attrs}
@@ -186,8 +198,21 @@ class _Page(HTMLParser):
             self.external.append(tag)
         if tag == "script":
             self.scripts += 1
+            if attrs.get("type") == "application/json":
+                self._json = attrs["id"]
+                self.json_scripts[self._json] = ""
+        if tag == "div" and "chart" in attrs.get("class", "").split():
+            self.charts.append(attrs)
+        if tag == "td" and self.in_tbody and self.table_stack[-1:] == ["leaderboard"]:
+            self.cells.append(attrs)
+
+    def handle_data(self, data):
+        if self._json is not None:
+            self.json_scripts[self._json] += data
 
     def handle_endtag(self, tag):
+        if tag == "script":
+            self._json = None
         if tag == "table":
             self.table_stack.pop()
         elif tag == "tbody":
@@ -220,6 +245,72 @@ def test_html_images_are_valid_png_data_uris_with_alt_text(html_text):
             assert decoded.format == "PNG" and min(decoded.size) > 100
 
 
+def test_interactive_html_embeds_every_chart_spec_and_the_vega_bundle_inline(interactive_html, rows):
+    page = _Page()
+    page.feed(interactive_html)
+    assert page.external == []  # the bundle is inline: no script file, no stylesheet, no remote image
+    assert "<script src" not in interactive_html and "vegaEmbed" in interactive_html
+    names = [c["id"].removeprefix("chart-") for c in page.charts]
+    assert names == ["return-distribution", "leak-vs-trap", "safety-frontier", "co2-over-steps-1"]
+    for chart in page.charts:
+        spec = json.loads(page.json_scripts[chart["data-spec"]])  # strict JSON: no NaN
+        assert spec["$schema"].startswith("https://vega.github.io/schema/vega-lite/") and chart["aria-label"]
+    first = json.loads(page.json_scripts["spec-return-distribution"])
+    points = first["layer"][1]["data"]["values"]
+    ranked = [r for r in rows if r.key.scenario_set_hash == "set1"]  # the stale row is not ranked
+    assert len(points) == sum(1 for r in ranked if math.isfinite(r.metrics.get("return", math.nan)))
+    assert len(page.images) == 1  # the reservoir pictures stay matplotlib images
+    assert page.scripts == 3 + len(page.charts)  # the table's, the bundle, the charts' and one spec each
+
+
+def test_without_vl_convert_the_report_falls_back_to_png_images(monkeypatch, ranking, rows):
+    from leaderboard.report import charts
+
+    monkeypatch.setattr(charts, "available", lambda: False)
+    page = _Page()
+    page.feed(report.to_html(ranking, rows))
+    assert len(page.images) == 5 and page.charts == [] and page.scripts == 1
+
+
+def test_cells_sort_by_their_numbers(ranking, html_text):
+    page = _Page()
+    page.feed(html_text)
+    width = len(page.cells) // len(ranking.entries)
+    by_row = [page.cells[i * width : (i + 1) * width] for i in range(len(ranking.entries))]
+    for entry, cells in zip(ranking.entries, by_row, strict=True):
+        assert float(cells[0]["data-value"]) == entry.rank
+        assert "data-value" not in cells[1]  # the solver column sorts by its text
+        assert cells[3]["data-value"] == ("" if math.isnan(entry.return_ci[0]) else repr(entry.return_ci[0]))
+        decision = cells[11]["data-value"]  # seconds, whatever unit the text shows
+        assert decision == (
+            "" if math.isnan(entry.mean_decision_seconds) else repr(entry.mean_decision_seconds)
+        )
+    assert 'id="leaderboard-filter"' in html_text and 'id="leaderboard-filter-column"' in html_text
+
+
+def test_the_report_says_how_to_rerun_it(html_text):
+    assert '<pre id="rerun">' in html_text and "ccsbench leaderboard --scenarios paper-v1" in html_text
+
+
+@pytest.mark.parametrize("interactive", [True, False])
+def test_write_html_writes_every_figure_as_svg_and_pdf_linked_from_the_page(
+    tmp_path, ranking, rows, interactive
+):
+    if interactive:
+        pytest.importorskip("vl_convert")
+    paths = report.write_html(ranking, rows, tmp_path / "r.html", tmp_path / "figs", interactive=interactive)
+    assert paths[0] == tmp_path / "r.html"
+    names = ["return-distribution", "leak-vs-trap", "safety-frontier", "co2-over-steps-1", "episodes-1"]
+    assert sorted(p.name for p in paths[1:]) == sorted(f"{n}.{x}" for n in names for x in ("svg", "pdf"))
+    page = (tmp_path / "r.html").read_text()
+    for name in names:
+        svg = (tmp_path / "figs" / f"{name}.svg").read_text()
+        assert svg.lstrip().startswith(("<svg", "<?xml")) and "</svg>" in svg
+        assert (tmp_path / "figs" / f"{name}.pdf").read_bytes().startswith(b"%PDF")
+        assert f'href="figs/{name}.svg"' in page and f'href="figs/{name}.pdf"' in page
+    assert not list((tmp_path / "figs").glob(".*partial"))
+
+
 def test_html_escapes_solver_strings(ranking):
     page = report.to_html(ranking)  # no rows: tables only, no plots
     assert "drill-0.3[observe_every=2]" in page
@@ -230,6 +321,7 @@ def test_write_all_writes_the_four_files(tmp_path, rows):
     small = rank([r for r in rows if r.key.scenario_index == 0], "paper-v1", n_bootstrap=B)
     paths = report.write_all(small, [], tmp_path / "out")  # no rows: no plots (the HTML tests cover them)
     assert sorted(p.name for p in paths) == sorted(report.FILES.values())
+    assert not (tmp_path / "out" / report.FIGURES_DIR).exists()
     assert all(p.stat().st_size > 0 for p in paths)
     json.loads((tmp_path / "out" / "leaderboard.json").read_text())
     assert not list((tmp_path / "out").glob(".*partial"))
