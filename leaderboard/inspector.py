@@ -2,6 +2,7 @@
 
     ccsbench inspect --db STORE --solver pomcpow-sir --scenario 3 --step 2
     ccsbench inspect --db STORE --solver 'pomcpow-sir[record_tree=200]' --scenario 3 --step 2 --out d.png
+    ccsbench inspect --db STORE --solver 'pomcpow-sir[record_tree=200]' --scenario 3 --step 2 --html d.html
 
 prints the decision t = ``--step`` (0: the first action) of one stored episode: the action, what followed
 (observation, reward), the agent's search tree when the solver recorded one (``info["tree"]``,
@@ -11,8 +12,10 @@ planners' cost estimates Qc, root policy π and multipliers λ), else the root s
 (``info["search"]["root"]``), and its belief's health. ``--out FILE.png`` draws the reservoir before that
 decision (the true surface, the CO2 so far, the injector and sensors) with the belief particles of an SIR
 observer fed the episode's observations up to it (a stand-in for the agent's own belief, which is not
-stored), beside the root actions' visit counts and estimates. The truth is shown: this is an analysis of a
-finished episode, never something an agent sees.
+stored), beside the root actions' visit counts and estimates. ``--html FILE.html`` writes the same
+decision as one self-contained page (:mod:`leaderboard.report.decision`): the recorded tree with
+collapsible nodes, beside the reservoir picture and that belief's particles. The truth is shown: this is
+an analysis of a finished episode, never something an agent sees.
 """
 
 from __future__ import annotations
@@ -32,14 +35,21 @@ from leaderboard.records import EpisodeRow
 from leaderboard.store import DEFAULT_DB, Store
 
 __all__ = [
+    "OBSERVER_LABEL",
     "add_arguments",
     "decision",
+    "decision_frame",
     "draw_root_actions",
     "estimates",
+    "find_row",
     "main",
+    "root_rows",
     "root_summary",
     "tree_lines",
 ]
+
+#: The name of the belief drawn with a decision: an SIR observer's, not the agent's own (not stored).
+OBSERVER_LABEL = "SIR observer"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -54,6 +64,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--depth", type=int, default=3, help="action levels of the tree to print")
     parser.add_argument("--width", type=int, default=5, help="children per node to print, most visited first")
     parser.add_argument("--out", type=Path, default=None, metavar="FILE.png", help="draw the decision")
+    parser.add_argument(
+        "--html",
+        type=Path,
+        default=None,
+        metavar="FILE.html",
+        help="write the decision as one self-contained page: the recorded tree (collapsible nodes) beside "
+        "the reservoir picture and the belief's particles",
+    )
 
 
 def find_row(store: Store, solver: str, scenario: int, repetition: int, scenarios: str | None) -> EpisodeRow:
@@ -134,7 +152,7 @@ def tree_lines(tree: Mapping[str, Any], depth: int = 3, width: int = 5) -> Itera
     yield from walk(tree, 0, "    ")
 
 
-def _root_rows(info: Mapping[str, Any]) -> list[dict[str, Any]]:
+def root_rows(info: Mapping[str, Any]) -> list[dict[str, Any]]:
     """The root's action nodes (label, n, q, and qc and p where known), from the recorded tree or the
     reported root statistics."""
     tree = info.get(TREE_INFO)
@@ -166,7 +184,7 @@ def report(row: EpisodeRow, step: int, depth: int, width: int) -> str:
         lines += ["search tree:", *tree_lines(tree, depth, width)]
         if policy := [c for c in tree.get("children", []) if c.get("p")]:
             lines.append("root policy: " + ", ".join(f"{c['label']} π={float(c['p']):.2f}" for c in policy))
-    elif rows := _root_rows(info):
+    elif rows := root_rows(info):
         lines.append("root actions (no tree recorded; solvers with record_tree=N keep one):")
         by_visits = sorted(rows, key=lambda r: -r["n"])[: width * 4]
         lines += [f"    {r['label']}  N={r['n']}  {estimates(r)}" for r in by_visits]
@@ -179,6 +197,20 @@ def report(row: EpisodeRow, step: int, depth: int, width: int) -> str:
     return "\n".join(lines) + "\n"
 
 
+def decision_frame(row: EpisodeRow, step: int) -> Any:
+    """The reservoir before decision ``step`` (a :class:`leaderboard.render.frames.Frame`) with the
+    particles of an SIR observer fed the episode's observations up to it as its belief."""
+    from ccsbench_core import spillpoint
+    from ccsbench_core.ccs import CCSConfig, SpillpointPOMDP
+    from leaderboard.render.frames import trajectory_frames
+
+    decision(row, step)  # a step outside the episode is refused first
+    frame = trajectory_frames(row.scenario, row.trajectory, row.pomdp_config)[step]
+    nodes = int(row.pomdp_config.get("grid_nodes", spillpoint.DEFAULT_GRID.shape[0]))
+    belief = _observer_belief(SpillpointPOMDP(CCSConfig(grid_nodes=nodes)), row, step)
+    return dataclasses.replace(frame, belief=belief, belief_label=OBSERVER_LABEL)
+
+
 def draw(row: EpisodeRow, step: int, out: Path) -> Path:
     """The reservoir before decision ``step`` with an SIR observer's belief, beside the root actions."""
     import matplotlib
@@ -186,17 +218,9 @@ def draw(row: EpisodeRow, step: int, out: Path) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from ccsbench_core import spillpoint
-    from ccsbench_core.ccs import CCSConfig, SpillpointPOMDP
     from leaderboard.render.drawing import draw_frame
-    from leaderboard.render.frames import trajectory_frames
 
-    frame = trajectory_frames(row.scenario, row.trajectory, row.pomdp_config)[step]
-    nodes = int(row.pomdp_config.get("grid_nodes", spillpoint.DEFAULT_GRID.shape[0]))
-    frame = dataclasses.replace(
-        frame, belief=_observer_belief(SpillpointPOMDP(CCSConfig(grid_nodes=nodes)), row, step),
-        belief_label="SIR observer",
-    )  # fmt: skip
+    frame = decision_frame(row, step)
     fig, (left, right) = plt.subplots(1, 2, figsize=(12.5, 4.0), gridspec_kw={"width_ratios": [3, 2]})
     draw_frame(left, frame)
     draw_root_actions(right, decision(row, step)["info"], step)
@@ -212,7 +236,7 @@ def draw_root_actions(axes: Any, info: Mapping[str, Any], step: int) -> None:
     :func:`estimates` as a label on the right; a root action node of that policy (π > 0) in orange;
     repeated actions (the constrained planners widen with repeats) get a bar each. The title has the
     recorded tree's :func:`root_summary`."""
-    rows = sorted(_root_rows(info), key=lambda r: (-r["n"], -(r.get("p") or 0.0)))[:12][::-1]
+    rows = sorted(root_rows(info), key=lambda r: (-r["n"], -(r.get("p") or 0.0)))[:12][::-1]
     if rows:
         positions = range(len(rows))
         colours = ["#dd8452" if r.get("p") else "#4c72b0" for r in rows]
@@ -251,9 +275,18 @@ def main(args: argparse.Namespace) -> int:
             raise ValueError(f"--{name}: expected an integer >= 1, got {getattr(args, name)}")
     if args.out is not None and args.out.suffix.lower() != ".png":
         raise ValueError(f"--out: expected a file name ending in .png, got {args.out}")
+    html_out = getattr(args, "html", None)
+    if html_out is not None and html_out.suffix.lower() not in (".html", ".htm"):
+        raise ValueError(f"--html: expected a file name ending in .html, got {html_out}")
+    if html_out is not None and not html_out.resolve().parent.is_dir():
+        raise ValueError(f"--html: the directory {html_out.resolve().parent} does not exist")
     with Store(args.db, readonly=True) as store:
         row = find_row(store, args.solver, args.scenario, args.repetition, args.scenarios)
     print(report(row, args.step, args.depth, args.width), end="")
     if args.out is not None:
         print(f"wrote {draw(row, args.step, args.out)}")
+    if html_out is not None:
+        from leaderboard.report.decision import write_decision_page
+
+        print(f"wrote {write_decision_page(row, args.step, html_out)}")
     return 0

@@ -22,6 +22,7 @@ The plots are those of :mod:`leaderboard.report.plots`, with the same colours pe
 from __future__ import annotations
 
 import functools
+import html
 import importlib.util
 import json
 import math
@@ -36,10 +37,12 @@ from leaderboard.records import EpisodeRow
 from leaderboard.report import plots
 
 __all__ = [
+    "EMBED_SCRIPT",
     "EXPORT_WIDTH",
     "Chart",
     "available",
     "co2_over_steps",
+    "figure_html",
     "javascript",
     "leak_vs_trap",
     "return_distribution",
@@ -569,6 +572,34 @@ def co2_over_steps(
         caption = f"Trapped and exited CO2 over the steps: scenarios {names} (hover a point)"
         charts.append(Chart(f"co2-over-steps-{number}", body, alt, caption, panels=True))
     return charts
+
+
+#: Draws every ``div.chart`` of a page from its specification with Vega-Embed, as SVG (each mark an
+#: element); ``data-rendered`` says when it is drawn ("true") or failed ("error").
+EMBED_SCRIPT = """
+(() => {
+  for (const box of document.querySelectorAll('div.chart[data-spec]')) {
+    const spec = JSON.parse(document.getElementById(box.dataset.spec).textContent);
+    vegaEmbed(box, spec, {renderer: 'svg', actions: false})
+      .then(() => { box.dataset.rendered = 'true'; })
+      .catch((error) => { box.dataset.rendered = 'error'; box.textContent = 'chart failed: ' + error; });
+  }
+})();
+"""
+
+
+def figure_html(chart: Chart, caption_tail: str = "", cls: str = "") -> str:
+    """A ``<figure>`` with the chart's ``div.chart`` (its alt text as the label), its responsive
+    specification in a ``<script type="application/json">`` and its caption (``caption_tail``: HTML added
+    after it); the page draws it with :func:`javascript` and :data:`EMBED_SCRIPT`."""
+    spec_id = f"spec-{chart.name}"
+    attr = f' class="{cls}"' if cls else ""
+    return (
+        f'<figure{attr}><div class="chart" id="chart-{chart.name}" data-spec="{spec_id}" role="img" '
+        f'aria-label="{html.escape(chart.alt, quote=True)}"></div>'
+        f'<script type="application/json" id="{spec_id}">{spec_json(chart.spec(responsive=True))}</script>'
+        f"<figcaption>{html.escape(chart.caption)}{caption_tail}</figcaption></figure>"
+    )
 
 
 def spec_json(spec: dict[str, Any]) -> str:

@@ -143,18 +143,6 @@ _TABLE_SCRIPT = """
 })();
 """
 
-#: Draws every ``div.chart`` from its specification with Vega-Embed (SVG, so that each mark is an element).
-_CHART_SCRIPT = """
-(() => {
-  for (const box of document.querySelectorAll('div.chart[data-spec]')) {
-    const spec = JSON.parse(document.getElementById(box.dataset.spec).textContent);
-    vegaEmbed(box, spec, {renderer: 'svg', actions: false})
-      .then(() => { box.dataset.rendered = 'true'; })
-      .catch((error) => { box.dataset.rendered = 'error'; box.textContent = 'chart failed: ' + error; });
-  }
-})();
-"""
-
 
 class Cell:
     """A table cell: its text and the number it sorts by (None: its text's first figure, NaN: empty)."""
@@ -308,14 +296,7 @@ def _image(image: plots.Image, href: str | None) -> str:
 
 
 def _chart(chart: charts.Chart, href: str | None) -> str:
-    spec_id = f"spec-{chart.name}"
-    box = "scroll" if chart.panels else ""
-    return (
-        f'<figure class="{box}"><div class="chart" id="chart-{chart.name}" data-spec="{spec_id}" role="img" '
-        f'aria-label="{html.escape(chart.alt, quote=True)}"></div>'
-        f'<script type="application/json" id="{spec_id}">{charts.spec_json(chart.spec(responsive=True))}'
-        f"</script><figcaption>{html.escape(chart.caption)}{_links(chart.name, href)}</figcaption></figure>"
-    )
+    return charts.figure_html(chart, _links(chart.name, href), cls="scroll" if chart.panels else "")
 
 
 def _figures(sections: Sequence[Section], href: str | None) -> str:
@@ -391,6 +372,6 @@ def to_html(
     parts.append(_figures(sections, figures_href))
     parts.append(f"</main><script>{_TABLE_SCRIPT}</script>")
     if has_charts:
-        parts.append(f"<script>{charts.javascript()}</script><script>{_CHART_SCRIPT}</script>")
+        parts.append(f"<script>{charts.javascript()}</script><script>{charts.EMBED_SCRIPT}</script>")
     parts.append("</body></html>")
     return "\n".join(parts) + "\n"
