@@ -6,6 +6,7 @@ import argparse
 import dataclasses
 import json
 import re
+from html.parser import HTMLParser
 
 import pytest
 
@@ -232,3 +233,103 @@ def test_the_picture_shows_the_root_actions_with_their_estimates(
     assert main(_args("--db", str(stored_trees), "--solver", solver, "--scenario", "0", "--step", "1",
                       "--out", str(out))) == 0  # fmt: skip
     assert out.read_bytes().startswith(b"\x89PNG")
+
+
+# ---------------------------------------------------------------------------------------------------------
+# the inspector's page (--html)
+
+
+class _Nodes(HTMLParser):
+    """Counts the tree's nodes, images, particle rows and charts of a decision page."""
+
+    def __init__(self):
+        super().__init__()
+        self.nodes: list[dict[str, str]] = []
+        self.images = 0
+        self.particle_rows = 0
+        self.charts: list[str] = []
+        self._in_particles = False
+
+    def handle_starttag(self, tag, attrs):
+        attrs = {k: v or "" for k, v in attrs}
+        if "node" in attrs.get("class", "").split():
+            self.nodes.append(attrs)
+        self.images += tag == "img"
+        if tag == "table" and attrs.get("id") == "particles":
+            self._in_particles = True
+        if tag == "tr" and self._in_particles:
+            self.particle_rows += 1
+        if tag == "div" and "chart" in attrs.get("class", "").split():
+            self.charts.append(attrs["id"])
+
+    def handle_endtag(self, tag):
+        if tag == "table":
+            self._in_particles = False
+
+
+def _simulated_row_with_tree():
+    """A real episode of a schedule policy (so that its reservoir can be drawn) whose decision 1 carries the
+    tree of TREE with cost estimates, a root policy and multipliers."""
+    import numpy as np
+
+    from ccsbench_core.ccs import CCSConfig, SpillpointPOMDP
+    from tests.leaderboard.test_report import episode_row
+
+    pomdp = SpillpointPOMDP(CCSConfig.paper())
+    row = episode_row(pomdp, "s", pomdp.sample_prior_params(np.random.default_rng(3), 1)[0], 0)
+    values = {"qc": [(0.25,), (0.0,), (1.5,)], "p": [0.5, 0.5, None]}
+    infos = list(row.trajectory["agent_info"])
+    infos[1] = {TREE_INFO: bounded_tree(**TREE, action_values=values, root_values={"lambda": (1000.0,)})}
+    infos[2] = {"search": {"root": [{"action": "Stop()", "n": 7, "q": 0.0}]}}
+    return dataclasses.replace(row, trajectory=row.trajectory | {"agent_info": infos})
+
+
+@pytest.fixture(scope="module")
+def page_store(tmp_path_factory):
+    db = tmp_path_factory.mktemp("page") / "s.sqlite"
+    with Store(db) as store:
+        store.add(_simulated_row_with_tree())
+    return db
+
+
+@pytest.mark.parametrize("interactive", [True, False])
+def test_the_page_shows_every_recorded_node_beside_the_reservoir_and_the_particles(interactive):
+    from leaderboard.report.decision import decision_page
+
+    if interactive:
+        pytest.importorskip("vl_convert")
+    row = _simulated_row_with_tree()
+    page = decision_page(row, 1, interactive=interactive)
+    parsed = _Nodes()
+    parsed.feed(page)
+    tree = row.trajectory["agent_info"][1][TREE_INFO]
+    assert len(parsed.nodes) == tree["nodes"] - 1
+    assert [n.get("data-label") for n in parsed.nodes[:1]] == ["'a1'"]  # most visited first
+    assert {n["data-kind"] for n in parsed.nodes} == {"action", "belief"}
+    assert "root belief  N=14  λ=[1000]" in page and "Qc=[0.000] π=0.50" in page
+    assert parsed.images == 1 and parsed.particle_rows == 1 + 4  # the header and one row per parameter
+    assert parsed.charts == (["chart-particles", "chart-root-actions"] if interactive else [])
+    assert ("vegaEmbed" in page) == interactive and "<script src" not in page
+
+
+def test_inspect_html_writes_the_page_and_refuses_a_bad_name(page_store, tmp_path, capsys):
+    out = tmp_path / "d.html"
+    argv = ("--db", str(page_store), "--solver", "s", "--scenario", "0", "--step", "2")
+    assert main(_args(*argv, "--html", str(out))) == 0
+    assert f"wrote {out}" in capsys.readouterr().out
+    page = out.read_text()
+    assert 'id="root-actions"' in page and "Stop()" in page and "No tree recorded" in page
+    with pytest.raises(ValueError, match=r"--html: expected a file name ending in \.html, got d\.png"):
+        main(_args(*argv, "--html", "d.png"))
+    with pytest.raises(ValueError, match=r"--html: the directory .* does not exist"):
+        main(_args(*argv, "--html", str(tmp_path / "missing" / "d.html")))
+
+
+def test_tree_html_opens_the_first_levels():
+    from leaderboard.report.decision import tree_html
+
+    closed = tree_html(bounded_tree(**TREE), open_levels=0)
+    assert " open>" not in closed
+    assert tree_html(bounded_tree(**TREE), open_levels=1).count(" open>") == 2  # the root's two actions
+    with pytest.raises(ValueError, match="open_levels: expected an integer >= 0, got -1"):
+        tree_html(bounded_tree(**TREE), open_levels=-1)

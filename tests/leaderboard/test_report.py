@@ -397,3 +397,23 @@ def _row(solver: str, scenario: int, ret: float) -> EpisodeRow:
         finished_at="2024-01-01T00:00:00",
         wall_seconds=0.0,
     )
+
+
+@pytest.mark.parametrize(
+    ("options", "message"),
+    [
+        (["--format", "md"], "--figures: the figures belong to the HTML report: give --format html"),
+        (["--out", "report.csv"], "--figures: the figures belong to the HTML report"),
+        (["--out", "reports"], "--figures: --out reports is a directory: its figures go to reports/figures"),
+        (["--format", "html", "--figures", "a-file"], "--figures: expected a directory, got the file a-file"),
+    ],
+)
+def test_figures_need_an_html_report_and_a_directory(tmp_path, monkeypatch, capsys, options, message):
+    from leaderboard.cli import main
+
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "a-file").write_text("x")
+    figures = [] if "--figures" in options else ["--figures", "figs"]
+    assert main(["leaderboard", "--no-run", "--db", "missing.sqlite", *options, *figures]) == 2
+    assert message in capsys.readouterr().err
+    assert not (tmp_path / "figs").exists()
