@@ -6,8 +6,9 @@
   published scenario sets. The store's secret is left out (and the copy vacuumed, so that no free page
   keeps it) unless it was already revealed (``ccsbench secret``); the manifest says which;
 * ``scenarios/<id>-<hash>.json``: each published scenario set, whose content hash the rows carry;
-* ``index.html`` and ``leaderboard.md``: the leaderboard's HTML report (its tables sort by a click on a
-  column) and Markdown table of the scenario set; with several sets, ``index.html`` links one directory
+* ``index.html`` and ``leaderboard.md``: the leaderboard's HTML report (its tables filter and sort, its
+  charts show values on hover, and it lists the commands that rerun it) and Markdown table of the
+  scenario set; with several sets, ``index.html`` links one directory
   per set holding both;
 * ``manifest.json`` (:func:`build_manifest`): the ccsbench version, Python and platform, the distributions
   that played (:func:`distribution_record`: name, version and a SHA-256 over their files), the scenario
