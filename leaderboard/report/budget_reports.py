@@ -343,7 +343,7 @@ def to_html(profile: BudgetProfile, image: Image | None = None) -> str:
                 f'<h2>Profile</h2><div class="scroll"><table id="profile"><thead><tr>{head}</tr></thead>'
                 f"<tbody>{body}</tbody></table></div>",
                 "<h2>Return, leak fraction and trap efficiency against the budget</h2>",
-                report_html._figure(image),
+                report_html._image(image, None),
                 "</main></body></html>",
             ]
         )

@@ -34,7 +34,7 @@ from typing import Any
 import numpy as np
 
 from ccsbench_core.planning import TREE_INFO
-from leaderboard import inspector
+from leaderboard import inspection as inspector
 from leaderboard.records import EpisodeRow
 from leaderboard.report import charts
 

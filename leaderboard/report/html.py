@@ -296,7 +296,7 @@ def _image(image: plots.Image, href: str | None) -> str:
 
 
 def _chart(chart: charts.Chart, href: str | None) -> str:
-    return charts.figure_html(chart, _links(chart.name, href), cls="scroll" if chart.panels else "")
+    return charts.figure_html(chart, _links(chart.name, href), cls="scroll")
 
 
 def _figures(sections: Sequence[Section], href: str | None) -> str:

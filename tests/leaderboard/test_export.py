@@ -267,8 +267,11 @@ def test_out_with_a_report_suffix_writes_that_one_file(played_store, tmp_path, c
 def test_out_naming_a_directory_writes_every_format(played_store, tmp_path, capsys):
     assert _leaderboard(played_store, "--format", "md", "--out", str(tmp_path / "report")) == 0
     assert capsys.readouterr().out.startswith("# ccsbench leaderboard")
-    names = ["leaderboard.csv", "leaderboard.html", "leaderboard.json", "leaderboard.md"]
+    names = ["figures", "leaderboard.csv", "leaderboard.html", "leaderboard.json", "leaderboard.md"]
     assert sorted(p.name for p in (tmp_path / "report").iterdir()) == names
+    figures = sorted(p.name for p in (tmp_path / "report" / "figures").iterdir())
+    assert "return-distribution.svg" in figures and "return-distribution.pdf" in figures
+    assert 'href="figures/return-distribution.svg"' in (tmp_path / "report" / "leaderboard.html").read_text()
 
 
 @pytest.mark.parametrize(
