@@ -13,10 +13,10 @@ planners' cost estimates Qc, root policy π and multipliers λ), else the root s
 decision (the true surface, the CO2 so far, the injector and sensors) with the belief particles of an SIR
 observer fed the episode's observations up to it (a stand-in for the agent's own belief, which is not
 stored), beside the root actions' visit counts and estimates. ``--html FILE.html`` writes the same
-decision as one self-contained page (:mod:`leaderboard.report.decision`; both read the decision with
-:mod:`leaderboard.inspection`): the recorded tree with
-collapsible nodes, beside the reservoir picture and that belief's particles. The truth is shown: this is
-an analysis of a finished episode, never something an agent sees.
+decision as one self-contained page (:mod:`leaderboard.report.decision`): the recorded tree with
+collapsible nodes, beside the reservoir picture and that belief's particles. Both read the decision with
+:mod:`leaderboard.inspection`. The truth is shown: this is an analysis of a finished episode, never
+something an agent sees.
 """
 
 from __future__ import annotations
