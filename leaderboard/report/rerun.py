@@ -88,7 +88,11 @@ def _run_budget(solver: str, rows: Sequence[EpisodeRow]) -> tuple[tuple[str, Any
 
 
 def _budget_flags(budget: Iterable[tuple[str, Any]]) -> list[str]:
-    return [f"{_BUDGET_OPTIONS[limit]} {value:g}" for limit, value in budget]
+    """The options of a run budget; a count stays an integer (``--tree-queries 1000000``, never 1e+06)."""
+    return [
+        f"{_BUDGET_OPTIONS[limit]} {value if isinstance(value, int) else f'{value:g}'}"
+        for limit, value in budget
+    ]
 
 
 def _groups(ranking: Ranking, rows: Sequence[EpisodeRow]) -> dict[tuple[Any, int], list[str]]:

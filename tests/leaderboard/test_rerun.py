@@ -88,6 +88,14 @@ def test_solvers_of_different_budgets_or_repetitions_run_apart_and_rank_together
     assert last.no_run and set(last.solvers.split(",")) == {"a", "b", "c@tree_queries=300"}
 
 
+def test_a_large_tree_query_budget_stays_an_integer():
+    rows = _rows(["a"], budget={"tree_queries": 1_000_000, "cpu_seconds": 2.5})
+    ranking = rank(rows, "paper-v1", n_bootstrap=20, secret_status="published, private")
+    facts = StoreFacts("ccsbench-paper-v1.sqlite", "published")
+    args = _parse(_commands(rerun_commands(ranking, rows, facts))[-1])
+    assert (args.tree_queries, args.cpu_seconds) == (1_000_000, 2.5)
+
+
 def test_without_the_seed_scheme_the_command_says_where_to_find_it():
     rows = _rows(["a"])
     ranking = rank(rows, "paper-v1", n_bootstrap=20, secret_status="imported, private")
