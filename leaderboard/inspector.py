@@ -2,6 +2,7 @@
 
     ccsbench inspect --db STORE --solver pomcpow-sir --scenario 3 --step 2
     ccsbench inspect --db STORE --solver 'pomcpow-sir[record_tree=200]' --scenario 3 --step 2 --out d.png
+    ccsbench inspect --db STORE --solver 'pomcpow-sir[record_tree=200]' --scenario 3 --step 2 --html d.html
 
 prints the decision t = ``--step`` (0: the first action) of one stored episode: the action, what followed
 (observation, reward), the agent's search tree when the solver recorded one (``info["tree"]``,
@@ -11,32 +12,44 @@ planners' cost estimates Qc, root policy π and multipliers λ), else the root s
 (``info["search"]["root"]``), and its belief's health. ``--out FILE.png`` draws the reservoir before that
 decision (the true surface, the CO2 so far, the injector and sensors) with the belief particles of an SIR
 observer fed the episode's observations up to it (a stand-in for the agent's own belief, which is not
-stored), beside the root actions' visit counts and estimates. The truth is shown: this is an analysis of a
-finished episode, never something an agent sees.
+stored), beside the root actions' visit counts and estimates. ``--html FILE.html`` writes the same
+decision as one self-contained page (:mod:`leaderboard.report.decision`): the recorded tree with
+collapsible nodes, beside the reservoir picture and that belief's particles. Both read the decision with
+:mod:`leaderboard.inspection`. The truth is shown: this is an analysis of a finished episode, never
+something an agent sees.
 """
 
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 from collections.abc import Iterator, Mapping
 from pathlib import Path
-from types import SimpleNamespace
 from typing import Any
 
-import numpy as np
-
 from ccsbench_core.planning import TREE_INFO
+from leaderboard.inspection import (
+    OBSERVER_LABEL,
+    decision,
+    decision_frame,
+    estimates,
+    find_row,
+    root_rows,
+    root_summary,
+)
 from leaderboard.records import EpisodeRow
 from leaderboard.store import DEFAULT_DB, Store
 
 __all__ = [
+    "OBSERVER_LABEL",
     "add_arguments",
     "decision",
+    "decision_frame",
     "draw_root_actions",
     "estimates",
+    "find_row",
     "main",
+    "root_rows",
     "root_summary",
     "tree_lines",
 ]
@@ -54,63 +67,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--depth", type=int, default=3, help="action levels of the tree to print")
     parser.add_argument("--width", type=int, default=5, help="children per node to print, most visited first")
     parser.add_argument("--out", type=Path, default=None, metavar="FILE.png", help="draw the decision")
-
-
-def find_row(store: Store, solver: str, scenario: int, repetition: int, scenarios: str | None) -> EpisodeRow:
-    """The stored episode, or a ValueError naming what is stored instead."""
-    rows = [
-        r
-        for r in store.rows(scenarios)
-        if r.key.solver == solver and r.key.scenario_index == scenario and r.key.repetition == repetition
-    ]
-    if not rows:
-        solvers = sorted({r.key.solver for r in store.rows(scenarios)})
-        raise ValueError(
-            f"--solver/--scenario: no stored episode of {solver!r}, scenario {scenario}, repetition "
-            f"{repetition} (stored solvers: {', '.join(solvers) or 'none'})"
-        )
-    sets = sorted({r.key.scenario_set for r in rows})
-    if len(sets) > 1:
-        raise ValueError(f"--scenarios: the episode is stored for several sets {sets}; name one")
-    return rows[0]
-
-
-def decision(row: EpisodeRow, step: int) -> dict[str, Any]:
-    """Decision ``step`` of ``row``: action, observation, reward and the agent's info."""
-    trajectory = row.trajectory
-    actions = trajectory.get("actions") or []
-    if not 0 <= step < len(actions):
-        raise ValueError(f"--step: expected a decision in [0, {len(actions) - 1}], got {step}")
-    infos = trajectory.get("agent_info") or []
-    return {
-        "action": actions[step],
-        "observation": (trajectory.get("observations") or [None] * len(actions))[step],
-        "reward": (trajectory.get("rewards") or [None] * len(actions))[step],
-        "info": infos[step] if step < len(infos) else {},
-    }
+    parser.add_argument(
+        "--html",
+        type=Path,
+        default=None,
+        metavar="FILE.html",
+        help="write the decision as one self-contained page: the recorded tree (collapsible nodes) beside "
+        "the reservoir picture and the belief's particles",
+    )
 
 
 #: How a node other than an action node is marked in the printed tree, by its kind.
 _NODE_MARKS = {"belief": "o", "state": "s"}
-
-
-def estimates(node: Mapping[str, Any], digits: int = 3) -> str:
-    """An action node's value estimate Q, with its cost estimates Qc and root policy probability π where
-    the node has them (``qc``, ``p``: the constrained planners)."""
-    text = f"Q={float(node['q']):.{digits}f}"
-    if node.get("qc") is not None:
-        text += "  Qc=[" + ", ".join(f"{float(c):.{digits}f}" for c in node["qc"]) + "]"
-    if node.get("p") is not None:
-        text += f"  π={float(node['p']):.2f}"
-    return text
-
-
-def root_summary(tree: Mapping[str, Any]) -> str:
-    """The root's kind and visits N, with the multipliers λ where the tree has them."""
-    text = f"root {tree.get('kind', 'belief')}  N={tree['n']}"
-    if tree.get("lambda") is not None:
-        text += "  λ=[" + ", ".join(f"{float(x):.4g}" for x in tree["lambda"]) + "]"
-    return text
 
 
 def tree_lines(tree: Mapping[str, Any], depth: int = 3, width: int = 5) -> Iterator[str]:
@@ -139,23 +107,6 @@ def tree_lines(tree: Mapping[str, Any], depth: int = 3, width: int = 5) -> Itera
     yield from walk(tree, 0, "    ")
 
 
-def _root_rows(info: Mapping[str, Any]) -> list[dict[str, Any]]:
-    """The root's action nodes (label, n, q, and qc and p where known), from the recorded tree or the
-    reported root statistics."""
-    tree = info.get(TREE_INFO)
-    if isinstance(tree, Mapping):
-        return [dict(c) for c in tree.get("children", [])]
-    search = info.get("search")
-    root = (search.get("root") or []) if isinstance(search, Mapping) else []
-    # the shape of ccsbench_core.planning.root_statistics, which every shipped tree search reports (the
-    # constrained planners add their cost estimates qc)
-    return [
-        {"label": str(item.get("action")), "n": int(item.get("n", 0)), "q": item.get("q", np.nan),
-         "qc": item.get("qc")}
-        for item in root
-    ]  # fmt: skip
-
-
 def report(row: EpisodeRow, step: int, depth: int, width: int) -> str:
     d = decision(row, step)
     info = d["info"]
@@ -171,7 +122,7 @@ def report(row: EpisodeRow, step: int, depth: int, width: int) -> str:
         lines += ["search tree:", *tree_lines(tree, depth, width)]
         if policy := [c for c in tree.get("children", []) if c.get("p")]:
             lines.append("root policy: " + ", ".join(f"{c['label']} π={float(c['p']):.2f}" for c in policy))
-    elif rows := _root_rows(info):
+    elif rows := root_rows(info):
         lines.append("root actions (no tree recorded; solvers with record_tree=N keep one):")
         by_visits = sorted(rows, key=lambda r: -r["n"])[: width * 4]
         lines += [f"    {r['label']}  N={r['n']}  {estimates(r)}" for r in by_visits]
@@ -191,17 +142,9 @@ def draw(row: EpisodeRow, step: int, out: Path) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from ccsbench_core import spillpoint
-    from ccsbench_core.ccs import CCSConfig, SpillpointPOMDP
     from leaderboard.render.drawing import draw_frame
-    from leaderboard.render.frames import trajectory_frames
 
-    frame = trajectory_frames(row.scenario, row.trajectory, row.pomdp_config)[step]
-    nodes = int(row.pomdp_config.get("grid_nodes", spillpoint.DEFAULT_GRID.shape[0]))
-    frame = dataclasses.replace(
-        frame, belief=_observer_belief(SpillpointPOMDP(CCSConfig(grid_nodes=nodes)), row, step),
-        belief_label="SIR observer",
-    )  # fmt: skip
+    frame = decision_frame(row, step)
     fig, (left, right) = plt.subplots(1, 2, figsize=(12.5, 4.0), gridspec_kw={"width_ratios": [3, 2]})
     draw_frame(left, frame)
     draw_root_actions(right, decision(row, step)["info"], step)
@@ -217,7 +160,7 @@ def draw_root_actions(axes: Any, info: Mapping[str, Any], step: int) -> None:
     :func:`estimates` as a label on the right; a root action node of that policy (π > 0) in orange;
     repeated actions (the constrained planners widen with repeats) get a bar each. The title has the
     recorded tree's :func:`root_summary`."""
-    rows = sorted(_root_rows(info), key=lambda r: (-r["n"], -(r.get("p") or 0.0)))[:12][::-1]
+    rows = sorted(root_rows(info), key=lambda r: (-r["n"], -(r.get("p") or 0.0)))[:12][::-1]
     if rows:
         positions = range(len(rows))
         colours = ["#dd8452" if r.get("p") else "#4c72b0" for r in rows]
@@ -236,18 +179,6 @@ def draw_root_actions(axes: Any, info: Mapping[str, Any], step: int) -> None:
     axes.set_title(title, fontsize=9, loc="left")
 
 
-def _observer_belief(pomdp: Any, row: EpisodeRow, step: int) -> np.ndarray:
-    """θ rows of the SIR observer of ``ccsbench render`` fed the episode's first ``step`` pairs."""
-    from ccsbench_core.ccs.codec import decode_action, decode_observation
-    from leaderboard.render.command import observer_beliefs
-
-    played = SimpleNamespace(
-        actions=[decode_action(a) for a in row.trajectory.get("actions", [])[:step]],
-        observations=[decode_observation(o) for o in row.trajectory.get("observations", [])[:step]],
-    )
-    return observer_beliefs(pomdp, played, np.random.default_rng(0), 200, 10.0)[-1]
-
-
 def main(args: argparse.Namespace) -> int:
     if not args.db.exists():
         raise ValueError(f"--db: {args.db} does not exist")
@@ -256,9 +187,18 @@ def main(args: argparse.Namespace) -> int:
             raise ValueError(f"--{name}: expected an integer >= 1, got {getattr(args, name)}")
     if args.out is not None and args.out.suffix.lower() != ".png":
         raise ValueError(f"--out: expected a file name ending in .png, got {args.out}")
+    html_out = getattr(args, "html", None)
+    if html_out is not None and html_out.suffix.lower() not in (".html", ".htm"):
+        raise ValueError(f"--html: expected a file name ending in .html, got {html_out}")
+    if html_out is not None and not html_out.resolve().parent.is_dir():
+        raise ValueError(f"--html: the directory {html_out.resolve().parent} does not exist")
     with Store(args.db, readonly=True) as store:
         row = find_row(store, args.solver, args.scenario, args.repetition, args.scenarios)
     print(report(row, args.step, args.depth, args.width), end="")
     if args.out is not None:
         print(f"wrote {draw(row, args.step, args.out)}")
+    if html_out is not None:
+        from leaderboard.report.decision import write_decision_page
+
+        print(f"wrote {write_decision_page(row, args.step, html_out)}")
     return 0
