@@ -172,6 +172,9 @@ def test_inspect_reads_a_size_capped_tree_and_names_the_cap(tmp_path, capsys):
     assert main(_args("--db", str(tmp_path / "s.sqlite"), "--solver", "s", "--scenario", "0")) == 0
     out = capsys.readouterr().out
     assert "search tree:" in out and "Inject(rate=0.010000)" in out
+    from leaderboard.report.decision import tree_html
+
+    assert f"{left_out} of them to stay within 20000 bytes" in tree_html(tree)  # the page names it too
 
 
 @pytest.mark.parametrize("name", ["pomcpow-sir", "cpomcpow", "best-guess-mdp"])

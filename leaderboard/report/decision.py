@@ -144,6 +144,8 @@ def tree_html(tree: Mapping[str, Any], open_levels: int = 1) -> str:
     nodes = "".join(_node_html(c, root_n, open_levels) for c in tree.get("children", []))
     summary = html.escape(inspector.root_summary(tree))
     kept = f"{tree.get('nodes')} nodes kept, {tree.get('truncated')} left out"
+    if capped := tree.get("size_capped"):
+        kept += f", {capped.get('left_out')} of them to stay within {capped.get('max_bytes')} bytes"
     return (
         f'<p class="meta" id="tree-root">{summary} ({html.escape(kept)})</p>'
         '<p class="tools"><button type="button" id="expand-all">expand all</button>'
