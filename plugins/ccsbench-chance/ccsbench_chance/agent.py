@@ -75,7 +75,7 @@ import numpy as np
 from ccsbench_core.agent import PLANNER_ERROR, Budget, Parameter, planner_error
 from ccsbench_core.beliefs import belief_parameter
 from ccsbench_core.planning import BeliefTrackingAgent, update_cpu_cap
-from ccsbench_core.pomdp import POMDP
+from ccsbench_core.pomdp import POMDP, constraint_of
 
 from ccsbench_chance.program import FORMS, InjectionProgram, ProgramResult, cvar_safe_volume
 from ccsbench_chance.risk import PredictiveTail
@@ -93,6 +93,7 @@ __all__ = [
     "ChanceConstrainedAgent",
     "break_even_risk",
     "build_chance_constrained",
+    "expected_cost_budget",
     "risk_level",
 ]
 
@@ -205,6 +206,22 @@ def break_even_risk(config: Any, volume: float) -> float:
     return gain / (gain - cost)
 
 
+def expected_cost_budget(pomdp: POMDP, source: str, smallest_volume: float) -> float | None:
+    """B, the budget the cost rule holds the steps to, or None when no expected-cost constraint applies.
+
+    On a variant with an expected-cost budget β on E[Σ_t γ_c^t ΔV_exited] (and ``source`` not ``"eps"``)
+    each Inject's expected discounted exited volume is charged to the budget: B = max(β,
+    MIN_RISK_LEVEL·v_min), the floor being the cost of the smallest step leaking whole at the smallest
+    risk level (β = 0 admits no uncertain step at all).
+    """
+    from ccsbench_core.pomdp import constraint_of
+
+    constraint = constraint_of(pomdp)
+    if source == "eps" or constraint is None or constraint.kind != "expected-cost":
+        return None
+    return max(min(constraint.budgets), MIN_RISK_LEVEL * float(smallest_volume))
+
+
 def risk_level(pomdp: POMDP, eps: float, source: str) -> tuple[float, str]:
     """The episode's risk level ε and where it came from.
 
@@ -261,6 +278,9 @@ class ChanceConstrainedAgent(BeliefTrackingAgent):
         eps, self.risk_source = risk_level(pomdp, float(params["eps"]), str(params["risk_source"]))
         self.risk_budget = eps
         self._step_risk = 0.0  # belief probability that the pending Inject leaks
+        self._step_cost = 0.0  # its expected discounted exited volume (the cost rule)
+        self.cost_budget = expected_cost_budget(pomdp, str(params["risk_source"]), self.step_volumes[0])
+        self.cost_left = self.cost_budget  # None: no expected-cost constraint governs the steps
         # The predictive tail of the latest step check (None before one): read by calibration measurements.
         self.step_tail: PredictiveTail | None = None
         # (θ, weights, remaining capacity) of the latest importance draws of a step check, None before one.
@@ -307,6 +327,10 @@ class ChanceConstrainedAgent(BeliefTrackingAgent):
             # P(leak ever) = δ + (1 - δ)·P(leak later | no leak now) <= ε  =>  ε' = (ε - δ) / (1 - δ)
             delta = self._step_risk
             self.risk_budget = (self.risk_budget - delta) / (1.0 - delta) if delta < 1.0 else 0.0
+            if self.cost_left is not None:  # E[cost] = c + (1 - δ)·E[later cost | no leak] <= B
+                left = (self.cost_left - self._step_cost) / (1.0 - delta) if delta < 1.0 else 0.0
+                self.cost_left = max(left, 0.0)
+        self._step_cost = 0.0
         self._step_risk = 0.0
         if isinstance(action, self._Inject):
             self._observed_at_stop = False
@@ -537,8 +561,9 @@ class ChanceConstrainedAgent(BeliefTrackingAgent):
             worth[c] = float(np.mean(gains)) + config.lambda_obs * len(locations)
         return worth
 
-    def _inject(self, rate: float, step_risk: float, reason: str) -> Hashable:
+    def _inject(self, rate: float, step_risk: float, reason: str, step_cost: float = 0.0) -> Hashable:
         self._step_risk = step_risk  # P_b(this step leaks)
+        self._step_cost = step_cost  # E_b[γ_c^t·exited volume of this step]
         self.claimed_risk = 1.0 - (1.0 - self.claimed_risk) * (1.0 - step_risk)
         self._note(reason=reason, step_risk=step_risk, claimed_episode_risk=self.claimed_risk)
         return self._Inject(rate)
@@ -558,24 +583,60 @@ class ChanceConstrainedAgent(BeliefTrackingAgent):
         limits = {int(k): allowed for k in candidates}
         if self.risk_source == "reward":  # each step at most its break-even risk, no episode budget
             limits = {int(k): break_even_risk(self.pomdp.config, self.step_volumes[k]) for k in candidates}
+        costs = None
+        if self.cost_left is not None:  # the variant's expected-cost budget, in its own units
+            allowed = self._cost_risk_level(candidates)
+            limits = {int(k): allowed for k in candidates}
         tail, draws = self._step_tail(r, w, min(limits.values()), self.step_volumes[candidates])
         self.step_tail = tail
-        if self.risk_source == "reward" and self.continuation == "sequential":
+        if self.risk_source == "reward" and self.continuation == "sequential" and self.cost_left is None:
             limits, candidates = self._sequential_limits(tail, candidates)
+        if self.cost_left is not None:
+            costs = self._expected_costs(tail, candidates)
         checks = []
         for k in candidates:
             risk = tail.probability_below(self.step_volumes[k])
             worth = (1.0 - risk) * now.value + risk * leak_penalty
-            checks.append(
-                {"rate": self.rates[k], "risk": risk, "limit": limits[int(k)], "expected_return": worth}
-            )
-            if risk <= limits[int(k)] and (worth > 0.0 or not self.value_check):
+            check = {"rate": self.rates[k], "risk": risk, "limit": limits[int(k)], "expected_return": worth}
+            fits = risk <= limits[int(k)]
+            if costs is not None:
+                check |= {"expected_cost": costs[int(k)], "cost_left": self.cost_left}
+                fits = costs[int(k)] <= self.cost_left
+            checks.append(check)
+            if fits and (worth > 0.0 or not self.value_check):
                 self._note(step_checks=checks, tail=draws)
-                return self._inject(self.rates[k], risk, "program's first volume, risk checked")
+                cost = 0.0 if costs is None else costs[int(k)]
+                return self._inject(self.rates[k], risk, "program's first volume, risk checked", cost)
         self._note(step_checks=checks, tail=draws)
-        if all(c["risk"] > c["limit"] for c in checks):
+        if costs is not None and all(c["expected_cost"] > c["cost_left"] for c in checks):
+            return self._stop("no rate within the cost budget")
+        if costs is None and all(c["risk"] > c["limit"] for c in checks):
             return self._stop("no rate within the risk budget")
         return self._stop("no rate within the risk budget whose expected return beats stopping")
+
+    def _cost_discount_now(self) -> float:
+        """γ_c^t of the current step t (the variant's cost discount)."""
+        constraint = constraint_of(self.pomdp)
+        discount = 1.0 if constraint is None else constraint.cost_discount
+        return discount ** (self.decisions - 1)
+
+    def _cost_risk_level(self, candidates: np.ndarray) -> float:
+        """The leak probability at which the smallest candidate's cost bound γ_c^t·δ·v reaches the budget
+        left: where the step check needs its resolution."""
+        volume = float(self.step_volumes[candidates].min())
+        return min(max(self.cost_left / (self._cost_discount_now() * volume), 0.0), 1.0)
+
+    def _expected_costs(self, tail: PredictiveTail, candidates: np.ndarray) -> dict[int, float]:
+        """γ_c^t·E[exited volume] of a step of each candidate volume v: with r the remaining capacity, the
+        step lets (v − r)^+ exit, and E[(v − r)^+] = ∫_0^v F(s) ds (F the predictive CDF; trapezoid rule on
+        65 points; at most v·F(v), the bound of a whole step exiting)."""
+        scale = self._cost_discount_now()
+        out = {}
+        for k in candidates:
+            grid = np.linspace(0.0, float(self.step_volumes[k]), 65)
+            values = np.array([tail.probability_below(x) for x in grid])
+            out[int(k)] = scale * float(np.trapezoid(values, grid))
+        return out
 
     def _sequential_limits(
         self, tail: PredictiveTail, candidates: np.ndarray
