@@ -47,6 +47,12 @@ probability is then at most ε. The program is solved at level max(ε_t, 1e-4). 
 every decision. On a constrained variant (``risk_source="constraint"`` or ``"reward"``) ε is the variant's
 constraint level (:func:`risk_level`); ``risk_source="eps"`` keeps the ``eps`` parameter there too.
 
+Cost rule: on a variant with an expected-cost budget β on E[Σ_t γ^t ΔV_exited] (and ``risk_source`` not
+``"eps"``) the steps are held to the budget in its own units: an Inject of volume v at step t is charged
+c = γ^t·E[(v − r)^+] = γ^t·∫_0^v F(s) ds (F the step check's predictive CDF of the remaining capacity r)
+and taken when c <= B, the budget left, which becomes (B − c)/(1 − δ); B starts at max(β, 1e-4·v_min)
+(:func:`expected_cost_budget`). The program and the VOI are solved at :func:`risk_level`'s ε.
+
 Capacity margin μ (``capacity_margin``, default 0): every particle's capacity is planned as
 (1 - μ)·capacity; with the calibrated posterior and the step check ε alone bounds the risk.
 
