@@ -1,5 +1,6 @@
-"""The agent of the dual-ascent planners (CPOMCPOW, CPFT-DPW): a particle-filter belief, the remaining cost
-budget, one search per decision.
+"""The agents of the dual-ascent planners: :class:`ConstrainedSearchAgent` (CPOMCPOW, CPFT-DPW, CPOMCP-DPW: a
+particle-filter belief, the remaining cost budget, one search per decision) and :class:`COBeTSAgent`
+(COBeTS: one search per option, the option run until it terminates).
 
 The belief update is deferred to the next ``act()`` as in every :class:`~ccsbench_core.planning.
 BeliefTrackingAgent`. With ``budget_update`` (the reference's CPOMCPOWBudgetUpdateWrapper) the remaining
@@ -16,11 +17,25 @@ from typing import Any, Protocol
 import numpy as np
 
 from ccsbench_constrained.cpomcpow import updated_budget
+from ccsbench_constrained.dual_ascent import BUDGET_FLOOR, constraint_terms
+from ccsbench_constrained.options import OptionRun
 from ccsbench_core.agent import Budget
 from ccsbench_core.beliefs import BeliefUpdater
 from ccsbench_core.planning import TREE_INFO, BeliefTrackingAgent, bounded_tree
+from ccsbench_core.pomdp import POMDP, step_cost
 
-__all__ = ["ConstrainedPlanner", "ConstrainedSearchAgent", "recorded_tree"]
+__all__ = [
+    "COST_DRAWS",
+    "COBeTSAgent",
+    "ConstrainedPlanner",
+    "ConstrainedSearchAgent",
+    "expected_step_cost",
+    "options_budget",
+    "recorded_tree",
+]
+
+#: Draws from the belief behind the expected cost of a step (``cspillpoint.jl`` l. 48-52).
+COST_DRAWS = 100
 
 
 class ConstrainedPlanner(Protocol):
@@ -112,3 +127,81 @@ def recorded_tree(result: Any, max_nodes: int) -> dict[str, Any]:
         probability[node] = draws[node] / len(result.policy)
     structure["action_values"] = structure["action_values"] | {"p": probability}
     return bounded_tree(**structure, max_nodes=max_nodes, root_values={"lambda": list(result.lam)})
+
+
+def expected_step_cost(
+    pomdp: POMDP, belief: Any, action: Hashable, rng: np.random.Generator, draws: int = COST_DRAWS
+) -> tuple[float, ...]:
+    """E_b[c(s, a, s')] by ``draws`` draws s ~ b with replacement and s' ~ T(s, a): the cost of a step of
+    the belief MDP that COBeTS charges against its budget (the reference's ``costs(m, b, a)``)."""
+    total = [0.0] * constraint_terms(pomdp)[0]
+    for state in belief.sample_many(rng, draws):
+        cost = step_cost(pomdp.gen(state, action, rng))
+        for k, ck in enumerate(cost):
+            total[k] += ck
+    return tuple(t / draws for t in total)
+
+
+def options_budget(
+    budget: tuple[float, ...], cost: tuple[float, ...], cost_discount: float
+) -> tuple[float, ...]:
+    """COTSPlanner's update after each executed step: β̂ ← max(eps(Float64), (β̂ − E_b[c]) / γ_c)."""
+    return tuple(max(BUDGET_FLOOR, (b - c) / cost_discount) for b, c in zip(budget, cost, strict=True))
+
+
+class COBeTSAgent(BeliefTrackingAgent):
+    """Acts by COBeTS (:class:`~ccsbench_constrained.cobets.COBeTS`): a search from the updated belief
+    chooses an option whenever none runs or the running one has terminated (``OptionsPolicy``); the
+    option gives the primitive action at the current belief. After every step, with ``budget_update``,
+    the remaining budget β̂ ← max(eps, (β̂ − E_b[c(s, a, s')]) / γ_c) (:func:`expected_step_cost`
+    with ``cost_draws`` draws). ``record_tree`` > 0 keeps that many nodes of each search's tree in the
+    info of the decision that ran it."""
+
+    def __init__(
+        self,
+        planner: Any,
+        updater: BeliefUpdater,
+        budget: Budget,
+        rng: np.random.Generator,
+        budget_update: bool = True,
+        cost_draws: int = COST_DRAWS,
+        record_tree: int = 0,
+    ) -> None:
+        super().__init__(updater, budget, rng)
+        self.planner = planner
+        self.budget_update = budget_update
+        self.cost_draws = int(cost_draws)
+        self.record_tree = int(record_tree)
+        self.remaining: tuple[float, ...] = planner.initial_budget
+        self.run: OptionRun | None = None
+
+    def decide(self) -> tuple[Hashable, dict[str, Any]]:
+        """A new option when none runs (a search), then the running option's action at the belief."""
+        info: dict[str, Any] = {"belief_update_seconds": self.update_seconds, "belief": self.belief_info()}
+        info["remaining_budget"] = list(self.remaining)
+        new_option = self.run is None or self.run.terminated
+        if new_option:
+            result = self.planner.search(
+                self.belief,
+                self.remaining,
+                self.rng,
+                tree_queries=self.budget.tree_queries,
+                cpu_seconds=self.search_cpu_seconds(),
+            )
+            self.run = OptionRun(result.option, self.planner.pomdp)
+            info["search"] = result.stats
+            if self.record_tree:
+                info[TREE_INFO] = recorded_tree(result, self.record_tree)
+        assert self.run is not None
+        action = self.run.next_action(self.belief, self.rng)
+        if self.budget_update and self.remaining:
+            cost = expected_step_cost(self.planner.pomdp, self.belief, action, self.rng, self.cost_draws)
+            self.remaining = options_budget(self.remaining, cost, self.planner.cost_discount)
+            info["expected_cost"] = list(cost)
+        info |= {
+            "action": repr(action),
+            "option": self.run.option.label,
+            "new_option": new_option,
+            "option_step": self.run.steps,
+        }
+        return action, info

@@ -1,4 +1,4 @@
-"""ccsbench entry point: the ``cpomcpow``, ``cpft-dpw`` and ``cpomcp-dpw`` solvers.
+"""ccsbench entry point: the ``cpomcpow``, ``cpft-dpw``, ``cpomcp-dpw`` and ``cobets`` solvers.
 
 Defaults are the CCS experiment of Jamgochian et al. (ICAPS 2023), sisl/CPOMDPExperiments
 ``experiments/run_spillpoint.jl``: 1000 tree queries, MaxCUCB(c = 30, ν = 0), final MaxCUCB(0, 0.1),
@@ -15,10 +15,19 @@ ascent, leaf value, budget update and belief.
 ``cpft-dpw`` defaults are the same script's: 100 iterations, depth 10, c 30, ν 0, k_s 10, α_s 0.3, action
 widening k_a 10, α_a 0.5, a 10-particle bootstrap filter inside the search, dual step 1e4, λ_0 = 1000,
 the same leaf value (averaged over a node's particles), the budget update, the SIR belief.
+
+``cobets`` defaults are the COBeTS experiment's (sisl/COBTSExperiments ``experiments/run_spillpoint.jl``
+l. 23-37, 56-94, 161-179): 100 iterations, depth 25, c 30, ν 0, k_s 5, α_s 0.25, no action widening,
+the 15 options of the script after drilling, dual step 1e4 from λ = 0 without a clip, the safe final
+rule, the QMDP leaf on beliefs, a 100-particle SIR filter inside the search (50 samples per iteration,
+at most 1 s per update), the budget update after every step with 100 draws, and the agent's SIR
+filter with N = 200, 100 samples per iteration and at most 60 s per update.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import math
 from collections.abc import Mapping
 from typing import Any
 
@@ -33,12 +42,15 @@ from ccsbench_core.pomdp import POMDP
 
 __all__ = [
     "BELIEF_PARAMETERS",
+    "COBETS_PARAMETERS",
     "CPFT_PARAMETERS",
     "CPOMCP_PARAMETERS",
     "DUAL_PARAMETERS",
     "PARAMETERS",
     "SPECS",
     "build",
+    "build_cobets",
+    "build_cobets_planner",
     "build_cpft",
     "build_cpft_planner",
     "build_cpomcp",
@@ -93,6 +105,32 @@ CPOMCP_PARAMETERS: dict[str, Parameter] = {
     "alpha_observation": Parameter(float, 0.3, "observation widening exponent alpha", low=0.0, high=1.0),
     **DUAL_PARAMETERS,
     **BELIEF_PARAMETERS,
+}
+
+COBETS_PARAMETERS: dict[str, Parameter] = {
+    "tree_queries": Parameter(int, 100, "search iterations per decision of an option", low=1),
+    "depth": Parameter(int, 25, "search depth in primitive steps", low=1),
+    "c": Parameter(float, 30.0, "UCB exploration constant c", low=0.0),
+    "nu": Parameter(float, 0.0, "also draw among options within nu of the best", low=0.0),
+    "k_action": Parameter(float, 10.0, "option widening: add while |C(b)| <= k * N^alpha", low=0.0),
+    "alpha_action": Parameter(float, 0.5, "option widening exponent alpha", low=0.0, high=1.0),
+    "enable_action_pw": Parameter(bool, False, "widen options (false: every option at the first visit)"),
+    "k_state": Parameter(float, 5.0, "belief widening factor k", low=0.0),
+    "alpha_state": Parameter(float, 0.25, "belief widening exponent alpha", low=0.0, high=1.0),
+    "final": Parameter(str, "safe", "decision: safe (best q, qc <= budget) or ucb", choices=("safe", "ucb")),
+    "leaf": Parameter(str, "qmdp", "leaf value: qmdp (0.9 of least room) or zero", choices=("qmdp", "zero")),
+    "search_filter": Parameter(str, "sir", "belief filter inside the search", choices=("sir", "bootstrap")),
+    "search_particles": Parameter(int, 100, "particles of the search filter", low=1),
+    "search_samples": Parameter(int, 50, "SIR samples per iteration inside the search", low=1),
+    "search_cpu_seconds": Parameter(float, 1.0, "SIR CPU cap per update inside the search", low=1e-3),
+    "dual_step": Parameter(float, 1e4, "constant dual ascent step alpha on lambda", low=0.0),
+    "init_lambda": Parameter(float, 0.0, "initial Lagrange multiplier of every cost", low=0.0),
+    "lambda_max": Parameter(float, 0.0, "clip of lambda; 0 = no clip", low=0.0),
+    "budget_update": Parameter(bool, True, "update the remaining budget after each step"),
+    "cost_draws": Parameter(int, 100, "belief draws behind the expected cost of a step", low=1),
+    "record_tree": RECORD_TREE_PARAMETER,
+    **BELIEF_PARAMETERS,
+    "max_cpu_seconds": Parameter(float, 60.0, "SIR CPU cap per update", low=1e-3),
 }
 
 PARAMETERS: dict[str, Parameter] = {
@@ -179,6 +217,47 @@ def build_cpomcp_planner(pomdp: POMDP, params: Mapping[str, Any]) -> Any:
     return CPOMCPDPW(pomdp, config, leaf_estimator(params["leaf_estimate"], pomdp, params["leaf_scale"]))
 
 
+def build_cobets_planner(pomdp: POMDP, params: Mapping[str, Any]) -> Any:
+    """A COBeTS planner configured from resolved solver parameters, with its search filter."""
+    from ccsbench_constrained.cobets import COBeTS, COBeTSConfig
+    from ccsbench_core.beliefs import BootstrapFilter, sir_or_bootstrap
+
+    config = COBeTSConfig(
+        **_dual_ascent_fields(params),
+        n_iterations=params["tree_queries"],
+        depth=params["depth"],
+        exploration_constant=params["c"],
+        k_state=params["k_state"],
+        alpha_state=params["alpha_state"],
+        final=params["final"],
+        leaf=params["leaf"],
+    )
+    if params["lambda_max"] == 0.0:
+        config = dataclasses.replace(config, lambda_max=math.inf)
+    n = params["search_particles"]
+    search_filter = (
+        BootstrapFilter(pomdp, n, recover_near_degenerate=True)
+        if params["search_filter"] == "bootstrap"
+        else sir_or_bootstrap(pomdp, n, params["search_samples"], params["search_cpu_seconds"])
+    )
+    return COBeTS(pomdp, config, search_filter)
+
+
+def build_cobets(pomdp: POMDP, params: Mapping[str, Any], budget: Budget, rng: np.random.Generator) -> Agent:
+    """COBeTS with the SIR filter."""
+    from ccsbench_constrained.agent import COBeTSAgent
+    from ccsbench_core.beliefs import posterior_updater
+
+    updater = posterior_updater(
+        params["belief"], pomdp, params["n_particles"], params["samples_per_iteration"],
+        params["max_cpu_seconds"], budget.cpu_seconds,
+    )  # fmt: skip
+    planner = build_cobets_planner(pomdp, params)
+    return COBeTSAgent(
+        planner, updater, budget, rng, params["budget_update"], params["cost_draws"], params["record_tree"]
+    )
+
+
 def _agent(
     planner: Any, pomdp: POMDP, params: Mapping[str, Any], budget: Budget, rng: np.random.Generator
 ) -> Agent:
@@ -233,6 +312,14 @@ SPECS = [
         description="CPOMCP-DPW (ICAPS 2023 settings): POMCP, double progressive widening, dual ascent",
         factory=build_cpomcp,
         parameters=CPOMCP_PARAMETERS,
+        problems="constrained",
+    ),
+    SolverSpec(
+        name="cobets",
+        version=__version__,
+        description="COBeTS (ICRA 2024 settings): constrained options belief tree search, dual ascent",
+        factory=build_cobets,
+        parameters=COBETS_PARAMETERS,
         problems="constrained",
     ),
 ]
