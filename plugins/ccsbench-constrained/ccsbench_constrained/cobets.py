@@ -239,8 +239,9 @@ class COBeTS:
             "lambda": list(lam),
             "budget": list(budget),
             "option": tree.a_labels[chosen].label,
+            "policy": [tree.a_labels[node].label for node in policy],
             "root": [
-                {"option": tree.a_labels[i].label, "n": tree.n[i], "q": tree.q[i], "qc": list(tree.qc[i])}
+                {"action": tree.a_labels[i].label, "n": tree.n[i], "q": tree.q[i], "qc": list(tree.qc[i])}
                 for i in tree.children[root]
             ],
         }

@@ -122,7 +122,8 @@ def safe_volume(pomdp: SpillpointPOMDP, belief: Any, rng: np.random.Generator) -
 def injection_plan(volume: float, rates: Sequence[float], dt: float) -> list[float]:
     """The rates that inject ``volume`` in listed steps: repeatedly the largest r with r·Δt <= what is
     left, until no rate fits; [] when even the smallest step is more than ``volume``."""
-    plan, left = [], volume
+    plan: list[float] = []
+    left = volume
     ordered = sorted(rates, reverse=True)
     while True:
         rate = next((r for r in ordered if r * dt <= left + _VOLUME_TOLERANCE), None)

@@ -236,7 +236,7 @@ def build_cobets_planner(pomdp: POMDP, params: Mapping[str, Any]) -> Any:
         config = dataclasses.replace(config, lambda_max=math.inf)
     n = params["search_particles"]
     search_filter = (
-        BootstrapFilter(pomdp, n, recover_near_degenerate=True)
+        BootstrapFilter(pomdp, n, refill_target_ess=max(1.0, n / 10), recover_near_degenerate=True)
         if params["search_filter"] == "bootstrap"
         else sir_or_bootstrap(pomdp, n, params["search_samples"], params["search_cpu_seconds"])
     )

@@ -1,4 +1,4 @@
-"""record_tree: the three constrained planners keep a bounded copy of each decision's tree, with the cost
+"""record_tree: the constrained planners keep a bounded copy of each decision's tree, with the cost
 estimates of its action nodes, the root policy and the multipliers, and decide as without it."""
 
 from __future__ import annotations
@@ -18,6 +18,8 @@ from ccsbench_core.planning import TREE_INFO
 from ccsbench_core.simulate import simulate
 
 SMALL = {"tree_queries": 60, "n_particles": 20, "samples_per_iteration": 20}
+# COBeTS searches with its bootstrap search filter here (its default SIR filter is slow for a unit test)
+OWN = {"cobets": {"search_filter": "bootstrap", "search_particles": 10, "depth": 4}}
 
 
 def _action_nodes(node):
@@ -37,11 +39,17 @@ def test_recording_the_tree_changes_no_decision_and_keeps_the_cost_estimates(spe
     truth = pomdp.state_from_realization(0.3, 0.5, 0.2, 1.0)
     episodes = {}
     for record in (0, 200):
-        agent = spec.build(pomdp, SMALL | {"record_tree": record}, Budget(), np.random.default_rng(0))
+        overrides = SMALL | OWN.get(spec.name, {}) | {"record_tree": record}
+        agent = spec.build(pomdp, overrides, Budget(), np.random.default_rng(0))
         episodes[record] = simulate(pomdp, agent, truth, np.random.default_rng(1), max_steps=4)
     assert episodes[0].actions == episodes[200].actions
     assert all(TREE_INFO not in info for info in episodes[0].agent_info)
-    for info in episodes[200].agent_info:
+    # COBeTS searches only when it starts an option; the steps of a running option record nothing
+    searched = [info for info in episodes[200].agent_info if "search" in info]
+    assert searched and all(
+        TREE_INFO not in info for info in episodes[200].agent_info if "search" not in info
+    )
+    for info in searched:
         tree, search = info[TREE_INFO], info["search"]
         assert tree["kind"] == "belief" and 1 < tree["nodes"] <= 200 and tree["lambda"] == search["lambda"]
         assert all(len(a["qc"]) == 1 for a in _action_nodes(tree))
