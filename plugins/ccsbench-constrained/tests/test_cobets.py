@@ -303,3 +303,17 @@ def test_bad_configuration_names_the_parameter():
         COBeTSConfig(final="best")
     with pytest.raises(ValueError, match="depth"):
         COBeTSConfig(depth=0)
+
+
+def test_the_ucb_final_rule_draws_from_the_options_within_nu():
+    """final="ucb": the decision is a draw from the greedy λ-rule's maximisers and the options within ν
+    (CPFT-DPW's stochastic policy); the safe rule keeps one option."""
+    gamble, belief = Gamble(1.0), ParticleBelief.uniform(["start"], ())
+    for final, nu, size in (("ucb", 10.0, 2), ("ucb", 0.0, 1), ("safe", 10.0, 1)):
+        config = COBeTSConfig(n_iterations=50, final=final, nu=nu, leaf="zero")
+        result = COBeTS(gamble, config, BootstrapFilter(gamble, 10)).search(
+            belief, (1.0,), np.random.default_rng(0)
+        )
+        assert len(result.policy) == size
+        assert result.option in [result.tree.a_labels[n] for n in result.policy]
+        assert result.stats["policy"] == [result.tree.a_labels[n].label for n in result.policy]
