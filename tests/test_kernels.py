@@ -126,6 +126,7 @@ SHIPPED = {
     "cpomcpow": "cpomdp-icaps23",
     "cpft-dpw": "cpomdp-icaps23",
     "cpomcp-dpw": "cpomdp-icaps23",
+    "cobets": "cobets-icra24",
 }
 
 

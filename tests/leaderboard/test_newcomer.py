@@ -112,7 +112,7 @@ def test_the_shipped_constrained_planners_declare_constrained_problems():
 
     registry = discover()
     declared = {name: entry.spec.problems for name, entry in registry.solvers.items()}
-    assert {declared[n] for n in ("cpomcpow", "cpft-dpw", "cpomcp-dpw")} == {"constrained"}
+    assert {declared[n] for n in ("cpomcpow", "cpft-dpw", "cpomcp-dpw", "cobets")} == {"constrained"}
     assert {declared[n] for n in ("random", "fixed-schedule", "pomcpow-sir", "chance-constrained")} == {"any"}
 
 

@@ -30,7 +30,7 @@ SHIPPED = {
         "pomcpow-sir",
         "chance-constrained",
     ),
-    "cpomdp-icaps23": ("cpomcpow", "cpft-dpw", "cpomcp-dpw"),
+    "cpomdp-icaps23": ("cpomcpow", "cpft-dpw", "cpomcp-dpw", "cobets"),
 }
 
 

@@ -3,7 +3,7 @@
 An option is a closed-loop policy over primitive actions with a termination rule. COBeTS on the CCS
 POMDP (sisl/COBTSExperiments ``experiments/run_spillpoint.jl`` l. 56-66 and 98-106,
 ``src/policies/spillpoint_policies.jl``) uses, before drilling, one single-action option per drill
-location, and afterwards these 15:
+location, and afterwards these 11:
 
 * ``single``: one primitive action (Stop, Inject at each listed rate, Observe with each sensor
   configuration), terminated after that one step;
@@ -87,7 +87,7 @@ class Option:
 
 def generate_options(pomdp: POMDP, particles: Sequence[Any]) -> tuple[Option, ...]:
     """The options available at a belief with these particles: on the CCS POMDP the drill options
-    before drilling and the 15 of the experiment afterwards (module docstring); elsewhere one
+    before drilling and the 11 of the experiment afterwards (module docstring); elsewhere one
     single-action option per legal action (``pomdp.belief_actions``)."""
     legal = pomdp.belief_actions(particles)
     if not isinstance(pomdp, SpillpointPOMDP) or not particles[0].drilled:

@@ -18,7 +18,7 @@ the same leaf value (averaged over a node's particles), the budget update, the S
 
 ``cobets`` defaults are the COBeTS experiment's (sisl/COBTSExperiments ``experiments/run_spillpoint.jl``
 l. 23-37, 56-94, 161-179): 100 iterations, depth 25, c 30, ν 0, k_s 5, α_s 0.25, no action widening,
-the 15 options of the script after drilling, dual step 1e4 from λ = 0 without a clip, the safe final
+the 11 options of the script after drilling, dual step 1e4 from λ = 0 without a clip, the safe final
 rule, the QMDP leaf on beliefs, a 100-particle SIR filter inside the search (50 samples per iteration,
 at most 1 s per update), the budget update after every step with 100 draws, and the agent's SIR
 filter with N = 200, 100 samples per iteration and at most 60 s per update.

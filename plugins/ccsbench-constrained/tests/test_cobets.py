@@ -62,7 +62,7 @@ def test_options_before_drilling_are_the_drill_locations():
     assert len(options) == 9
 
 
-def test_the_fifteen_options_after_drilling():
+def test_the_eleven_options_after_drilling():
     """run_spillpoint.jl l. 56-66: Stop, two rates, two configurations, five InferGeology, SafeFill."""
     o1, o2 = (Observe(c) for c in VARIANT.config.observation_configurations)
     expected = (
