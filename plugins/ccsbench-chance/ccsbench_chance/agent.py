@@ -50,7 +50,7 @@ constraint level (:func:`risk_level`); ``risk_source="eps"`` keeps the ``eps`` p
 Cost rule: on a variant with an expected-cost budget β on E[Σ_t γ^t ΔV_exited] (and ``risk_source`` not
 ``"eps"``) the steps are held to the budget in its own units: an Inject of volume v at step t is charged
 c = γ^t·E[(v − r)^+] = γ^t·∫_0^v F(s) ds (F the step check's predictive CDF of the remaining capacity r)
-and taken when c <= B, the budget left, which becomes (B − c)/(1 − δ); B starts at max(β, 1e-4·v_min)
+and taken when c <= B, the budget left, which becomes (B − c)/(1 − δ); B starts at max(β, 1e-4·v_max)
 (:func:`expected_cost_budget`). The program and the VOI are solved at :func:`risk_level`'s ε.
 
 Capacity margin μ (``capacity_margin``, default 0): every particle's capacity is planned as
@@ -212,20 +212,21 @@ def break_even_risk(config: Any, volume: float) -> float:
     return gain / (gain - cost)
 
 
-def expected_cost_budget(pomdp: POMDP, source: str, smallest_volume: float) -> float | None:
+def expected_cost_budget(pomdp: POMDP, source: str, largest_volume: float) -> float | None:
     """B, the budget the cost rule holds the steps to, or None when no expected-cost constraint applies.
 
     On a variant with an expected-cost budget β on E[Σ_t γ_c^t ΔV_exited] (and ``source`` not ``"eps"``)
     each Inject's expected discounted exited volume is charged to the budget: B = max(β,
-    MIN_RISK_LEVEL·v_min), the floor being the cost of the smallest step leaking whole at the smallest
-    risk level (β = 0 admits no uncertain step at all).
+    MIN_RISK_LEVEL·v_max). β = 0 admits no uncertain step at all, so it needs a floor; at this one the
+    rule is nowhere stricter than reading the budget as the leak probability MIN_RISK_LEVEL (as versions
+    up to 0.9 did), since a step of v <= v_max with leak probability δ is charged at most v·δ.
     """
     from ccsbench_core.pomdp import constraint_of
 
     constraint = constraint_of(pomdp)
     if source == "eps" or constraint is None or constraint.kind != "expected-cost":
         return None
-    return max(min(constraint.budgets), MIN_RISK_LEVEL * float(smallest_volume))
+    return max(min(constraint.budgets), MIN_RISK_LEVEL * float(largest_volume))
 
 
 def risk_level(pomdp: POMDP, eps: float, source: str) -> tuple[float, str]:
@@ -285,7 +286,7 @@ class ChanceConstrainedAgent(BeliefTrackingAgent):
         self.risk_budget = eps
         self._step_risk = 0.0  # belief probability that the pending Inject leaks
         self._step_cost = 0.0  # its expected discounted exited volume (the cost rule)
-        self.cost_budget = expected_cost_budget(pomdp, str(params["risk_source"]), self.step_volumes[0])
+        self.cost_budget = expected_cost_budget(pomdp, str(params["risk_source"]), self.step_volumes[-1])
         self.cost_left = self.cost_budget  # None: no expected-cost constraint governs the steps
         # The predictive tail of the latest step check (None before one): read by calibration measurements.
         self.step_tail: PredictiveTail | None = None

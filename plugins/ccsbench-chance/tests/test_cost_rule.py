@@ -18,7 +18,7 @@ from .test_agent import NO_LEAK, SMALL, drilled
     [
         ("cobets-icra24", "reward", 1e-6),
         ("cobets-icra24", "constraint", 1e-6),
-        ("cpomdp-icaps23", "reward", MIN_RISK_LEVEL * 0.001),  # β = 0: the floor
+        ("cpomdp-icaps23", "reward", MIN_RISK_LEVEL * 0.007),  # β = 0: the floor
         ("cobets-icra24", "eps", None),
         ("ccpomdp-ijcai24", "reward", None),  # a chance constraint keeps its probability level
         ("paper", "reward", None),
@@ -26,7 +26,7 @@ from .test_agent import NO_LEAK, SMALL, drilled
 )
 def test_the_cost_budget_of_each_variant(preset, source, expected) -> None:
     pomdp = SpillpointPOMDP(CCSConfig() if preset == "paper" else CCSConfig.preset(preset))
-    budget = expected_cost_budget(pomdp, source, 0.001)
+    budget = expected_cost_budget(pomdp, source, 0.007)
     assert budget == (None if expected is None else pytest.approx(expected))
 
 
