@@ -221,8 +221,6 @@ def expected_cost_budget(pomdp: POMDP, source: str, largest_volume: float) -> fl
     rule is nowhere stricter than reading the budget as the leak probability MIN_RISK_LEVEL (as versions
     up to 0.9 did), since a step of v <= v_max with leak probability δ is charged at most v·δ.
     """
-    from ccsbench_core.pomdp import constraint_of
-
     constraint = constraint_of(pomdp)
     if source == "eps" or constraint is None or constraint.kind != "expected-cost":
         return None
@@ -241,8 +239,6 @@ def risk_level(pomdp: POMDP, eps: float, source: str) -> tuple[float, str]:
     with ``source="reward"`` an unconstrained POMDP states no ε: each Inject is held to its break-even risk
     (:func:`break_even_risk`) and the level is that of the largest step.
     """
-    from ccsbench_core.pomdp import constraint_of
-
     constraint = constraint_of(pomdp)
     if source == "reward" and constraint is None:
         config = pomdp.config
