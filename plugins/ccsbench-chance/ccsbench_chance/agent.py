@@ -284,6 +284,8 @@ class ChanceConstrainedAgent(BeliefTrackingAgent):
         self._step_cost = 0.0  # its expected discounted exited volume (the cost rule)
         self.cost_budget = expected_cost_budget(pomdp, str(params["risk_source"]), self.step_volumes[-1])
         self.cost_left = self.cost_budget  # None: no expected-cost constraint governs the steps
+        constraint = constraint_of(pomdp)
+        self._cost_discount = 1.0 if constraint is None else constraint.cost_discount  # γ_c
         # The predictive tail of the latest step check (None before one): read by calibration measurements.
         self.step_tail: PredictiveTail | None = None
         # (θ, weights, remaining capacity) of the latest importance draws of a step check, None before one.
@@ -619,9 +621,7 @@ class ChanceConstrainedAgent(BeliefTrackingAgent):
 
     def _cost_discount_now(self) -> float:
         """γ_c^t of the current step t (the variant's cost discount)."""
-        constraint = constraint_of(self.pomdp)
-        discount = 1.0 if constraint is None else constraint.cost_discount
-        return discount ** (self.decisions - 1)
+        return self._cost_discount ** (self.decisions - 1)
 
     def _cost_risk_level(self, candidates: np.ndarray) -> float:
         """The leak probability at which the smallest candidate's cost bound γ_c^t·δ·v reaches the budget
