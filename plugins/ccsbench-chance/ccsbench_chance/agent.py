@@ -5,9 +5,12 @@ paper's SIR filter).
 
 Decision t (b_t the belief after the first t observations, particles s_i with weights w_i):
 
-* before drilling: for each drill location x, r_i(x) = capacity of particle i's surface at x (exact physics,
-  one batch over the particles); solve the injection program (:mod:`ccsbench_chance.program`) for (r(x), w);
-  ``Drill`` where its optimal value is largest;
+* before drilling: ``Drill`` where the drill book (:mod:`ccsbench_chance.drill_book`) says, the location
+  whose episodes earned the most when the planner itself was raced from every drill location on draws of
+  this configuration's prior (``drill="book"``); where the book has no entry for the configuration, or with
+  ``drill="program"``: for each drill location x, r_i(x) = capacity of particle i's surface at x (exact
+  physics, one batch over the particles); solve the injection program (:mod:`ccsbench_chance.program`) for
+  (r(x), w); ``Drill`` where its optimal value is largest;
 * once a leak sensor has fired: ``Stop`` (nothing is injected after a leak);
 * otherwise r_i = remaining capacity of particle i (capacity at the injector minus what is trapped);
   solve the program for the next min(T, remaining steps) steps at risk level ε_t; compute the VOI of every
@@ -90,6 +93,7 @@ from ccsbench_chance.voi import VOIResult, value_of_information
 
 __all__ = [
     "CONTINUATIONS",
+    "DRILL_RULES",
     "MIN_RISK_LEVEL",
     "OBSERVE_AT_STOP",
     "PARAMETERS",
@@ -107,6 +111,8 @@ __all__ = [
 OBSERVE_AT_STOP = ("never", "posterior", "always")
 #: Choices of ``continuation`` (see :mod:`ccsbench_chance.sequential`).
 CONTINUATIONS = ("stop", "sequential")
+#: Choices of ``drill`` (see :meth:`ChanceConstrainedAgent._drill`).
+DRILL_RULES = ("book", "program")
 
 PARAMETERS: dict[str, Parameter] = {
     "eps": Parameter(
@@ -173,6 +179,21 @@ PARAMETERS: dict[str, Parameter] = {
         "after it (stop), or that plus the value of injecting on afterwards, by the Bellman recursion over "
         "the episode's remaining steps on the predictive capacity distribution (sequential)",
         choices=CONTINUATIONS,
+    ),
+    "drill": Parameter(
+        str,
+        "book",
+        "where to drill: the location the drill book raced the planner to for this POMDP configuration, "
+        "the program rule where the book has no entry (book), or the largest program value on the prior "
+        "(program)",
+        choices=DRILL_RULES,
+    ),
+    "drill_at": Parameter(
+        float,
+        0.0,
+        "drill at the listed location nearest to this one, whatever the drill rule (0: by the drill rule)",
+        low=0.0,
+        high=1.0,
     ),
     "risk_allocation": Parameter(
         str,
@@ -319,6 +340,8 @@ class ChanceConstrainedAgent(BeliefTrackingAgent):
         self.program.warm_up()
         super().__init__(updater, budget, rng)
         self.drilled = False
+        self.drill_rule = str(params["drill"])
+        self.drill_at = float(params["drill_at"])
         self.failure: str | None = None
 
     # -- the BeliefTrackingAgent API ---------------------------------------------------------------------
@@ -440,6 +463,35 @@ class ChanceConstrainedAgent(BeliefTrackingAgent):
             return locations[len(locations) // 2]
 
     def _drill(self, deadline: float | None) -> Hashable:
+        """``drill_at`` when given; else the book's location (``drill="book"``, :mod:`ccsbench_chance.
+        drill_book`) when it has this configuration; else the program rule (:meth:`_program_drill`)."""
+        locations = self.pomdp.config.drill_locations
+        self._note(risk_level=self.program.eps, risk_source=self.risk_source)
+        if self.drill_at > 0.0:
+            self._note(reason="drill_at")
+            return self._Drill(min(locations, key=lambda x: (abs(x - self.drill_at), x)))
+        if self.drill_rule == "book":
+            from ccsbench_chance.drill_book import book_entry
+
+            entry = book_entry(self.pomdp.config)
+            if entry is not None:
+                self._note(
+                    reason="drill book",
+                    drill_book={
+                        "means": entry.means,
+                        "truths": entry.truths,
+                        "runner_up": entry.runner_up,
+                        "paired_difference": entry.paired_difference,
+                        "planner_version": entry.planner_version,
+                    },
+                )
+                return self._Drill(entry.location)
+            self._note(drill_book="no entry for this configuration")
+        return self._program_drill(deadline)
+
+    def _program_drill(self, deadline: float | None) -> Hashable:
+        """Solve the injection program on the prior's capacities at every drill location; drill where its
+        value is largest."""
         locations = self.pomdp.config.drill_locations
         caps = self.drill_capacities()
         w = self.belief.weights
@@ -455,8 +507,6 @@ class ChanceConstrainedAgent(BeliefTrackingAgent):
             values[str(locations[j])] = result.value if result.ok else -math.inf
         solved = {j: r for j, r in results.items() if r.ok}
         self._note(
-            risk_level=self.program.eps,
-            risk_source=self.risk_source,
             drill_values=values,
             drill_safe_volumes={str(locations[j]): r.safe_volume for j, r in results.items()},
         )

@@ -53,7 +53,7 @@ def test_parameters_are_validated():
 
 
 def test_drill_goes_where_the_program_value_is_largest():
-    agent = build()
+    agent = build({"drill": "program"})
     action = agent.act()
     info = agent.info
     values = {float(x): v for x, v in info["drill_values"].items()}
@@ -145,7 +145,7 @@ def test_a_program_without_optimum_stops_safely(monkeypatch):
 
 
 def test_no_drill_program_solved_still_drills(monkeypatch):
-    agent = build()
+    agent = build({"drill": "program"})
     failed = ProgramResult(False, "solver_error", reason="HIGHS: RuntimeError: boom")
     monkeypatch.setattr(agent.program, "solve", lambda *args, **kwargs: failed)
     action = agent.act()
@@ -154,7 +154,7 @@ def test_no_drill_program_solved_still_drills(monkeypatch):
 
 
 def test_planner_exceptions_become_safe_actions(monkeypatch):
-    agent = build()
+    agent = build({"drill": "program"})
 
     def boom(*args, **kwargs):
         raise RuntimeError("solver exploded")
