@@ -23,7 +23,7 @@ configuration because the decision it makes does not depend on the episode; it i
 set. An entry is keyed by the configuration's hash (:func:`ccsbench_core.ccs.config_hash`) and records the
 planner version and parameters it was computed with; another configuration falls back to the program rule.
 
-Run: ``python -m ccsbench_chance.drill_book --preset paper --truths 30 --finalists 3 --more 90 --seed S
+Run: ``python -m ccsbench_chance.drill_book --preset paper --truths 30 --finalists 3 --more 70 --seed S
 --workers 2 --out FILE`` (merges into FILE, by default the book shipped with the plugin).
 """
 
@@ -208,7 +208,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--preset", default="paper", help="CCSConfig preset (default: paper)")
     parser.add_argument("--truths", type=int, default=30, help="truths every location plays")
     parser.add_argument("--finalists", type=int, default=3, help="locations that play the extra truths")
-    parser.add_argument("--more", type=int, default=90, help="extra truths of the finalists")
+    parser.add_argument("--more", type=int, default=70, help="extra truths of the finalists")
     parser.add_argument("--seed", type=int, required=True, help="seed of the truths and the episodes")
     parser.add_argument("--params", default="{}", help="planner parameters other than the defaults, as JSON")
     parser.add_argument("--workers", type=int, default=1)
