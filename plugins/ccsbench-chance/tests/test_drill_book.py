@@ -135,3 +135,12 @@ def test_a_book_file_round_trips(tmp_path):
     path.write_text(json.dumps({"entries": {"abc": entry.to_dict()}}))
     assert drill_book.load_book(path) == {"abc": entry}
     assert drill_book.load_book(tmp_path / "missing.json") == {}
+
+
+def test_the_shipped_book_was_raced_with_this_minor_version_of_the_planner():
+    """A minor release changes the planner's decisions (CHANGELOG), and with them what each drill location
+    is worth: such a release races the book again (the command in the plugin README)."""
+    from ccsbench_chance import __version__
+
+    entry = drill_book.book_entry(CCSConfig.paper())
+    assert entry.planner_version.split(".")[:2] == __version__.split(".")[:2]
