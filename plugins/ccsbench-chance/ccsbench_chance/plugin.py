@@ -15,8 +15,8 @@ CHANCE_CONSTRAINED = SolverSpec(
     version=__version__,
     description=(
         "Chance-constrained LP over the SMC posterior: inject the CVaR-safe optimum while each step's leak "
-        "probability pays for itself (or P(leak) <= eps), drill at the best program value, observe when "
-        "the value of information is positive."
+        "probability pays for itself (or P(leak) <= eps), drill where the drill book's race of the planner "
+        "says, observe when the value of information is positive."
     ),
     factory=build_chance_constrained,
     parameters=PARAMETERS,
