@@ -39,7 +39,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from ccsbench_constrained.cpft import action_policy_ucb, tree_structure
+from ccsbench_constrained.cpft import ActionNodes, action_policy_ucb, tree_structure
 from ccsbench_constrained.dual_ascent import (
     DualAscentConfig,
     check_search_inputs,
@@ -116,35 +116,22 @@ class COBeTSResult:
     stats: dict[str, Any]
 
 
-class OptionTree:
-    """Belief nodes (search-filter beliefs, visit count N, option children) and option nodes (n, q, qc,
-    the option, stored transitions (child, R, C, k)); the fields :func:`action_policy_ucb` reads."""
+class OptionTree(ActionNodes):
+    """Belief nodes (search-filter beliefs, visit count N, option children) and option nodes
+    (:class:`~ccsbench_constrained.cpft.ActionNodes` labelled with their option; stored transitions
+    (child, R, C, k)); the fields :func:`action_policy_ucb` reads."""
 
     def __init__(self, n_costs: int) -> None:
-        self.zero: tuple[float, ...] = (0.0,) * n_costs
+        super().__init__(n_costs)
         self.beliefs: list[ParticleBelief] = []
         self.total_n: list[int] = []
         self.children: list[list[int]] = []
-        self.n: list[int] = []
-        self.q: list[float] = []
-        self.qc: list[tuple[float, ...]] = []
-        self.a_labels: list[Option] = []
-        self.transitions: list[list[tuple[int, float, tuple[float, ...], int]]] = []
 
     def add_belief(self, belief: ParticleBelief) -> int:
         self.beliefs.append(belief)
         self.total_n.append(0)
         self.children.append([])
         return len(self.beliefs) - 1
-
-    def add_option(self, b: int, option: Option) -> int:
-        self.n.append(0)
-        self.q.append(0.0)
-        self.qc.append(self.zero)
-        self.a_labels.append(option)
-        self.transitions.append([])
-        self.children[b].append(len(self.n) - 1)
-        return len(self.n) - 1
 
     def structure(self) -> dict[str, Any]:
         """The tree as the arguments of :func:`ccsbench_core.planning.bounded_tree`."""
@@ -303,10 +290,10 @@ class COBeTS:
         if cfg.enable_action_pw:
             if len(children) <= cfg.k_action * tree.total_n[b] ** cfg.alpha_action:
                 options = generate_options(self.pomdp, particles)
-                tree.add_option(b, options[int(uniform() * len(options))])
+                tree.add_action(b, options[int(uniform() * len(options))])
         elif not children:
             for option in generate_options(self.pomdp, particles):
-                tree.add_option(b, option)
+                tree.add_action(b, option)
 
     def _run_option(
         self, option: Option, belief: ParticleBelief, d: int, rng: np.random.Generator

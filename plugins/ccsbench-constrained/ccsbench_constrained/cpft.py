@@ -95,21 +95,42 @@ class CPFTResult:
     stats: dict[str, Any]
 
 
-class _Tree:
-    """Belief nodes (particles, weights, visit count N, action children) and action nodes (n, q, qc,
-    label, stored transitions (child, r, c))."""
+class ActionNodes:
+    """The action nodes of a dual-ascent search tree (CPFT-DPW's, CPOMCP-DPW's, COBeTS'): visit count n,
+    value q, cost estimates qc, label and stored transitions per node, each listed in its parent's
+    ``children`` (which the tree keeps with its parent nodes); the fields :func:`action_policy_ucb` reads."""
+
+    children: list[list[int]]
 
     def __init__(self, n_costs: int) -> None:
         self.zero: tuple[float, ...] = (0.0,) * n_costs
+        self.n: list[int] = []
+        self.q: list[float] = []
+        self.qc: list[tuple[float, ...]] = []
+        self.a_labels: list[Any] = []
+        self.transitions: list[list[Any]] = []
+
+    def add_action(self, parent: int, label: Any) -> int:
+        """A new action node for ``label`` under node ``parent``; its index."""
+        self.n.append(0)
+        self.q.append(0.0)
+        self.qc.append(self.zero)
+        self.a_labels.append(label)
+        self.transitions.append([])
+        self.children[parent].append(len(self.n) - 1)
+        return len(self.n) - 1
+
+
+class _Tree(ActionNodes):
+    """Belief nodes (particles, weights, visit count N, action children) and action nodes
+    (:class:`ActionNodes`; stored transitions (child, r, c))."""
+
+    def __init__(self, n_costs: int) -> None:
+        super().__init__(n_costs)
         self.particles: list[list[Any]] = []
         self.weights: list[list[float] | None] = []
         self.total_n: list[int] = []
         self.children: list[list[int]] = []
-        self.n: list[int] = []
-        self.q: list[float] = []
-        self.qc: list[tuple[float, ...]] = []
-        self.a_labels: list[Hashable] = []
-        self.transitions: list[list[tuple[int, float, tuple[float, ...]]]] = []
         self.top_level_costs: dict[int, tuple[float, ...]] = {}
 
     def structure(self) -> dict[str, Any]:
@@ -126,15 +147,6 @@ class _Tree:
         self.total_n.append(0)
         self.children.append([])
         return len(self.particles) - 1
-
-    def add_action(self, b: int, action: Hashable) -> int:
-        self.n.append(0)
-        self.q.append(0.0)
-        self.qc.append(self.zero)
-        self.a_labels.append(action)
-        self.transitions.append([])
-        self.children[b].append(len(self.n) - 1)
-        return len(self.n) - 1
 
 
 def tree_structure(tree: Any, generated: Sequence[Sequence[int]]) -> dict[str, Any]:

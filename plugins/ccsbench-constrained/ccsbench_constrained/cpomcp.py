@@ -33,13 +33,13 @@ from __future__ import annotations
 
 import inspect
 import time
-from collections.abc import Callable, Hashable, Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
 import numpy as np
 
-from ccsbench_constrained.cpft import CPFTResult, action_policy_ucb, tree_structure
+from ccsbench_constrained.cpft import ActionNodes, CPFTResult, action_policy_ucb, tree_structure
 from ccsbench_constrained.dual_ascent import (
     DualAscentConfig,
     check_search_inputs,
@@ -91,35 +91,20 @@ class CPOMCPDPWConfig(DualAscentConfig):
             raise ValueError(f"max_depth: expected an integer >= 1, got {self.max_depth!r}")
 
 
-class CPOMCPDPWTree:
+class CPOMCPDPWTree(ActionNodes):
     """Observation nodes (``states``, the ``edge_reward``/``edge_cost`` of the draw that made the node, visit
-    count ``total_n``, action ``children``) and action nodes (``n``,
-    ``q``, ``qc``, ``a_labels``, stored ``transitions`` to observation nodes), in flat lists; the field
-    names are those :func:`~ccsbench_constrained.cpft.action_policy_ucb` reads."""
+    count ``total_n``, action ``children``) and action nodes (:class:`~ccsbench_constrained.cpft.
+    ActionNodes`; stored ``transitions`` to observation nodes), in flat lists; the field names are those
+    :func:`~ccsbench_constrained.cpft.action_policy_ucb` reads."""
 
     def __init__(self, n_costs: int) -> None:
-        self.zero: tuple[float, ...] = (0.0,) * n_costs
+        super().__init__(n_costs)
         self.states: list[list[Any]] = [[]]
         self.edge_reward: list[float] = [0.0]
         self.edge_cost: list[tuple[float, ...]] = [self.zero]
         self.total_n: list[int] = [0]
         self.children: list[list[int]] = [[]]
-        self.n: list[int] = []
-        self.q: list[float] = []
-        self.qc: list[tuple[float, ...]] = []
-        self.a_labels: list[Hashable] = []
-        self.transitions: list[list[int]] = []
         self.top_level_costs: dict[int, tuple[float, ...]] = {}
-
-    def add_action(self, h: int, action: Hashable) -> int:
-        """A new action node for ``action`` under observation node ``h``."""
-        self.n.append(0)
-        self.q.append(0.0)
-        self.qc.append(self.zero)
-        self.a_labels.append(action)
-        self.transitions.append([])
-        self.children[h].append(len(self.n) - 1)
-        return len(self.n) - 1
 
     def structure(self) -> dict[str, Any]:
         """The tree as the arguments of :func:`ccsbench_core.planning.bounded_tree` (observation nodes as

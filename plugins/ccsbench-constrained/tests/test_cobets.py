@@ -196,7 +196,7 @@ def test_safe_action_policy_by_hand():
     tree = OptionTree(1)
     b = tree.add_belief(ParticleBelief.uniform(["s"], ()))
     for option in (Option("single", "a"), Option("single", "b"), Option("single", "c")):
-        tree.add_option(b, option)
+        tree.add_action(b, option)
     tree.q[:] = [3.0, 2.0, 2.0]
     tree.qc[:] = [(2e-6,), (1e-7,), (0.0,)]
     assert safe_action_policy(tree, b, (1e-6,)) == 1  # the best q within the budget, the first on ties
