@@ -26,8 +26,6 @@ filter with N = 200, 100 samples per iteration and at most 60 s per update.
 
 from __future__ import annotations
 
-import dataclasses
-import math
 from collections.abc import Mapping
 from typing import Any
 
@@ -232,8 +230,6 @@ def build_cobets_planner(pomdp: POMDP, params: Mapping[str, Any]) -> Any:
         final=params["final"],
         leaf=params["leaf"],
     )
-    if params["lambda_max"] == 0.0:
-        config = dataclasses.replace(config, lambda_max=math.inf)
     n = params["search_particles"]
     search_filter = (
         BootstrapFilter(pomdp, n, refill_target_ess=max(1.0, n / 10), recover_near_degenerate=True)
