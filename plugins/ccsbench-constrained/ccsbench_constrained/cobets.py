@@ -276,24 +276,17 @@ class COBeTS:
         discount_k = self.pomdp.discount**k
         q = r + discount_k * value
         qc = tuple(ck + self.cost_discount**k * cvk for ck, cvk in zip(c, cost_value, strict=True))
-        n = tree.n[sa] + 1
-        tree.n[sa] = n
+        tree.update(sa, q, qc)
         tree.total_n[b] += 1
-        tree.q[sa] += (q - tree.q[sa]) / n
-        tree.qc[sa] = tuple(old + (new - old) / n for old, new in zip(tree.qc[sa], qc, strict=True))
         return q, qc
 
     def _widen(self, tree: OptionTree, b: int, uniform: Callable[[], float]) -> None:
         """Add options to b: all at the first visit, or one drawn uniformly under action widening."""
-        cfg, children = self.config, tree.children[b]
-        particles = tree.beliefs[b].particles
-        if cfg.enable_action_pw:
-            if len(children) <= cfg.k_action * tree.total_n[b] ** cfg.alpha_action:
-                options = generate_options(self.pomdp, particles)
-                tree.add_action(b, options[int(uniform() * len(options))])
-        elif not children:
-            for option in generate_options(self.pomdp, particles):
-                tree.add_action(b, option)
+        cfg, particles = self.config, tree.beliefs[b].particles
+        tree.widen(
+            b, tree.total_n[b], lambda: generate_options(self.pomdp, particles),
+            cfg.enable_action_pw, cfg.k_action, cfg.alpha_action, uniform,
+        )  # fmt: skip
 
     def _run_option(
         self, option: Option, belief: ParticleBelief, d: int, rng: np.random.Generator

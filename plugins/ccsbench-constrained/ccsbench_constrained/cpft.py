@@ -120,6 +120,37 @@ class ActionNodes:
         self.children[parent].append(len(self.n) - 1)
         return len(self.n) - 1
 
+    def widen(
+        self,
+        parent: int,
+        visits: int,
+        labels: Callable[[], Sequence[Any]],
+        enabled: bool,
+        k: float,
+        alpha: float,
+        uniform: Callable[[], float],
+    ) -> None:
+        """Action widening at node ``parent`` after ``visits`` visits: when ``enabled``, one label drawn
+        uniformly from ``labels()`` while the node has at most k·visits^α children; otherwise every label
+        of ``labels()`` at the first visit (``labels`` is called only when a node is added)."""
+        children = self.children[parent]
+        if enabled:
+            if len(children) <= k * visits**alpha:
+                candidates = labels()
+                self.add_action(parent, candidates[int(uniform() * len(candidates))])
+        elif not children:
+            for label in labels():
+                self.add_action(parent, label)
+
+    def update(self, node: int, q: float, qc: tuple[float, ...]) -> int:
+        """One more visit of action node ``node`` with return ``q`` and cost returns ``qc``: n ← n + 1 and
+        the running means q ← q + (q_new − q)/n, qc likewise; the new n."""
+        n = self.n[node] + 1
+        self.n[node] = n
+        self.q[node] += (q - self.q[node]) / n
+        self.qc[node] = tuple(old + (new - old) / n for old, new in zip(self.qc[node], qc, strict=True))
+        return n
+
 
 class _Tree(ActionNodes):
     """Belief nodes (particles, weights, visit count N, action children) and action nodes
@@ -272,14 +303,10 @@ class CPFTDPW:
             return 0.0, tree.zero
         if d == 0:
             return self._leaf(particles, tree.weights[b]), tree.zero
-        children = tree.children[b]
-        if cfg.enable_action_pw:
-            if len(children) <= cfg.k_action * tree.total_n[b] ** cfg.alpha_action:
-                legal = pomdp.belief_actions(particles)
-                tree.add_action(b, legal[int(uniform() * len(legal))])
-        elif not children:
-            for a in pomdp.belief_actions(particles):
-                tree.add_action(b, a)
+        tree.widen(
+            b, tree.total_n[b], lambda: pomdp.belief_actions(particles),
+            cfg.enable_action_pw, cfg.k_action, cfg.alpha_action, uniform,
+        )  # fmt: skip
         acts = action_policy_ucb(tree, b, lam, cfg.exploration_constant, cfg.nu)
         sa = acts[int(uniform() * len(acts))]
         a = tree.a_labels[sa]
@@ -294,11 +321,8 @@ class CPFTDPW:
             value, cost_value = self._simulate(tree, child, d - 1, rng, uniform, lam)
         q = r + pomdp.discount * value
         qc = tuple(ck + self.cost_discount * cvk for ck, cvk in zip(c, cost_value, strict=True))
-        n = tree.n[sa] + 1
-        tree.n[sa] = n
+        n = tree.update(sa, q, qc)
         tree.total_n[b] += 1
-        tree.q[sa] += (q - tree.q[sa]) / n
-        tree.qc[sa] = tuple(old + (new - old) / n for old, new in zip(tree.qc[sa], qc, strict=True))
         if d == cfg.depth:
             previous = tree.top_level_costs.get(sa)
             tree.top_level_costs[sa] = (

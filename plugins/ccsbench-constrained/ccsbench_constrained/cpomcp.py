@@ -210,14 +210,10 @@ class CPOMCPDPW:
         cfg, pomdp = self.config, self.pomdp
         if steps == 0 or pomdp.is_terminal(s):
             return 0.0, tree.zero
-        children = tree.children[h]
-        if cfg.enable_action_pw:
-            if len(children) <= cfg.k_action * tree.total_n[h] ** cfg.alpha_action:
-                legal = pomdp.actions(s)
-                tree.add_action(h, legal[int(uniform() * len(legal))])
-        elif not children:
-            for a in pomdp.actions(s):
-                tree.add_action(h, a)
+        tree.widen(
+            h, tree.total_n[h], lambda: pomdp.actions(s),
+            cfg.enable_action_pw, cfg.k_action, cfg.alpha_action, uniform,
+        )  # fmt: skip
         tree.total_n[h] += 1
         acts = action_policy_ucb(tree, h, lam, cfg.c, cfg.nu)  # type: ignore[arg-type]
         ha = acts[int(uniform() * len(acts))]
@@ -243,10 +239,7 @@ class CPOMCPDPW:
         R = r + pomdp.discount * value
         C = tuple(ck + self.cost_discount * cvk for ck, cvk in zip(c, cost_value, strict=True))
         tree.total_n[h] += 1
-        n = tree.n[ha] + 1
-        tree.n[ha] = n
-        tree.q[ha] += (R - tree.q[ha]) / n
-        tree.qc[ha] = tuple(old + (new - old) / n for old, new in zip(tree.qc[ha], C, strict=True))
+        n = tree.update(ha, R, C)
         if steps == cfg.max_depth:
             previous = tree.top_level_costs.get(ha)
             tree.top_level_costs[ha] = (
