@@ -113,6 +113,8 @@ OBSERVE_AT_STOP = ("never", "posterior", "always")
 CONTINUATIONS = ("stop", "sequential")
 #: Choices of ``drill`` (see :meth:`ChanceConstrainedAgent._drill`).
 DRILL_RULES = ("book", "program")
+#: Choices of ``voi_objective`` (see :meth:`ChanceConstrainedAgent._voi`).
+VOI_OBJECTIVES = ("discounted", "return")
 
 PARAMETERS: dict[str, Parameter] = {
     "eps": Parameter(
@@ -194,6 +196,13 @@ PARAMETERS: dict[str, Parameter] = {
         "drill at the listed location nearest to this one, whatever the drill rule (0: by the drill rule)",
         low=0.0,
         high=1.0,
+    ),
+    "voi_objective": Parameter(
+        str,
+        "discounted",
+        "the values an observation is judged by: the program's discounted value at the POMDP's discount "
+        "(discounted), or the undiscounted return that the leaderboard ranks (return)",
+        choices=VOI_OBJECTIVES,
     ),
     "risk_allocation": Parameter(
         str,
@@ -338,6 +347,14 @@ class ChanceConstrainedAgent(BeliefTrackingAgent):
             segments=int(params["segments"]),
         )
         self.program.warm_up()
+        self.voi_program = self.program
+        if str(params["voi_objective"]) == "return":  # γ = 1: the value is F(U_{T-1}), the return
+            self.voi_program = InjectionProgram(
+                n=self.program.n, horizon=self.program.horizon, eps=eps,
+                lambda_trapped=config.lambda_trapped, lambda_exited=config.lambda_exited,
+                discount=1.0, form=self.program.form, segments=self.program.segments,
+            )  # fmt: skip
+            self.voi_program.warm_up()
         super().__init__(updater, budget, rng)
         self.drilled = False
         self.drill_rule = str(params["drill"])
@@ -600,7 +617,7 @@ class ChanceConstrainedAgent(BeliefTrackingAgent):
         particles = self.belief.particles
         sources = self.rng.choice(len(particles), size=samples, p=np.asarray(self.belief.weights))
         config = self.pomdp.config
-        scale = config.lambda_trapped * self.pomdp.discount
+        scale = config.lambda_trapped * (self.pomdp.discount if self.voi_program is self.program else 1.0)
         worth: dict[int, float] = {}
         for c, locations in enumerate(self.configurations):
             action = self._Observe(locations)
@@ -788,9 +805,16 @@ class ChanceConstrainedAgent(BeliefTrackingAgent):
         if samples < 1:
             self._note(voi={"skipped": "no VOI samples (voi_samples or tree_queries budget)"})
             return VOIResult()
+        value_now, discount = now.value, self.pomdp.discount
+        if self.voi_program is not self.program:  # voi_objective=return: undiscounted values, γ = 1
+            undiscounted = self.voi_program.solve(r, w, self._step_bounds(t), level)
+            if not undiscounted.ok:
+                self._note(voi={"skipped": f"undiscounted program not solved: {undiscounted.reason}"})
+                return VOIResult()
+            value_now, discount = undiscounted.value, 1.0
         result = value_of_information(
-            self.pomdp, self.program, self.belief.particles, r, w, self.configurations, samples,
-            now.value, self._step_bounds(t + 1), self.rng, deadline, eps=level,
+            self.pomdp, self.voi_program, self.belief.particles, r, w, self.configurations, samples,
+            value_now, self._step_bounds(t + 1), self.rng, deadline, eps=level, discount=discount,
         )  # fmt: skip
         self._note(voi=result.summary())
         return result

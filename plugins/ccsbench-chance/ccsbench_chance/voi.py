@@ -104,18 +104,21 @@ def value_of_information(
     deadline: float | None = None,
     weight_floor: float = 1e-12,
     eps: float | None = None,
+    discount: float | None = None,
 ) -> VOIResult:
     """VOI(c) for every configuration (see the module docstring).
 
     ``deadline`` (process CPU time) ends the sampling early: configurations then use the outcomes simulated
     so far, and one without any outcome gets VOI −inf. ``eps`` is the risk level of every solve (default:
-    the program's).
+    the program's). ``discount`` is the γ of the formula (default: the POMDP's); with a program of
+    discount 1 and ``discount=1`` the VOI compares undiscounted returns.
     """
     from ccsbench_core.ccs import Observe
 
     result = VOIResult()
     if samples < 1 or not configurations:
         return result
+    gamma = pomdp.discount if discount is None else float(discount)
     groups = group_particles(particles)
     draws = rng.choice(len(particles), size=samples, p=weights)
     waiting: list[float] = []  # V(w, ū') once solved
@@ -139,7 +142,7 @@ def value_of_information(
         if totals[c]:
             expected = float(np.mean(totals[c]))
             result.expected_value[c] = expected
-            result.voi[c] = pomdp.discount * expected + cost - value_now
+            result.voi[c] = gamma * expected + cost - value_now
         else:
             result.voi[c] = -math.inf
     return result
