@@ -311,6 +311,58 @@ def test_voi_of_a_revealing_observation_is_the_expected_gain():
     assert result.best() == (0, result.voi[0])
 
 
+def test_undiscounted_voi_of_a_revealing_observation_is_the_expected_gain_in_return():
+    """With γ = 1 (voi_objective=return) V is the return F(U*) of the fill, independent of the schedule:
+    the small type holds 0.01 (V = 100·0.01), the large one 0.06 (V = 100·0.06), and before the
+    observation the program fills the CVaR-safe 0.01 of the mixture, so VOI = mean_k V_k - 0.3 - 1."""
+    from ccsbench_chance.program import InjectionProgram
+
+    n, horizon = 20, 10
+    program = InjectionProgram(n, horizon, eps=0.05, discount=1.0)
+    r = np.where(np.arange(n) % 2 == 0, 0.01, 0.06)
+    w = np.full(n, 1.0 / n)
+    bounds, later = np.full(horizon, 0.007), np.r_[np.full(horizon - 1, 0.007), 0.0]
+    now = program.solve(r, w, bounds)
+    assert now.value == pytest.approx(1.0)
+    result = value_of_information(
+        _RevealingPOMDP(), program, list(range(n)), r, w, [(0.25, 0.5, 0.75)], 8, now.value, later,
+        np.random.default_rng(3), discount=1.0,
+    )  # fmt: skip
+    draws = np.random.default_rng(3).choice(n, size=8, p=w)
+    expected = np.mean([1.0 if d % 2 == 0 else 6.0 for d in draws]) - 0.3 - 1.0
+    assert result.voi[0] == pytest.approx(expected, rel=1e-9)
+
+
+def _return_of_fill(r, w, eps, total):
+    """F(min(L_ε, total)) by hand: L_ε the mean of the lowest ε of the capacities' mass, F the
+    particle-average trapped-minus-exited value of the paper's λ's (increasing on [0, L_ε] for ε <= 1/11)."""
+    order = np.argsort(r)
+    mass = np.clip(eps - np.concatenate([[0.0], np.cumsum(w[order])[:-1]]), 0.0, w[order])
+    volume = min(float(mass @ r[order]) / eps, total)
+    return float(w @ (100.0 * np.minimum(volume, r) - 1000.0 * np.maximum(volume - r, 0.0)))
+
+
+@pytest.mark.parametrize("objective", ["discounted", "return"])
+def test_without_co2_an_undiscounted_observation_costs_its_sensors_and_one_step(objective):
+    """Nothing injected, every sensor reads dry: under the return objective VOI(c) = F(L') + λ_obs·|c| -
+    F(L), L and L' the volumes the episode's next T and T - 1 steps can fill up to L_ε (computed by
+    hand here); the discounted VOI also pays γ on the whole value, so it is lower."""
+    agent = build({"voi_objective": objective})
+    drilled(agent, 0.5)
+    agent.act()
+    voi = {int(c): v for c, v in agent.info["voi"]["voi"].items()}
+    r, w = agent.remaining_capacities(), np.asarray(agent.belief.weights)
+    step = agent.step_volumes[-1]
+    horizon = agent.program.horizon
+    now, wait = (_return_of_fill(r, w, 0.05, step * k) for k in (horizon, horizon - 1))
+    for c, locations in enumerate(agent.configurations):
+        undiscounted = wait - 0.1 * len(locations) - now
+        if objective == "return":
+            assert voi[c] == pytest.approx(undiscounted, rel=1e-6, abs=1e-9)
+        else:
+            assert voi[c] < undiscounted - 0.1
+
+
 def test_the_step_check_holds_each_inject_to_the_remaining_risk_budget():
     """With no budget left every rate is refused (the predictive tail gives any volume a positive leak
     probability); with a budget of 0.5 the program's rate is taken and its δ becomes the claimed risk;
