@@ -110,7 +110,7 @@ __all__ = [
 #: Choices of ``observe_at_stop`` (see :meth:`ChanceConstrainedAgent._observe_before_stopping`).
 OBSERVE_AT_STOP = ("never", "posterior", "always")
 #: Choices of ``continuation`` (see :mod:`ccsbench_chance.sequential`).
-CONTINUATIONS = ("stop", "sequential")
+CONTINUATIONS = ("stop", "sequential", "at-stop")
 #: Choices of ``drill`` (see :meth:`ChanceConstrainedAgent._drill`).
 DRILL_RULES = ("book", "program")
 #: Choices of ``voi_objective`` (see :meth:`ChanceConstrainedAgent._voi`).
@@ -647,7 +647,6 @@ class ChanceConstrainedAgent(BeliefTrackingAgent):
         does. The extra posterior draws are made at every check: a tight particle cluster can put the step
         volume below every particle (δ = 0 from the particles alone) while the posterior's tail reaches it."""
         u0 = now.first
-        leak_penalty = self.pomdp.config.lambda_leak
         candidates = self._fitting_rates(u0)[::-1]
         if candidates.size == 0:
             return self._stop("program's first volume below the smallest rate; no observation pays")
@@ -661,30 +660,54 @@ class ChanceConstrainedAgent(BeliefTrackingAgent):
             limits = {int(k): allowed for k in candidates}
         tail, draws = self._step_tail(r, w, min(limits.values()), self.step_volumes[candidates])
         self.step_tail = tail
-        if self.risk_source == "reward" and self.continuation == "sequential" and self.cost_left is None:
+        recursion = self.risk_source == "reward" and self.cost_left is None
+        if recursion and self.continuation == "sequential":
             limits, candidates = self._sequential_limits(tail, candidates)
         if self.cost_left is not None:
             costs = self._expected_costs(tail, candidates)
-        checks = []
-        for k in candidates:
-            risk = tail.probability_below(self.step_volumes[k])
-            worth = (1.0 - risk) * now.value + risk * leak_penalty
-            check = {"rate": self.rates[k], "risk": risk, "limit": limits[int(k)], "expected_return": worth}
-            fits = risk <= limits[int(k)]
-            if costs is not None:
-                check |= {"expected_cost": costs[int(k)], "cost_left": self.cost_left}
-                fits = costs[int(k)] <= self.cost_left
-            checks.append(check)
-            if fits and (worth > 0.0 or not self.value_check):
-                self._note(step_checks=checks, tail=draws)
-                cost = 0.0 if costs is None else costs[int(k)]
-                return self._inject(self.rates[k], risk, "program's first volume, risk checked", cost)
+        checks: list[dict[str, Any]] = []
+        action = self._first_fitting(now, tail, candidates, limits, costs, checks)
+        if action is None and recursion and self.continuation == "at-stop":
+            limits, candidates = self._sequential_limits(tail, candidates)
+            action = self._first_fitting(now, tail, candidates, limits, None, checks, "at stop, sequential")
         self._note(step_checks=checks, tail=draws)
+        if action is not None:
+            return action
         if costs is not None and all(c["expected_cost"] > c["cost_left"] for c in checks):
             return self._stop("no rate within the cost budget")
         if costs is None and all(c["risk"] > c["limit"] for c in checks):
             return self._stop("no rate within the risk budget")
         return self._stop("no rate within the risk budget whose expected return beats stopping")
+
+    def _first_fitting(
+        self,
+        now: ProgramResult,
+        tail: PredictiveTail,
+        candidates: np.ndarray,
+        limits: dict[int, float],
+        costs: dict[int, float] | None,
+        checks: list[dict[str, Any]],
+        rule: str = "",
+    ) -> Hashable | None:
+        """The Inject of the first candidate (in order) whose leak probability is within its limit (or, with
+        ``costs``, whose expected cost is within the budget left), each check appended to ``checks``; None
+        when no candidate fits."""
+        for k in candidates:
+            risk = tail.probability_below(self.step_volumes[k])
+            worth = (1.0 - risk) * now.value + risk * self.pomdp.config.lambda_leak
+            check = {"rate": self.rates[k], "risk": risk, "limit": limits[int(k)], "expected_return": worth}
+            fits = risk <= limits[int(k)]
+            if rule:
+                check["rule"] = rule
+            if costs is not None:
+                check |= {"expected_cost": costs[int(k)], "cost_left": self.cost_left}
+                fits = costs[int(k)] <= self.cost_left
+            checks.append(check)
+            if fits and (worth > 0.0 or not self.value_check):
+                cost = 0.0 if costs is None else costs[int(k)]
+                reason = "program's first volume, risk checked" + (f" ({rule})" if rule else "")
+                return self._inject(self.rates[k], risk, reason, cost)
+        return None
 
     def _cost_discount_now(self) -> float:
         """γ_c^t of the current step t (the variant's cost discount)."""
