@@ -207,6 +207,41 @@ def test_the_sequential_rule_counts_the_value_of_going_on(monkeypatch) -> None:
     assert sequential.claimed_risk == pytest.approx(1.2e-4)
 
 
+def test_at_stop_the_recursion_decides_only_what_the_break_even_rule_refuses(monkeypatch) -> None:
+    """continuation=at-stop: where the break-even rule takes a rate (the full step at 1.2e-4, within its
+    6.95e-4) it takes the same one, with no recursion solved; where it refuses every rate (the program's
+    first volume a small step, at 1.2e-4 above 9.99e-5) the sequential rule decides, and takes the small
+    step for the 1.9 it makes possible. The step checks list both passes."""
+    at_stop = _cdf_agent(monkeypatch, "at-stop", _tail_and_bulk)
+    assert at_stop.act() == Inject(0.07)
+    assert "sequential" not in at_stop.info
+    assert [c["rate"] for c in at_stop.info["step_checks"]] == [0.07]
+
+    refused = _cdf_agent(monkeypatch, "at-stop", _tail_and_bulk)
+    horizon = refused.program.horizon
+    plan = ProgramResult(True, "optimal", 2.0, np.full(horizon, 0.001))
+    monkeypatch.setattr(refused.program, "solve", lambda *a, **k: plan)
+    assert refused.act() == Inject(0.01)
+    first, second = refused.info["step_checks"]
+    assert first["limit"] == pytest.approx(0.1 / (0.1 + 1001.0)) and "rule" not in first
+    assert second["rule"] == "at stop, sequential"
+    assert second["limit"] == pytest.approx((0.1 + 1.9) / (0.1 + 1.9 + 1001.0))
+    assert refused.info["reason"].endswith("(at stop, sequential)")
+    assert refused.claimed_risk == pytest.approx(1.2e-4)
+
+
+def test_at_stop_still_stops_where_going_on_is_not_worth_its_risk(monkeypatch) -> None:
+    """1% of the mass below a small step and nothing safe beyond it worth the risk (the rest uniform on
+    [0.0011, 0.0012]): both passes refuse, and the planner stops."""
+    cdf = lambda v: 0.01 * min(v / 0.001, 1.0) + 0.99 * min(max((v - 0.0011) / 0.0001, 0.0), 1.0)  # noqa: E731
+    agent = _cdf_agent(monkeypatch, "at-stop", cdf)
+    plan = ProgramResult(True, "optimal", 2.0, np.full(agent.program.horizon, 0.001))
+    monkeypatch.setattr(agent.program, "solve", lambda *a, **k: plan)
+    assert agent.act() == Stop()
+    assert agent.info["reason"] == "no rate within the risk budget"
+    assert len(agent.info["step_checks"]) == 2
+
+
 def test_the_sequential_rule_breaks_a_tie_towards_the_larger_rate(monkeypatch) -> None:
     """Capacity uniform on [0.0075, 0.2] with 49 steps left: one full step or seven small ones fill the
     0.007 that is certain for the same 0.7 (the next step's risk, 0.0005/0.1925, costs 2.6 and is never
