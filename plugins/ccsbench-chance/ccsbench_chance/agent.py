@@ -131,6 +131,13 @@ PARAMETERS: dict[str, Parameter] = {
     "voi_samples": Parameter(
         int, 6, "simulated outcomes K per observation configuration (0: never observe)", low=0, high=1000
     ),
+    "voi_threshold": Parameter(
+        float,
+        0.0,
+        "observe when the largest VOI exceeds this value (0: when it is positive)",
+        low=-10.0,
+        high=10.0,
+    ),
     "belief": belief_parameter("smc-incremental", ("smc-incremental", "smc", "paper-sir")),
     "belief_particles": Parameter(int, 200, "particles N of the belief", low=2, high=100_000),
     "samples_per_iteration": Parameter(int, 500, "SIR samples per iteration", low=1, high=100_000),
@@ -306,6 +313,7 @@ class ChanceConstrainedAgent(BeliefTrackingAgent):
         self.step_volumes = np.array([rate * config.dt for rate in self.rates])
         self.configurations = [tuple(c) for c in config.observation_configurations]
         self.voi_samples = int(params["voi_samples"])
+        self.voi_threshold = float(params["voi_threshold"])
         self.margin = float(params["capacity_margin"])
         self.risk_allocation = str(params["risk_allocation"])
         eps, self.risk_source = risk_level(pomdp, float(params["eps"]), str(params["risk_source"]))
@@ -558,7 +566,7 @@ class ChanceConstrainedAgent(BeliefTrackingAgent):
             return self._stop(f"program not solved: {now.reason}")
         voi = self._voi(r, w, now, t, deadline, level)
         index, best = voi.best()
-        if index is not None and best > 0.0:
+        if index is not None and best > self.voi_threshold:
             self._note(reason="positive value of information")
             return self._Observe(self.configurations[index])
         action = self._checked_inject(now, r, w)
