@@ -116,6 +116,10 @@ DRILL_RULES = ("book", "program")
 #: Choices of ``voi_objective`` (see :meth:`ChanceConstrainedAgent._voi`).
 VOI_OBJECTIVES = ("discounted", "return")
 
+#: Importance draws of a step check: per batch, and at most in all by default (``tail_max_draws``).
+TAIL_BATCH = 4000
+TAIL_MAX_DRAWS = 32000
+
 PARAMETERS: dict[str, Parameter] = {
     "eps": Parameter(
         float,
@@ -164,6 +168,13 @@ PARAMETERS: dict[str, Parameter] = {
         "risk budget (ESS >= resolution / budget) or the estimate is far from the budget",
         low=1,
         high=1000,
+    ),
+    "tail_max_draws": Parameter(
+        int,
+        TAIL_MAX_DRAWS,
+        "most importance draws of one step check (in batches of 4,000)",
+        low=4_000,
+        high=2_048_000,
     ),
     "observe_at_stop": Parameter(
         str,
@@ -226,9 +237,6 @@ MIN_RISK_LEVEL = 1e-4
 _ZERO_CAPACITY = 1e-12
 #: Volume passed to the batch physics to read off a capacity (any volume above every capacity works).
 _OVERFLOW_VOLUME = 1e6
-#: Importance draws of a step check: per batch, and at most in all.
-TAIL_BATCH = 4000
-TAIL_MAX_DRAWS = 32000
 #: A step's leak probability within this factor of the risk budget (either way) calls for more draws.
 TAIL_AMBIGUITY = 30.0
 
@@ -330,6 +338,7 @@ class ChanceConstrainedAgent(BeliefTrackingAgent):
         self._tail_sample: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self.rate_tolerance = float(params["rate_tolerance"])
         self.tail_resolution = int(params["tail_resolution"])
+        self.tail_max_draws = int(params["tail_max_draws"])
         self.value_check = bool(params["value_check"])
         self.observe_at_stop = str(params["observe_at_stop"])
         self.continuation = str(params["continuation"])
@@ -770,7 +779,7 @@ class ChanceConstrainedAgent(BeliefTrackingAgent):
         it was made of. With the SMC belief: batches of ``TAIL_BATCH`` independent importance draws of the
         posterior around the particles (:mod:`ccsbench_core.beliefs.importance`), added while their ESS is
         below ``tail_resolution`` / budget, some candidate volume's δ lies within ``TAIL_AMBIGUITY`` of the
-        budget and fewer than ``TAIL_MAX_DRAWS`` are drawn; δ from the draws alone (consistent whatever the
+        budget and fewer than ``tail_max_draws`` are drawn; δ from the draws alone (consistent whatever the
         particles' errors), with the ESS as the predictive sample size. Other beliefs: the particles."""
         from ccsbench_core.beliefs import SMCPosterior
         from ccsbench_core.beliefs.importance import ImportanceDraws
@@ -798,7 +807,7 @@ class ChanceConstrainedAgent(BeliefTrackingAgent):
                 tail = PredictiveTail(np.concatenate(capacities)[alive], draws.weights[alive], size=draws.ess)
             risks = np.array([tail.probability_below(v) for v in volumes])
             ambiguous = np.any((risks >= allowed / TAIL_AMBIGUITY) & (risks <= allowed * TAIL_AMBIGUITY))
-            if draws.ess >= wanted or not ambiguous or len(parts) * TAIL_BATCH >= TAIL_MAX_DRAWS:
+            if draws.ess >= wanted or not ambiguous or len(parts) * TAIL_BATCH >= self.tail_max_draws:
                 break
         if draws.ess < 1.0:
             return tail, {"source": "particles", "draws": len(r), "importance_ess": 0.0}
