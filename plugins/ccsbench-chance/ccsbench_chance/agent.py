@@ -115,6 +115,8 @@ CONTINUATIONS = ("stop", "sequential", "at-stop")
 DRILL_RULES = ("book", "program")
 #: Choices of ``voi_objective`` (see :meth:`ChanceConstrainedAgent._voi`).
 VOI_OBJECTIVES = ("discounted", "return")
+#: Choices of ``rate_choice`` (see :meth:`ChanceConstrainedAgent._checked_inject`).
+RATE_CHOICES = ("program", "step-check")
 
 #: Importance draws of a step check: per batch, and at most in all by default (``tail_max_draws``).
 TAIL_BATCH = 4000
@@ -134,6 +136,13 @@ PARAMETERS: dict[str, Parameter] = {
     ),
     "voi_samples": Parameter(
         int, 6, "simulated outcomes K per observation configuration (0: never observe)", low=0, high=1000
+    ),
+    "rate_choice": Parameter(
+        str,
+        "program",
+        "the rates a step check tries: those within the program's first volume (program), or every rate, "
+        "largest first, so that the calibrated step check alone decides (step-check)",
+        choices=RATE_CHOICES,
     ),
     "voi_threshold": Parameter(
         float,
@@ -322,6 +331,7 @@ class ChanceConstrainedAgent(BeliefTrackingAgent):
         self.configurations = [tuple(c) for c in config.observation_configurations]
         self.voi_samples = int(params["voi_samples"])
         self.voi_threshold = float(params["voi_threshold"])
+        self.rate_choice = str(params["rate_choice"])
         self.margin = float(params["capacity_margin"])
         self.risk_allocation = str(params["risk_allocation"])
         eps, self.risk_source = risk_level(pomdp, float(params["eps"]), str(params["risk_source"]))
@@ -665,6 +675,8 @@ class ChanceConstrainedAgent(BeliefTrackingAgent):
         volume below every particle (δ = 0 from the particles alone) while the posterior's tail reaches it."""
         u0 = now.first
         candidates = self._fitting_rates(u0)[::-1]
+        if self.rate_choice == "step-check":  # every rate is a candidate; the step check alone decides
+            candidates = np.arange(len(self.rates))[::-1]
         if candidates.size == 0:
             return self._stop("program's first volume below the smallest rate; no observation pays")
         allowed = self.program.eps if self.risk_allocation == "decision" else self.risk_budget
