@@ -491,6 +491,34 @@ def test_no_more_draws_when_the_risk_is_far_below_the_budget(monkeypatch):
     assert agent.info["step_risk"] == pytest.approx(_predictive(0.007, 0.0, agent_module.TAIL_BATCH))
 
 
+@pytest.mark.parametrize(("cap", "batches"), [(32_000, 8), (8_000, 2), (48_000, 12)])
+def test_the_draws_stop_at_their_cap(monkeypatch, cap, batches):
+    """Budget 1e-4 (resolution 20: an ESS of 200,000 wanted) and one draw in 5,000 below every step: δ
+    about 2e-4 lies within a factor 30 of the budget, so batches are added until ``tail_max_draws`` are
+    drawn; δ stays above the budget, so the agent stops."""
+    agent = build({"voi_samples": 0, "eps": 1e-4, "tail_max_draws": cap})
+    drilled(agent, 0.5)
+    _far_particles(agent, monkeypatch)
+    _even_importance(agent, monkeypatch, 5_000)
+    assert agent.act() == Stop()
+    assert agent.info["tail"]["draws"] == batches * agent_module.TAIL_BATCH
+
+
+def test_voi_threshold_is_the_value_an_observation_must_exceed(monkeypatch):
+    """A VOI of 0.2 buys the observation at the default threshold 0, not at 0.3."""
+    from ccsbench_chance.voi import VOIResult
+
+    actions = {}
+    for threshold in (0.0, 0.3):
+        agent = build({"voi_threshold": threshold})
+        drilled(agent, 0.5)
+        _plan_worth(agent, 1.0, monkeypatch)
+        monkeypatch.setattr(agent_module, "value_of_information", lambda *a, **k: VOIResult(voi={0: 0.2}))
+        actions[threshold] = agent.act()
+    assert actions[0.0] == Observe(agent.configurations[0])
+    assert not isinstance(actions[0.3], Observe)
+
+
 @pytest.mark.parametrize(
     ("preset", "source", "expected"),
     [

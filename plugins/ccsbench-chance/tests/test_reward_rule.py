@@ -157,9 +157,10 @@ def test_a_stated_eps_is_the_risk_limit_unless_a_source_is_named_too() -> None:
     assert agent.risk_source == "eps" and agent.risk_budget == 0.01
 
 
-def _cdf_agent(monkeypatch, continuation: str, cdf, decision_steps: int = 0):
+def _cdf_agent(monkeypatch, continuation: str, cdf, decision_steps: int = 0, extra=None):
     """A reward-rule agent after drilling whose step check reads the predictive CDF ``cdf``."""
-    agent = build({"voi_samples": 0, "risk_source": "reward", "continuation": continuation})
+    params = {"voi_samples": 0, "risk_source": "reward", "continuation": continuation}
+    agent = build(params | (extra or {}))
     drilled(agent, 0.5)
     _plan_worth(agent, 100.0, monkeypatch)
 
@@ -240,6 +241,21 @@ def test_at_stop_still_stops_where_going_on_is_not_worth_its_risk(monkeypatch) -
     assert agent.act() == Stop()
     assert agent.info["reason"] == "no rate within the risk budget"
     assert len(agent.info["step_checks"]) == 2
+
+
+def test_rate_choice_step_check_tries_every_rate_whatever_the_program_says(monkeypatch) -> None:
+    """The program's first volume a small step (its lowest particle below a full step): by default only
+    the small rate is tried, and at a risk of 1.2e-4 (above its 9.99e-5) the planner stops; with
+    rate_choice=step-check the full step is tried first, and its 1.2e-4 is within its 6.95e-4."""
+
+    def act(choice: str):
+        agent = _cdf_agent(monkeypatch, "stop", _tail_and_bulk, extra={"rate_choice": choice})
+        plan = ProgramResult(True, "optimal", 2.0, np.full(agent.program.horizon, 0.001))
+        monkeypatch.setattr(agent.program, "solve", lambda *a, **k: plan)
+        return agent.act(), [c["rate"] for c in agent.info["step_checks"]]
+
+    assert act("program") == (Stop(), [0.01])
+    assert act("step-check") == (Inject(0.07), [0.07])
 
 
 def test_the_sequential_rule_breaks_a_tie_towards_the_larger_rate(monkeypatch) -> None:
