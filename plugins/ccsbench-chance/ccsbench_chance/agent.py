@@ -14,19 +14,21 @@ Decision t (b_t the belief after the first t observations, particles s_i with we
 * once a leak sensor has fired: ``Stop`` (nothing is injected after a leak);
 * otherwise r_i = remaining capacity of particle i (capacity at the injector minus what is trapped);
   solve the program for the next min(T, remaining steps) steps at risk level ε_t; compute the VOI of every
-  observation configuration (:mod:`ccsbench_chance.voi`); observe with the configuration of the largest
-  positive VOI; else inject the largest rate whose step volume v = rate·Δt <= u_0 + ``rate_tolerance`` and
-  whose leak probability δ(v) fits the episode's remaining risk budget (the step check, below) and, with
-  ``value_check``, whose expected return (1 - δ)·J + δ·λ_leak beats stopping (J the program's value, λ_leak
-  the POMDP's leak penalty); else ``Stop`` (with ``observe_at_stop``, first one more observation per
-  injected volume: :meth:`ChanceConstrainedAgent._observe_before_stopping`).
+  observation configuration (:mod:`ccsbench_chance.voi`; with ``voi_objective="return"`` on undiscounted
+  values); observe with the configuration of the largest VOI when it exceeds ``voi_threshold`` (0); else
+  inject the largest rate whose step volume v = rate·Δt <= u_0 + ``rate_tolerance`` (any rate with
+  ``rate_choice="step-check"``) and whose leak probability δ(v) fits the episode's remaining risk budget
+  (the step check, below) and, with ``value_check``, whose expected return (1 - δ)·J + δ·λ_leak beats
+  stopping (J the program's value, λ_leak the POMDP's leak penalty); else ``Stop`` (with
+  ``observe_at_stop``, first one more observation per injected volume:
+  :meth:`ChanceConstrainedAgent._observe_before_stopping`).
 
 Step check: N particles cannot see a leak probability below 1/N, and the LP steps right up to the lowest
 particle's capacity, so δ(v) is the predictive tail probability of :mod:`ccsbench_chance.risk` over
 independent importance draws of the posterior around the particles (``SMCPosterior.posterior_importance``),
 made at every check in batches of 4,000 while their ESS is below ``tail_resolution`` / budget and δ of some
-candidate rate lies within a factor 30 of the budget (at most 32,000); δ is read from these draws alone,
-whose weights correct the particles' own errors (docs/calibration.md measures it). ``info
+candidate rate lies within a factor 30 of the budget (at most ``tail_max_draws``); δ is read from these
+draws alone, whose weights correct the particles' own errors (docs/calibration.md measures it). ``info
 ["claimed_episode_risk"]`` is 1 - Π(1 - δ_t) over the episode's Injects: the planner's own probability of a
 leak, to be compared with the observed leak fraction.
 
@@ -38,7 +40,8 @@ program and the VOI are solved at δ* of a full step. With ``continuation="seque
 counts the value of injecting on afterwards (:mod:`ccsbench_chance.sequential`): the Bellman recursion
 over the episode's remaining steps on the step check's predictive distribution of the remaining capacity,
 undiscounted as the ranked return is; an Inject is taken when its Q value beats stopping, the rate of the
-largest Q among those that fit u_0. On a constrained variant the variant's constraint
+largest Q among those that fit u_0; with ``continuation="at-stop"`` the recursion decides only where the
+break-even rule refuses every rate. On a constrained variant the variant's constraint
 rules (as with ``"constraint"``). ``risk_source="eps"`` states a risk level ε instead, as follows.
 
 Risk allocation (``risk_allocation="episode"``, the default): ε is a budget for the whole episode, since
