@@ -260,6 +260,32 @@ def test_history_loglik_equals_sum_of_step_logweights(pomdp):
     assert loglik[2] == pytest.approx(manual, rel=1e-9) or (loglik[2] == manual == -np.inf)
 
 
+def test_appended_loglik_is_the_history_loglik_of_each_extended_history(pomdp, monkeypatch):
+    """For candidate readings of one more Observe (simulated from other realizations, wet and dry, one with
+    a leak flag set), each row equals history_loglik of the history extended by that reading, exactly, and
+    the physics runs once for all of them."""
+    state = pomdp.state_from_realization(*REALIZATION)
+    seven = pomdp.config.observation_configurations[1]
+    actions = [Drill(0.5)] + [Inject(0.07)] * 4 + [Observe(seven)] + [Inject(0.07)] * 6
+    history = _run(pomdp, state, actions, seed=5)[0]
+    rng = np.random.default_rng(8)
+    realizations = [REALIZATION, [0.2, 0.3, 0.3, 1.0], [0.11, 0.24, 0.063, 0.7], [0.06, 0.4, 0.1, 0.55]]
+    sources = [_run(pomdp, pomdp.state_from_realization(*r), actions)[1][-1] for r in realizations]
+    readings = [pomdp.gen(s, Observe(seven), rng).observation for s in sources]
+    readings.append(readings[0]._replace(leak_left=True))
+    params = np.array([*realizations, [0.15, 0.2, 0.2, 1.2]])
+    calls = []
+    original = spillpoint.observe_batch
+    monkeypatch.setattr(spillpoint, "observe_batch", lambda *a: calls.append(1) or original(*a))
+    appended = pomdp.appended_loglik(params, history, Observe(seven), readings)
+    assert appended.shape == (len(readings), len(params)) and len(calls) == 1
+    for row, reading in zip(appended, readings, strict=True):
+        expected = pomdp.history_loglik(params, (*history, (Observe(seven), reading)))
+        np.testing.assert_array_equal(row, expected)
+    assert np.isfinite(appended[0, 0]) and np.all(appended[-1] == -np.inf)  # REALIZATION does not leak here
+    assert len({tuple(r) for r in appended[:-1]}) > 1  # the readings tell the realizations apart
+
+
 def test_history_loglik_rejects_illegal_histories(pomdp):
     with pytest.raises(ValueError, match="history"):
         pomdp.history_loglik(np.array([REALIZATION]), [(Inject(0.07), CCSObservation(False, False))])

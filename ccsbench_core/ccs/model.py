@@ -355,24 +355,46 @@ class SpillpointPOMDP(POMDP[CCSState, Action, CCSObservation]):
         self, params: np.ndarray, history: Sequence[tuple[Action, CCSObservation]]
     ) -> np.ndarray:
         """Σ_k log Z(o_k | a_k, s_k(θ)) per row θ, replaying the history in one batch over the rows."""
+        return self._replays_loglik(params, [replay_history(self.config.dt, history)])[0]
+
+    def appended_loglik(
+        self,
+        params: np.ndarray,
+        history: Sequence[tuple[Action, CCSObservation]],
+        action: Action,
+        observations: Sequence[CCSObservation],
+    ) -> np.ndarray:
+        """``history_loglik(θ, (*history, (action, o)))`` for every candidate observation o of ``action``
+        (rows: the observations, columns: θ). The physics is replayed once for all of them: where the plume
+        stands at each reading depends on the actions alone, and each o changes only the readings."""
+        replays = [replay_history(self.config.dt, (*history, (action, o))) for o in observations]
+        return self._replays_loglik(params, replays)
+
+    def _replays_loglik(self, params: np.ndarray, replays: Sequence[Any]) -> np.ndarray:
+        """Log-likelihood per replay (row) and θ (column); replays of the same actions share one batch."""
         params = np.atleast_2d(np.asarray(params, dtype=float))
-        replay = replay_history(self.config.dt, history)
         n = params.shape[0]
-        loglik = np.zeros(n)
-        if replay.x_inj is None:
-            return loglik  # nothing injected and nothing measured yet
+        out = np.zeros((len(replays), n))
+        if not replays or replays[0].x_inj is None:
+            return out  # nothing injected and nothing measured yet
         H = spillpoint.paper_surfaces(params[:, :3], self.x)
         porosity = params[:, 3]
         valid = porosity > 0
-        loglik[~valid] = -np.inf
         porosity = np.where(valid, porosity, 1.0)
-        loglik += drill_loglik(H, self._drill_nodes[replay.x_inj], replay, self.config.sigma_drill)
-        batch = spillpoint.observe_batch(
-            self.x, H, replay.x_inj, replay.observe_volumes(), porosity, replay.sensor_points()
-        )
-        loglik += leak_loglik(batch.capacity, batch.exit_side, replay)
-        loglik += sensor_loglik(batch, replay, self.config.sigma_height, self.config.sigma_thickness)
-        return loglik
+        batches: dict[tuple[bytes, bytes, float], Any] = {}
+        for i, replay in enumerate(replays):
+            volumes, points = replay.observe_volumes(), replay.sensor_points()
+            key = (volumes.tobytes(), points.tobytes(), replay.x_inj)
+            if key not in batches:
+                batches[key] = spillpoint.observe_batch(self.x, H, replay.x_inj, volumes, porosity, points)
+            batch = batches[key]
+            loglik = np.zeros(n)
+            loglik[~valid] = -np.inf
+            loglik += drill_loglik(H, self._drill_nodes[replay.x_inj], replay, self.config.sigma_drill)
+            loglik += leak_loglik(batch.capacity, batch.exit_side, replay)
+            loglik += sensor_loglik(batch, replay, self.config.sigma_height, self.config.sigma_thickness)
+            out[i] = loglik
+        return out
 
     def states_from_params(
         self, params: np.ndarray, history: Sequence[tuple[Action, CCSObservation]]

@@ -118,6 +118,8 @@ CONTINUATIONS = ("stop", "sequential", "at-stop")
 DRILL_RULES = ("book", "program")
 #: Choices of ``voi_objective`` (see :meth:`ChanceConstrainedAgent._voi`).
 VOI_OBJECTIVES = ("discounted", "return")
+#: Choices of ``observation_rule`` (see :meth:`ChanceConstrainedAgent._inject_or_observe`).
+OBSERVATION_RULES = ("voi", "at-stop")
 #: Choices of ``rate_choice`` (see :meth:`ChanceConstrainedAgent._checked_inject`).
 RATE_CHOICES = ("program", "step-check")
 
@@ -187,6 +189,15 @@ PARAMETERS: dict[str, Parameter] = {
         "most importance draws of one step check (in batches of 4,000)",
         low=4_000,
         high=2_048_000,
+    ),
+    "observation_rule": Parameter(
+        str,
+        "voi",
+        "when to observe: at any decision where the one-step VOI exceeds voi_threshold, and at stops as "
+        "observe_at_stop says (voi); only where the step check would stop, when the posterior after the "
+        "observation is expected to release more reward than the observation costs (at-stop, which is "
+        "observe_at_stop=posterior without the one-step VOI)",
+        choices=OBSERVATION_RULES,
     ),
     "observe_at_stop": Parameter(
         str,
@@ -353,7 +364,11 @@ class ChanceConstrainedAgent(BeliefTrackingAgent):
         self.tail_resolution = int(params["tail_resolution"])
         self.tail_max_draws = int(params["tail_max_draws"])
         self.value_check = bool(params["value_check"])
-        self.observe_at_stop = str(params["observe_at_stop"])
+        self.observation_rule = str(params["observation_rule"])
+        # observation_rule=at-stop: observe only where the step check would stop, by the posterior's worth
+        self.observe_at_stop = (
+            "posterior" if self.observation_rule == "at-stop" else str(params["observe_at_stop"])
+        )
         self.continuation = str(params["continuation"])
         self._observed_at_stop = False  # an observe-at-stop since the latest Inject
         self.claimed_risk = 0.0  # 1 - Π(1 - δ_t) over the episode's Injects: the planner's own leak risk
@@ -586,11 +601,13 @@ class ChanceConstrainedAgent(BeliefTrackingAgent):
         self._note(program=now.summary(), risk_budget=self.risk_budget)
         if not now.ok:
             return self._stop(f"program not solved: {now.reason}")
-        voi = self._voi(r, w, now, t, deadline, level)
-        index, best = voi.best()
-        if index is not None and best > self.voi_threshold:
-            self._note(reason="positive value of information")
-            return self._Observe(self.configurations[index])
+        voi = VOIResult()
+        if self.observation_rule == "voi":
+            voi = self._voi(r, w, now, t, deadline, level)
+            index, best = voi.best()
+            if index is not None and best > self.voi_threshold:
+                self._note(reason="positive value of information")
+                return self._Observe(self.configurations[index])
         action = self._checked_inject(now, r, w)
         if isinstance(action, self._Stop) and self.observe_at_stop != "never":
             return self._observe_before_stopping(voi, action, r, w, deadline)
@@ -651,14 +668,15 @@ class ChanceConstrainedAgent(BeliefTrackingAgent):
         worth: dict[int, float] = {}
         for c, locations in enumerate(self.configurations):
             action = self._Observe(locations)
-            gains = []
+            outcomes = []
             for k in sources:
-                if gains and deadline is not None and time.process_time() >= deadline:
+                if outcomes and deadline is not None and time.process_time() >= deadline:
                     self._note(budget_stopped=True)
                     break
-                observation = self.pomdp.gen(particles[k], action, self.rng).observation
-                step = self.pomdp.history_loglik(theta, (*history, (action, observation))) - base
-                volume = _budget_quantile(remaining, weights, step[order], budget)
+                outcomes.append(self.pomdp.gen(particles[k], action, self.rng).observation)
+            gains = []
+            for extended in self.pomdp.appended_loglik(theta, history, action, outcomes):
+                volume = _budget_quantile(remaining, weights, (extended - base)[order], budget)
                 gains.append(scale * volume if volume >= self.step_volumes[0] else 0.0)
             worth[c] = float(np.mean(gains)) + config.lambda_obs * len(locations)
         return worth

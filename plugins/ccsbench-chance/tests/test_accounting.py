@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from ccsbench_core.ccs import CCSObservation, Inject, Observe, Stop
 
-from .test_agent import NO_LEAK, build, drilled
+from .test_agent import NO_LEAK, build, drilled, stub_loglik
 
 
 def test_the_claimed_episode_risk_compounds_the_step_risks():
@@ -53,9 +53,9 @@ def test_the_observation_worth_sorts_unsorted_draws_and_subtracts_the_base_likel
     agent.risk_budget = budget
     known = len(agent.belief.history)
     ruled_out = np.where(remaining >= 0.05, 0.0, -np.inf)
-    monkeypatch.setattr(
+    stub_loglik(
+        monkeypatch,
         agent.pomdp,
-        "history_loglik",
         lambda params, history: base if len(history) == known else base + ruled_out,
     )
     worth = agent._observation_worth(np.sort(remaining)[:40], np.full(40, 1 / 40), None)
@@ -150,7 +150,7 @@ def _worth_agent(monkeypatch, remaining, **overrides):
     theta = np.tile(agent.pomdp.state_params(agent.belief.particles[0]), (n, 1))
     agent._tail_sample = (theta, np.full(n, 1.0 / n), np.asarray(remaining, dtype=float))
     agent.risk_budget = 0.01
-    monkeypatch.setattr(agent.pomdp, "history_loglik", lambda params, history: np.zeros(n))
+    stub_loglik(monkeypatch, agent.pomdp, lambda params, history: np.zeros(n))
     return agent
 
 

@@ -383,6 +383,19 @@ def test_the_step_check_holds_each_inject_to_the_remaining_risk_budget():
     assert agent.info["claimed_episode_risk"] == pytest.approx(agent.info["step_checks"][-1]["risk"])
 
 
+def stub_loglik(monkeypatch, pomdp, loglik):
+    """Replace the POMDP's history likelihood by ``loglik(params, history)``, for whole histories and for
+    histories extended by one candidate observation (``appended_loglik``) alike."""
+    monkeypatch.setattr(pomdp, "history_loglik", loglik)
+    monkeypatch.setattr(
+        pomdp,
+        "appended_loglik",
+        lambda params, history, action, observations: np.array(
+            [loglik(params, (*history, (action, o))) for o in observations]
+        ),
+    )
+
+
 def _plan_worth(agent, value, monkeypatch):
     """Let the program promise ``value`` for a full-rate plan (its first volume 0.007)."""
     horizon = agent.program.horizon
@@ -600,9 +613,9 @@ def test_observation_worth_is_the_reward_of_the_volume_the_posterior_would_relea
     agent._tail_sample = (theta, np.full(n, 1.0 / n), remaining)
     agent.risk_budget = budget
     known = len(agent.belief.history)
-    monkeypatch.setattr(
+    stub_loglik(
+        monkeypatch,
         agent.pomdp,
-        "history_loglik",
         lambda params, history: (
             np.zeros(n) if len(history) == known else np.where(remaining >= 0.05, 0.0, -np.inf)
         ),
@@ -616,7 +629,7 @@ def test_observation_worth_is_the_reward_of_the_volume_the_posterior_would_relea
         assert worth[c] == pytest.approx(expected)
     # an observation that tells nothing leaves the volume below the smallest step (why the planner stops)
     agent._tail_sample = (theta, np.full(n, 1.0 / n), np.linspace(0.0, 0.1, n) * 0.01)
-    monkeypatch.setattr(agent.pomdp, "history_loglik", lambda params, history: np.zeros(n))
+    stub_loglik(monkeypatch, agent.pomdp, lambda params, history: np.zeros(n))
     worth = agent._observation_worth(remaining[:40], np.full(40, 1 / 40), None)
     assert worth == {
         c: pytest.approx(config.lambda_obs * len(loc)) for c, loc in enumerate(agent.configurations)
