@@ -14,13 +14,16 @@ from ccsbench_chance.plugin import CHANCE_CONSTRAINED
 from ccsbench_chance.program import ProgramResult
 from ccsbench_chance.voi import group_particles, posterior_weights, value_of_information
 
-# the tests of the ε machinery state a risk level (risk_source=eps); test_reward_rule.py tests the default
+# the tests of the ε machinery state a risk level (risk_source=eps), and those of the one-step VOI its
+# rule (observation_rule=voi); test_reward_rule.py tests the default risk limit, and the tests of
+# observation_rule=at-stop below its default observation rule
 SMALL = {
     "belief_particles": 40,
     "samples_per_iteration": 60,
     "voi_samples": 3,
     "horizon": 10,
     "risk_source": "eps",
+    "observation_rule": "voi",
 }
 NO_LEAK = CCSObservation(False, False)
 
@@ -576,6 +579,29 @@ def test_observe_at_stop_always_observes_once_per_injected_volume(monkeypatch):
     agent.observe(Inject(0.01), NO_LEAK)
     agent.risk_budget = 0.0
     assert agent.act() == Observe(agent.configurations[1])
+
+
+def test_the_default_observes_only_where_the_step_check_would_stop(monkeypatch):
+    """observation_rule=at-stop (the default): no one-step VOI is computed, so a VOI that would buy an
+    observation under the voi rule buys nothing; where the step check stops, the posterior worth decides
+    (observe_at_stop=posterior whatever that parameter says), once per injected volume."""
+    from ccsbench_chance.voi import VOIResult
+
+    assert CHANCE_CONSTRAINED.resolve({})["observation_rule"] == "at-stop"
+    agent = build({"observation_rule": "at-stop", "observe_at_stop": "never"})
+    drilled(agent, 0.5)
+    _plan_worth(agent, 1.0, monkeypatch)
+    monkeypatch.setattr(agent_module, "value_of_information", lambda *a, **k: VOIResult(voi={0: 5.0}))
+    assert isinstance(agent.act(), Inject) and "voi" not in agent.info  # eps = 0.05 admits the step
+    agent.risk_budget = 0.0  # now the step check stops
+    monkeypatch.setattr(agent, "_observation_worth", lambda r, w, deadline: {0: -0.2, 1: 0.4})
+    assert agent.act() == Observe(agent.configurations[1])
+    assert agent.info["reason"].startswith("observe before stopping (no rate within the risk budget")
+    assert agent.act() == Stop()  # the same plume again
+    monkeypatch.setattr(agent, "_observation_worth", lambda r, w, deadline: {0: -0.2, 1: -0.1})
+    agent.observe(Inject(0.01), NO_LEAK)
+    agent.risk_budget = 0.0
+    assert agent.act() == Stop()  # nothing worth its cost
 
 
 def test_budget_quantile_is_the_largest_volume_within_the_budget():
