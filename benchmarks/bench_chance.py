@@ -9,7 +9,8 @@ Drill(0.5), Inject(0.07) x3, Observe(7 sensors), Inject(0.07) x2: CO2 is in plac
 program for every outcome. The belief is built once (its updates are not timed). Timed:
 
 * ``decision``: one full post-drill decision without the belief update (remaining capacities, the program,
-  the VOI of both configurations, the rate mapping). Target <= 0.5 s on one core.
+  with ``observation_rule=voi`` the VOI of both configurations, the step check and the rate mapping).
+  Target <= 0.5 s on one core.
 * ``drill``: the drill decision (batched capacities of 200 particles at 9 locations, 9 solves).
 * ``solve[compressed|full]``: one re-solve of the compiled LP (DPP: parameter refill + HiGHS).
 * ``voi``: the VOI alone (2 configurations x K outcomes, one re-solve each).
@@ -34,11 +35,13 @@ def _agent(seed: int = 0, **overrides):
     return CHANCE_CONSTRAINED.build(pomdp, overrides, Budget(), np.random.default_rng(seed))
 
 
-@pytest.fixture(scope="module", params=["reward", "eps"])
+@pytest.fixture(scope="module", params=[("reward", "at-stop"), ("reward", "voi"), ("eps", "voi")], ids=str)
 def mid_episode(request):
-    """An agent (the reward's risk limit, the default, or ε = 0.05) after Drill(0.5), Inject x3, Observe(7),
-    Inject x2 on the truth (belief updated after each step, untimed)."""
-    agent = _agent(risk_source=request.param)
+    """An agent (the reward's risk limit and observations at stops only, the default; the one-step VOI rule
+    of 0.11.x; or ε = 0.05 with it) after Drill(0.5), Inject x3, Observe(7), Inject x2 on the truth (belief
+    updated after each step, untimed)."""
+    risk_source, rule = request.param
+    agent = _agent(risk_source=risk_source, observation_rule=rule)
     env = SpillpointPOMDP()
     seven = next(c for c in env.config.observation_configurations if len(c) == 7)
     hi = Inject(0.07)

@@ -192,7 +192,7 @@ PARAMETERS: dict[str, Parameter] = {
     ),
     "observation_rule": Parameter(
         str,
-        "at-stop",
+        "voi",
         "when to observe: at any decision where the one-step VOI exceeds voi_threshold, and at stops as "
         "observe_at_stop says (voi); only where the step check would stop, when the posterior after the "
         "observation is expected to release more reward than the observation costs (at-stop, which is "

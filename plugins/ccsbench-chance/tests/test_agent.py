@@ -15,8 +15,7 @@ from ccsbench_chance.program import ProgramResult
 from ccsbench_chance.voi import group_particles, posterior_weights, value_of_information
 
 # the tests of the ε machinery state a risk level (risk_source=eps), and those of the one-step VOI its
-# rule (observation_rule=voi); test_reward_rule.py tests the default risk limit, and the tests of
-# observation_rule=at-stop below its default observation rule
+# rule (observation_rule=voi, the default); test_reward_rule.py tests the default risk limit
 SMALL = {
     "belief_particles": 40,
     "samples_per_iteration": 60,
@@ -581,13 +580,13 @@ def test_observe_at_stop_always_observes_once_per_injected_volume(monkeypatch):
     assert agent.act() == Observe(agent.configurations[1])
 
 
-def test_the_default_observes_only_where_the_step_check_would_stop(monkeypatch):
-    """observation_rule=at-stop (the default): no one-step VOI is computed, so a VOI that would buy an
-    observation under the voi rule buys nothing; where the step check stops, the posterior worth decides
+def test_observation_rule_at_stop_observes_only_where_the_step_check_would_stop(monkeypatch):
+    """observation_rule=at-stop: no one-step VOI is computed, so a VOI that would buy an observation under
+    the voi rule (the default) buys nothing; where the step check stops, the posterior worth decides
     (observe_at_stop=posterior whatever that parameter says), once per injected volume."""
     from ccsbench_chance.voi import VOIResult
 
-    assert CHANCE_CONSTRAINED.resolve({})["observation_rule"] == "at-stop"
+    assert CHANCE_CONSTRAINED.resolve({})["observation_rule"] == "voi"
     agent = build({"observation_rule": "at-stop", "observe_at_stop": "never"})
     drilled(agent, 0.5)
     _plan_worth(agent, 1.0, monkeypatch)
