@@ -37,8 +37,8 @@ def _agent(seed: int = 0, **overrides):
 
 @pytest.fixture(scope="module", params=[("reward", "at-stop"), ("reward", "voi"), ("eps", "voi")], ids=str)
 def mid_episode(request):
-    """An agent (the reward's risk limit and observations at stops only, the default; the one-step VOI rule
-    of 0.11.x; or ε = 0.05 with it) after Drill(0.5), Inject x3, Observe(7), Inject x2 on the truth (belief
+    """An agent (the reward's risk limit with observations at stops only; with the one-step VOI rule, the
+    default; or ε = 0.05 with it) after Drill(0.5), Inject x3, Observe(7), Inject x2 on the truth (belief
     updated after each step, untimed)."""
     risk_source, rule = request.param
     agent = _agent(risk_source=risk_source, observation_rule=rule)

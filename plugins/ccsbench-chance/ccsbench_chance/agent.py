@@ -392,8 +392,10 @@ class ChanceConstrainedAgent(BeliefTrackingAgent):
             segments=int(params["segments"]),
         )
         self.program.warm_up()
-        self.voi_program = self.program
+        # the program the VOI (and observe_at_stop's worth) values with, and the γ of those formulas
+        self.voi_program, self.voi_discount = self.program, pomdp.discount
         if str(params["voi_objective"]) == "return":  # γ = 1: the value is F(U_{T-1}), the return
+            self.voi_discount = 1.0
             self.voi_program = InjectionProgram(
                 n=self.program.n, horizon=self.program.horizon, eps=eps,
                 lambda_trapped=config.lambda_trapped, lambda_exited=config.lambda_exited,
@@ -664,7 +666,7 @@ class ChanceConstrainedAgent(BeliefTrackingAgent):
         particles = self.belief.particles
         sources = self.rng.choice(len(particles), size=samples, p=np.asarray(self.belief.weights))
         config = self.pomdp.config
-        scale = config.lambda_trapped * (self.pomdp.discount if self.voi_program is self.program else 1.0)
+        scale = config.lambda_trapped * self.voi_discount
         worth: dict[int, float] = {}
         for c, locations in enumerate(self.configurations):
             action = self._Observe(locations)
@@ -695,9 +697,10 @@ class ChanceConstrainedAgent(BeliefTrackingAgent):
         does. The extra posterior draws are made at every check: a tight particle cluster can put the step
         volume below every particle (δ = 0 from the particles alone) while the posterior's tail reaches it."""
         u0 = now.first
-        candidates = self._fitting_rates(u0)[::-1]
         if self.rate_choice == "step-check":  # every rate is a candidate; the step check alone decides
             candidates = np.arange(len(self.rates))[::-1]
+        else:
+            candidates = self._fitting_rates(u0)[::-1]
         if candidates.size == 0:
             return self._stop("program's first volume below the smallest rate; no observation pays")
         allowed = self.program.eps if self.risk_allocation == "decision" else self.risk_budget
@@ -878,16 +881,16 @@ class ChanceConstrainedAgent(BeliefTrackingAgent):
         if samples < 1:
             self._note(voi={"skipped": "no VOI samples (voi_samples or tree_queries budget)"})
             return VOIResult()
-        value_now, discount = now.value, self.pomdp.discount
+        value_now = now.value
         if self.voi_program is not self.program:  # voi_objective=return: undiscounted values, γ = 1
             undiscounted = self.voi_program.solve(r, w, self._step_bounds(t), level)
             if not undiscounted.ok:
                 self._note(voi={"skipped": f"undiscounted program not solved: {undiscounted.reason}"})
                 return VOIResult()
-            value_now, discount = undiscounted.value, 1.0
+            value_now = undiscounted.value
         result = value_of_information(
             self.pomdp, self.voi_program, self.belief.particles, r, w, self.configurations, samples,
-            value_now, self._step_bounds(t + 1), self.rng, deadline, eps=level, discount=discount,
+            value_now, self._step_bounds(t + 1), self.rng, deadline, eps=level, discount=self.voi_discount,
         )  # fmt: skip
         self._note(voi=result.summary())
         return result
