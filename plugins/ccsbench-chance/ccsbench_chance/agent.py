@@ -15,7 +15,10 @@ Decision t (b_t the belief after the first t observations, particles s_i with we
 * otherwise r_i = remaining capacity of particle i (capacity at the injector minus what is trapped);
   solve the program for the next min(T, remaining steps) steps at risk level ε_t; compute the VOI of every
   observation configuration (:mod:`ccsbench_chance.voi`; with ``voi_objective="return"`` on undiscounted
-  values); observe with the configuration of the largest VOI when it exceeds ``voi_threshold`` (0); else
+  values); observe with the configuration of the largest VOI when it exceeds ``voi_threshold`` (0; with
+  ``observation_rule="at-stop"`` no VOI is computed, with ``"voi-then-at-stop"`` only until the first
+  observation, and the planner observes only where the step check stops, by
+  :meth:`ChanceConstrainedAgent._observation_worth`); else
   inject the largest rate whose step volume v = rate·Δt <= u_0 + ``rate_tolerance`` (any rate with
   ``rate_choice="step-check"``) and whose leak probability δ(v) fits the episode's remaining risk budget
   (the step check, below) and, with ``value_check``, whose expected return (1 - δ)·J + δ·λ_leak beats
@@ -119,7 +122,7 @@ DRILL_RULES = ("book", "program")
 #: Choices of ``voi_objective`` (see :meth:`ChanceConstrainedAgent._voi`).
 VOI_OBJECTIVES = ("discounted", "return")
 #: Choices of ``observation_rule`` (see :meth:`ChanceConstrainedAgent._inject_or_observe`).
-OBSERVATION_RULES = ("voi", "at-stop")
+OBSERVATION_RULES = ("voi", "at-stop", "voi-then-at-stop")
 #: Choices of ``rate_choice`` (see :meth:`ChanceConstrainedAgent._checked_inject`).
 RATE_CHOICES = ("program", "step-check")
 
@@ -196,7 +199,8 @@ PARAMETERS: dict[str, Parameter] = {
         "when to observe: at any decision where the one-step VOI exceeds voi_threshold, and at stops as "
         "observe_at_stop says (voi); only where the step check would stop, when the posterior after the "
         "observation is expected to release more reward than the observation costs (at-stop, which is "
-        "observe_at_stop=posterior without the one-step VOI)",
+        "observe_at_stop=posterior without the one-step VOI); the voi rule until the first observation, "
+        "then at-stop (voi-then-at-stop)",
         choices=OBSERVATION_RULES,
     ),
     "observe_at_stop": Parameter(
@@ -366,9 +370,11 @@ class ChanceConstrainedAgent(BeliefTrackingAgent):
         self.value_check = bool(params["value_check"])
         self.observation_rule = str(params["observation_rule"])
         # observation_rule=at-stop: observe only where the step check would stop, by the posterior's worth
+        # (voi-then-at-stop: so after the first observation, and by the one-step VOI before it)
         self.observe_at_stop = (
-            "posterior" if self.observation_rule == "at-stop" else str(params["observe_at_stop"])
+            "posterior" if self.observation_rule != "voi" else str(params["observe_at_stop"])
         )
+        self.observations = 0  # Observe actions of the episode so far
         self.continuation = str(params["continuation"])
         self._observed_at_stop = False  # an observe-at-stop since the latest Inject
         self.claimed_risk = 0.0  # 1 - Π(1 - δ_t) over the episode's Injects: the planner's own leak risk
@@ -426,6 +432,7 @@ class ChanceConstrainedAgent(BeliefTrackingAgent):
         self._step_risk = 0.0
         if isinstance(action, self._Inject):
             self._observed_at_stop = False
+        self.observations += isinstance(action, self._Observe)
 
     def absorb(self, action: Hashable, observation: Hashable) -> None:
         """b ← update(b, a, o), unless a leak was seen or ``a`` is Stop (the next action is Stop, or none);
@@ -604,7 +611,7 @@ class ChanceConstrainedAgent(BeliefTrackingAgent):
         if not now.ok:
             return self._stop(f"program not solved: {now.reason}")
         voi = VOIResult()
-        if self.observation_rule == "voi":
+        if self._uses_voi():
             voi = self._voi(r, w, now, t, deadline, level)
             index, best = voi.best()
             if index is not None and best > self.voi_threshold:
@@ -614,6 +621,11 @@ class ChanceConstrainedAgent(BeliefTrackingAgent):
         if isinstance(action, self._Stop) and self.observe_at_stop != "never":
             return self._observe_before_stopping(voi, action, r, w, deadline)
         return action
+
+    def _uses_voi(self) -> bool:
+        """Whether the one-step VOI may buy an observation at this decision (``observation_rule``)."""
+        rule = self.observation_rule
+        return rule == "voi" or (rule == "voi-then-at-stop" and self.observations == 0)
 
     def _observe_before_stopping(
         self, voi: VOIResult, stop: Hashable, r: np.ndarray, w: np.ndarray, deadline: float | None

@@ -46,11 +46,13 @@ import numpy as np
 __all__ = [
     "BOOK_FILE",
     "DrillBookEntry",
+    "RaceEpisode",
     "book_entry",
     "build_entry",
     "load_book",
     "main",
     "play_fixed_drill",
+    "race_episode",
 ]
 
 #: The book shipped with the plugin (package data).
@@ -107,24 +109,43 @@ def book_entry(config: Any) -> DrillBookEntry | None:
     return entry
 
 
-def play_fixed_drill(job: tuple[Any, int, int, float, dict[str, Any]]) -> float:
-    """The undiscounted return of one episode: truth ``index`` of ``seed`` from the configuration's prior,
-    the planner (default parameters with ``overrides``) drilling at ``x``. The truth, the planner's seed and
-    the environment's depend on (seed, index) only, not on x."""
+@dataclass(frozen=True)
+class RaceEpisode:
+    """What one race episode is played with: the POMDP, the truth, the planner and the environment's
+    generator (:func:`race_episode`)."""
+
+    pomdp: Any
+    truth: Any
+    agent: Any
+    env_rng: np.random.Generator
+
+
+def race_episode(config: Any, seed: int, index: int, x: float, overrides: Mapping[str, Any]) -> RaceEpisode:
+    """Truth ``index`` of ``seed`` from the configuration's prior and the planner (default parameters with
+    ``overrides``) drilling at ``x``. The truth, the planner's seed and the environment's depend on
+    (seed, index) only, not on x."""
     from ccsbench_core.agent import Budget
     from ccsbench_core.ccs import SpillpointPOMDP
-    from ccsbench_core.simulate import simulate
 
     from ccsbench_chance.agent import PARAMETERS, build_chance_constrained
 
-    config, seed, index, x, overrides = job
     truth_seq, agent_seq, env_seq = np.random.SeedSequence([seed, index]).spawn(3)
     pomdp = SpillpointPOMDP(config)
     theta = pomdp.sample_prior_params(np.random.default_rng(truth_seq), 1)[0]
     truth = pomdp.state_from_realization(*theta)
     params = {k: p.default for k, p in PARAMETERS.items()} | dict(overrides) | {"drill_at": float(x)}
     agent = build_chance_constrained(pomdp, params, Budget(), np.random.default_rng(agent_seq))
-    episode = simulate(pomdp, agent, truth, np.random.default_rng(env_seq), pomdp.config.max_steps)
+    return RaceEpisode(pomdp, truth, agent, np.random.default_rng(env_seq))
+
+
+def play_fixed_drill(job: tuple[Any, int, int, float, dict[str, Any]]) -> float:
+    """The undiscounted return of the race episode ``job`` = (config, seed, index, x, overrides)
+    (:func:`race_episode`)."""
+    from ccsbench_core.simulate import simulate
+
+    config, seed, index, x, overrides = job
+    race = race_episode(config, seed, index, x, overrides)
+    episode = simulate(race.pomdp, race.agent, race.truth, race.env_rng, race.pomdp.config.max_steps)
     return float(episode.undiscounted_return)
 
 

@@ -682,3 +682,24 @@ def test_observation_worth_respects_the_tree_query_budget(monkeypatch):
     monkeypatch.setattr(agent.pomdp, "gen", lambda *a: calls.append(a[1]) or real_gen(*a))
     agent._observation_worth(np.full(40, 0.05), np.full(40, 1 / 40), None)
     assert len(calls) == 4 and len(set(calls)) == 2
+
+
+def test_observation_rule_voi_then_at_stop_uses_the_voi_until_the_first_observation(monkeypatch):
+    """observation_rule=voi-then-at-stop: before any observation a positive one-step VOI buys one (the voi
+    rule); after it the same VOI buys nothing, and only the posterior worth at a stop observes."""
+    from ccsbench_chance.voi import VOIResult
+
+    agent = build({"observation_rule": "voi-then-at-stop", "observe_at_stop": "never"})
+    drilled(agent, 0.5)
+    _plan_worth(agent, 1.0, monkeypatch)
+    monkeypatch.setattr(agent_module, "value_of_information", lambda *a, **k: VOIResult(voi={0: 5.0}))
+    assert agent.act() == Observe(agent.configurations[0])
+    assert agent.info["reason"] == "positive value of information"
+    agent.observe(Observe(agent.configurations[0]), agent.pomdp.gen(
+        agent.belief.particles[0], Observe(agent.configurations[0]), np.random.default_rng(0)
+    ).observation)  # fmt: skip
+    assert isinstance(agent.act(), Inject) and "voi" not in agent.info  # the VOI is no longer asked
+    agent.risk_budget = 0.0  # now the step check stops
+    monkeypatch.setattr(agent, "_observation_worth", lambda r, w, deadline: {0: 0.3, 1: -0.1})
+    assert agent.act() == Observe(agent.configurations[0])
+    assert agent.info["reason"].startswith("observe before stopping")

@@ -144,3 +144,11 @@ def test_the_shipped_book_was_raced_with_this_minor_version_of_the_planner():
 
     entry = drill_book.book_entry(CCSConfig.paper())
     assert entry.planner_version.split(".")[:2] == __version__.split(".")[:2]
+
+
+def test_a_race_episode_has_the_overrides_and_the_drill_location():
+    race = drill_book.race_episode(CCSConfig.paper(), 7, 2, 0.5, {"observation_rule": "at-stop"})
+    assert race.agent.observation_rule == "at-stop" and race.agent.drill_at == 0.5
+    assert race.agent.observe_at_stop == "posterior"  # what at-stop implies
+    again = drill_book.race_episode(CCSConfig.paper(), 7, 2, 0.3, {})
+    assert again.truth.params == race.truth.params and again.agent.observation_rule == "voi"
