@@ -30,7 +30,8 @@ Step check: N particles cannot see a leak probability below 1/N, and the LP step
 particle's capacity, so δ(v) is the predictive tail probability of :mod:`ccsbench_chance.risk` over
 independent importance draws of the posterior around the particles (``SMCPosterior.posterior_importance``),
 made at every check in batches of 4,000 while their ESS is below ``tail_resolution`` / budget and δ of some
-candidate rate lies within a factor 30 of the budget (at most ``tail_max_draws``); δ is read from these
+candidate rate lies within a factor 30 of the budget (at most ``tail_max_draws``; on a close call, some
+candidate's δ within a factor 3 of its own limit, at most ``tail_close_draws``); δ is read from these
 draws alone, whose weights correct the particles' own errors (docs/calibration.md measures it). ``info
 ["claimed_episode_risk"]`` is 1 - Π(1 - δ_t) over the episode's Injects: the planner's own probability of a
 leak, to be compared with the observed leak fraction.
@@ -105,6 +106,7 @@ __all__ = [
     "PARAMETERS",
     "TAIL_AMBIGUITY",
     "TAIL_BATCH",
+    "TAIL_CLOSE",
     "TAIL_MAX_DRAWS",
     "ChanceConstrainedAgent",
     "break_even_risk",
@@ -193,6 +195,15 @@ PARAMETERS: dict[str, Parameter] = {
         low=4_000,
         high=2_048_000,
     ),
+    "tail_close_draws": Parameter(
+        int,
+        0,
+        "most importance draws of a step check where some candidate rate's leak probability lies within a "
+        "factor 3 of its own limit (a close call; at most tail_max_draws elsewhere); 0 or any number below "
+        "tail_max_draws: tail_max_draws",
+        low=0,
+        high=2_048_000,
+    ),
     "observation_rule": Parameter(
         str,
         "voi",
@@ -266,6 +277,9 @@ _ZERO_CAPACITY = 1e-12
 _OVERFLOW_VOLUME = 1e6
 #: A step's leak probability within this factor of the risk budget (either way) calls for more draws.
 TAIL_AMBIGUITY = 30.0
+#: A candidate's leak probability within this factor of its own limit (either way) is a close call: its
+#: step check may draw up to ``tail_close_draws``.
+TAIL_CLOSE = 3.0
 
 
 def break_even_risk(config: Any, volume: float) -> float:
@@ -367,6 +381,7 @@ class ChanceConstrainedAgent(BeliefTrackingAgent):
         self.rate_tolerance = float(params["rate_tolerance"])
         self.tail_resolution = int(params["tail_resolution"])
         self.tail_max_draws = int(params["tail_max_draws"])
+        self.tail_close_draws = max(int(params["tail_close_draws"]), self.tail_max_draws)
         self.value_check = bool(params["value_check"])
         self.observation_rule = str(params["observation_rule"])
         # observation_rule=at-stop: observe only where the step check would stop, by the posterior's worth
@@ -723,7 +738,8 @@ class ChanceConstrainedAgent(BeliefTrackingAgent):
         if self.cost_left is not None:  # the variant's expected-cost budget, in its own units
             allowed = self._cost_risk_level(candidates)
             limits = {int(k): allowed for k in candidates}
-        tail, draws = self._step_tail(r, w, min(limits.values()), self.step_volumes[candidates])
+        bounds = np.array([limits[int(k)] for k in candidates])
+        tail, draws = self._step_tail(r, w, min(limits.values()), self.step_volumes[candidates], bounds)
         self.step_tail = tail
         recursion = self.risk_source == "reward" and self.cost_left is None
         if recursion and self.continuation == "sequential":
@@ -821,14 +837,21 @@ class ChanceConstrainedAgent(BeliefTrackingAgent):
         return {k: float(limits[k]) for k in order}, np.array(order, dtype=int)
 
     def _step_tail(
-        self, r: np.ndarray, w: np.ndarray, allowed: float, volumes: np.ndarray
+        self,
+        r: np.ndarray,
+        w: np.ndarray,
+        allowed: float,
+        volumes: np.ndarray,
+        limits: np.ndarray | None = None,
     ) -> tuple[PredictiveTail, dict[str, Any]]:
         """The predictive distribution of the remaining capacity that a step check reads δ(v) from, and what
         it was made of. With the SMC belief: batches of ``TAIL_BATCH`` independent importance draws of the
         posterior around the particles (:mod:`ccsbench_core.beliefs.importance`), added while their ESS is
         below ``tail_resolution`` / budget, some candidate volume's δ lies within ``TAIL_AMBIGUITY`` of the
-        budget and fewer than ``tail_max_draws`` are drawn; δ from the draws alone (consistent whatever the
-        particles' errors), with the ESS as the predictive sample size. Other beliefs: the particles."""
+        budget and fewer than ``tail_max_draws`` are drawn (``tail_close_draws`` while some volume's δ lies
+        within ``TAIL_CLOSE`` of its own entry of ``limits``: a close call); δ from the draws alone
+        (consistent whatever the particles' errors), with the ESS as the predictive sample size. Other
+        beliefs: the particles."""
         from ccsbench_core.beliefs import SMCPosterior
         from ccsbench_core.beliefs.importance import ImportanceDraws
 
@@ -837,6 +860,7 @@ class ChanceConstrainedAgent(BeliefTrackingAgent):
         theta = np.stack([self.pomdp.state_params(s) for s in self.belief.particles]).astype(float)
         history = self.belief.history
         wanted = self.tail_resolution / max(allowed, MIN_RISK_LEVEL)
+        bounds = np.full(len(volumes), np.inf) if limits is None else np.asarray(limits, dtype=float)
         parts: list[ImportanceDraws] = []
         capacities: list[np.ndarray] = []
         while True:
@@ -855,7 +879,9 @@ class ChanceConstrainedAgent(BeliefTrackingAgent):
                 tail = PredictiveTail(np.concatenate(capacities)[alive], draws.weights[alive], size=draws.ess)
             risks = np.array([tail.probability_below(v) for v in volumes])
             ambiguous = np.any((risks >= allowed / TAIL_AMBIGUITY) & (risks <= allowed * TAIL_AMBIGUITY))
-            if draws.ess >= wanted or not ambiguous or len(parts) * TAIL_BATCH >= self.tail_max_draws:
+            close = bool(np.any((risks >= bounds / TAIL_CLOSE) & (risks <= TAIL_CLOSE * bounds)))
+            cap = self.tail_close_draws if close else self.tail_max_draws
+            if draws.ess >= wanted or not ambiguous or len(parts) * TAIL_BATCH >= cap:
                 break
         if draws.ess < 1.0:
             return tail, {"source": "particles", "draws": len(r), "importance_ess": 0.0}

@@ -177,7 +177,7 @@ def test_the_worth_makes_its_own_tail_draws_when_no_step_check_made_any(monkeypa
     agent._tail_sample = None
     calls = []
 
-    def step_tail(r, w, allowed, volumes):
+    def step_tail(r, w, allowed, volumes, limits=None):
         calls.append((allowed, list(volumes)))
         agent._tail_sample = sample
 
@@ -208,7 +208,7 @@ def test_the_worth_with_one_outcome_and_none_and_a_deadline_still_ahead(monkeypa
     sample, agent._tail_sample = agent._tail_sample, None
     calls = []
 
-    def step_tail(r, w, allowed, volumes):
+    def step_tail(r, w, allowed, volumes, limits=None):
         calls.append(allowed)
         agent._tail_sample = sample
 
@@ -282,7 +282,7 @@ def test_the_value_check_takes_a_step_of_small_positive_expected_return(monkeypa
     drilled(agent, 0.5)
     n = len(agent.belief)
     monkeypatch.setattr(agent, "remaining_capacities", lambda: np.linspace(1.0, 2.0, n))
-    monkeypatch.setattr(agent, "_step_tail", lambda r, w, allowed, volumes: (_NoRisk(), {"draws": 0}))
+    monkeypatch.setattr(agent, "_step_tail", lambda r, w, allowed, volumes, _=None: (_NoRisk(), {"draws": 0}))
     _plan_worth(agent, 0.5, monkeypatch)
     assert agent.act() == Inject(0.07)
     assert agent.info["step_checks"][0]["expected_return"] == pytest.approx(0.5)
@@ -303,7 +303,7 @@ def _fixed_step(agent, monkeypatch, first_volume: float, value: float, risk: flo
 
     result = ProgramResult(True, "optimal", value, np.full(agent.program.horizon, first_volume))
     monkeypatch.setattr(agent.program, "solve", lambda *a, **k: result)
-    monkeypatch.setattr(agent, "_step_tail", lambda r, w, allowed, volumes: (Tail(), {"draws": 0}))
+    monkeypatch.setattr(agent, "_step_tail", lambda r, w, allowed, volumes, _=None: (Tail(), {"draws": 0}))
 
 
 def test_a_single_fitting_rate_is_checked_and_taken(monkeypatch):

@@ -414,7 +414,7 @@ def test_the_value_check_stops_when_the_leak_penalty_outweighs_the_plan(monkeypa
     agent = build({"voi_samples": 0, "value_check": value_check, "eps": 0.4})
     drilled(agent, 0.5)
 
-    def particles_only(r, w, allowed, volumes):  # the predictive tail of the particles alone
+    def particles_only(r, w, allowed, volumes, limits=None):  # the predictive tail of the particles alone
         return agent_module.PredictiveTail(r, w), {"draws": len(r)}
 
     monkeypatch.setattr(agent, "_step_tail", particles_only)
@@ -517,6 +517,50 @@ def test_the_draws_stop_at_their_cap(monkeypatch, cap, batches):
     _even_importance(agent, monkeypatch, 5_000)
     assert agent.act() == Stop()
     assert agent.info["tail"]["draws"] == batches * agent_module.TAIL_BATCH
+
+
+@pytest.mark.parametrize(("below_every", "batches"), [(5_000, 16), (1_000, 8)])
+def test_close_calls_draw_up_to_tail_close_draws(monkeypatch, below_every, batches):
+    """Budget 1e-4, tail_close_draws 64,000: δ about 2.5e-4 (the first draw of every batch of 4,000 below
+    every step) lies within the factor 3 of a close call, so the check draws on past tail_max_draws
+    (32,000) to 64,000; δ about 1e-3 (one in 1,000) is ambiguous (within 30 of the budget) but no close
+    call, so it stops at 32,000. Both stay above the budget and the agent stops."""
+    agent = build({"voi_samples": 0, "eps": 1e-4, "tail_close_draws": 64_000})
+    drilled(agent, 0.5)
+    _far_particles(agent, monkeypatch)
+    _even_importance(agent, monkeypatch, below_every)
+    assert agent.act() == Stop()
+    assert agent.info["tail"]["draws"] == batches * agent_module.TAIL_BATCH
+
+
+def test_a_close_call_ends_when_the_estimate_falls_below_a_third_of_the_limit(monkeypatch):
+    """One draw in all below every step: δ ≈ 1/(n + 1) + 7e-6 (the interpolation towards the next draw)
+    is within a factor 3 of the budget 1e-4 up to n = 36,000 draws and below it from 40,000 on, past
+    tail_max_draws (32,000): the check stops at 40,000 (of tail_close_draws 64,000), and δ fits."""
+    agent = build({"voi_samples": 0, "eps": 1e-4, "tail_close_draws": 64_000})
+    drilled(agent, 0.5)
+    _far_particles(agent, monkeypatch)
+    _even_importance(agent, monkeypatch, 1)
+    drawn = []
+
+    def first_draw_only(theta):
+        drawn.append(len(theta))
+        return np.where(np.arange(len(theta)) + sum(drawn[:-1]) == 0, 0.0, HIGH)
+
+    monkeypatch.setattr(agent, "_remaining_of", first_draw_only)
+    assert isinstance(agent.act(), Inject)
+    assert agent.info["tail"]["draws"] == 40_000
+
+
+def test_tail_close_draws_below_tail_max_draws_changes_nothing(monkeypatch):
+    """A close-call cap below tail_max_draws is raised to it: the check of a δ near the budget draws
+    tail_max_draws, as without the parameter."""
+    agent = build({"voi_samples": 0, "eps": 1e-4, "tail_close_draws": 8_000})
+    drilled(agent, 0.5)
+    _far_particles(agent, monkeypatch)
+    _even_importance(agent, monkeypatch, 5_000)
+    assert agent.act() == Stop()
+    assert agent.info["tail"]["draws"] == agent_module.TAIL_MAX_DRAWS
 
 
 def test_voi_threshold_is_the_value_an_observation_must_exceed(monkeypatch):

@@ -44,7 +44,7 @@ def _cobets_agent(monkeypatch, a: float):
         def probability_below(self, volume: float) -> float:
             return min(max(float(volume) / a, 0.0), 1.0)
 
-    monkeypatch.setattr(agent, "_step_tail", lambda r, w, allowed, volumes: (Tail(), {"draws": 0}))
+    monkeypatch.setattr(agent, "_step_tail", lambda r, w, allowed, volumes, _=None: (Tail(), {"draws": 0}))
     return agent
 
 

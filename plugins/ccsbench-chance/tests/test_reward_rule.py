@@ -67,7 +67,7 @@ def _tail_agent(monkeypatch, risks: dict[float, float]):
 
     seen = []
 
-    def tail(r, w, allowed, volumes):
+    def tail(r, w, allowed, volumes, limits=None):
         seen.append(allowed)
         return Tail(), {"draws": 0}
 
@@ -168,7 +168,7 @@ def _cdf_agent(monkeypatch, continuation: str, cdf, decision_steps: int = 0, ext
         def probability_below(self, volume: float) -> float:
             return cdf(float(volume))
 
-    monkeypatch.setattr(agent, "_step_tail", lambda r, w, allowed, volumes: (Tail(), {"draws": 0}))
+    monkeypatch.setattr(agent, "_step_tail", lambda r, w, allowed, volumes, _=None: (Tail(), {"draws": 0}))
     return agent
 
 
