@@ -210,8 +210,8 @@ PARAMETERS: dict[str, Parameter] = {
         "when to observe: at any decision where the one-step VOI exceeds voi_threshold, and at stops as "
         "observe_at_stop says (voi); only where the step check would stop, when the posterior after the "
         "observation is expected to release more reward than the observation costs (at-stop, which is "
-        "observe_at_stop=posterior without the one-step VOI); the voi rule until the first observation, "
-        "then at-stop (voi-then-at-stop)",
+        "observe_at_stop=posterior without the one-step VOI); the one-step VOI as well until the first "
+        "observation, at-stop alone after it (voi-then-at-stop)",
         choices=OBSERVATION_RULES,
     ),
     "observe_at_stop": Parameter(
