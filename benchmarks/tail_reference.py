@@ -8,7 +8,7 @@ race_episode``: the truth, the planner's seed and the environment's from ``--see
 ``--drill``), played to its end. At every Inject the planner claims δ = P(r < v | h), r the remaining
 capacity and v the step volume, from its step check's importance draws. Two references estimate the same
 probability on the same history h from ``--batches`` × 4,000 fresh defensive importance draws
-(``ccsbench_core.beliefs.importance.defensive_importance``) with another proposal:
+(the planner's own ``SMCPosterior.posterior_importance``) with another proposal:
 
 * ``wide``: kernels around all of the belief's particles (not a subset of 32), bandwidths 0.5, 1, 2, 4
   and a prior share of 0.2;
@@ -35,7 +35,7 @@ import numpy as np
 from bench_calibration import machine_info
 
 from ccsbench_core import spillpoint
-from ccsbench_core.beliefs.importance import ImportanceDraws, defensive_importance
+from ccsbench_core.beliefs.importance import ImportanceDraws
 from ccsbench_core.ccs import Inject
 from ccsbench_core.ccs.config import CCSConfig
 from ccsbench_core.simulate import simulate
@@ -57,10 +57,9 @@ def reference_probability(race: Any, history: tuple, theta: np.ndarray, truth: n
                           rng: np.random.Generator) -> tuple[float, float]:  # fmt: skip
     """P(r < volume | history) and the ESS from ``batches`` × BATCH draws of the ``proposal``."""
     centres = theta if proposal == "wide" else np.vstack([theta, np.repeat(truth[None, :], TRUTH_COPIES, 0)])
-    floor = race.agent.updater._floor_var
-    options = PROPOSALS[proposal]
+    updater, options = race.agent.updater, PROPOSALS[proposal]
     parts = [
-        defensive_importance(race.pomdp, centres, history, rng, BATCH, floor, centres=None, **options)
+        updater.posterior_importance(centres, history, rng, BATCH, centres=None, **options)
         for _ in range(batches)
     ]
     draws = ImportanceDraws.concatenate(parts)
