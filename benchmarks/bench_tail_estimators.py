@@ -36,14 +36,11 @@ import numpy as np
 from bench_calibration import machine_info
 from bench_planner_calibration import Recording
 
-from ccsbench_core import spillpoint
 from ccsbench_core.agent import Budget
 from ccsbench_core.beliefs import SMCPosterior
 from ccsbench_core.ccs import Inject, SpillpointPOMDP
 from ccsbench_core.ccs.config import CCSConfig
 from ccsbench_core.simulate import simulate
-
-_OVERFLOW_VOLUME = 1e6
 
 
 class _Recording(Recording):
@@ -86,8 +83,7 @@ def record(args: tuple[int, int, float]) -> list[dict[str, Any]]:
 
 
 def _remaining(pomdp: SpillpointPOMDP, theta: np.ndarray, state: dict[str, Any]) -> np.ndarray:
-    surfaces = spillpoint.paper_surfaces(theta[:, :3], pomdp.x)
-    capacity = spillpoint.inject_batch(pomdp.x, surfaces, state["x_inj"], _OVERFLOW_VOLUME, theta[:, 3])[0]
+    capacity = pomdp.capacities(theta, state["x_inj"])
     return np.maximum(capacity - state["injected"], 0.0)
 
 

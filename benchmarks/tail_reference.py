@@ -16,6 +16,13 @@ probability on the same history h from ``--batches`` × 4,000 fresh defensive im
   besides: a proposal no planner could use, which puts draws where the posterior would have mass the
   particles missed if the truth sat in such a region.
 
+A third reference shares nothing with the planner but the likelihood: ``prior`` is plain Monte Carlo from
+the prior, ``--prior-draws`` rows θ_i ~ p0 (uniform on the prior box) weighted by L(θ_i; h) =
+exp(history_loglik), δ* = Σ w_i 1{r_i < v} / Σ w_i (:func:`prior_draws`, :func:`prior_tail`). No kernel,
+particle or proposal enters it, so it is unbiased whatever the posterior's shape (near a bound of the
+prior box too); its cost is its variance: the drill reading leaves about 1 draw in 200 effective, and
+every sensor reading fewer (its ESS and standard error are given with it).
+
 The row also gives the effective number of the step check's own draws below v, (Σ w)² / Σ w² over
 them: how many draws δ rests on. All three estimate one posterior, so a δ far below both references
 means the step check's draws missed part of it; δ close to them at a step that leaked means the truth
@@ -29,6 +36,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -38,12 +46,15 @@ from ccsbench_core import spillpoint
 from ccsbench_core.beliefs.importance import ImportanceDraws
 from ccsbench_core.ccs import Inject
 from ccsbench_core.ccs.config import CCSConfig
+from ccsbench_core.ccs.replay import replay_history
 from ccsbench_core.simulate import simulate
 
 #: Draws per reference batch.
 BATCH = 4000
-#: A volume beyond every capacity of the prior.
-OVERFLOW_VOLUME = 1e6
+#: Prior rows drawn per chunk of the prior reference.
+PRIOR_CHUNK = 200_000
+#: The prior reference drops rows whose drill term is more than this many nats below its maximum.
+DRILL_CUT = 25.0
 #: Copies of the truth among the oracle proposal's centres.
 TRUTH_COPIES = 20
 PROPOSALS = {
@@ -80,12 +91,60 @@ def claimed_tail_ess(agent: Any, volume: float) -> float | None:
 
 
 def capacities(race: Any, theta: np.ndarray) -> np.ndarray:
-    """Capacity at the episode's injector of rows θ (exact physics, batched: what an injection far
-    beyond any capacity traps)."""
-    x = race.pomdp.x
-    surfaces = spillpoint.paper_surfaces(theta[:, :3], x)
-    x_inj = race.agent.belief.particles[0].x_inj
-    return spillpoint.inject_batch(x, surfaces, x_inj, OVERFLOW_VOLUME, theta[:, 3])[0]
+    """Capacity at the episode's injector of rows θ."""
+    return race.pomdp.capacities(theta, race.agent.belief.particles[0].x_inj)
+
+
+@dataclass(frozen=True)
+class PriorDraws:
+    """Rows θ_i ~ p0 of one episode that its drill reading has not excluded, and their capacities."""
+
+    theta: np.ndarray
+    capacity: np.ndarray
+    drawn: int
+
+
+@dataclass(frozen=True)
+class TailEstimate:
+    """A self-normalised estimate of P(r < v | h): the value, its standard error (delta method), the ESS
+    of all weights and of the weights with r < v."""
+
+    probability: float
+    se: float
+    ess: float
+    tail_ess: float
+
+
+def prior_draws(pomdp: Any, history: tuple, n: int, rng: np.random.Generator) -> PriorDraws:
+    """``n`` draws from the prior, those whose drill term log N(y; h(θ) at the drill node, σ²) is within
+    DRILL_CUT nats of its maximum kept (a dropped row's relative weight is below e^-DRILL_CUT, 1e-11, before
+    any sensor reading), with their capacities at the injector of ``history`` (which must have drilled)."""
+    replay = replay_history(pomdp.config.dt, history)
+    if replay.x_inj is None:
+        raise ValueError("history: expected a history that starts with a Drill")
+    node, sigma = pomdp.drill_node(replay.x_inj), pomdp.config.sigma_drill
+    kept = []
+    for start in range(0, n, PRIOR_CHUNK):
+        theta = pomdp.sample_prior_params(rng, min(PRIOR_CHUNK, n - start))
+        heights = spillpoint.paper_surfaces(theta[:, :3], pomdp.x)[:, node]
+        kept.append(theta[np.abs(replay.drill_height - heights) <= sigma * np.sqrt(2.0 * DRILL_CUT)])
+    theta = np.vstack(kept)
+    return PriorDraws(theta, pomdp.capacities(theta, replay.x_inj), n)
+
+
+def prior_tail(pomdp: Any, draws: PriorDraws, history: tuple, volume: float, injected: float) -> TailEstimate:
+    """P(r < ``volume`` | history) from the prior draws weighted by the full likelihood of ``history``."""
+    loglik = pomdp.history_loglik(draws.theta, history)
+    if not np.any(np.isfinite(loglik)):
+        return TailEstimate(float("nan"), float("nan"), 0.0, 0.0)
+    weights = np.exp(loglik - loglik.max())
+    tail = (draws.capacity - injected) < volume
+    total = weights.sum()
+    probability = float(weights[tail].sum() / total)
+    se = float(np.sqrt(np.sum((weights * (tail - probability)) ** 2)) / total)
+    tail_weights = weights[tail]
+    tail_ess = float(tail_weights.sum() ** 2 / np.sum(tail_weights**2)) if tail_weights.sum() > 0 else 0.0
+    return TailEstimate(probability, se, float(total**2 / np.sum(weights**2)), tail_ess)
 
 
 def main(argv: list[str] | None = None) -> dict[str, Any]:
@@ -97,12 +156,17 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser.add_argument("--seed", type=int, default=2026122501, help="the race's seed (the drill book's)")
     parser.add_argument("--params", default="{}", help="planner parameters (JSON), over the defaults")
     parser.add_argument("--batches", type=int, default=50, help="reference batches of 4,000 draws (>= 1)")
+    parser.add_argument(
+        "--prior-draws", type=float, default=2e7, help="prior draws of the prior reference (>= 1e4; 0: none)"
+    )
     parser.add_argument("--json", help="write the rows here")
     args = parser.parse_args(argv)
     if args.truth < 0:
         parser.error(f"--truth: expected an index >= 0, got {args.truth}")
     if args.batches < 1:
         parser.error(f"--batches: expected an integer >= 1, got {args.batches}")
+    if args.prior_draws != 0 and args.prior_draws < 1e4:
+        parser.error(f"--prior-draws: expected 0 or a number >= 1e4, got {args.prior_draws:g}")
     config = CCSConfig.paper()
     if args.drill not in tuple(config.drill_locations):
         parser.error(f"--drill: expected one of {tuple(config.drill_locations)}, got {args.drill}")
@@ -125,6 +189,9 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     true_capacity = capacities(race, truth[None, :])[0]
     rng = np.random.default_rng([args.seed, args.truth, 2])
     rows = []
+    draws = None
+    if steps and args.prior_draws:
+        draws = prior_draws(pomdp, steps[0][1], int(args.prior_draws), rng)
     for action, history, theta, info in steps:
         volume = action.rate * config.dt
         injected = sum(a.rate * config.dt for a, _ in history if isinstance(a, Inject))
@@ -140,6 +207,10 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
             row[name], row[f"{name}_ess"] = reference_probability(
                 race, history, theta, truth, volume, injected, name, args.batches, rng
             )
+        if draws is not None:
+            prior = prior_tail(pomdp, draws, history, volume, injected)
+            row |= {"prior": prior.probability, "prior_se": prior.se, "prior_ess": prior.ess,
+                    "prior_tail_ess": prior.tail_ess}  # fmt: skip
         rows_theta = np.vstack([truth, theta])
         log_post = pomdp.prior_logpdf(rows_theta) + pomdp.history_loglik(rows_theta, history)
         row["truth_log_posterior"] = float(log_post[0])

@@ -121,6 +121,14 @@ def test_drill_observation_and_state(pomdp):
     assert (observation.leak_left, observation.leak_right, observation.sensors) == (False, False, ())
 
 
+def test_drill_node_is_the_grid_node_at_each_drill_location(pomdp):
+    for x in pomdp.config.drill_locations:
+        node = pomdp.drill_node(x)
+        assert pomdp.x[node] == pytest.approx(x, abs=1e-12)
+    with pytest.raises(ValueError, match="x: expected one of the drill locations"):
+        pomdp.drill_node(0.55)
+
+
 def test_inject_volumes_and_rewards(pomdp, drilled):
     capacity = drilled.curve.capacity(drilled.porosity)
     assert capacity == pytest.approx(0.0798, abs=1e-4)
@@ -303,6 +311,14 @@ def test_remaining_capacity_and_records(pomdp, drilled):
     )
     assert pomdp.remaining_capacity(undrilled) == pytest.approx(best)
     assert pomdp.state_record(later) == {"injected": later.injected, "trapped": later.trapped, "exited": 0.0}
+
+
+def test_capacities_are_each_row_s_fill_curve_capacity(pomdp):
+    """The batched capacities agree with each row's own fill sequence (FillCurve, another code path)."""
+    theta = pomdp.sample_prior_params(np.random.default_rng(5), 40)
+    for x in pomdp.config.drill_locations:
+        expected = [pomdp.fill_curve(tuple(row), x).capacity(row[3]) for row in theta]
+        assert pomdp.capacities(theta, x) == pytest.approx(expected, rel=1e-12, abs=1e-15)
 
 
 def test_state_from_realization_validates(pomdp):

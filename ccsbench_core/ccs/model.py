@@ -336,6 +336,19 @@ class SpillpointPOMDP(POMDP[CCSState, Action, CCSObservation]):
 
     # -- ReplayModel: θ-level interface for the SIR filter -----------------------------------------------
 
+    def drill_node(self, x: float) -> int:
+        """The grid node whose top-surface height a Drill at ``x`` reads (a listed drill location)."""
+        if x not in self._drill_nodes:
+            raise ValueError(f"x: expected one of the drill locations {tuple(self._drill_nodes)}, got {x!r}")
+        return self._drill_nodes[x]
+
+    def capacities(self, params: np.ndarray, x_inj: float) -> np.ndarray:
+        """C(θ, x_inj) per row θ: the CO2 volume injectable at ``x_inj`` before any exits (exact physics,
+        one batched call over the rows' surfaces)."""
+        params = np.atleast_2d(np.asarray(params, dtype=float))
+        surfaces = spillpoint.paper_surfaces(params[:, :3], self.x)
+        return spillpoint.capacity_batch(self.x, surfaces, x_inj, params[:, 3])
+
     def sample_prior_params(self, rng: np.random.Generator, n: int) -> np.ndarray:
         """n draws of θ from the uniform prior, shape (n, 4)."""
         bounds = self.config.prior_bounds

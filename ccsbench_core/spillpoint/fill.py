@@ -354,16 +354,25 @@ def inject_batch(
 
     ``x_inj``, ``volumes`` and ``porosities`` are scalars or one value per row.
     """
-    x, H, x_inj, porosities = _batch_args(x, H, x_inj, porosities)
-    n = H.shape[0]
-    volumes = np.broadcast_to(np.asarray(volumes, dtype=np.float64), (n,))
+    capacity = capacity_batch(x, H, x_inj, porosities)
+    volumes = np.broadcast_to(np.asarray(volumes, dtype=np.float64), capacity.shape)
     if not np.all(np.isfinite(volumes)) or not np.all(volumes >= 0):
         raise ValueError("volumes: expected finite values >= 0")
+    trapped = np.minimum(volumes, capacity)
+    return trapped, volumes - trapped
+
+
+def capacity_batch(
+    x: np.ndarray, H: np.ndarray, x_inj: float | np.ndarray, porosities: float | np.ndarray
+) -> np.ndarray:
+    """CO2 volume injectable before any CO2 exits, for many surfaces (rows of H) at once: the batched
+    :func:`capacity`. ``x_inj`` and ``porosities`` are scalars or one value per row."""
+    x, H, x_inj, porosities = _batch_args(x, H, x_inj, porosities)
+    n = H.shape[0]
     cap = np.empty(n)
     side = np.empty(n, np.int64)
     k.capacity_batch(x, H, x_inj, cap, side)
-    trapped = np.minimum(volumes, porosities * cap)
-    return trapped, volumes - trapped
+    return porosities * cap
 
 
 @dataclass(frozen=True)
@@ -436,4 +445,5 @@ def _warm_up_on(x: np.ndarray) -> None:
     capacity(x, h, 0.5, 0.2)
     max_capacity(x, h, 0.2)
     inject_batch(x, H, 0.5, 1.0, 0.2)
+    capacity_batch(x, H, 0.5, 0.2)
     observe_batch(x, H, 0.5, np.array([0.5, 2.0]), 0.2, points)

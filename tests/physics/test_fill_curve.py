@@ -14,7 +14,7 @@ from hypothesis import strategies as st
 from ccsbench_core.physics_kit import FAMILIES, paper_cases
 from ccsbench_core.physics_kit import reference as ref
 from ccsbench_core.physics_kit.properties import close
-from ccsbench_core.spillpoint import FillCurve, capacity, max_capacity, region_peaks
+from ccsbench_core.spillpoint import FillCurve, capacity, capacity_batch, max_capacity, region_peaks
 
 over_families = pytest.mark.parametrize("family", list(FAMILIES))
 
@@ -58,3 +58,20 @@ def test_paper_capacity_is_at_most_the_best_interior_peak(case):
     assert best == max((capacity(case.x, case.h, float(p), case.porosity) for p in peaks), default=0.0)
     for p in peaks:
         assert 0.0 < p < 1.0
+
+
+@over_families
+@given(data=st.data())
+def test_capacity_batch_is_capacity_row_by_row(family, data):
+    """capacity_batch (the fill-sequence kernel, one call for all rows) gives bit for bit the capacity of
+    the one-surface kernel, for rows that differ in surface, injector and porosity."""
+    cases = data.draw(st.lists(FAMILIES[family], min_size=1, max_size=6), label="cases")
+    x = cases[0].x
+    cases = [c for c in cases if c.x.shape == x.shape and np.array_equal(c.x, x)]
+    batch = capacity_batch(
+        x,
+        np.array([c.h for c in cases]),
+        np.array([c.x_inj for c in cases]),
+        np.array([c.porosity for c in cases]),
+    )
+    assert batch.tolist() == [capacity(x, c.h, c.x_inj, c.porosity) for c in cases]

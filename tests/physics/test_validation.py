@@ -9,6 +9,7 @@ import pytest
 from ccsbench_core.spillpoint import (
     FillCurve,
     capacity,
+    capacity_batch,
     inject,
     inject_batch,
     observe_batch,
@@ -39,6 +40,11 @@ def _inject_batch(**changes):
     return inject_batch(args["x"], np.atleast_2d(args["h"]), args["x_inj"], args["volume"], args["porosity"])
 
 
+def _capacity_batch(**changes):
+    args = {**GOOD, **changes}
+    return capacity_batch(args["x"], np.atleast_2d(args["h"]), args["x_inj"], args["porosity"])
+
+
 SURFACE_CASES = {
     "x decreasing": (dict(x=X[::-1].copy()), "x", "strictly increasing"),
     "x repeated node": (dict(x=np.concatenate([X[:10], X[9:-1]])), "x", "strictly increasing"),
@@ -55,7 +61,7 @@ SURFACE_CASES = {
 }
 
 
-@pytest.mark.parametrize("call", [_inject, _capacity, _fill_curve, _inject_batch])
+@pytest.mark.parametrize("call", [_inject, _capacity, _fill_curve, _inject_batch, _capacity_batch])
 @pytest.mark.parametrize(("changes", "name", "accepted"), SURFACE_CASES.values(), ids=SURFACE_CASES.keys())
 def test_bad_surface_or_injector(call, changes, name, accepted):
     with pytest.raises(ValueError, match=rf"^{name}: .*{accepted}"):
@@ -94,6 +100,9 @@ def test_bad_volume_or_porosity(changes, name):
 def test_bad_batch_values(changes, name):
     with pytest.raises(ValueError, match=rf"^{name}: expected"):
         _inject_batch(**changes)
+    if name == "porosities":
+        with pytest.raises(ValueError, match=rf"^{name}: expected"):
+            _capacity_batch(**changes)
     args = {**GOOD, **changes}
     with pytest.raises(ValueError, match=rf"^{name}: expected"):
         observe_batch(X, H[None, :], 0.5, np.array([args["volume"]]), args["porosity"], np.array([0.5]))

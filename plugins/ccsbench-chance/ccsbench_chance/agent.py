@@ -273,8 +273,6 @@ MIN_RISK_LEVEL = 1e-4
 
 #: Zero remaining capacity: below this volume a particle is treated as full.
 _ZERO_CAPACITY = 1e-12
-#: Volume passed to the batch physics to read off a capacity (any volume above every capacity works).
-_OVERFLOW_VOLUME = 1e6
 #: A step's leak probability within this factor of the risk budget (either way) calls for more draws.
 TAIL_AMBIGUITY = 30.0
 #: A candidate's leak probability within this factor of its own limit (either way) is a close call: its
@@ -524,17 +522,9 @@ class ChanceConstrainedAgent(BeliefTrackingAgent):
 
     def drill_capacities(self) -> np.ndarray:
         """(locations, N): (1 - μ)·capacity_i(x) of the particles at every drill location (batched)."""
-        from ccsbench_core import spillpoint
-
         pomdp = self.pomdp
         theta = np.stack([pomdp.state_params(s) for s in self.belief.particles])
-        H = spillpoint.paper_surfaces(theta[:, :3], pomdp.x)
-        capacity = np.stack(
-            [
-                spillpoint.inject_batch(pomdp.x, H, x, _OVERFLOW_VOLUME, theta[:, 3])[0]
-                for x in pomdp.config.drill_locations
-            ]
-        )
+        capacity = np.stack([pomdp.capacities(theta, x) for x in pomdp.config.drill_locations])
         return (1.0 - self.margin) * capacity
 
     def _safest_location(self) -> float:
@@ -892,12 +882,8 @@ class ChanceConstrainedAgent(BeliefTrackingAgent):
     def _remaining_of(self, theta: np.ndarray) -> np.ndarray:
         """Remaining capacity (1 - μ)·capacity(θ, x_inj) - injected of rows θ (exact physics, batched), the
         history having seen no leak (so nothing has exited)."""
-        from ccsbench_core import spillpoint
-
         first = self.belief.particles[0]
-        x = self.pomdp.x
-        surfaces = spillpoint.paper_surfaces(theta[:, :3], x)
-        capacity = spillpoint.inject_batch(x, surfaces, first.x_inj, _OVERFLOW_VOLUME, theta[:, 3])[0]
+        capacity = self.pomdp.capacities(theta, first.x_inj)
         return np.maximum((1.0 - self.margin) * capacity - first.injected, 0.0)
 
     def _risk_level(self) -> float:
