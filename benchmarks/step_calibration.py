@@ -1,7 +1,8 @@
 """The planner's step claims against exact conditional leak probabilities, summed over race episodes.
 
 Run: ``.venv/bin/python benchmarks/step_calibration.py --truths 0-39 --drills 0.3 --params
-'{"observation_rule": "at-stop"}' --workers 2 --json OUT``.
+'{"observation_rule": "at-stop"}' --workers 2 --episodes OUT.jsonl --json OUT.json`` (an interrupted
+run resumes from ``--episodes``).
 
 Every Inject of an episode leaks with probability δ*_t = P(r_t < v_t | h_t), r_t the truth's remaining
 capacity and v_t the step volume, given the history h_t the planner acted on. The planner claims δ_t for
@@ -27,6 +28,7 @@ import json
 import math
 import sys
 from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -150,6 +152,9 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser.add_argument("--params", default="{}", help="planner parameters (JSON), over the defaults")
     parser.add_argument("--prior-draws", type=float, default=2e7, help="prior draws per episode (>= 1e4)")
     parser.add_argument("--workers", type=int, default=1, help="episodes played at once (>= 1)")
+    parser.add_argument(
+        "--episodes", help="JSON lines: each episode appended when played; episodes already there are kept"
+    )
     parser.add_argument("--json", help="write the episodes and the summary here")
     args = parser.parse_args(argv)
     config = CCSConfig.paper()
@@ -169,9 +174,18 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     params = json.loads(args.params)
     jobs = [(args.seed, i, x, params, int(args.prior_draws)) for x in drills for i in truths]
     episodes = []
+    if args.episodes and Path(args.episodes).exists():
+        wanted = {(i, x) for x in drills for i in truths}
+        with open(args.episodes) as f:
+            episodes = [e for e in map(json.loads, f) if (e["truth"], e["drill"]) in wanted]
+        played = {(e["truth"], e["drill"]) for e in episodes}
+        jobs = [job for job in jobs if (job[1], job[2]) not in played]
     with ProcessPoolExecutor(args.workers) as pool:
         for episode in pool.map(play_episode, jobs):
             episodes.append(episode)
+            if args.episodes:
+                with open(args.episodes, "a") as f:
+                    f.write(json.dumps(episode) + "\n")
             top = max((s["exact"] for s in episode["steps"]), default=0.0)
             head = f"truth {episode['truth']} at {episode['drill']}: return {episode['return']:.2f}"
             print(
