@@ -32,7 +32,11 @@ independent importance draws of the posterior around the particles (``SMCPosteri
 made at every check in batches of 4,000 while their ESS is below ``tail_resolution`` / budget and δ of some
 candidate rate lies within a factor 30 of the budget (at most ``tail_max_draws``; on a close call, some
 candidate's δ within a factor 3 of its own limit, at most ``tail_close_draws``); δ is read from these
-draws alone, whose weights correct the particles' own errors (docs/calibration.md measures it). ``info
+draws alone, whose weights correct the particles' own errors (docs/calibration.md measures it). With
+``prior_tail_draws`` = N > 0, a check before the first sensor reading reads δ instead from N prior draws
+weighted by the drill reading and the leak checks, made once after the drill (:meth:`_prior_tail`): there
+that weighted sample is the posterior itself, and it resolves a tail the kernels around the particles
+under-sample (docs/calibration.md, "Claims against exact leak probabilities"). ``info
 ["claimed_episode_risk"]`` is 1 - Π(1 - δ_t) over the episode's Injects: the planner's own probability of a
 leak, to be compared with the observed leak fraction.
 
@@ -204,6 +208,14 @@ PARAMETERS: dict[str, Parameter] = {
         low=0,
         high=2_048_000,
     ),
+    "prior_tail_draws": Parameter(
+        int,
+        0,
+        "before the first sensor reading, read a step's leak probability from this many prior draws "
+        "weighted by the drill reading, made once after the drill (0: importance draws throughout)",
+        low=0,
+        high=100_000_000,
+    ),
     "observation_rule": Parameter(
         str,
         "voi",
@@ -273,6 +285,10 @@ MIN_RISK_LEVEL = 1e-4
 
 #: Zero remaining capacity: below this volume a particle is treated as full.
 _ZERO_CAPACITY = 1e-12
+#: Prior draws per chunk of ``prior_tail_draws``.
+PRIOR_CHUNK = 200_000
+#: ``prior_tail_draws`` drops the draws whose drill term lies more than this many nats below its maximum.
+DRILL_CUT = 25.0
 #: A step's leak probability within this factor of the risk budget (either way) calls for more draws.
 TAIL_AMBIGUITY = 30.0
 #: A candidate's leak probability within this factor of its own limit (either way) is a close call: its
@@ -380,6 +396,9 @@ class ChanceConstrainedAgent(BeliefTrackingAgent):
         self.tail_resolution = int(params["tail_resolution"])
         self.tail_max_draws = int(params["tail_max_draws"])
         self.tail_close_draws = max(int(params["tail_close_draws"]), self.tail_max_draws)
+        self.prior_tail_draws = int(params["prior_tail_draws"])
+        # ((drill location, reading), θ, drill log-likelihood, capacity) of the drill-conditioned draws
+        self._drill_sample: tuple[tuple[float, float], np.ndarray, np.ndarray, np.ndarray] | None = None
         self.value_check = bool(params["value_check"])
         self.observation_rule = str(params["observation_rule"])
         # observation_rule=at-stop: observe only where the step check would stop, by the posterior's worth
@@ -845,6 +864,8 @@ class ChanceConstrainedAgent(BeliefTrackingAgent):
         from ccsbench_core.beliefs import SMCPosterior
         from ccsbench_core.beliefs.importance import ImportanceDraws
 
+        if self.prior_tail_draws and not any(isinstance(a, self._Observe) for a, _ in self.belief.history):
+            return self._prior_tail(r, w)
         if not isinstance(self.updater, SMCPosterior):
             return PredictiveTail(r, w), {"source": "particles", "draws": len(r)}
         theta = np.stack([self.pomdp.state_params(s) for s in self.belief.particles]).astype(float)
@@ -878,6 +899,41 @@ class ChanceConstrainedAgent(BeliefTrackingAgent):
         alive = draws.weights > 0
         self._tail_sample = (draws.theta[alive], draws.weights[alive], np.concatenate(capacities)[alive])
         return tail, {"source": "importance", "draws": len(parts) * TAIL_BATCH, "ess": draws.ess}
+
+    def _prior_tail(self, r: np.ndarray, w: np.ndarray) -> tuple[PredictiveTail, dict[str, Any]]:
+        """The step check's predictive tail before any sensor reading, from ``prior_tail_draws`` prior draws
+        θ_i ~ p0 weighted by the drill term N(y; h(θ_i) at the drill node, σ²) and the leak checks seen
+        (capacity C(θ_i) >= V_injected): there the posterior is p0 · N(y; ·) · 1{C >= V_injected} exactly, so
+        the weighted sample resolves its tail to about 1/ESS, whatever its shape (near the prior's bounds
+        too). The draws and their capacities are made once per drill reading (rows whose drill term lies
+        more than ``DRILL_CUT`` nats below its maximum carry relative weight below e^-25 and are dropped)."""
+        from ccsbench_core import spillpoint
+        from ccsbench_core.ccs.replay import drill_loglik, replay_history
+
+        pomdp, sigma = self.pomdp, self.pomdp.config.sigma_drill
+        replay = replay_history(pomdp.config.dt, self.belief.history)
+        key = (float(replay.x_inj), float(replay.drill_height))
+        if self._drill_sample is None or self._drill_sample[0] != key:
+            node, kept, loglik = pomdp.drill_node(replay.x_inj), [], []
+            highest = -0.5 * math.log(2.0 * math.pi) - math.log(sigma)  # the drill term at h(θ) = y
+            for start in range(0, self.prior_tail_draws, PRIOR_CHUNK):
+                theta = pomdp.sample_prior_params(self.rng, min(PRIOR_CHUNK, self.prior_tail_draws - start))
+                ll = drill_loglik(spillpoint.paper_surfaces(theta[:, :3], pomdp.x), node, replay, sigma)
+                keep = ll >= highest - DRILL_CUT
+                kept.append(theta[keep])
+                loglik.append(ll[keep])
+            theta = np.vstack(kept)
+            self._drill_sample = (key, theta, np.concatenate(loglik), pomdp.capacities(theta, replay.x_inj))
+        _, theta, loglik, capacity = self._drill_sample
+        alive = capacity >= replay.injected
+        if not alive.any():  # no draw agrees with the leak checks: the particles' tail
+            return PredictiveTail(r, w), {"source": "particles", "draws": len(r)}
+        weights = np.exp(loglik[alive] - loglik[alive].max())
+        remaining = np.maximum((1.0 - self.margin) * capacity[alive] - replay.injected, 0.0)
+        ess = float(weights.sum() ** 2 / np.sum(weights**2))
+        self._tail_sample = (theta[alive], weights / weights.sum(), remaining)
+        tail = PredictiveTail(remaining, weights, size=max(ess, 1.0))
+        return tail, {"source": "prior", "draws": self.prior_tail_draws, "ess": ess}
 
     def _remaining_of(self, theta: np.ndarray) -> np.ndarray:
         """Remaining capacity (1 - μ)·capacity(θ, x_inj) - injected of rows θ (exact physics, batched), the

@@ -747,3 +747,56 @@ def test_observation_rule_voi_then_at_stop_uses_the_voi_until_the_first_observat
     monkeypatch.setattr(agent, "_observation_worth", lambda r, w, deadline: {0: 0.3, 1: -0.1})
     assert agent.act() == Observe(agent.configurations[0])
     assert agent.info["reason"].startswith("observe before stopping")
+
+
+TRUTH = (0.15, 0.3, 0.25, 0.8)
+
+
+def _played(agent, actions, seed=1):
+    """Feed the agent the environment's observations of ``actions`` on TRUTH."""
+    pomdp = agent.pomdp
+    state, rng = pomdp.state_from_realization(*TRUTH), np.random.default_rng(seed)
+    history = []
+    for action in actions:
+        state, observation, _ = pomdp.gen(state, action, rng)
+        agent.observe(action, observation)
+        agent.update_belief()
+        history.append((action, observation))
+    return tuple(history)
+
+
+def test_prior_tail_draws_give_the_posterior_tail_before_any_reading():
+    """Before a sensor reading the step check reads δ from drill-weighted prior draws. Against a
+    brute-force posterior (fresh prior draws weighted by the POMDP's full history likelihood, no drill
+    cut) the tail agrees within the Monte Carlo errors of both at three volumes; the draws are made once
+    per drill reading."""
+    agent = build({"prior_tail_draws": 1_000_000})
+    history = _played(agent, [Drill(0.3), Inject(0.07), Inject(0.07)])
+    pomdp, injected = agent.pomdp, 2 * 0.07 * agent.pomdp.config.dt
+    r, w = agent.remaining_capacities(), np.full(len(agent.belief), 1.0)
+    tail, info = agent._prior_tail(r, w)
+    assert info["source"] == "prior" and info["ess"] > 2_000
+    sample = agent._drill_sample
+    assert agent._prior_tail(r, w)[1]["ess"] == info["ess"] and agent._drill_sample is sample
+    rng = np.random.default_rng(9)
+    theta = np.vstack([pomdp.sample_prior_params(rng, 200_000) for _ in range(10)])
+    loglik = pomdp.history_loglik(theta, history)
+    weights = np.exp(loglik - loglik.max())
+    remaining = pomdp.capacities(theta, 0.3) - injected
+    for volume in (0.01, 0.03, 0.06):
+        below = remaining < volume
+        expected = weights[below].sum() / weights.sum()
+        se = np.sqrt(np.sum((weights * (below - expected)) ** 2)) / weights.sum()
+        se_claim = math.sqrt(expected * (1 - expected) / info["ess"])
+        assert 0.005 < expected < 0.995
+        assert abs(tail.probability_below(volume) - expected) <= 4 * math.hypot(se, se_claim)
+
+
+def test_prior_tail_draws_stop_at_the_first_reading():
+    sources = []
+    for actions in ([Drill(0.3), Inject(0.07)], [Drill(0.3), Inject(0.07), Observe((0.25, 0.5, 0.75))]):
+        agent = build({"prior_tail_draws": 400_000, "voi_samples": 0})
+        _played(agent, actions)
+        agent.act()
+        sources.append(agent.info["tail"]["source"])
+    assert sources == ["prior", "importance"]
