@@ -142,7 +142,7 @@ def prior_tail(pomdp: Any, draws: PriorDraws, history: tuple, volume: float, inj
     total = weights.sum()
     probability = float(weights[tail].sum() / total)
     se = float(np.sqrt(np.sum((weights * (tail - probability)) ** 2)) / total)
-    tail_weights = weights[tail]
+    tail_weights = weights[tail] / max(weights[tail].max(initial=0.0), 1e-300)  # no underflow in w²
     tail_ess = float(tail_weights.sum() ** 2 / np.sum(tail_weights**2)) if tail_weights.sum() > 0 else 0.0
     return TailEstimate(probability, se, float(total**2 / np.sum(weights**2)), tail_ess)
 
