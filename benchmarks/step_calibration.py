@@ -96,6 +96,12 @@ def episode_sums(steps: list[dict[str, Any]]) -> list[float]:
     return [claimed, exact, sum(s["exact_se"] ** 2 for s in steps)]
 
 
+def interval(ratios: np.ndarray) -> list[float | None]:
+    """The 2.5% and 97.5% points of bootstrap ratios (no interpolation: a ratio may be inf; None then)."""
+    points = np.quantile(ratios, [0.025, 0.975], method="inverted_cdf")
+    return [float(q) if np.isfinite(q) else None for q in points]
+
+
 SUBSETS = {
     "all": lambda step: True,
     "no reading": lambda step: step["readings"] == 0,
@@ -112,7 +118,8 @@ def summary(episodes: list[dict[str, Any]], rng: np.random.Generator) -> dict[st
         claimed, exact, var = per.sum(0)
         boot = per[rng.integers(0, len(per), (BOOTSTRAP, len(per)))].sum(1)
         boot_exact = boot[:, 1] + np.sqrt(boot[:, 2]) * rng.standard_normal(BOOTSTRAP)
-        ratios = boot[:, 0] / np.maximum(boot_exact, 1e-300)
+        # a resample without exact risk has no ratio: the interval is then open above (None)
+        ratios = np.where(boot_exact > 0, boot[:, 0] / np.maximum(boot_exact, 1e-300), np.inf)
         decisive = [s["claimed"] / s["exact"] for e in steps for s in e if s["exact"] > DECISIVE]
         out[name] = {
             "steps": sum(len(e) for e in steps),
@@ -120,7 +127,7 @@ def summary(episodes: list[dict[str, Any]], rng: np.random.Generator) -> dict[st
             "exact": float(exact),
             "exact_se": math.sqrt(var),
             "ratio": float(claimed / exact) if exact > 0 else None,
-            "ratio_ci": [float(q) for q in np.quantile(ratios, [0.025, 0.975])] if exact > 0 else None,
+            "ratio_ci": interval(ratios) if exact > 0 else None,
             "decisive_steps": len(decisive),
             "decisive_ratio_quantiles": {
                 q: float(np.quantile(decisive, q)) for q in (0.1, 0.25, 0.5, 0.75, 0.9)
