@@ -123,13 +123,13 @@ def prior_draws(pomdp: Any, history: tuple, n: int, rng: np.random.Generator) ->
     if replay.x_inj is None:
         raise ValueError("history: expected a history that starts with a Drill")
     node, sigma = pomdp.drill_node(replay.x_inj), pomdp.config.sigma_drill
-    kept = []
-    for start in range(0, n, PRIOR_CHUNK):
+    kept, capacities = [], []
+    for start in range(0, n, PRIOR_CHUNK):  # chunks bound the memory
         theta = pomdp.sample_prior_params(rng, min(PRIOR_CHUNK, n - start))
         heights = spillpoint.paper_surfaces(theta[:, :3], pomdp.x)[:, node]
         kept.append(theta[np.abs(replay.drill_height - heights) <= sigma * np.sqrt(2.0 * DRILL_CUT)])
-    theta = np.vstack(kept)
-    return PriorDraws(theta, pomdp.capacities(theta, replay.x_inj), n)
+        capacities.append(pomdp.capacities(kept[-1], replay.x_inj))
+    return PriorDraws(np.vstack(kept), np.concatenate(capacities), n)
 
 
 def prior_tail(pomdp: Any, draws: PriorDraws, history: tuple, volume: float, injected: float) -> TailEstimate:

@@ -914,16 +914,16 @@ class ChanceConstrainedAgent(BeliefTrackingAgent):
         replay = replay_history(pomdp.config.dt, self.belief.history)
         key = (float(replay.x_inj), float(replay.drill_height))
         if self._drill_sample is None or self._drill_sample[0] != key:
-            node, kept, loglik = pomdp.drill_node(replay.x_inj), [], []
+            node, kept, loglik, capacities = pomdp.drill_node(replay.x_inj), [], [], []
             highest = -0.5 * math.log(2.0 * math.pi) - math.log(sigma)  # the drill term at h(θ) = y
-            for start in range(0, self.prior_tail_draws, PRIOR_CHUNK):
+            for start in range(0, self.prior_tail_draws, PRIOR_CHUNK):  # chunks bound the memory
                 theta = pomdp.sample_prior_params(self.rng, min(PRIOR_CHUNK, self.prior_tail_draws - start))
                 ll = drill_loglik(spillpoint.paper_surfaces(theta[:, :3], pomdp.x), node, replay, sigma)
                 keep = ll >= highest - DRILL_CUT
                 kept.append(theta[keep])
                 loglik.append(ll[keep])
-            theta = np.vstack(kept)
-            self._drill_sample = (key, theta, np.concatenate(loglik), pomdp.capacities(theta, replay.x_inj))
+                capacities.append(pomdp.capacities(theta[keep], replay.x_inj))
+            self._drill_sample = (key, np.vstack(kept), np.concatenate(loglik), np.concatenate(capacities))
         _, theta, loglik, capacity = self._drill_sample
         alive = capacity >= replay.injected
         if not alive.any():  # no draw agrees with the leak checks: the particles' tail
