@@ -14,7 +14,9 @@ Workload: surfaces from the paper's prior (lobe ~ U(0.05, 0.25), center ~ U(0.05
   ``FillCurve.observe`` next to its previous form (``observe_before``: the kernel unboxing 19 arrays);
 * ``inject_batch`` over 10,000 surfaces (target >= 100,000 surfaces/s on one core);
 * the CCS POMDP's ``gen`` on a known drilled state: Inject, and Observe at 7 sensors (target <= 10 µs);
-* the paper's method (``baseline_optimizer``) on a new surface (target: ``inject`` >= 500x faster).
+* the paper's method (``baseline_optimizer``) on a new surface (target: ``inject`` >= 500x faster);
+* drill-node heights of 200,000 prior draws (a chunk of the chance-constrained planner's
+  ``prior_tail_draws``): ``paper_heights`` next to the whole surfaces' column it replaced.
 
 The derived figures (surfaces/s, speed-up over the baseline) are printed at the end of the run and stored in
 each benchmark's ``extra_info``.
@@ -35,6 +37,7 @@ from ccsbench_core.spillpoint import (
     inject,
     inject_batch,
     kernels,
+    paper_heights,
     paper_surfaces,
     validate_surface,
 )
@@ -224,3 +227,18 @@ def test_ccs_gen_known_state(benchmark, derived, action):
     pomdp.gen(state, chosen, rng)
     benchmark(pomdp.gen, state, chosen, rng)
     derived.record(f"gen_{action}", benchmark)
+
+
+@pytest.mark.parametrize("path", ["paper_heights", "surfaces_column"])
+def test_drill_heights(benchmark, path, derived):
+    """h(θ) at the drill node 0.3 (node 15) of 200,000 prior draws: what one chunk of the planner's prior
+    tail reads its drill term from."""
+    rng = np.random.default_rng(3)
+    params = np.column_stack(
+        [rng.uniform(0.05, 0.25, 200_000), rng.uniform(0.05, 0.5, 200_000), rng.uniform(0.05, 0.5, 200_000)]
+    )
+    if path == "paper_heights":
+        benchmark(paper_heights, params, 15)
+    else:
+        benchmark(lambda: paper_surfaces(params)[:, 15])
+    derived.record(f"drill heights ({path})", benchmark, items=200_000)

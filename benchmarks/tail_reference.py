@@ -126,7 +126,7 @@ def prior_draws(pomdp: Any, history: tuple, n: int, rng: np.random.Generator) ->
     kept, capacities = [], []
     for start in range(0, n, PRIOR_CHUNK):  # chunks bound the memory
         theta = pomdp.sample_prior_params(rng, min(PRIOR_CHUNK, n - start))
-        heights = spillpoint.paper_surfaces(theta[:, :3], pomdp.x)[:, node]
+        heights = spillpoint.paper_heights(theta, node, pomdp.x)
         kept.append(theta[np.abs(replay.drill_height - heights) <= sigma * np.sqrt(2.0 * DRILL_CUT)])
         capacities.append(pomdp.capacities(kept[-1], replay.x_inj))
     return PriorDraws(np.vstack(kept), np.concatenate(capacities), n)

@@ -48,6 +48,7 @@ from ccsbench_core.spillpoint.fill import (
 )
 from ccsbench_core.spillpoint.surfaces import (
     DEFAULT_GRID,
+    paper_heights,
     paper_surface,
     paper_surfaces,
     region_peaks,
@@ -74,6 +75,7 @@ __all__ = [
     "kernels",
     "max_capacity",
     "observe_batch",
+    "paper_heights",
     "paper_surface",
     "paper_surfaces",
     "region_peaks",

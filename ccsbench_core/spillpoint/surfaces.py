@@ -9,7 +9,14 @@ import numpy as np
 
 from ccsbench_core.spillpoint import _kernels as k
 
-__all__ = ["DEFAULT_GRID", "paper_surface", "paper_surfaces", "region_peaks", "validate_surface"]
+__all__ = [
+    "DEFAULT_GRID",
+    "paper_heights",
+    "paper_surface",
+    "paper_surfaces",
+    "region_peaks",
+    "validate_surface",
+]
 
 #: The paper's grid: x = 0, 0.02, ..., 1 (51 nodes).
 DEFAULT_GRID: np.ndarray = np.linspace(0.0, 1.0, 51)
@@ -87,17 +94,39 @@ def paper_surfaces(params: np.ndarray, x: np.ndarray | None = None) -> np.ndarra
     """Rows h = lobe·sin(5πx) + center·sin(πx) + elev·x for rows (lobe, center, elev, ...) of ``params``,
     with both end nodes raised to the row's max(h) (the faults on the domain boundary)."""
     x = _grid(x)
+    H = _lobes(_surface_params(params), x, np.sin(5 * np.pi * x), np.sin(np.pi * x))
+    top = H.max(axis=1)
+    H[:, 0] = top
+    H[:, -1] = top
+    return H
+
+
+def paper_heights(params: np.ndarray, node: int, x: np.ndarray | None = None) -> np.ndarray:
+    """h(θ) at the interior grid node ``node`` per row θ of ``params``: lobe·sin(5πx) + center·sin(πx) +
+    elev·x at x = x[node], equal bit for bit to ``paper_surfaces(params, x)[:, node]`` at n-fold less cost
+    (what a drill reading at that node sees)."""
+    x = _grid(x)
+    if isinstance(node, bool) or not isinstance(node, (int, np.integer)) or not 0 < node < x.shape[0] - 1:
+        raise ValueError(f"node: expected an interior node index in [1, {x.shape[0] - 2}], got {node!r}")
+    k = slice(int(node), int(node) + 1)
+    heights = _lobes(_surface_params(params), x[k], np.sin(5 * np.pi * x)[k], np.sin(np.pi * x)[k])
+    return heights[:, 0]
+
+
+def _surface_params(params: np.ndarray) -> np.ndarray:
     params = np.asarray(params, dtype=np.float64)
     if params.ndim != 2 or params.shape[1] < 3:
         raise ValueError(f"params: expected shape (n, >=3) of (lobe, center, elev), got {params.shape}")
     if not np.all(np.isfinite(params[:, :3])):
         raise ValueError("params: expected finite lobe, center and elev")
+    return params
+
+
+def _lobes(params: np.ndarray, x: np.ndarray, sin5: np.ndarray, sin1: np.ndarray) -> np.ndarray:
+    """lobe·sin(5πx) + center·sin(πx) + elev·x per row and node, the sines given (computed on the whole
+    grid, so that a node's value does not depend on which nodes are evaluated)."""
     lobe, center, elev = params[:, 0:1], params[:, 1:2], params[:, 2:3]
-    H = lobe * np.sin(5 * np.pi * x) + center * np.sin(np.pi * x) + elev * x
-    top = H.max(axis=1)
-    H[:, 0] = top
-    H[:, -1] = top
-    return H
+    return lobe * sin5 + center * sin1 + elev * x
 
 
 def paper_surface(

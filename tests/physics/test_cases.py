@@ -5,6 +5,8 @@ Small surfaces use integer x and binary-exact heights so the expected numbers ar
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -15,7 +17,9 @@ from ccsbench_core.spillpoint import (
     capacity,
     inject,
     max_capacity,
+    paper_heights,
     paper_surface,
+    paper_surfaces,
     region_peaks,
 )
 
@@ -235,6 +239,25 @@ def test_paper_surface_formula_and_raised_ends():
     raw = 0.2 * np.sin(5 * np.pi * x) + 0.3 * np.sin(np.pi * x) + 0.1 * x
     assert np.array_equal(h[1:-1], raw[1:-1])
     assert h[0] == h[-1] == raw.max()
+
+
+def test_paper_heights_are_the_surfaces_at_a_node():
+    rng = np.random.default_rng(7)
+    params = rng.uniform([0.0, 0.0, 0.0, 0.5], [0.3, 0.4, 0.3, 1.5], size=(257, 4))
+    surfaces = paper_surfaces(params)
+    for node in (1, 5, 25, 49):
+        heights = paper_heights(params, node)
+        assert np.array_equal(
+            heights, surfaces[:, node]
+        )  # bit for bit: a drill reading's loglik is unchanged
+        x = float(DEFAULT_GRID[node])  # an independent evaluation of the formula, row by row
+        scalar = [a * math.sin(5 * math.pi * x) + b * math.sin(math.pi * x) + c * x for a, b, c, _ in params]
+        assert heights == pytest.approx(scalar, rel=1e-14, abs=1e-15)
+    for node in (0, 50, 51, -1, 2.0, True):
+        with pytest.raises(ValueError, match=r"^node: expected an interior node index in \[1, 49\]"):
+            paper_heights(params, node)
+    with pytest.raises(ValueError, match=r"^params: expected"):
+        paper_heights(np.zeros((3, 2)), 5)
 
 
 def test_region_peaks_and_max_capacity():

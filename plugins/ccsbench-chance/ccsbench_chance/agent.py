@@ -79,7 +79,8 @@ Budget: the agent makes no tree search; each VOI outcome is one generative simul
 ``Budget(tree_queries=q)`` the VOI (and ``observe_at_stop="posterior"``'s worth) uses at most q
 simulations per decision. With ``Budget(cpu_seconds=c)`` the belief update gets ``belief_share``·c (the SIR
 filter's cap; the SMC posterior has none), and planning stops drawing VOI outcomes (and evaluating drill
-locations, best mean capacity first) once the decision's CPU time reaches c. The history of the planner's
+locations, best mean capacity first; and adding the step check's importance batches and prior chunks, at
+least one of each) once the decision's CPU time reaches c. The history of the planner's
 rules is in CHANGELOG.md and plugins/ccsbench-chance/README.md.
 """
 
@@ -397,8 +398,10 @@ class ChanceConstrainedAgent(BeliefTrackingAgent):
         self.tail_max_draws = int(params["tail_max_draws"])
         self.tail_close_draws = max(int(params["tail_close_draws"]), self.tail_max_draws)
         self.prior_tail_draws = int(params["prior_tail_draws"])
-        # ((drill location, reading), θ, drill log-likelihood, capacity) of the drill-conditioned draws
-        self._drill_sample: tuple[tuple[float, float], np.ndarray, np.ndarray, np.ndarray] | None = None
+        # ((drill location, reading), θ, drill log-likelihood, capacity, prior draws made) of the
+        # drill-conditioned draws
+        self._drill_sample: tuple[tuple[float, float], np.ndarray, np.ndarray, np.ndarray, int] | None = None
+        self._deadline: float | None = None  # this decision's CPU deadline (a cpu_seconds budget)
         self.value_check = bool(params["value_check"])
         self.observation_rule = str(params["observation_rule"])
         # observation_rule=at-stop: observe only where the step check would stop, by the posterior's worth
@@ -484,6 +487,7 @@ class ChanceConstrainedAgent(BeliefTrackingAgent):
         deadline = None if left is None else start + left
         self._info = {"decision": self.decisions - 1}
         self._tail_sample = None
+        self._deadline = deadline
         drilled = self.drilled
         try:
             action = self._choose(drilled, deadline)
@@ -892,7 +896,12 @@ class ChanceConstrainedAgent(BeliefTrackingAgent):
             ambiguous = np.any((risks >= allowed / TAIL_AMBIGUITY) & (risks <= allowed * TAIL_AMBIGUITY))
             close = bool(np.any((risks >= bounds / TAIL_CLOSE) & (risks <= TAIL_CLOSE * bounds)))
             cap = self.tail_close_draws if close else self.tail_max_draws
-            if draws.ess >= wanted or not ambiguous or len(parts) * TAIL_BATCH >= cap:
+            if (
+                draws.ess >= wanted
+                or not ambiguous
+                or len(parts) * TAIL_BATCH >= cap
+                or self._past_deadline()
+            ):
                 break
         if draws.ess < 1.0:
             return tail, {"source": "particles", "draws": len(r), "importance_ess": 0.0}
@@ -906,7 +915,9 @@ class ChanceConstrainedAgent(BeliefTrackingAgent):
         (capacity C(θ_i) >= V_injected): there the posterior is p0 · N(y; ·) · 1{C >= V_injected} exactly, so
         the weighted sample resolves its tail to about 1/ESS, whatever its shape (near the prior's bounds
         too). The draws and their capacities are made once per drill reading (rows whose drill term lies
-        more than ``DRILL_CUT`` nats below its maximum carry relative weight below e^-25 and are dropped)."""
+        more than ``DRILL_CUT`` nats below its maximum carry relative weight below e^-25 and are dropped),
+        in chunks of ``PRIOR_CHUNK``; under a ``cpu_seconds`` budget no chunk is begun past the decision's
+        deadline (the first always is), and ``info["tail"]["draws"]`` counts the draws made."""
         from ccsbench_core import spillpoint
         from ccsbench_core.ccs.replay import drill_loglik, replay_history
 
@@ -916,15 +927,27 @@ class ChanceConstrainedAgent(BeliefTrackingAgent):
         if self._drill_sample is None or self._drill_sample[0] != key:
             node, kept, loglik, capacities = pomdp.drill_node(replay.x_inj), [], [], []
             highest = -0.5 * math.log(2.0 * math.pi) - math.log(sigma)  # the drill term at h(θ) = y
+            drawn = 0
             for start in range(0, self.prior_tail_draws, PRIOR_CHUNK):  # chunks bound the memory
+                if start and self._past_deadline():
+                    self._note(budget_stopped=True)
+                    break
                 theta = pomdp.sample_prior_params(self.rng, min(PRIOR_CHUNK, self.prior_tail_draws - start))
-                ll = drill_loglik(spillpoint.paper_surfaces(theta[:, :3], pomdp.x), node, replay, sigma)
+                drawn += len(theta)
+                heights = spillpoint.paper_heights(theta, node, pomdp.x)[:, None]
+                ll = drill_loglik(heights, 0, replay, sigma)
                 keep = ll >= highest - DRILL_CUT
                 kept.append(theta[keep])
                 loglik.append(ll[keep])
                 capacities.append(pomdp.capacities(theta[keep], replay.x_inj))
-            self._drill_sample = (key, np.vstack(kept), np.concatenate(loglik), np.concatenate(capacities))
-        _, theta, loglik, capacity = self._drill_sample
+            self._drill_sample = (
+                key,
+                np.vstack(kept),
+                np.concatenate(loglik),
+                np.concatenate(capacities),
+                drawn,
+            )
+        _, theta, loglik, capacity, drawn = self._drill_sample
         alive = capacity >= replay.injected
         if not alive.any():  # no draw agrees with the leak checks: the particles' tail
             return PredictiveTail(r, w), {"source": "particles", "draws": len(r)}
@@ -933,7 +956,11 @@ class ChanceConstrainedAgent(BeliefTrackingAgent):
         ess = float(weights.sum() ** 2 / np.sum(weights**2))
         self._tail_sample = (theta[alive], weights / weights.sum(), remaining)
         tail = PredictiveTail(remaining, weights, size=max(ess, 1.0))
-        return tail, {"source": "prior", "draws": self.prior_tail_draws, "ess": ess}
+        return tail, {"source": "prior", "draws": drawn, "ess": ess}
+
+    def _past_deadline(self) -> bool:
+        """Whether this decision's CPU time has reached its ``cpu_seconds`` deadline (never without one)."""
+        return self._deadline is not None and time.process_time() >= self._deadline
 
     def _remaining_of(self, theta: np.ndarray) -> np.ndarray:
         """Remaining capacity (1 - μ)·capacity(θ, x_inj) - injected of rows θ (exact physics, batched), the

@@ -14,8 +14,11 @@ from ccsbench_chance.plugin import CHANCE_CONSTRAINED
 from ccsbench_chance.program import ProgramResult
 from ccsbench_chance.voi import group_particles, posterior_weights, value_of_information
 
-# the tests of the ε machinery state a risk level (risk_source=eps), and those of the one-step VOI its
-# rule (observation_rule=voi, the default); test_reward_rule.py tests the default risk limit
+# the tests of the ε machinery state a risk level (risk_source=eps), those of the one-step VOI its rule
+# (observation_rule=voi), and those of the importance draws their source (prior_tail_draws=0: importance
+# draws before a sensor reading too) and caps (tail_close_draws=0: tail_max_draws at every check); the
+# defaults (at-stop, 256,000 close-call draws, 10^7 prior draws) are tested where they are named, and
+# test_reward_rule.py tests the default risk limit
 SMALL = {
     "belief_particles": 40,
     "samples_per_iteration": 60,
@@ -23,6 +26,8 @@ SMALL = {
     "horizon": 10,
     "risk_source": "eps",
     "observation_rule": "voi",
+    "prior_tail_draws": 0,
+    "tail_close_draws": 0,
 }
 NO_LEAK = CCSObservation(False, False)
 
@@ -626,11 +631,11 @@ def test_observe_at_stop_always_observes_once_per_injected_volume(monkeypatch):
 
 def test_observation_rule_at_stop_observes_only_where_the_step_check_would_stop(monkeypatch):
     """observation_rule=at-stop: no one-step VOI is computed, so a VOI that would buy an observation under
-    the voi rule (the default) buys nothing; where the step check stops, the posterior worth decides
+    the voi rule buys nothing; where the step check stops, the posterior worth decides
     (observe_at_stop=posterior whatever that parameter says), once per injected volume."""
     from ccsbench_chance.voi import VOIResult
 
-    assert CHANCE_CONSTRAINED.resolve({})["observation_rule"] == "voi"
+    assert CHANCE_CONSTRAINED.resolve({})["observation_rule"] == "voi"  # the default
     agent = build({"observation_rule": "at-stop", "observe_at_stop": "never"})
     drilled(agent, 0.5)
     _plan_worth(agent, 1.0, monkeypatch)
@@ -800,3 +805,41 @@ def test_prior_tail_draws_stop_at_the_first_reading():
         agent.act()
         sources.append(agent.info["tail"]["source"])
     assert sources == ["prior", "importance"]
+
+
+def test_a_cpu_budget_ends_the_prior_draws_after_the_chunk_that_reaches_its_deadline():
+    """With Budget(cpu_seconds=c) the prior tail draws chunks of PRIOR_CHUNK until the decision's deadline
+    (at least one): a budget far below one chunk's CPU makes exactly one, reported as the draws made; the
+    same history without a budget makes all of them."""
+    made = {}
+    for budget in (Budget(cpu_seconds=1e-3), Budget()):
+        agent = build({"prior_tail_draws": 4 * agent_module.PRIOR_CHUNK, "voi_samples": 0}, budget)
+        _played(agent, [Drill(0.3), Inject(0.07)])
+        agent.act()
+        made[budget.cpu_seconds] = (agent.info["tail"], agent.info.get("budget_stopped", False))
+    assert made[1e-3][0]["source"] == "prior" and made[1e-3][0]["draws"] == agent_module.PRIOR_CHUNK
+    assert made[1e-3][1] is True
+    assert made[None][0]["draws"] == 4 * agent_module.PRIOR_CHUNK and made[None][1] is False
+
+
+def test_a_cpu_budget_ends_the_importance_batches_at_its_deadline(monkeypatch):
+    """The check of test_the_draws_stop_at_their_cap draws 8 batches without a budget; a budget far
+    below one batch's CPU (each batch made to take 5 ms here) stops it after the first (and it still
+    stops: δ is above the budget)."""
+    import time
+
+    agent = build({"voi_samples": 0, "eps": 1e-4}, Budget(cpu_seconds=1e-3))
+    drilled(agent, 0.5)
+    _far_particles(agent, monkeypatch)
+    _even_importance(agent, monkeypatch, 5_000)
+    remaining_of = agent._remaining_of
+
+    def slow(theta):
+        start = time.process_time()
+        while time.process_time() - start < 5e-3:
+            pass
+        return remaining_of(theta)
+
+    monkeypatch.setattr(agent, "_remaining_of", slow)
+    assert agent.act() == Stop()
+    assert agent.info["tail"]["draws"] == agent_module.TAIL_BATCH
