@@ -13,18 +13,18 @@ Decision t (b_t the belief after the first t observations, particles s_i with we
   (r(x), w); ``Drill`` where its optimal value is largest;
 * once a leak sensor has fired: ``Stop`` (nothing is injected after a leak);
 * otherwise r_i = remaining capacity of particle i (capacity at the injector minus what is trapped);
-  solve the program for the next min(T, remaining steps) steps at risk level ε_t; compute the VOI of every
+  solve the program for the next min(T, remaining steps) steps at risk level ε_t; with
+  ``observation_rule="voi"`` (``"voi-then-at-stop"``: until the first observation) compute the VOI of every
   observation configuration (:mod:`ccsbench_chance.voi`; with ``voi_objective="return"`` on undiscounted
-  values); observe with the configuration of the largest VOI when it exceeds ``voi_threshold`` (0; with
-  ``observation_rule="at-stop"`` no VOI is computed, with ``"voi-then-at-stop"`` only until the first
-  observation, and the planner observes only where the step check stops, by
-  :meth:`ChanceConstrainedAgent._observation_worth`); else
+  values) and observe with the configuration of the largest VOI when it exceeds ``voi_threshold`` (0); else
   inject the largest rate whose step volume v = rate·Δt <= u_0 + ``rate_tolerance`` (any rate with
   ``rate_choice="step-check"``) and whose leak probability δ(v) fits the episode's remaining risk budget
   (the step check, below) and, with ``value_check``, whose expected return (1 - δ)·J + δ·λ_leak beats
-  stopping (J the program's value, λ_leak the POMDP's leak penalty); else ``Stop`` (with
-  ``observe_at_stop``, first one more observation per injected volume:
-  :meth:`ChanceConstrainedAgent._observe_before_stopping`).
+  stopping (J the program's value, λ_leak the POMDP's leak penalty); else, where the step check stops,
+  observe once more per injected volume when the posterior after the reading is expected to release more
+  reward than the reading costs (``observation_rule="at-stop"``, the default, and ``"voi-then-at-stop"``
+  after its first observation: :meth:`ChanceConstrainedAgent._observation_worth`; under ``"voi"`` as
+  ``observe_at_stop`` says: :meth:`ChanceConstrainedAgent._observe_before_stopping`); else ``Stop``.
 
 Step check: N particles cannot see a leak probability below 1/N, and the LP steps right up to the lowest
 particle's capacity, so δ(v) is the predictive tail probability of :mod:`ccsbench_chance.risk` over
@@ -202,7 +202,7 @@ PARAMETERS: dict[str, Parameter] = {
     ),
     "tail_close_draws": Parameter(
         int,
-        0,
+        256_000,
         "most importance draws of a step check where some candidate rate's leak probability lies within a "
         "factor 3 of its own limit (a close call; at most tail_max_draws elsewhere); 0 or any number below "
         "tail_max_draws: tail_max_draws",
@@ -211,7 +211,7 @@ PARAMETERS: dict[str, Parameter] = {
     ),
     "prior_tail_draws": Parameter(
         int,
-        0,
+        10_000_000,
         "before the first sensor reading, read a step's leak probability from this many prior draws "
         "weighted by the drill reading, made once after the drill (0: importance draws throughout)",
         low=0,
@@ -219,7 +219,7 @@ PARAMETERS: dict[str, Parameter] = {
     ),
     "observation_rule": Parameter(
         str,
-        "voi",
+        "at-stop",
         "when to observe: at any decision where the one-step VOI exceeds voi_threshold, and at stops as "
         "observe_at_stop says (voi); only where the step check would stop, when the posterior after the "
         "observation is expected to release more reward than the observation costs (at-stop, which is "

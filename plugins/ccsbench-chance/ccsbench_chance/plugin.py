@@ -16,7 +16,8 @@ CHANCE_CONSTRAINED = SolverSpec(
     description=(
         "Chance-constrained LP over the SMC posterior: inject the CVaR-safe optimum while each step's leak "
         "probability pays for itself (or P(leak) <= eps), drill where the drill book's race of the planner "
-        "says, observe when the value of information is positive."
+        "says, observe where the step check would stop when the posterior after the reading is expected to "
+        "release more than the reading costs."
     ),
     factory=build_chance_constrained,
     parameters=PARAMETERS,

@@ -635,7 +635,7 @@ def test_observation_rule_at_stop_observes_only_where_the_step_check_would_stop(
     (observe_at_stop=posterior whatever that parameter says), once per injected volume."""
     from ccsbench_chance.voi import VOIResult
 
-    assert CHANCE_CONSTRAINED.resolve({})["observation_rule"] == "voi"  # the default
+    assert CHANCE_CONSTRAINED.resolve({})["observation_rule"] == "at-stop"  # the default
     agent = build({"observation_rule": "at-stop", "observe_at_stop": "never"})
     drilled(agent, 0.5)
     _plan_worth(agent, 1.0, monkeypatch)

@@ -147,8 +147,9 @@ def test_the_shipped_book_was_raced_with_this_minor_version_of_the_planner():
 
 
 def test_a_race_episode_has_the_overrides_and_the_drill_location():
-    race = drill_book.race_episode(CCSConfig.paper(), 7, 2, 0.5, {"observation_rule": "at-stop"})
-    assert race.agent.observation_rule == "at-stop" and race.agent.drill_at == 0.5
-    assert race.agent.observe_at_stop == "posterior"  # what at-stop implies
+    race = drill_book.race_episode(CCSConfig.paper(), 7, 2, 0.5, {"observation_rule": "voi"})
+    assert race.agent.observation_rule == "voi" and race.agent.drill_at == 0.5
+    assert race.agent.observe_at_stop == "never"  # the voi rule's default
     again = drill_book.race_episode(CCSConfig.paper(), 7, 2, 0.3, {})
-    assert again.truth.params == race.truth.params and again.agent.observation_rule == "voi"
+    assert again.truth.params == race.truth.params and again.agent.observation_rule == "at-stop"
+    assert again.agent.observe_at_stop == "posterior"  # what at-stop implies
